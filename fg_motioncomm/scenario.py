@@ -1,0 +1,79 @@
+"""The paper's scenario (Table I, Sec. VI-A): noise, controls and the nominal start.
+
+``CONVENTIONS.md`` fixes these values; every default of the library comes from here.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from fg_motioncomm.geometry import Array
+
+#: Q_r, Q_t, Q_x of Table I (rad^2, m^2, m^2).
+Q_R = np.diag([1e-3, 1e-3, 1e-2])
+Q_T = np.diag([5e-2, 5e-2, 1e-3])
+Q_X = np.diag([1e-4, 1e-3, 1e-3])
+#: Nominal start distance (m) from the waypoints' centroid, along -x of the trajectory frame.
+START_DISTANCE = 4.2
+#: Prior weight parameter sigma of eq. 22 (px).
+INIT_SIGMA = 100.0
+#: Lateral steps (m) and yaw steps (deg) of the paper's control set.
+LATERAL_STEPS = (-1.0, -0.5, 0.0, 0.5, 1.0)
+YAW_STEPS_DEG = (-45.0, -25.0, -10.0, 0.0, 10.0, 25.0, 45.0)
+
+
+def paper_Q() -> Array:
+    """Process noise ``Q = diag(Q_r, Q_t, Q_x)``, shape (9, 9), additive on ``s``."""
+    Q = np.zeros((9, 9))
+    Q[0:3, 0:3] = Q_R
+    Q[3:6, 3:6] = Q_T
+    Q[6:9, 6:9] = Q_X
+    return Q
+
+
+def paper_R() -> Array:
+    """Observation noise ``R = diag(10, 10)`` (px^2), shape (2, 2)."""
+    return np.diag([10.0, 10.0])
+
+
+def paper_actions(lateral: ArrayLike = LATERAL_STEPS, yaw_deg: ArrayLike = YAW_STEPS_DEG) -> Array:
+    """The control set: every (lateral step, yaw) pair as ``u = (0, 0, yaw, 0, u_y, 0)``.
+
+    Parameters
+    ----------
+    lateral : array-like of float
+        Lateral steps ``u_y`` (m, body y = left).
+    yaw_deg : array-like of float
+        Yaw steps (deg, positive = counter-clockwise seen from above).
+
+    Returns
+    -------
+    ndarray, shape (len(lateral) * len(yaw_deg), 6)
+        35 actions for the defaults, ordered lateral-major.
+    """
+    rows = [
+        (0.0, 0.0, np.radians(y), 0.0, float(uy), 0.0) for uy, y in itertools.product(lateral, yaw_deg)
+    ]
+    return np.array(rows, dtype=float)
+
+
+def nominal_start(waypoints: ArrayLike, distance: float = START_DISTANCE) -> Array:
+    """Nominal receiver pose ``r = (omega, t)``: ``distance`` m along -x from the centroid.
+
+    Parameters
+    ----------
+    waypoints : array-like, shape (M, n + 1, 3)
+        Codebook waypoints (m); the centroid is over all of them.
+    distance : float
+        Metres along -x of the trajectory frame, at the centroid's height.
+
+    Returns
+    -------
+    ndarray, shape (6,)
+        ``omega = 0`` (looking along +x), ``t = centroid - (distance, 0, 0)``.
+    """
+    c = np.asarray(waypoints, dtype=float).reshape(-1, 3).mean(axis=0)
+    return np.concatenate([np.zeros(3), c - np.array([distance, 0.0, 0.0])])
