@@ -85,6 +85,19 @@ class GaussianMixtureBelief:
         object.__setattr__(self, "k", int(self.k))
 
     @classmethod
+    def trusted(cls, mean: Array, cov: Array, log_weights: Array, k: int) -> GaussianMixtureBelief:
+        """Wrap freshly computed arrays without validating or copying them (estimators' hot path).
+
+        The arrays are made read-only; the caller must not keep writable references to them.
+        """
+        self = object.__new__(cls)
+        for name, a in (("mean", mean), ("cov", cov), ("log_weights", log_weights)):
+            a.setflags(write=False)
+            object.__setattr__(self, name, a)
+        object.__setattr__(self, "k", int(k))
+        return self
+
+    @classmethod
     def from_weights(cls, mean: ArrayLike, cov: ArrayLike, weights: ArrayLike, k: int = 0) -> GaussianMixtureBelief:
         """Build from linear (not necessarily normalised) class weights."""
         w = np.asarray(weights, dtype=float)

@@ -54,9 +54,7 @@ def paper_actions(lateral: ArrayLike = LATERAL_STEPS, yaw_deg: ArrayLike = YAW_S
     ndarray, shape (len(lateral) * len(yaw_deg), 6)
         35 actions for the defaults, ordered lateral-major.
     """
-    rows = [
-        (0.0, 0.0, np.radians(y), 0.0, float(uy), 0.0) for uy, y in itertools.product(lateral, yaw_deg)
-    ]
+    rows = [(0.0, 0.0, np.radians(y), 0.0, float(uy), 0.0) for uy, y in itertools.product(lateral, yaw_deg)]
     return np.array(rows, dtype=float)
 
 
@@ -77,3 +75,48 @@ def nominal_start(waypoints: ArrayLike, distance: float = START_DISTANCE) -> Arr
     """
     c = np.asarray(waypoints, dtype=float).reshape(-1, 3).mean(axis=0)
     return np.concatenate([np.zeros(3), c - np.array([distance, 0.0, 0.0])])
+
+
+#: Spread of the true start around the nominal pose (documented in docs/model.md).
+START_BEARING_MAX_DEG = 30.0
+START_DISTANCE_SD = 0.2
+START_HEIGHT_SD = 0.1
+START_YAW_SD_DEG = 5.0
+START_TILT_SD_DEG = 2.0
+
+
+def perturbed_start(
+    waypoints: ArrayLike, rng: np.random.Generator, bearing_max_deg: float = START_BEARING_MAX_DEG
+) -> Array:
+    """Draw a true start pose around the nominal one (the estimator never sees it).
+
+    The receiver stands on a circle about the waypoints' centroid at bearing
+    ``beta ~ U(-bearing_max, bearing_max)`` from the -x axis, distance
+    ``4.2 + N(0, 0.2^2)`` m, height ``centroid + N(0, 0.1^2)`` m, yawed to face the centroid up to
+    ``N(0, (5 deg)^2)``, with roll and pitch ``N(0, (2 deg)^2)``. Oblique bearings are what
+    make the paper's codebook ambiguous (Fig. 4, 5).
+
+    Parameters
+    ----------
+    waypoints : array-like, shape (M, n + 1, 3)
+    rng : numpy.random.Generator
+    bearing_max_deg : float
+        Half-width of the bearing interval (deg); 0 gives the nominal bearing.
+
+    Returns
+    -------
+    ndarray, shape (6,)
+        ``(omega, t)``.
+    """
+    from fg_motioncomm.geometry import so3_exp, so3_log
+
+    c = np.asarray(waypoints, dtype=float).reshape(-1, 3).mean(axis=0)
+    beta = np.radians(rng.uniform(-bearing_max_deg, bearing_max_deg))
+    dist = START_DISTANCE + rng.normal(0.0, START_DISTANCE_SD)
+    t = c + np.array([-dist * np.cos(beta), -dist * np.sin(beta), rng.normal(0.0, START_HEIGHT_SD)])
+    yaw = beta + np.radians(rng.normal(0.0, START_YAW_SD_DEG))
+    roll, pitch = np.radians(rng.normal(0.0, START_TILT_SD_DEG, size=2))
+    Rz = so3_exp([0.0, 0.0, yaw])
+    Ry = so3_exp([0.0, pitch, 0.0])
+    Rx = so3_exp([roll, 0.0, 0.0])
+    return np.concatenate([so3_log(Rz @ Ry @ Rx), t])

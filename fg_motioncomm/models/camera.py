@@ -54,7 +54,9 @@ class Camera:
             value.setflags(write=False)
             object.__setattr__(self, name, value)
         if not np.allclose(self.K[2], [0.0, 0.0, 1.0]) or self.K[1, 0] != 0.0 or self.K[0, 0] <= 0 or self.K[1, 1] <= 0:
-            raise ValueError(f"camera.K: expected [[fx, s, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0, got {self.K.tolist()}")
+            raise ValueError(
+                f"camera.K: expected [[fx, s, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0, got {self.K.tolist()}"
+            )
         if not np.allclose(self.R_cb @ self.R_cb.T, np.eye(3), atol=1e-9) or np.linalg.det(self.R_cb) < 0:
             raise ValueError(f"camera.R_cb: not a rotation matrix: {self.R_cb.tolist()}")
         if int(self.width) <= 0 or int(self.height) <= 0:

@@ -1,0 +1,270 @@
+"""Batched multi-hypothesis extended Kalman filter: Algorithm 1 of the paper (Sec. III-B).
+
+All hypotheses are processed at once along a leading axis: means ``(M, 9)``, covariances
+``(M, 9, 9)``, log-weights ``(M,)``. The covariance update is in Joseph form and re-symmetrised,
+the class weights are updated in log space (line 10 of Algorithm 1 as an addition of the
+innovation log-likelihood, eq. 15), and angle-axis attitudes are wrapped back to norm <= pi
+with the covariance carried through the change of chart. A missing observation (``None``) is
+a prediction only.
+
+Hypotheses whose predicted sender lies behind their camera cannot explain a detection: they
+are predicted only and receive the clutter log-likelihood (a false detection uniformly spread
+over the image, see :attr:`MultiHypothesisEKF.clutter_loglik`) instead of eq. 15.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from fg_motioncomm.belief import GaussianMixtureBelief, normalize_log_weights
+from fg_motioncomm.estimators import _ekf_kernels as _k
+from fg_motioncomm.geometry import Array, wrap_rotvec
+from fg_motioncomm.models import (
+    Camera,
+    observe,
+    observe_jacobian,
+    paper_camera,
+    sender_displacement,
+    transition,
+    transition_jacobian,
+)
+from fg_motioncomm.scenario import paper_Q, paper_R
+
+_LOG_2PI = math.log(2.0 * math.pi)
+
+
+@dataclass(frozen=True)
+class Prediction:
+    """Predicted belief and predicted observation statistics of every hypothesis.
+
+    Attributes
+    ----------
+    mean : ndarray, shape (M, 9)
+        ``mu_bar`` (Algorithm 1, line 3).
+    cov : ndarray, shape (M, 9, 9)
+        ``Sigma_bar`` (line 4).
+    z_hat : ndarray, shape (M, 2)
+        ``h(mu_bar)`` (px).
+    depth : ndarray, shape (M,)
+        Camera depth of the predicted sender (m); ``<= min_depth`` means behind the camera.
+    G : ndarray, shape (M, 2, 9)
+        Observation Jacobian (line 5).
+    S : ndarray, shape (M, 2, 2)
+        Innovation covariance ``H = R + G Sigma_bar G^T`` (line 6).
+    """
+
+    mean: Array
+    cov: Array
+    z_hat: Array
+    depth: Array
+    G: Array
+    S: Array
+
+
+@dataclass(frozen=True, eq=False)
+class MultiHypothesisEKF:
+    """Algorithm 1 for a codebook, camera and noise model.
+
+    Parameters
+    ----------
+    waypoints : ndarray, shape (M, n + 1, 3)
+        Codebook waypoints of each hypothesis (m), in the belief's hypothesis order.
+    camera : Camera
+    Q : ndarray, shape (9, 9)
+        Process noise, additive on ``s = (omega, t, x)``.
+    R : ndarray, shape (2, 2)
+        Pixel noise (px^2).
+    clutter_loglik : float, optional
+        Log-density (per px^2) assigned to a detection by a hypothesis that puts the sender
+        behind its camera; default ``log(1e-3 / (width * height))``.
+    backend : {"numba", "numpy"}
+        ``"numba"`` runs the compiled kernels of :mod:`._ekf_kernels` (the fast path used by
+        planners); ``"numpy"`` the vectorised reference below. They agree to 1e-10.
+    """
+
+    waypoints: Array
+    camera: Camera = field(default_factory=paper_camera)
+    Q: Array = field(default_factory=paper_Q)
+    R: Array = field(default_factory=paper_R)
+    clutter_loglik: float | None = None
+    backend: str = "numba"
+    _displacements: Array = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        w = np.array(self.waypoints, dtype=float)
+        if w.ndim != 3 or w.shape[2] != 3 or w.shape[1] < 2:
+            raise ValueError(f"waypoints: expected shape (M, n + 1, 3), got {w.shape}")
+        n = w.shape[1] - 1
+        # Displacement table indexed by the schedule position j(k) (period n for k >= 1).
+        table = np.stack([sender_displacement(w, k) for k in range(n + 1)])
+        for name, value in (("waypoints", w), ("_displacements", table)):
+            value.setflags(write=False)
+            object.__setattr__(self, name, value)
+        for name, shape in (("Q", (9, 9)), ("R", (2, 2))):
+            value = np.array(getattr(self, name), dtype=float)
+            if value.shape != shape:
+                raise ValueError(f"{name}: expected shape {shape}, got {value.shape}")
+            value.setflags(write=False)
+            object.__setattr__(self, name, value)
+        if self.backend not in ("numba", "numpy"):
+            raise ValueError(f"backend: expected 'numba' or 'numpy', got {self.backend!r}")
+        if self.clutter_loglik is None:
+            object.__setattr__(self, "clutter_loglik", math.log(1e-3 / (self.camera.width * self.camera.height)))
+
+    @property
+    def n_hypotheses(self) -> int:
+        """Number of hypotheses ``M``."""
+        return int(self.waypoints.shape[0])
+
+    def displacement(self, k: int) -> Array:
+        """Sender displacement of step ``k`` per hypothesis, shape (M, 3) (m)."""
+        n = self.waypoints.shape[1] - 1
+        return self._displacements[0 if k == 0 else (k - 1) % n + 1]
+
+    def predict(self, belief: GaussianMixtureBelief, u: ArrayLike) -> Prediction:
+        """Lines 2-6 of Algorithm 1 for every hypothesis.
+
+        Parameters
+        ----------
+        belief : GaussianMixtureBelief
+            Belief after ``belief.k`` steps.
+        u : array-like, shape (6,)
+            Control ``(u_rot, u_trans)`` in body axes (rad, m).
+        """
+        u = np.asarray(u, dtype=float)
+        mean = belief.mean
+        if self.backend == "numba":
+            return self._predict_numba(mean, belief.cov, u, self.displacement(belief.k))
+        F = transition_jacobian(mean, u)  # eq. 16
+        mean_bar = transition(mean, u, self.displacement(belief.k))
+        cov_bar = F @ belief.cov @ np.swapaxes(F, -1, -2) + self.Q
+        z_hat, depth = observe(mean_bar, self.camera)
+        G = observe_jacobian(mean_bar, self.camera)  # eq. 17
+        S = G @ cov_bar @ np.swapaxes(G, -1, -2) + self.R
+        return Prediction(mean_bar, cov_bar, z_hat, depth, G, S)
+
+    def _predict_numba(self, mean: Array, cov: Array, u: Array, disp: Array) -> Prediction:
+        M = mean.shape[0]
+        out = Prediction(
+            np.empty((M, 9)),
+            np.empty((M, 9, 9)),
+            np.empty((M, 2)),
+            np.empty(M),
+            np.empty((M, 2, 9)),
+            np.empty((M, 2, 2)),
+        )
+        cam = self.camera
+        _k.predict_kernel(
+            mean, cov, u, disp, self.Q, cam.K, cam.R_cb, cam.t_cb, self.R,
+            out.mean, out.cov, out.z_hat, out.depth, out.G, out.S,
+        )  # fmt: skip
+        return out
+
+    def step(self, belief: GaussianMixtureBelief, u: ArrayLike, z: ArrayLike | None) -> GaussianMixtureBelief:
+        """One full step of Algorithm 1: apply ``u``, then take ``z`` (or ``None``).
+
+        Parameters
+        ----------
+        belief : GaussianMixtureBelief
+        u : array-like, shape (6,)
+        z : array-like, shape (2,), or None
+            Pixel observation taken after ``u`` was applied (px); ``None`` = not observed.
+
+        Returns
+        -------
+        GaussianMixtureBelief
+            Belief after ``belief.k + 1`` steps.
+        """
+        return self.update(belief, self.predict(belief, u), z)
+
+    def update(self, belief: GaussianMixtureBelief, pred: Prediction, z: ArrayLike | None) -> GaussianMixtureBelief:
+        """Lines 7-12 of Algorithm 1 given a :meth:`predict` result."""
+        if z is None:
+            return GaussianMixtureBelief.trusted(*_wrap(pred.mean, pred.cov), belief.log_weights, belief.k + 1)
+        z = np.asarray(z, dtype=float)
+        if self.backend == "numba":
+            M = pred.mean.shape[0]
+            mean, cov, log_w = np.empty((M, 9)), np.empty((M, 9, 9)), np.empty(M)
+            _k.update_kernel(
+                pred.mean, pred.cov, pred.z_hat, pred.depth, pred.G, pred.S, belief.log_weights, z, self.R,
+                self.camera.min_depth, self.clutter_loglik, mean, cov, log_w,
+            )  # fmt: skip
+            _k.wrap_kernel(mean, cov)
+            return GaussianMixtureBelief.trusted(mean, cov, log_w, belief.k + 1)
+        mean, cov, loglik = kalman_update(pred.mean, pred.cov, pred.z_hat, pred.G, pred.S, self.R, z)
+        behind = pred.depth <= self.camera.min_depth
+        if np.any(behind):
+            mean = np.where(behind[:, None], pred.mean, mean)
+            cov = np.where(behind[:, None, None], pred.cov, cov)
+            loglik = np.where(behind, self.clutter_loglik, loglik)
+        log_w = normalize_log_weights(belief.log_weights + loglik)  # line 12
+        return GaussianMixtureBelief.trusted(*_wrap(mean, cov), log_w, belief.k + 1)
+
+    def log_likelihood(self, pred: Prediction, z: ArrayLike) -> Array:
+        """Innovation log-likelihood ``log N(z; h(mu_bar), H)`` per hypothesis (eq. 15), shape (M,)."""
+        return kalman_update(pred.mean, pred.cov, pred.z_hat, pred.G, pred.S, self.R, np.asarray(z, dtype=float))[2]
+
+    def run(self, prior: GaussianMixtureBelief, controls: ArrayLike, observations) -> list[GaussianMixtureBelief]:
+        """Filter a whole episode; returns the beliefs after 0, 1, ..., K steps."""
+        beliefs = [prior]
+        for u, z in zip(np.asarray(controls, dtype=float), observations, strict=True):
+            beliefs.append(self.step(beliefs[-1], u, z))
+        return beliefs
+
+
+def kalman_update(
+    mean_bar: Array, cov_bar: Array, z_hat: Array, G: Array, S: Array, R: Array, z: Array
+) -> tuple[Array, Array, Array]:
+    """Batched Kalman measurement update, lines 7-10 of Algorithm 1, for any dimensions.
+
+    Parameters
+    ----------
+    mean_bar : ndarray, shape (M, n)
+    cov_bar : ndarray, shape (M, n, n)
+    z_hat : ndarray, shape (M, p)
+        Predicted observations ``h(mu_bar)``.
+    G : ndarray, shape (M, p, n)
+        Observation Jacobians.
+    S : ndarray, shape (M, p, p)
+        Innovation covariances ``R + G Sigma_bar G^T``.
+    R : ndarray, shape (p, p)
+        Observation noise.
+    z : ndarray, shape (p,)
+        The observation.
+
+    Returns
+    -------
+    mean : ndarray, shape (M, n)
+    cov : ndarray, shape (M, n, n)
+        Joseph form ``(I - K G) Sigma_bar (I - K G)^T + K R K^T``, symmetrised.
+    loglik : ndarray, shape (M,)
+        ``log N(z; z_hat, S)`` (eq. 15).
+    """
+    S_inv = np.linalg.inv(S)
+    nu = z - z_hat  # innovation
+    K = cov_bar @ np.swapaxes(G, -1, -2) @ S_inv  # line 7
+    mean = mean_bar + np.einsum("mij,mj->mi", K, nu)  # line 8
+    A = np.eye(mean_bar.shape[1]) - K @ G
+    # Joseph form of line 9: stays symmetric positive definite despite round-off.
+    cov = A @ cov_bar @ np.swapaxes(A, -1, -2) + K @ R @ np.swapaxes(K, -1, -2)
+    cov = 0.5 * (cov + np.swapaxes(cov, -1, -2))
+    _, logdet = np.linalg.slogdet(S)
+    maha = np.einsum("mi,mij,mj->m", nu, S_inv, nu)
+    loglik = -0.5 * (maha + logdet + z_hat.shape[1] * _LOG_2PI)  # eq. 15, line 10 in log space
+    return mean, cov, loglik
+
+
+def _wrap(mean: Array, cov: Array) -> tuple[Array, Array]:
+    """Wrap attitudes to norm <= pi, carrying the covariance through the chart change."""
+    th2 = np.einsum("mi,mi->m", mean[:, 0:3], mean[:, 0:3])
+    if not np.any(th2 > np.pi**2):
+        return mean, cov
+    mean = mean.copy()
+    mean[:, 0:3], J3 = wrap_rotvec(mean[:, 0:3])
+    J = np.broadcast_to(np.eye(9), cov.shape).copy()
+    J[:, 0:3, 0:3] = J3
+    return mean, J @ cov @ np.swapaxes(J, -1, -2)

@@ -1,0 +1,1 @@
+"""Experiment wiring: worlds, episodes, replay."""

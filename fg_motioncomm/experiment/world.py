@@ -1,0 +1,108 @@
+"""Worlds an episode runs in, behind one small protocol, and the model world.
+
+The model world samples from the filter's own equations (Sec. II): the receiver's transition
+(eqs. 2, 5) plus ``Q_r, Q_t`` noise added to ``(omega, t)``, the sender's waypoint transition
+plus ``Q_x`` noise, and pixel observations (eqs. 6-10) plus ``R`` noise; a sender behind the
+camera or outside the image gives ``None``. Physical worlds live in ``sim/`` and implement
+the same protocol.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from fg_motioncomm.geometry import Array, wrap_rotvec
+from fg_motioncomm.models import Camera, observe, paper_camera, sender_displacement, transition
+from fg_motioncomm.scenario import paper_Q, paper_R, perturbed_start
+
+
+class World(Protocol):
+    """What the experiment wiring needs of a world."""
+
+    camera: Camera
+
+    def reset(self, rng: np.random.Generator) -> list[Array | None]:
+        """Start an episode; return the ``n + 1`` observations of the stationary first execution."""
+
+    def step(self, u: ArrayLike, rng: np.random.Generator) -> Array | None:
+        """Apply control ``u`` (6,) for one step; return the observation taken after it."""
+
+    def true_state(self) -> Array:
+        """The current true joint state ``(omega, t, x)``, shape (9,)."""
+
+
+def sample_observation(s: ArrayLike, camera: Camera, R: ArrayLike, rng: np.random.Generator) -> Array | None:
+    """Noisy pixel observation of state ``s`` (9,), or ``None`` when not visible.
+
+    Visibility is decided on the noise-free projection; the noisy pixel is returned even if the
+    noise pushes it a fraction of a pixel over the border, then clipped into the image.
+    """
+    z, depth = observe(np.asarray(s, dtype=float), camera)
+    if not camera.inside(z, depth):
+        return None
+    z = z + rng.multivariate_normal(np.zeros(2), np.asarray(R, dtype=float))
+    return np.clip(z, 0.0, [camera.width - 1e-6, camera.height - 1e-6])
+
+
+@dataclass
+class ModelWorld:
+    """A world that is the filter's own model (``--world model``).
+
+    Parameters
+    ----------
+    waypoints : ndarray, shape (M, n + 1, 3)
+        Codebook waypoints (m).
+    true_class : int
+        Index of the class the sender flies.
+    camera : Camera
+    Q : ndarray, shape (9, 9)
+        Process noise, additive on ``s``.
+    R : ndarray, shape (2, 2)
+        Pixel noise (px^2).
+    start : ndarray, shape (6,), optional
+        True start pose; drawn with :func:`~fg_motioncomm.scenario.perturbed_start` if omitted.
+    """
+
+    waypoints: Array
+    true_class: int
+    camera: Camera = field(default_factory=paper_camera)
+    Q: Array = field(default_factory=paper_Q)
+    R: Array = field(default_factory=paper_R)
+    start: Array | None = None
+    k: int = 0
+    state: Array = field(default_factory=lambda: np.zeros(9))
+
+    def reset(self, rng: np.random.Generator) -> list[Array | None]:
+        """Draw the start and return the stationary execution's ``n + 1`` observations.
+
+        The receiver holds its start pose; the sender visits its waypoints ``w[0..n]``, each
+        with independent ``Q_x`` noise. The episode then starts with the sender at
+        ``w[0] + N(0, Q_x)`` (step ``k = 0``, Sec. II-D).
+        """
+        w = np.asarray(self.waypoints, dtype=float)[self.true_class]
+        r0 = perturbed_start(self.waypoints, rng) if self.start is None else np.asarray(self.start, dtype=float)
+        Qx = np.asarray(self.Q, dtype=float)[6:9, 6:9]
+        obs: list[Array | None] = []
+        for j in range(w.shape[0]):
+            x = w[j] + rng.multivariate_normal(np.zeros(3), Qx)
+            obs.append(sample_observation(np.concatenate([r0, x]), self.camera, self.R, rng))
+        self.state = np.concatenate([r0, w[0] + rng.multivariate_normal(np.zeros(3), Qx)])
+        self.k = 0
+        return obs
+
+    def step(self, u: ArrayLike, rng: np.random.Generator) -> Array | None:
+        """Apply ``u`` with process noise, then observe (the step order of Sec. II-B)."""
+        d = sender_displacement(self.waypoints, self.k)[self.true_class]
+        s = transition(self.state, u, d) + rng.multivariate_normal(np.zeros(9), np.asarray(self.Q, dtype=float))
+        s[0:3] = wrap_rotvec(s[0:3])[0]
+        self.state = s
+        self.k += 1
+        return sample_observation(s, self.camera, self.R, rng)
+
+    def true_state(self) -> Array:
+        """Current true state ``(omega, t, x)``, shape (9,)."""
+        return self.state.copy()
