@@ -212,6 +212,11 @@ def predict_kernel(mean, cov, u, disp, Q, Kcam, R_cb, t_cb, Rz, mean_bar, cov_ba
         for i in range(9):
             for j in range(9):
                 cov_bar[m, i, j] += Q[i, j]
+        for i in range(9):
+            for j in range(i + 1, 9):
+                v = 0.5 * (cov_bar[m, i, j] + cov_bar[m, j, i])
+                cov_bar[m, i, j] = v
+                cov_bar[m, j, i] = v
         # observation at mean_bar (eqs. 6-9, 17)
         _exp(mb[0:3], W, Rw)
         _jr(mb[0:3], W, Jr)
@@ -344,3 +349,8 @@ def wrap_kernel(mean, cov):
             mean[m, i] *= f
         _mm(J, cov[m], JS)
         _mmt(JS, J, cov[m])
+        for i in range(9):
+            for j in range(i + 1, 9):
+                v = 0.5 * (cov[m, i, j] + cov[m, j, i])
+                cov[m, i, j] = v
+                cov[m, j, i] = v

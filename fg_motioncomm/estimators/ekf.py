@@ -142,6 +142,7 @@ class MultiHypothesisEKF:
         F = transition_jacobian(mean, u)  # eq. 16
         mean_bar = transition(mean, u, self.displacement(belief.k))
         cov_bar = F @ belief.cov @ np.swapaxes(F, -1, -2) + self.Q
+        cov_bar = 0.5 * (cov_bar + np.swapaxes(cov_bar, -1, -2))
         z_hat, depth = observe(mean_bar, self.camera)
         G = observe_jacobian(mean_bar, self.camera)  # eq. 17
         S = G @ cov_bar @ np.swapaxes(G, -1, -2) + self.R
@@ -267,4 +268,5 @@ def _wrap(mean: Array, cov: Array) -> tuple[Array, Array]:
     mean[:, 0:3], J3 = wrap_rotvec(mean[:, 0:3])
     J = np.broadcast_to(np.eye(9), cov.shape).copy()
     J[:, 0:3, 0:3] = J3
-    return mean, J @ cov @ np.swapaxes(J, -1, -2)
+    cov = J @ cov @ np.swapaxes(J, -1, -2)
+    return mean, 0.5 * (cov + np.swapaxes(cov, -1, -2))
