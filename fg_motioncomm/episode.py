@@ -1,0 +1,368 @@
+"""Episode logs (``fgmc-episode/1``): a recorded run that any estimator can replay.
+
+A log holds what an estimator may use (codebook, camera, noise, an optional prior, the
+initialisation observations, the controls ``u_k`` and the observations ``z_{k+1}`` taken after
+them, Sec. II-B) and, optionally, the ground truth, which no estimator reads. The layout is the
+one of ``CONVENTIONS.md``; :func:`episode_from_dict` refuses anything else with one line that
+names the field and the value (``steps[3].z: [700.0, 10.0] is outside the 640 x 480 image``).
+
+Readings of points the spec leaves open, chosen here:
+
+- ``truth.states`` has ``K + 1`` rows for ``K`` steps: the joint state at the start of the episode
+  (k = 0, the state the prior describes) and after every step.
+- ``truth`` needs ``class``; ``states`` may be left out (a real recording knows the message sent but
+  not the receiver's exact poses).
+- Unknown keys are refused at every level, so that a misspelt optional key cannot silently change
+  what the log means; ``null`` is not accepted in place of an optional object.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from fg_motioncomm.belief import GaussianMixtureBelief
+from fg_motioncomm.codebook import Codebook, codebook_from_dict
+from fg_motioncomm.errors import InputError
+from fg_motioncomm.geometry import Array
+from fg_motioncomm.jsonio import (
+    check_format,
+    check_keys,
+    check_spd,
+    expect_list,
+    expect_object,
+    finite_array,
+    finite_number,
+    join_list,
+    positive_int,
+    read_json,
+    read_only,
+    short_repr,
+    write_json_atomic,
+)
+from fg_motioncomm.models.camera import Camera
+
+EPISODE_FORMAT = "fgmc-episode/1"
+STATE_DIM = 9
+CONTROL_DIM = 6
+
+
+def _check_pixel(z: Array, camera: Camera, field: str) -> None:
+    """``z`` = (u, v) must lie inside the image: ``0 <= u < width``, ``0 <= v < height``."""
+    u, v = float(z[0]), float(z[1])
+    if not (0.0 <= u < camera.width and 0.0 <= v < camera.height):
+        raise InputError(f"{field}: {short_repr(z)} is outside the {camera.width} x {camera.height} image")
+
+
+def _pixel_or_none(value: Any, field: str) -> Array | None:
+    """An observation entry: ``None`` or 2 finite numbers (read-only array)."""
+    if value is None:
+        return None
+    return read_only(finite_array(value, field, (2,), what="null or [u, v] finite numbers (px)"))
+
+
+@dataclass(frozen=True, eq=False)
+class EpisodeLog:
+    """One recorded episode, validated.
+
+    Parameters
+    ----------
+    codebook : Codebook
+        The codebook the sender draws from.
+    camera : Camera
+        The receiver's camera.
+    Q : ndarray, shape (9, 9)
+        Process noise on ``s = (omega, t, x)`` (rad^2, m^2), symmetric positive definite.
+    R : ndarray, shape (2, 2)
+        Observation noise (px^2), symmetric positive definite.
+    prior : GaussianMixtureBelief or None
+        Belief at k = 0, one hypothesis per codebook class in the codebook's order. ``None``: the
+        estimator initialises itself from ``init_observations``.
+    init_observations : tuple of (ndarray, shape (2,), or None), or None
+        The ``n + 1`` pixels of the stationary initial execution (``None`` = not seen).
+    controls : ndarray, shape (K, 6)
+        ``u_k = (u_rot, u_trans)`` per step, body axes (rad, m).
+    observations : tuple of (ndarray, shape (2,), or None)
+        ``K`` entries: ``z_{k+1}``, taken after ``u_k`` was applied (px), ``None`` if not seen.
+    truth_class : str or None
+        The class actually sent (never read by an estimator).
+    truth_states : ndarray, shape (K + 1, 9), or None
+        True joint state at k = 0 and after each step (needs ``truth_class``).
+
+    Raises
+    ------
+    InputError
+        A rule of ``fgmc-episode/1`` broken; the message names the field as it appears in the file.
+    """
+
+    codebook: Codebook
+    camera: Camera
+    Q: Array
+    R: Array
+    prior: GaussianMixtureBelief | None
+    init_observations: tuple[Array | None, ...] | None
+    controls: Array
+    observations: tuple[Array | None, ...]
+    truth_class: str | None = None
+    truth_states: Array | None = None
+
+    def __post_init__(self) -> None:
+        cb, cam = self.codebook, self.camera
+        if not isinstance(cb, Codebook):
+            raise InputError(f"codebook: expected a Codebook, got {type(cb).__name__}")
+        if not isinstance(cam, Camera):
+            raise InputError(f"camera: expected a Camera, got {type(cam).__name__}")
+        Q = finite_array(self.Q, "noise.Q", (STATE_DIM, STATE_DIM))
+        check_spd(Q, "noise.Q")
+        R = finite_array(self.R, "noise.R", (2, 2))
+        check_spd(R, "noise.R")
+        object.__setattr__(self, "Q", read_only(Q))
+        object.__setattr__(self, "R", read_only(R))
+
+        if self.prior is None and self.init_observations is None:
+            raise InputError("episode: needs a prior or init_observations, has neither")
+        if self.prior is not None:
+            self._check_prior(self.prior)
+        if self.init_observations is not None:
+            obs = tuple(self.init_observations)
+            if len(obs) != cb.n + 1:
+                raise InputError(
+                    f"init_observations: expected {cb.n + 1} entries (one per waypoint of codebook "
+                    f"{cb.name!r}), got {len(obs)}"
+                )
+            obs = tuple(_pixel_or_none(z, f"init_observations[{j}]") for j, z in enumerate(obs))
+            for j, z in enumerate(obs):
+                if z is not None:
+                    _check_pixel(z, cam, f"init_observations[{j}]")
+            object.__setattr__(self, "init_observations", obs)
+
+        rows = self.controls.tolist() if isinstance(self.controls, np.ndarray) else self.controls
+        if isinstance(rows, list | tuple):  # name the step at fault, as in the file
+            for k, u in enumerate(rows):
+                finite_array(u, f"steps[{k}].u", (CONTROL_DIM,))
+        U = finite_array(self.controls, "steps.u", (None, CONTROL_DIM))
+        K = U.shape[0]
+        object.__setattr__(self, "controls", read_only(U))
+        zs = tuple(self.observations)
+        if len(zs) != K:
+            raise InputError(f"steps: expected one observation per control ({K}), got {len(zs)}")
+        zs = tuple(_pixel_or_none(z, f"steps[{k}].z") for k, z in enumerate(zs))
+        for k, z in enumerate(zs):
+            if z is not None:
+                _check_pixel(z, cam, f"steps[{k}].z")
+        object.__setattr__(self, "observations", zs)
+
+        if self.truth_class is not None and self.truth_class not in cb.class_names:
+            raise InputError(
+                f"truth.class: {short_repr(self.truth_class)} is not a class of codebook {cb.name!r} "
+                f"({join_list(cb.class_names)})"
+            )
+        if self.truth_states is not None:
+            if self.truth_class is None:
+                raise InputError("truth: states given without a class")
+            # K + 1 rows: the state at k = 0 (start of the episode) and after each of the K steps
+            rows = self.truth_states.tolist() if isinstance(self.truth_states, np.ndarray) else self.truth_states
+            rows = expect_list(rows, "truth.states", what="states [9 numbers]")
+            if len(rows) != K + 1:
+                raise InputError(
+                    f"truth.states: expected {K + 1} rows (k = 0 and after each of the {K} steps), got {len(rows)}"
+                )
+            S = finite_array(rows, "truth.states", (K + 1, STATE_DIM))
+            object.__setattr__(self, "truth_states", read_only(S))
+
+    def _check_prior(self, prior: GaussianMixtureBelief) -> None:
+        cb = self.codebook
+        if not isinstance(prior, GaussianMixtureBelief):
+            raise InputError(f"prior: expected a GaussianMixtureBelief, got {type(prior).__name__}")
+        if prior.n_hypotheses != cb.M:
+            raise InputError(
+                f"prior: expected {cb.M} hypotheses (classes {join_list(cb.class_names)}), got {prior.n_hypotheses}"
+            )
+        if prior.k != 0:
+            raise InputError(f"prior: expected the belief at k = 0, got k = {prior.k}")
+        for m, c in enumerate(cb.class_names):
+            finite_array(prior.mean[m], f"prior.mean.{c}", (STATE_DIM,))
+            check_spd(finite_array(prior.cov[m], f"prior.cov.{c}", (STATE_DIM, STATE_DIM)), f"prior.cov.{c}")
+
+    @property
+    def K(self) -> int:
+        """Number of steps."""
+        return int(self.controls.shape[0])
+
+
+# ----------------------------------------------------------------------------- dict <-> log
+
+
+def _camera_from_dict(value: Any) -> Camera:
+    d = expect_object(value, "camera")
+    check_keys(d, "camera", ("width", "height", "K", "R_cb", "t_cb"))
+    width = positive_int(d["width"], "camera.width")
+    height = positive_int(d["height"], "camera.height")
+    K = finite_array(d["K"], "camera.K", (3, 3))
+    R_cb = finite_array(d["R_cb"], "camera.R_cb", (3, 3))
+    t_cb = finite_array(d["t_cb"], "camera.t_cb", (3,))
+    try:
+        return Camera(K=K, R_cb=R_cb, t_cb=t_cb, width=width, height=height)
+    except InputError:
+        raise
+    except ValueError as err:  # Camera's own checks; their messages start with camera.<field>
+        raise InputError(str(err).splitlines()[0]) from None
+
+
+def _per_class(value: Any, field: str, codebook: Codebook) -> dict[str, Any]:
+    """A ``{class: value}`` object whose keys are exactly the codebook's classes."""
+    d = expect_object(value, field)
+    for c in d:
+        if c not in codebook.class_names:
+            raise InputError(
+                f"{field}: unknown class {c!r} (codebook {codebook.name!r} has {join_list(codebook.class_names)})"
+            )
+    for c in codebook.class_names:
+        if c not in d:
+            raise InputError(f"{field}: missing class {c!r}")
+    return d
+
+
+def _prior_from_dict(value: Any, codebook: Codebook) -> GaussianMixtureBelief:
+    d = expect_object(value, "prior")
+    check_keys(d, "prior", ("mean", "cov", "weights"))
+    means = _per_class(d["mean"], "prior.mean", codebook)
+    covs = _per_class(d["cov"], "prior.cov", codebook)
+    weights = _per_class(d["weights"], "prior.weights", codebook)
+    mean = np.stack([finite_array(means[c], f"prior.mean.{c}", (STATE_DIM,)) for c in codebook.class_names])
+    cov = []
+    for c in codebook.class_names:
+        P = finite_array(covs[c], f"prior.cov.{c}", (STATE_DIM, STATE_DIM))
+        check_spd(P, f"prior.cov.{c}")
+        cov.append(P)
+    w = []
+    for c in codebook.class_names:
+        x = finite_number(weights[c], f"prior.weights.{c}")
+        if x < 0:
+            raise InputError(f"prior.weights.{c}: expected a non-negative number, got {short_repr(weights[c])}")
+        w.append(x)
+    if not sum(w) > 0:
+        raise InputError(f"prior.weights: expected a positive sum, got {short_repr(weights)}")
+    return GaussianMixtureBelief.from_weights(mean, np.stack(cov), w)
+
+
+def episode_from_dict(d: Any) -> EpisodeLog:
+    """Validate a parsed ``fgmc-episode/1`` object and build the :class:`EpisodeLog`.
+
+    Raises
+    ------
+    InputError
+        One line naming the field and the value, e.g.
+        ``truth.class: 'square' is not a class of codebook 'paper-ellipses' (wide, narrow, tilted)``.
+    """
+    d = expect_object(d, "episode")
+    check_format(d, "episode", EPISODE_FORMAT)
+    check_keys(
+        d, "episode", ("format", "codebook", "camera", "noise", "steps"), ("prior", "init_observations", "truth")
+    )
+    codebook = codebook_from_dict(d["codebook"], "codebook")
+    camera = _camera_from_dict(d["camera"])
+    noise = expect_object(d["noise"], "noise")
+    check_keys(noise, "noise", ("Q", "R"))
+    Q = finite_array(noise["Q"], "noise.Q", (STATE_DIM, STATE_DIM))
+    R = finite_array(noise["R"], "noise.R", (2, 2))
+    check_spd(Q, "noise.Q")
+    check_spd(R, "noise.R")
+
+    prior = _prior_from_dict(d["prior"], codebook) if "prior" in d else None
+    init_obs = None
+    if "init_observations" in d:
+        entries = expect_list(d["init_observations"], "init_observations", what="null or [u, v] entries")
+        init_obs = tuple(_pixel_or_none(z, f"init_observations[{j}]") for j, z in enumerate(entries))
+
+    steps = expect_list(d["steps"], "steps", what="steps {u, z}")
+    controls, observations = [], []
+    for k, step in enumerate(steps):
+        step = expect_object(step, f"steps[{k}]")
+        check_keys(step, f"steps[{k}]", ("u", "z"))
+        controls.append(finite_array(step["u"], f"steps[{k}].u", (CONTROL_DIM,)))
+        observations.append(_pixel_or_none(step["z"], f"steps[{k}].z"))
+    U = np.stack(controls) if controls else np.zeros((0, CONTROL_DIM))
+
+    truth_class = truth_states = None
+    if "truth" in d:
+        truth = expect_object(d["truth"], "truth")
+        check_keys(truth, "truth", ("class",), ("states",))
+        if not isinstance(truth["class"], str):
+            raise InputError(f"truth.class: expected a class name, got {short_repr(truth['class'])}")
+        truth_class = truth["class"]
+        if "states" in truth:
+            truth_states = truth["states"]  # checked against the number of steps by EpisodeLog
+
+    return EpisodeLog(
+        codebook=codebook,
+        camera=camera,
+        Q=Q,
+        R=R,
+        prior=prior,
+        init_observations=init_obs,
+        controls=U,
+        observations=tuple(observations),
+        truth_class=truth_class,
+        truth_states=truth_states,
+    )
+
+
+def _pixel_to_json(z: Array | None) -> list[float] | None:
+    return None if z is None else [float(v) for v in z]
+
+
+def episode_to_dict(log: EpisodeLog) -> dict[str, Any]:
+    """The ``fgmc-episode/1`` object of a log (plain lists and floats).
+
+    ``prior``, ``init_observations`` and ``truth`` are left out when ``None``; ``truth.states`` is
+    left out when ``truth_states`` is ``None``.
+    """
+    cb = log.codebook
+    d: dict[str, Any] = {
+        "format": EPISODE_FORMAT,
+        "codebook": cb.to_dict(),
+        "camera": log.camera.to_dict(),
+        "noise": {"Q": log.Q.tolist(), "R": log.R.tolist()},
+    }
+    if log.prior is not None:
+        w = log.prior.weights
+        d["prior"] = {
+            "mean": {c: log.prior.mean[m].tolist() for m, c in enumerate(cb.class_names)},
+            "cov": {c: log.prior.cov[m].tolist() for m, c in enumerate(cb.class_names)},
+            "weights": {c: float(w[m]) for m, c in enumerate(cb.class_names)},
+        }
+    if log.init_observations is not None:
+        d["init_observations"] = [_pixel_to_json(z) for z in log.init_observations]
+    d["steps"] = [
+        {"u": u.tolist(), "z": _pixel_to_json(z)} for u, z in zip(log.controls, log.observations, strict=True)
+    ]
+    if log.truth_class is not None:
+        truth: dict[str, Any] = {"class": log.truth_class}
+        if log.truth_states is not None:
+            truth["states"] = log.truth_states.tolist()
+        d["truth"] = truth
+    return d
+
+
+def load_episode(path: str | os.PathLike[str]) -> EpisodeLog:
+    """Read and validate an episode log.
+
+    Raises
+    ------
+    InputError
+        One line: ``<path>: <field>: <problem>``.
+    """
+    d = read_json(path)
+    try:
+        return episode_from_dict(d)
+    except InputError as err:
+        raise InputError(f"{os.fspath(path)}: {err}") from None
+
+
+def save_episode(log: EpisodeLog, path: str | os.PathLike[str]) -> None:
+    """Write ``log`` as a ``fgmc-episode/1`` file, atomically (parent directories created)."""
+    write_json_atomic(path, episode_to_dict(log))

@@ -1,0 +1,445 @@
+"""JSON files of the project: strict reading, atomic writing and field-by-field validation.
+
+Every file format of ``CONVENTIONS.md`` (codebook, episode log, trace, ...) is JSON. This module
+holds what they share:
+
+- :func:`read_json` turns every way a file can be unusable (missing, unreadable, not UTF-8, not
+  JSON, a duplicated key) into one :class:`~fg_motioncomm.errors.InputError` line naming the file.
+- :func:`write_json_atomic` never leaves a half-written file behind: the text is serialised
+  first (``NaN`` and infinities refused), written to a temporary file in the target directory,
+  flushed to disk and moved over the target in one ``os.replace``.
+- The validators (:func:`finite_array`, :func:`spd_matrix`, :func:`check_keys`, ...) convert parsed
+  JSON into numbers and arrays, and refuse anything else with a one-line message that starts with
+  the field's path (``steps[3].z``, ``codebook.classes.wide[2]``) and shows the offending value,
+  abbreviated when long. ``json.loads`` accepts the non-standard tokens ``NaN`` and ``Infinity``,
+  so finiteness is checked here, value by value.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import numbers
+import os
+import tempfile
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fg_motioncomm.errors import InputError
+from fg_motioncomm.geometry import Array
+
+#: Longest rendering of an offending value in a message before it is abbreviated.
+VALUE_LIMIT = 60
+#: Longest line :func:`dumps_json` keeps on one line.
+LINE_LIMIT = 100
+#: Relative tolerance of the symmetry check of :func:`check_spd`.
+SYMMETRY_RTOL = 1e-9
+
+Shape = tuple[int | None, ...]
+
+
+# ----------------------------------------------------------------------------- reading, writing
+
+
+def _no_duplicate_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    """``object_pairs_hook`` that refuses an object with a repeated key (json keeps the last one)."""
+    out: dict[str, Any] = {}
+    for key, value in pairs:
+        if key in out:
+            raise _DuplicateKey(key)
+        out[key] = value
+    return out
+
+
+class _DuplicateKey(Exception):
+    """Raised from inside the JSON decoder; carries the repeated key."""
+
+
+def read_json(path: str | os.PathLike[str]) -> Any:
+    """Parse a JSON file.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The file to read (UTF-8 JSON).
+
+    Returns
+    -------
+    object
+        The parsed value (``dict``, ``list``, ``str``, ``int``, ``float``, ``bool`` or ``None``).
+        ``NaN`` / ``Infinity`` tokens are parsed to floats: check finiteness with the validators.
+
+    Raises
+    ------
+    InputError
+        One line naming the file and the problem, e.g.
+        ``log.json: not valid JSON (line 3, column 5: Expecting ',' delimiter)``.
+    """
+    name = os.fspath(path)
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise InputError(f"{name}: no such file") from None
+    except IsADirectoryError:
+        raise InputError(f"{name}: is a directory, not a JSON file") from None
+    except PermissionError:
+        raise InputError(f"{name}: permission denied") from None
+    except UnicodeDecodeError as err:
+        raise InputError(f"{name}: not valid JSON (not UTF-8 text at byte {err.start})") from None
+    except OSError as err:
+        raise InputError(f"{name}: cannot read ({err.strerror or err})") from None
+    try:
+        return json.loads(text, object_pairs_hook=_no_duplicate_keys)
+    except json.JSONDecodeError as err:
+        raise InputError(f"{name}: not valid JSON (line {err.lineno}, column {err.colno}: {err.msg})") from None
+    except _DuplicateKey as err:
+        raise InputError(f"{name}: duplicate key {err.args[0]!r} in one JSON object") from None
+    except RecursionError:
+        raise InputError(f"{name}: not valid JSON (nested too deeply)") from None
+
+
+def _plain(obj: Any) -> Any:
+    """Plain-Python copy of ``obj``: ndarrays and numpy scalars become lists and numbers."""
+    if isinstance(obj, Mapping):
+        out = {}
+        for key, value in obj.items():
+            if not isinstance(key, str):
+                raise TypeError(f"JSON object keys must be strings, got {key!r}")
+            out[key] = _plain(value)
+        return out
+    if isinstance(obj, np.ndarray):
+        return _plain(obj.tolist())
+    if isinstance(obj, list | tuple):
+        return [_plain(v) for v in obj]
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, np.floating):
+        return float(obj)
+    return obj
+
+
+def dumps_json(obj: Any) -> str:
+    """Serialise to JSON text, one value per line only where a line would be too long.
+
+    Short containers (a waypoint, a row of a matrix, a step) stay on one line; longer ones are
+    broken up with an indent of 2, so the files read well and diff well. NumPy arrays and
+    scalars are accepted.
+
+    Raises
+    ------
+    ValueError
+        If any number is ``NaN`` or infinite (JSON has no such numbers).
+    """
+
+    def encode(value: Any, indent: int, lead: int = 0) -> str:
+        # indent: of the line the value starts on; lead: characters before it on that line (a key)
+        flat = json.dumps(value, allow_nan=False, ensure_ascii=False)
+        if indent + lead + len(flat) <= LINE_LIMIT or not isinstance(value, dict | list) or not value:
+            return flat
+        pad, inner = " " * indent, " " * (indent + 2)
+        if isinstance(value, dict):
+            items = []
+            for k, v in value.items():
+                key = json.dumps(k, ensure_ascii=False) + ": "
+                items.append(inner + key + encode(v, indent + 2, len(key)))
+            return "{\n" + ",\n".join(items) + "\n" + pad + "}"
+        return "[\n" + ",\n".join(inner + encode(v, indent + 2) for v in value) + "\n" + pad + "]"
+
+    return encode(_plain(obj), 0)
+
+
+def write_json_atomic(path: str | os.PathLike[str], obj: Any) -> None:
+    """Write ``obj`` as JSON to ``path`` so that readers see the old file or the new one, whole.
+
+    The text is built first (``NaN``/infinite numbers refused), then written to a temporary file
+    in the same directory, ``fsync``-ed and moved over ``path`` with ``os.replace``. Missing
+    parent directories are created. A new file gets mode 0644; a replaced file keeps its mode.
+
+    Parameters
+    ----------
+    path : str or path-like
+        Target file.
+    obj : object
+        JSON-compatible value; ndarrays and numpy scalars are converted.
+
+    Raises
+    ------
+    ValueError
+        ``obj`` holds a non-finite number or a non-JSON type (nothing is written).
+    InputError
+        The file cannot be written (one line naming it).
+    """
+    target = Path(path)
+    try:
+        text = dumps_json(obj) + "\n"
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"{os.fspath(path)}: cannot write as JSON: {err}") from err
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        mode = target.stat().st_mode & 0o777 if target.exists() else 0o644
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    except OSError as err:
+        raise InputError(f"{os.fspath(path)}: cannot write ({err.strerror or err})") from None
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.chmod(tmp, mode)
+        os.replace(tmp, target)
+    except BaseException as err:
+        Path(tmp).unlink(missing_ok=True)
+        if isinstance(err, OSError):
+            raise InputError(f"{os.fspath(path)}: cannot write ({err.strerror or err})") from None
+        raise
+    _fsync_directory(target.parent)
+
+
+def _fsync_directory(directory: Path) -> None:
+    """Make the rename durable where the platform allows it (POSIX); best effort."""
+    try:
+        fd = os.open(directory, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+# ----------------------------------------------------------------------------- messages
+
+
+def _render(value: Any) -> str:
+    """JSON-like rendering with Python-style strings: ``[0, NaN, 1]``, ``'square'``, ``null``."""
+    if value is None:
+        return "null"
+    if isinstance(value, bool | np.bool_):
+        return "true" if value else "false"
+    if isinstance(value, numbers.Integral):
+        return str(int(value))
+    if isinstance(value, numbers.Real):
+        x = float(value)
+        if math.isnan(x):
+            return "NaN"
+        if math.isinf(x):
+            return "Infinity" if x > 0 else "-Infinity"
+        return repr(x)
+    if isinstance(value, str):
+        return repr(value)
+    if isinstance(value, np.ndarray):
+        return _render(value.tolist())
+    if isinstance(value, Mapping):
+        return "{" + ", ".join(f"{k!r}: {_render(v)}" for k, v in value.items()) + "}"
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(_render(v) for v in value) + "]"
+    return repr(value)
+
+
+def short_repr(value: Any, limit: int = VALUE_LIMIT) -> str:
+    """Render an offending value for a one-line message, abbreviated to about ``limit`` characters.
+
+    Examples
+    --------
+    >>> short_repr([0, float("nan"), 1])
+    '[0, NaN, 1]'
+    """
+    text = _render(value).replace("\n", " ")
+    if len(text) <= limit:
+        return text
+    size = f" ({len(value)} entries)" if isinstance(value, Sequence | np.ndarray) and not isinstance(value, str) else ""
+    return text[: limit - 3] + "..." + size
+
+
+def join_list(names: Iterable[str]) -> str:
+    """``wide, narrow, tilted``: names for a message."""
+    return ", ".join(names)
+
+
+# ----------------------------------------------------------------------------- validators
+
+
+def _is_number(value: Any) -> bool:
+    """A real number that is not a boolean (``true`` is not ``1`` in these files)."""
+    return isinstance(value, numbers.Real) and not isinstance(value, bool | np.bool_)
+
+
+def describe_shape(shape: Shape) -> str:
+    """What :func:`finite_array` expects, in words: ``9 finite numbers``, ``a 9 x 9 array ...``."""
+    dims = ["N" if d is None else str(d) for d in shape]
+    if len(shape) == 0:
+        return "a finite number"
+    if len(shape) == 1:
+        return "a list of finite numbers" if shape[0] is None else f"{shape[0]} finite numbers"
+    return f"a {' x '.join(dims)} array of finite numbers"
+
+
+def finite_number(value: Any, field: str) -> float:
+    """A finite real number (not a boolean, not ``NaN``/``Infinity``).
+
+    Raises
+    ------
+    InputError
+        ``"{field}: expected a finite number, got {value}"``.
+    """
+    if not _is_number(value) or not math.isfinite(float(value)):
+        raise InputError(f"{field}: expected a finite number, got {short_repr(value)}")
+    return float(value)
+
+
+def positive_int(value: Any, field: str) -> int:
+    """A positive integer (``640``; not ``640.0``, ``"640"`` or ``true``)."""
+    if not isinstance(value, numbers.Integral) or isinstance(value, bool | np.bool_) or int(value) <= 0:
+        raise InputError(f"{field}: expected a positive integer, got {short_repr(value)}")
+    return int(value)
+
+
+def expect_str(value: Any, field: str) -> str:
+    """A non-empty string."""
+    if not isinstance(value, str) or not value:
+        raise InputError(f"{field}: expected a non-empty string, got {short_repr(value)}")
+    return value
+
+
+def expect_object(value: Any, field: str) -> dict[str, Any]:
+    """A JSON object (``dict``)."""
+    if not isinstance(value, Mapping):
+        raise InputError(f"{field}: expected a JSON object, got {short_repr(value)}")
+    return dict(value)
+
+
+def expect_list(value: Any, field: str, length: int | None = None, what: str = "entries") -> list[Any]:
+    """A JSON array, of exactly ``length`` entries when given."""
+    if not isinstance(value, list | tuple):
+        raise InputError(f"{field}: expected a list of {what}, got {short_repr(value)}")
+    if length is not None and len(value) != length:
+        raise InputError(f"{field}: expected {length} {what}, got {len(value)}")
+    return list(value)
+
+
+def check_keys(
+    obj: Mapping[str, Any], field: str, required: Iterable[str], optional: Iterable[str] = ()
+) -> None:
+    """Refuse a missing required key or a key that is neither required nor optional.
+
+    Unknown keys are refused rather than ignored: a misspelt optional key (``"prios"``) would
+    otherwise silently change what a file means.
+    """
+    required = tuple(required)
+    allowed = required + tuple(optional)
+    for key in required:
+        if key not in obj:
+            raise InputError(f"{field}: missing key {key!r}")
+    for key in obj:
+        if key not in allowed:
+            raise InputError(f"{field}: unknown key {key!r} (expected {join_list(allowed)})")
+
+
+def check_format(obj: Mapping[str, Any], field: str, tag: str) -> None:
+    """The ``format`` tag must be exactly ``tag`` (e.g. ``fgmc-codebook/1``)."""
+    if "format" not in obj:
+        raise InputError(f"{field}.format: missing (expected {tag!r})")
+    if obj["format"] != tag:
+        raise InputError(f"{field}.format: expected {tag!r}, got {short_repr(obj['format'])}")
+
+
+def finite_array(value: Any, field: str, shape: Shape, what: str | None = None) -> Array:
+    """Convert nested lists of numbers to a float array of the given shape, or refuse.
+
+    Parameters
+    ----------
+    value : object
+        Parsed JSON (nested lists) or an array.
+    field : str
+        Path of the value in its file, used as the message prefix (``noise.Q``, ``steps[3].z``).
+    shape : tuple of int or None
+        Expected shape; ``None`` accepts any length along that axis.
+    what : str, optional
+        Words for the expected value of the innermost level (default from :func:`describe_shape`),
+        e.g. ``"[x, y, z] finite numbers"``.
+
+    Returns
+    -------
+    ndarray of float, shape ``shape``
+        A new, writable array.
+
+    Raises
+    ------
+    InputError
+        ``"{field}: expected {what}, got {value}"``. For arrays of two or more axes the message
+        points at the first bad row (``noise.Q[3]: expected 9 finite numbers, got [...]``).
+    """
+    shape = tuple(shape)
+    if isinstance(value, np.ndarray) and value.dtype.kind in "iuf":
+        arr = value.astype(float)
+        if _shape_matches(arr.shape, shape) and np.all(np.isfinite(arr)):
+            return arr
+        value = value.tolist()  # fall through for the message
+    expected = what or describe_shape(shape)
+    if len(shape) == 0:
+        if not _is_number(value) or not math.isfinite(float(value)):
+            raise InputError(f"{field}: expected {expected}, got {short_repr(value)}")
+        return np.array(float(value))
+    if not isinstance(value, list | tuple | np.ndarray) or (shape[0] is not None and len(value) != shape[0]):
+        raise InputError(f"{field}: expected {expected}, got {short_repr(value)}")
+    if len(shape) == 1:
+        bad = [i for i, v in enumerate(value) if not (_is_number(v) and math.isfinite(float(v)))]
+        if bad:
+            shown = short_repr(value)
+            if shown != _render(value):  # abbreviated: the bad entry may be cut off, name it
+                shown += f", [{bad[0]}] = {short_repr(value[bad[0]])}"
+            raise InputError(f"{field}: expected {expected}, got {shown}")
+        return np.array([float(v) for v in value], dtype=float)
+    rows = [finite_array(row, f"{field}[{i}]", shape[1:], what) for i, row in enumerate(value)]
+    if not rows:
+        return np.zeros((0,) + tuple(0 if d is None else d for d in shape[1:]))
+    return np.stack(rows)
+
+
+def _shape_matches(actual: tuple[int, ...], expected: Shape) -> bool:
+    return len(actual) == len(expected) and all(e is None or a == e for a, e in zip(actual, expected, strict=True))
+
+
+def check_spd(matrix: Array, field: str) -> None:
+    """Refuse a matrix that is not symmetric positive definite (a Cholesky attempt decides).
+
+    Symmetry is required to a relative tolerance of :data:`SYMMETRY_RTOL`.
+
+    Raises
+    ------
+    InputError
+        ``noise.Q: not symmetric positive definite (smallest eigenvalue -0.3)`` or
+        ``noise.Q: not symmetric ([0][1] = 0.1 but [1][0] = 0.2)``.
+    """
+    A = np.asarray(matrix, dtype=float)
+    scale = max(1.0, float(np.max(np.abs(A)))) if A.size else 1.0
+    asym = np.abs(A - A.T)
+    if asym.size and float(np.max(asym)) > SYMMETRY_RTOL * scale:
+        i, j = np.unravel_index(int(np.argmax(asym)), A.shape)
+        a_ij, a_ji = float(A[i, j]), float(A[j, i])
+        raise InputError(f"{field}: not symmetric ([{i}][{j}] = {a_ij!r} but [{j}][{i}] = {a_ji!r})")
+    try:
+        np.linalg.cholesky(A)
+    except np.linalg.LinAlgError:
+        smallest = float(np.min(np.linalg.eigvalsh(A)))
+        raise InputError(f"{field}: not symmetric positive definite (smallest eigenvalue {smallest:.3g})") from None
+
+
+def spd_matrix(value: Any, field: str, n: int) -> Array:
+    """An ``n x n`` symmetric positive definite matrix of finite numbers (:func:`finite_array` + :func:`check_spd`)."""
+    A = finite_array(value, field, (n, n))
+    check_spd(A, field)
+    return A
+
+
+def read_only(a: Array) -> Array:
+    """Mark an array read-only and return it (immutable dataclass fields)."""
+    a.setflags(write=False)
+    return a

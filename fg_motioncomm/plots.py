@@ -1,0 +1,117 @@
+"""Figures from codebooks and saved results (PNG, matplotlib's Agg backend, imported lazily).
+
+Nothing here computes an estimate: plots read codebooks and saved files only, so that the
+CLI starts fast and a figure can be redrawn later from the same file.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from fg_motioncomm.codebook import Codebook
+from fg_motioncomm.geometry import Array
+
+#: Waypoints whose x spread is below this (m) are drawn in the (y, z) plane directly.
+PLANAR_TOL = 1e-9
+
+
+def plane_axes(points: Array) -> tuple[Array, Array, str, str]:
+    """Two in-plane axes to draw 3-D waypoints on, and their labels.
+
+    Parameters
+    ----------
+    points : ndarray, shape (N, 3)
+        Waypoints (m).
+
+    Returns
+    -------
+    e_right, e_up : ndarray, shape (3,)
+        Orthonormal axes: the trajectory frame's y and z when all points share one x (the
+        paper's vertical plane x = const, seen from -x with y to the right and z up); otherwise the
+        best-fit plane's axes closest to y and z.
+    label_right, label_up : str
+        Axis labels.
+    """
+    p = np.asarray(points, dtype=float)
+    if np.ptp(p[:, 0]) <= PLANAR_TOL:
+        return np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0]), "y (m)", "z (m)"
+    _, _, vt = np.linalg.svd(p - p.mean(axis=0))
+    normal = vt[2]
+    up = np.array([0.0, 0.0, 1.0]) - normal[2] * normal  # world z projected onto the plane
+    if np.linalg.norm(up) < 1e-6:  # a horizontal plane: its "up" is world x
+        up = np.array([1.0, 0.0, 0.0]) - normal[0] * normal
+    up /= np.linalg.norm(up)
+    right = np.cross(up, normal)
+    if right[1] < 0:  # keep "right" along +y so the picture reads like the planar case
+        right = -right
+    return right, up, "in-plane axis ~ y (m)", "in-plane axis ~ z (m)"
+
+
+def plot_codebook(codebook: Codebook, path: str | os.PathLike[str]) -> Path:
+    """Draw every class's waypoints in the codebook's plane and save a PNG.
+
+    Each class is a polyline through its numbered waypoints with arrows along the direction of
+    travel, and a dashed closing segment ``w_n -> w_0`` (a repeated execution goes from ``w_n``
+    back to ``w_1`` through ``w_0``). The shared first waypoint is marked with a star. Axes are
+    equal, y to the right and z up (see :func:`plane_axes`).
+
+    Parameters
+    ----------
+    codebook : Codebook
+        The codebook to draw.
+    path : str or path-like
+        PNG file to write (parent directories created).
+
+    Returns
+    -------
+    Path
+        The file written.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib.figure import Figure
+
+    W = codebook.waypoints
+    right, up, xlabel, ylabel = plane_axes(W.reshape(-1, 3))
+    uv = np.stack([W @ right, W @ up], axis=-1)  # (M, n + 1, 2)
+    span = float(np.max(np.ptp(uv.reshape(-1, 2), axis=0)))
+
+    fig = Figure(figsize=(7.6, 6.0), dpi=120, layout="constrained")
+    ax = fig.add_subplot()
+    colors = [f"C{m}" for m in range(codebook.M)]
+    for m, name in enumerate(codebook.class_names):
+        pts, c = uv[m], colors[m]
+        ax.plot(pts[:, 0], pts[:, 1], "-o", color=c, lw=1.8, ms=5, label=name)
+        ax.plot(pts[[-1, 0], 0], pts[[-1, 0], 1], "--", color=c, lw=1.0, alpha=0.6)
+        for j in range(len(pts) - 1):
+            a, b = pts[j], pts[j + 1]
+            ax.annotate(
+                "",
+                xy=a + 0.62 * (b - a),
+                xytext=a + 0.38 * (b - a),
+                arrowprops={"arrowstyle": "-|>", "color": c, "lw": 1.8, "mutation_scale": 16},
+            )
+        centre = pts.mean(axis=0)
+        for j, p in enumerate(pts[1:], start=1):  # numbers just outside the shape, away from its centre
+            d = p - centre
+            d = d / max(float(np.linalg.norm(d)), 1e-12)
+            xy = p + 0.045 * span * (1 + 0.5 * m) * d
+            ax.annotate(f"{j}", xy, color=c, fontsize=9, fontweight="bold", ha="center", va="center")
+    w0 = uv[0, 0]
+    ax.plot(*w0, marker="*", ms=18, color="k", ls="none", label="shared $w_0$", zorder=5)
+    ax.annotate("0", w0 + np.array([0.0, 0.05 * span]), fontsize=9, fontweight="bold", ha="center", va="center")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.margins(0.12)
+    ax.grid(True, alpha=0.3)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(f"codebook {codebook.name!r}: {codebook.M} classes, n = {codebook.n}")
+    ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=9)
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out)
+    return out

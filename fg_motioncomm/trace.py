@@ -1,0 +1,209 @@
+"""Estimator traces (``fgmc-trace/1``): the belief an estimator held after every step of a log.
+
+Step ``k`` of a trace is the belief after ``steps[k-1]`` of the episode log; ``k = 0`` is the
+prior (or the belief right after initialisation). Each step records the class weights, their
+entropy (nats, eq. 26), the most probable class and every hypothesis' mean and covariance
+(eq. 23). Traces are the estimators' output for later comparison and plotting; reading one
+back checks that it is internally consistent (weights sum to 1, entropy and MAP class agree
+with the weights), so a tool never plots a corrupt file.
+
+Readings of points the spec leaves open: the trace's steps are exactly ``k = 0, 1, ..., K`` in
+order; ``map_class`` may be any class of maximal weight (ties allowed).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from fg_motioncomm.belief import GaussianMixtureBelief, entropy_from_log_weights
+from fg_motioncomm.errors import InputError
+from fg_motioncomm.jsonio import (
+    check_format,
+    check_keys,
+    expect_list,
+    expect_object,
+    expect_str,
+    finite_array,
+    finite_number,
+    join_list,
+    read_json,
+    short_repr,
+    write_json_atomic,
+)
+
+TRACE_FORMAT = "fgmc-trace/1"
+#: The weights of a step must sum to 1 within this.
+WEIGHT_SUM_TOL = 1e-9
+#: The recorded entropy must match the one of the recorded weights within this (nats).
+ENTROPY_TOL = 1e-6
+_STEP_KEYS = ("k", "weights", "entropy", "map_class", "mean", "cov")
+
+
+@dataclass(frozen=True, eq=False)
+class Trace:
+    """A validated trace.
+
+    Parameters
+    ----------
+    estimator : str
+        Name of the estimator that produced it (``ekf``, ``isam2``).
+    class_names : tuple of str
+        Hypothesis order of the beliefs.
+    beliefs : tuple of GaussianMixtureBelief
+        ``beliefs[k]`` is the belief after ``k`` steps (``beliefs[0]``: the prior), ``belief.k == k``.
+    """
+
+    estimator: str
+    class_names: tuple[str, ...]
+    beliefs: tuple[GaussianMixtureBelief, ...]
+
+    def to_dict(self) -> dict[str, Any]:
+        """The ``fgmc-trace/1`` object."""
+        return trace_to_dict(self.estimator, self.class_names, self.beliefs)
+
+
+def trace_to_dict(
+    estimator: str, class_names: Sequence[str], beliefs: Sequence[GaussianMixtureBelief]
+) -> dict[str, Any]:
+    """Build the ``fgmc-trace/1`` object of a run.
+
+    Parameters
+    ----------
+    estimator : str
+        Estimator name.
+    class_names : sequence of str, length M
+        Class names in the beliefs' hypothesis order.
+    beliefs : sequence of GaussianMixtureBelief
+        ``beliefs[k]`` after ``k`` steps, ``k = 0 .. K``; each with ``M`` hypotheses and ``k`` equal
+        to its position.
+
+    Returns
+    -------
+    dict
+        With ``steps[k] = {k, weights, entropy, map_class, mean, cov}``; weights and entropy are
+        plain floats (nats), means lists of 9 numbers, covariances 9 x 9 nested lists.
+
+    Raises
+    ------
+    ValueError
+        A belief with the wrong number of hypotheses or a ``k`` out of sequence (a caller's bug).
+    """
+    names = [str(c) for c in class_names]
+    steps = []
+    for i, b in enumerate(beliefs):
+        if b.n_hypotheses != len(names):
+            raise ValueError(f"trace: belief {i} has {b.n_hypotheses} hypotheses, expected {len(names)} ({names})")
+        if b.k != i:
+            raise ValueError(f"trace: belief {i} has k = {b.k}; beliefs must be given for k = 0, 1, ... in order")
+        w = b.weights
+        steps.append(
+            {
+                "k": i,
+                "weights": {c: float(w[m]) for m, c in enumerate(names)},
+                "entropy": float(b.entropy),
+                "map_class": names[b.map_index],
+                "mean": {c: b.mean[m].tolist() for m, c in enumerate(names)},
+                "cov": {c: b.cov[m].tolist() for m, c in enumerate(names)},
+            }
+        )
+    return {"format": TRACE_FORMAT, "estimator": str(estimator), "classes": names, "steps": steps}
+
+
+def _class_map(value: Any, field: str, names: tuple[str, ...]) -> dict[str, Any]:
+    d = expect_object(value, field)
+    for c in d:
+        if c not in names:
+            raise InputError(f"{field}: unknown class {c!r} (classes are {join_list(names)})")
+    for c in names:
+        if c not in d:
+            raise InputError(f"{field}: missing class {c!r}")
+    return d
+
+
+def trace_from_dict(d: Any, field: str = "trace") -> Trace:
+    """Validate a parsed ``fgmc-trace/1`` object and rebuild its beliefs.
+
+    Checks the format tag, the class list (non-empty, unique), that steps run ``k = 0 .. K``, that
+    every step has exactly the keys ``k, weights, entropy, map_class, mean, cov`` with one entry per
+    class, weights finite in [0, 1] summing to 1 within ``WEIGHT_SUM_TOL``, the entropy equal to the
+    weights' within ``ENTROPY_TOL``, ``map_class`` of maximal weight, means of 9 and covariances of
+    9 x 9 finite numbers.
+
+    Raises
+    ------
+    InputError
+        One line naming the field, e.g. ``trace.steps[4].weights: sum to 0.9, not 1``.
+    """
+    d = expect_object(d, field)
+    check_format(d, field, TRACE_FORMAT)
+    check_keys(d, field, ("format", "estimator", "classes", "steps"))
+    estimator = expect_str(d["estimator"], f"{field}.estimator")
+    raw_names = expect_list(d["classes"], f"{field}.classes", what="class names")
+    if not raw_names:
+        raise InputError(f"{field}.classes: expected at least one class, got []")
+    for i, c in enumerate(raw_names):
+        expect_str(c, f"{field}.classes[{i}]")
+        if c in raw_names[:i]:
+            raise InputError(f"{field}.classes[{i}]: class name {c!r} appears twice")
+    names = tuple(raw_names)
+    steps = expect_list(d["steps"], f"{field}.steps", what="steps")
+    if not steps:
+        raise InputError(f"{field}.steps: expected at least the step k = 0 (the prior), got []")
+    beliefs = []
+    for i, step in enumerate(steps):
+        sf = f"{field}.steps[{i}]"
+        step = expect_object(step, sf)
+        check_keys(step, sf, _STEP_KEYS)
+        if not isinstance(step["k"], int) or isinstance(step["k"], bool) or step["k"] != i:
+            raise InputError(f"{sf}.k: expected {i} (steps run k = 0, 1, ... in order), got {short_repr(step['k'])}")
+        wmap = _class_map(step["weights"], f"{sf}.weights", names)
+        w = np.array([finite_number(wmap[c], f"{sf}.weights.{c}") for c in names])
+        for c, x in zip(names, w, strict=True):
+            if not 0.0 <= x <= 1.0:
+                raise InputError(f"{sf}.weights.{c}: expected a probability in [0, 1], got {short_repr(wmap[c])}")
+        if abs(float(np.sum(w)) - 1.0) > WEIGHT_SUM_TOL:
+            raise InputError(f"{sf}.weights: sum to {float(np.sum(w))!r}, not 1 (within {WEIGHT_SUM_TOL:g})")
+        with np.errstate(divide="ignore"):
+            log_w = np.log(w)
+        entropy = finite_number(step["entropy"], f"{sf}.entropy")
+        expected = entropy_from_log_weights(log_w)
+        if not math.isclose(entropy, expected, rel_tol=0.0, abs_tol=ENTROPY_TOL):
+            raise InputError(f"{sf}.entropy: {entropy!r} does not match the weights' entropy {expected:.9g} nats")
+        map_class = step["map_class"]
+        if map_class not in names:
+            raise InputError(f"{sf}.map_class: {short_repr(map_class)} is not one of the classes ({join_list(names)})")
+        if w[names.index(map_class)] < np.max(w):
+            best = names[int(np.argmax(w))]
+            raise InputError(f"{sf}.map_class: {map_class!r} is not the most probable class ({best!r})")
+        means = _class_map(step["mean"], f"{sf}.mean", names)
+        covs = _class_map(step["cov"], f"{sf}.cov", names)
+        mean = np.stack([finite_array(means[c], f"{sf}.mean.{c}", (9,)) for c in names])
+        cov = np.stack([finite_array(covs[c], f"{sf}.cov.{c}", (9, 9)) for c in names])
+        beliefs.append(GaussianMixtureBelief.from_weights(mean, cov, w, k=i))
+    return Trace(estimator=estimator, class_names=names, beliefs=tuple(beliefs))
+
+
+def save_trace(trace: Trace, path: str | os.PathLike[str]) -> None:
+    """Write ``trace`` as a ``fgmc-trace/1`` file, atomically (parent directories created)."""
+    write_json_atomic(path, trace.to_dict())
+
+
+def load_trace(path: str | os.PathLike[str]) -> Trace:
+    """Read and validate a ``fgmc-trace/1`` file.
+
+    Raises
+    ------
+    InputError
+        One line: ``<path>: <field>: <problem>``.
+    """
+    d = read_json(path)
+    try:
+        return trace_from_dict(d)
+    except InputError as err:
+        raise InputError(f"{os.fspath(path)}: {err}") from None
