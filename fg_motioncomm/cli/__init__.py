@@ -1,0 +1,1 @@
+"""The ``fgmc`` command line: one module per command, imported only when used."""

@@ -1,0 +1,32 @@
+"""``fgmc bench``: median timings on the paper's scenario (M = 3), with the machine's CPU."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Options of ``fgmc bench``."""
+    p.add_argument("--json", action="store_true", help="print one fgmc-bench/1 JSON object")
+    p.add_argument("--repeats", type=int, default=7, help="repeated runs per figure; the median is reported")
+    p.add_argument("--seed", type=int, default=0)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Measure and print."""
+    import json
+
+    from fg_motioncomm.errors import InputError
+    from fg_motioncomm.experiment.bench import run_benchmarks
+
+    if args.repeats < 1:
+        raise InputError(f"--repeats: must be at least 1, got {args.repeats}")
+    result = run_benchmarks(repeats=args.repeats, seed=args.seed)
+    if args.json:
+        print(json.dumps(result, indent=2))
+        return 0
+    print(f"machine: {result['cpu']}, {result['cores']} cores; median of {args.repeats} runs")
+    print(f"  belief update (EKF step, M = 3, numba)   {result['belief_update_us']:10.1f} us")
+    for name, ms in result["estimator_step_ms"].items():
+        print(f"  estimator step {name:<26}{ms * 1e3:10.1f} us")
+    return 0

@@ -1,0 +1,35 @@
+"""``fgmc replay``: run an estimator over a log, write the trace, print a per-step table."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Options of ``fgmc replay``."""
+    p.add_argument("log", help="fgmc-episode/1 log (JSON)")
+    p.add_argument("--estimator", default="ekf", help="estimator: ekf (default: ekf)")
+    p.add_argument("--out", default=None, help="write the fgmc-trace/1 trace here (default: stdout)")
+    p.add_argument("--quiet", action="store_true", help="do not print the per-step table")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Replay; the table goes to stdout with --out, to stderr when the trace goes to stdout."""
+    from fg_motioncomm.episode import load_episode
+    from fg_motioncomm.experiment.replay import replay
+    from fg_motioncomm.experiment.report import replay_table
+    from fg_motioncomm.jsonio import dumps_json, write_json_atomic
+
+    log = load_episode(args.log)
+    result = replay(log, estimator=args.estimator)
+    trace = result.to_trace()
+    table_stream = sys.stdout if args.out else sys.stderr
+    if not args.quiet:
+        print(replay_table(log, result), file=table_stream)
+    if args.out:
+        write_json_atomic(args.out, trace)
+        print(f"wrote {args.out}", file=table_stream)
+    else:
+        sys.stdout.write(dumps_json(trace) + "\n")
+    return 0

@@ -1,0 +1,107 @@
+"""Replay a recorded episode log through an estimator: the ``fgmc replay`` API.
+
+The belief starts from the log's ``prior`` when it has one, otherwise from the initialisation
+of Sec. IV on ``init_observations``; then every ``(u, z)`` step of the log is filtered.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from fg_motioncomm.belief import GaussianMixtureBelief
+from fg_motioncomm.episode import EpisodeLog, load_episode
+from fg_motioncomm.errors import InputError
+from fg_motioncomm.estimators.ekf import MultiHypothesisEKF
+from fg_motioncomm.estimators.init import initialise_belief
+from fg_motioncomm.geometry import rotation_angle_between
+
+ESTIMATORS = ("ekf",)
+
+
+@dataclass(frozen=True)
+class ReplayResult:
+    """What an estimator made of a log.
+
+    Attributes
+    ----------
+    estimator : str
+    class_names : tuple of str
+    beliefs : list of GaussianMixtureBelief
+        Beliefs after 0 (the prior), 1, ..., K steps.
+    step_seconds : ndarray, shape (K,)
+        Wall-clock time of each step (s).
+    """
+
+    estimator: str
+    class_names: tuple[str, ...]
+    beliefs: list[GaussianMixtureBelief]
+    step_seconds: np.ndarray
+
+    def to_trace(self) -> dict:
+        """The ``fgmc-trace/1`` object of this replay."""
+        from fg_motioncomm.trace import trace_to_dict
+
+        return trace_to_dict(self.estimator, self.class_names, self.beliefs)
+
+
+def initial_belief(log: EpisodeLog) -> GaussianMixtureBelief:
+    """The log's prior, or the Sec. IV initialisation from its ``init_observations``."""
+    if log.prior is not None:
+        return log.prior
+    if log.init_observations is None:
+        raise InputError("prior: the log has neither a prior nor init_observations")
+    return initialise_belief(np.asarray(log.codebook.waypoints), log.init_observations, log.camera, log.R, log.Q)
+
+
+def replay(log: EpisodeLog | str | os.PathLike[str], estimator: str = "ekf") -> ReplayResult:
+    """Run an estimator over a recorded log.
+
+    Parameters
+    ----------
+    log : EpisodeLog or path
+        A validated log, or the path of a ``fgmc-episode/1`` file.
+    estimator : {"ekf"}
+        Which estimator to run.
+
+    Returns
+    -------
+    ReplayResult
+
+    Examples
+    --------
+    >>> result = replay("episode.json")                     # doctest: +SKIP
+    >>> result.beliefs[-1].weights                          # doctest: +SKIP
+    """
+    if not isinstance(log, EpisodeLog):
+        log = load_episode(log)
+    if estimator not in ESTIMATORS:
+        raise InputError(f"--estimator: unknown estimator {estimator!r} (choose from {', '.join(ESTIMATORS)})")
+    prior = initial_belief(log)
+    ekf = MultiHypothesisEKF(np.asarray(log.codebook.waypoints), camera=log.camera, Q=log.Q, R=log.R)
+    beliefs = [prior]
+    times = []
+    for u, z in zip(log.controls, log.observations, strict=True):
+        t0 = time.perf_counter()
+        beliefs.append(ekf.step(beliefs[-1], u, z))
+        times.append(time.perf_counter() - t0)
+    return ReplayResult(estimator, tuple(log.codebook.class_names), beliefs, np.array(times))
+
+
+def pose_errors(belief: GaussianMixtureBelief, true_state: np.ndarray, initial_distance: float) -> tuple[float, float]:
+    """Attitude error (deg) and normalised position error of the MAP hypothesis (Sec. VI-B).
+
+    Parameters
+    ----------
+    belief : GaussianMixtureBelief
+    true_state : ndarray, shape (9,)
+    initial_distance : float
+        Distance between the robots at the start (m), the normaliser of the position error.
+    """
+    mu = belief.mean[belief.map_index]
+    att = float(np.degrees(rotation_angle_between(true_state[0:3], mu[0:3])))
+    pos = float(np.linalg.norm(true_state[3:6] - mu[3:6]) / initial_distance)
+    return att, pos
