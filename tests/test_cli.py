@@ -1,0 +1,131 @@
+"""The fgmc CLI: simulate -> replay round trip, and bad input (exit 2, one line, nothing written)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from fg_motioncomm.cli.main import main
+from fg_motioncomm.episode import load_episode
+from fg_motioncomm.trace import trace_from_dict
+
+
+@pytest.fixture(scope="module")
+def episode(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("ep") / "episode.json"
+    assert main(["simulate", "--codebook", "paper", "--class", "tilted", "--steps", "12", "--seed", "3", "--out", str(out)]) == 0
+    return out
+
+
+def test_simulate_writes_a_valid_log(episode: Path) -> None:
+    log = load_episode(episode)
+    assert log.K == 12 and log.truth_class == "tilted"
+    assert log.truth_states.shape == (13, 9)
+    assert len(log.init_observations) == 6 and log.prior is None
+
+
+def test_simulate_is_reproducible(tmp_path: Path, episode: Path) -> None:
+    again = tmp_path / "again.json"
+    assert main(["simulate", "--codebook", "paper", "--class", "tilted", "--steps", "12", "--seed", "3", "--out", str(again)]) == 0
+    assert again.read_bytes() == episode.read_bytes()
+
+
+def test_replay_writes_trace_and_table(tmp_path: Path, episode: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "trace.json"
+    assert main(["replay", str(episode), "--estimator", "ekf", "--out", str(out)]) == 0
+    table = capsys.readouterr().out
+    assert "P(wide)" in table and "P(tilted)" in table and "final:" in table
+    trace = json.loads(out.read_text())
+    parsed = trace_from_dict(trace)
+    assert trace["format"] == "fgmc-trace/1" and trace["estimator"] == "ekf"
+    assert trace["classes"] == ["wide", "narrow", "tilted"]
+    assert [s["k"] for s in trace["steps"]] == list(range(13))
+    assert len(parsed.beliefs) == 13
+    # one table row per belief (k = 0 .. 12)
+    rows = [line for line in table.splitlines() if line[:3].strip().isdigit()]
+    assert [int(r[:3]) for r in rows] == list(range(13))
+
+
+def test_replay_to_stdout_is_pure_json(episode: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["replay", str(episode)]) == 0
+    captured = capsys.readouterr()
+    trace = json.loads(captured.out)
+    assert trace["format"] == "fgmc-trace/1"
+    assert "final:" in captured.err  # the table went to stderr
+
+
+def _bad(tmp_path: Path, episode: Path, edit) -> Path:
+    d = json.loads(episode.read_text())
+    edit(d)
+    p = tmp_path / "bad.json"
+    p.write_text(json.dumps(d))
+    return p
+
+
+BAD_LOGS = {
+    "format": (lambda d: d.update(format="fgmc-episode/2"), "format"),
+    "nan_z": (lambda d: d["steps"][2].update(z=[float("nan"), 1.0]), "steps[2].z"),
+    "outside_image": (lambda d: d["steps"][1].update(z=[700.0, 10.0]), "steps[1].z"),
+    "short_u": (lambda d: d["steps"][0].update(u=[0, 0, 0]), "steps[0].u"),
+    "unknown_truth": (lambda d: d["truth"].update({"class": "square"}), "truth.class"),
+    "non_spd_R": (lambda d: d["noise"].update(R=[[1.0, 2.0], [2.0, 1.0]]), "noise.R"),
+    "unequal_waypoints": (lambda d: d["codebook"]["classes"]["wide"].pop(), "codebook.classes"),
+    "first_waypoint": (lambda d: d["codebook"]["classes"]["narrow"][0].__setitem__(1, 0.3), "codebook.classes.narrow[0]"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_LOGS))
+def test_replay_refuses_bad_logs(case: str, tmp_path: Path, episode: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    edit, field = BAD_LOGS[case]
+    bad = _bad(tmp_path, episode, edit)
+    out = tmp_path / "trace.json"
+    assert main(["replay", str(bad), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and field in err and "Traceback" not in err
+    assert not out.exists()
+
+
+def test_replay_refuses_invalid_json(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bad = tmp_path / "broken.json"
+    bad.write_text('{"format": "fgmc-episode/1",')
+    assert main(["replay", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert "broken.json" in err and "JSON" in err
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["simulate", "--class", "square"], "square"),
+        (["simulate", "--steps", "0"], "--steps"),
+        (["simulate", "--codebook", "/nonexistent/cb.json"], "cb.json"),
+    ],
+)
+def test_simulate_refuses_bad_parameters(args, needle, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "ep.json"
+    assert main([*args, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert needle in err and len(err.splitlines()) == 1
+    assert not out.exists()
+
+
+def test_codebook_show_draws_png(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "cb.png"
+    assert main(["codebook", "show", "paper", "--out", str(out)]) == 0
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "wide" in capsys.readouterr().out
+
+
+def test_console_script_and_exit_codes(tmp_path: Path) -> None:
+    ok = subprocess.run([sys.executable, "-m", "fg_motioncomm.cli.main", "--help"], capture_output=True, text=True)
+    assert ok.returncode == 0 and "replay" in ok.stdout
+    bad = subprocess.run(
+        [sys.executable, "-m", "fg_motioncomm.cli.main", "replay", str(tmp_path / "missing.json")],
+        capture_output=True,
+        text=True,
+    )
+    assert bad.returncode == 2 and "missing.json" in bad.stderr and "Traceback" not in bad.stderr
