@@ -6,3 +6,14 @@ EKF or per-hypothesis iSAM2 graphs) and moves so as to disambiguate (MCTS-DPW).
 """
 
 __version__ = "0.1.0"
+
+__all__ = ["replay"]
+
+
+def __getattr__(name: str):
+    """Lazy top-level API: ``fg_motioncomm.replay(log, estimator="ekf")``."""
+    if name == "replay":
+        from fg_motioncomm.experiment.replay import replay
+
+        return replay
+    raise AttributeError(f"module 'fg_motioncomm' has no attribute {name!r}")

@@ -15,11 +15,20 @@ import numpy as np
 from fg_motioncomm.belief import GaussianMixtureBelief
 from fg_motioncomm.episode import EpisodeLog, load_episode
 from fg_motioncomm.errors import InputError
+from fg_motioncomm.estimators.base import EKFEstimator, Estimator
 from fg_motioncomm.estimators.ekf import MultiHypothesisEKF
 from fg_motioncomm.estimators.init import initialise_belief
 from fg_motioncomm.geometry import rotation_angle_between
 
 ESTIMATORS = ("ekf",)
+
+
+def make_estimator(name: str, log: EpisodeLog, prior: GaussianMixtureBelief) -> Estimator:
+    """Build the named estimator for a log's codebook, camera and noise, started at ``prior``."""
+    if name == "ekf":
+        ekf = MultiHypothesisEKF(np.asarray(log.codebook.waypoints), camera=log.camera, Q=log.Q, R=log.R)
+        return EKFEstimator(ekf, prior)
+    raise InputError(f"--estimator: unknown estimator {name!r} (choose from {', '.join(ESTIMATORS)})")
 
 
 @dataclass(frozen=True)
@@ -81,12 +90,12 @@ def replay(log: EpisodeLog | str | os.PathLike[str], estimator: str = "ekf") -> 
     if estimator not in ESTIMATORS:
         raise InputError(f"--estimator: unknown estimator {estimator!r} (choose from {', '.join(ESTIMATORS)})")
     prior = initial_belief(log)
-    ekf = MultiHypothesisEKF(np.asarray(log.codebook.waypoints), camera=log.camera, Q=log.Q, R=log.R)
+    est = make_estimator(estimator, log, prior)
     beliefs = [prior]
     times = []
     for u, z in zip(log.controls, log.observations, strict=True):
         t0 = time.perf_counter()
-        beliefs.append(ekf.step(beliefs[-1], u, z))
+        beliefs.append(est.step(u, z))
         times.append(time.perf_counter() - t0)
     return ReplayResult(estimator, tuple(log.codebook.class_names), beliefs, np.array(times))
 

@@ -1,0 +1,57 @@
+"""The estimator protocol: what the replay, the closed loop and the planners see of an estimator.
+
+An estimator is stateful: it starts from a prior belief, takes one ``(u, z)`` step at a time and
+can always export its current belief as a :class:`~fg_motioncomm.belief.GaussianMixtureBelief`
+(for the EKF that *is* its state; for the iSAM2 estimator it is each graph's joint marginal of
+the latest pose and sender position with its class weight).
+"""
+
+from __future__ import annotations
+
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from fg_motioncomm.belief import GaussianMixtureBelief
+from fg_motioncomm.estimators.ekf import MultiHypothesisEKF
+
+
+@runtime_checkable
+class Estimator(Protocol):
+    """A running multi-hypothesis estimator."""
+
+    name: str
+
+    @property
+    def belief(self) -> GaussianMixtureBelief:
+        """Current belief after ``belief.k`` steps."""
+
+    def step(self, u: ArrayLike, z: ArrayLike | None) -> GaussianMixtureBelief:
+        """Apply control ``u`` (6,), then take observation ``z`` (2,) or ``None``; return the belief."""
+
+
+class EKFEstimator:
+    """Stateful wrapper of the (functional) batched EKF of Algorithm 1.
+
+    Parameters
+    ----------
+    ekf : MultiHypothesisEKF
+    prior : GaussianMixtureBelief
+    """
+
+    name = "ekf"
+
+    def __init__(self, ekf: MultiHypothesisEKF, prior: GaussianMixtureBelief) -> None:
+        self.ekf = ekf
+        self._belief = prior
+
+    @property
+    def belief(self) -> GaussianMixtureBelief:
+        """Current belief."""
+        return self._belief
+
+    def step(self, u: ArrayLike, z: ArrayLike | None) -> GaussianMixtureBelief:
+        """One step of Algorithm 1."""
+        self._belief = self.ekf.step(self._belief, np.asarray(u, dtype=float), z)
+        return self._belief
