@@ -1,0 +1,568 @@
+"""Belief initialisation of Sec. IV: a pose per class from one stationary execution.
+
+While the receiver holds its start pose the sender flies its trajectory once and the receiver
+collects ``n + 1`` observations ``z_0 .. z_n`` (some may be missing). For every class ``m`` the
+receiver pose ``rho = (omega, t)`` is fitted to those pixels and the class's noiseless waypoints by
+least squares (eq. 21):
+
+1. *Linear step.* Codebooks are usually planar (the paper's ellipses lie in one vertical plane),
+   where a full-``P`` DLT is degenerate. Coplanar waypoints go to OpenCV's IPPE
+   (``cv2.SOLVEPNP_IPPE``), which returns the two poses of the planar ambiguity; both are refined
+   and the one with the lower eq. 21 residual is kept. Non-planar waypoints go to SQPnP
+   (``cv2.SOLVEPNP_SQPNP``, globally optimal, one solution).
+2. *Levenberg-Marquardt* on the body pose in the state's own parametrisation, with the analytic
+   Jacobian of :func:`~fg_motioncomm.models.observe_jacobian`; the cost is eq. 21 exactly (the
+   unweighted sum of squared pixel residuals).
+3. *Prior covariance* from the Gauss-Newton approximation at the optimum, inflated by a factor
+   measured with ``examples/init_study.py`` (see ``docs/initialisation.md``).
+
+The prior (Sec. IV-B) has ``mu_0 = (rho_m, w_m[0])``, ``Sigma_0 = blockdiag(pose cov, Q_x)`` and
+class weights from eq. 22, ``log phi_m = -residual_m / (2 sigma^2)`` normalised in log space.
+
+OpenCV camera pose vs. body pose: OpenCV's ``(rvec, tvec)`` maps trajectory-frame points to
+camera-frame points, ``p_cam = R_cw p + t_cw``. Our model (eqs. 8, 9) has
+``p_cam = R_cb^T Exp(omega)^T (p - t) - R_cb^T t_cb``, so
+
+* ``R_cw = R_cb^T Exp(omega)^T``, ``t_cw = -R_cb^T (Exp(omega)^T t + t_cb)``;
+* ``Exp(omega) = R_cw^T R_cb^T``, ``t = -Exp(omega) (R_cb t_cw + t_cb)``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import ArrayLike
+
+from fg_motioncomm.belief import GaussianMixtureBelief, normalize_log_weights
+from fg_motioncomm.errors import InputError
+from fg_motioncomm.geometry import Array, right_jacobian_inv, rotvec_compose, so3_exp, so3_log
+from fg_motioncomm.models import Camera, observe, observe_jacobian
+from fg_motioncomm.scenario import INIT_SIGMA
+
+#: Fewest usable observations a pose fit accepts (6 unknowns; IPPE and SQPnP need 4 points).
+MIN_OBSERVATIONS = 4
+#: The used waypoints are coplanar when the smallest singular value of the centred points is at
+#: most this fraction of the largest (i.e. an out-of-plane spread of ~1e-6 m per metre of extent).
+PLANAR_TOL = 1e-6
+#: Default scalar inflation of the Gauss-Newton pose covariance: the factor that makes the mean
+#: NEES of the true class's pose 6 on the paper's scenario (measured with
+#: ``examples/init_study.py --episodes 200 --seed 0``: raw mean NEES 137.9; see
+#: ``docs/initialisation.md`` for why the 95th percentile cannot be matched at the same time).
+DEFAULT_COV_INFLATION = 23.0
+#: Default floor on the prior attitude standard deviation (rad, :func:`inflate_covariance`); the
+#: study found that no floor improves the NEES distribution of the scalar inflation, so none.
+ATTITUDE_STD_FLOOR = 0.0
+#: Levenberg-Marquardt limits.
+LM_MAX_ITERATIONS = 200
+_LM_STEP_TOL = 1e-13
+_LM_COST_TOL = 1e-12
+
+
+@dataclass(frozen=True, eq=False)
+class PoseFit:
+    """Receiver pose fitted to one class's waypoints (eq. 21).
+
+    Attributes
+    ----------
+    omega : ndarray, shape (3,)
+        Attitude, angle-axis of body w.r.t. the trajectory frame (rad), norm in ``[0, pi]``.
+    t : ndarray, shape (3,)
+        Body origin in the trajectory frame (m).
+    cov : ndarray, shape (6, 6)
+        Prior covariance of ``(omega, t)`` (rad^2, m^2; additive on the state's parameters):
+        the Gauss-Newton covariance at the optimum times the inflation factor.
+    residual_sq : float
+        Sum over the used observations of the squared pixel residuals of eq. 21 (px^2).
+    n_used : int
+        Number of observations used (the non-``None`` ones).
+    method : str
+        ``"ippe+lm"`` (IPPE's first candidate kept), ``"ippe-alt+lm"`` (IPPE's second candidate
+        kept after both were refined) or ``"sqpnp+lm"`` (non-planar waypoints).
+    """
+
+    omega: Array
+    t: Array
+    cov: Array
+    residual_sq: float
+    n_used: int
+    method: str
+
+    def __post_init__(self) -> None:
+        for name in ("omega", "t", "cov"):
+            value = np.array(getattr(self, name), dtype=float)
+            value.setflags(write=False)
+            object.__setattr__(self, name, value)
+
+    @property
+    def pose(self) -> Array:
+        """``(omega, t)``, shape (6,)."""
+        return np.concatenate([self.omega, self.t])
+
+
+# ----------------------------------------------------------------------------------------------
+# Frames
+# ----------------------------------------------------------------------------------------------
+
+
+def camera_pose_from_body_pose(omega: ArrayLike, t: ArrayLike, camera: Camera) -> tuple[Array, Array]:
+    """OpenCV extrinsics ``(rvec, tvec)`` of a body pose (eqs. 7-9).
+
+    Parameters
+    ----------
+    omega : array-like, shape (3,)
+        Body attitude (rad).
+    t : array-like, shape (3,)
+        Body origin in the trajectory frame (m).
+    camera : Camera
+        Mounting ``R_cb``, ``t_cb``.
+
+    Returns
+    -------
+    rvec : ndarray, shape (3,)
+        Rotation vector of ``R_cw = R_cb^T Exp(omega)^T`` (eq. 8).
+    tvec : ndarray, shape (3,)
+        ``t_cw = -R_cb^T (Exp(omega)^T t + t_cb)`` (m, eq. 9), so that ``p_cam = R_cw p + t_cw``.
+    """
+    R = so3_exp(np.asarray(omega, dtype=float))
+    R_cw = camera.R_cb.T @ R.T
+    t_cw = -camera.R_cb.T @ (R.T @ np.asarray(t, dtype=float) + camera.t_cb)
+    return so3_log(R_cw), t_cw
+
+
+def body_pose_from_camera_pose(rvec: ArrayLike, tvec: ArrayLike, camera: Camera) -> tuple[Array, Array]:
+    """Body pose ``(omega, t)`` of OpenCV extrinsics; the inverse of :func:`camera_pose_from_body_pose`.
+
+    Parameters
+    ----------
+    rvec : array-like, 3 numbers
+        Rotation vector of ``R_cw`` (OpenCV: ``p_cam = R_cw p + t_cw``).
+    tvec : array-like, 3 numbers
+        ``t_cw`` (m).
+    camera : Camera
+
+    Returns
+    -------
+    omega : ndarray, shape (3,)
+        ``Log(R_cw^T R_cb^T)`` (rad), norm in ``[0, pi]``.
+    t : ndarray, shape (3,)
+        ``-Exp(omega) (R_cb t_cw + t_cb)`` (m).
+    """
+    R_cw = so3_exp(np.asarray(rvec, dtype=float).reshape(3))
+    R = R_cw.T @ camera.R_cb.T
+    t = -R @ (camera.R_cb @ np.asarray(tvec, dtype=float).reshape(3) + camera.t_cb)
+    return so3_log(R), t
+
+
+# ----------------------------------------------------------------------------------------------
+# Input checks
+# ----------------------------------------------------------------------------------------------
+
+
+def _check_waypoints(waypoints: ArrayLike, ndim: int, name: str = "waypoints") -> Array:
+    try:
+        w = np.array(waypoints, dtype=float)
+    except (TypeError, ValueError) as err:
+        raise InputError(f"{name}: expected an array of numbers, got {waypoints!r}") from err
+    expected = "(n + 1, 3)" if ndim == 2 else "(M, n + 1, 3)"
+    if w.ndim != ndim or w.shape[-1] != 3 or w.shape[-2] < 1 or (ndim == 3 and w.shape[0] < 1):
+        raise InputError(f"{name}: expected shape {expected}, got {w.shape}")
+    if not np.all(np.isfinite(w)):
+        raise InputError(f"{name}: waypoints must be finite numbers")
+    return w
+
+
+def _check_R(R: ArrayLike) -> Array:
+    try:
+        R = np.array(R, dtype=float)
+    except (TypeError, ValueError) as err:
+        raise InputError(f"R: expected a 2x2 matrix of numbers, got {R!r}") from err
+    if R.shape != (2, 2) or not np.all(np.isfinite(R)) or not np.allclose(R, R.T):
+        raise InputError(f"R: expected a finite symmetric 2x2 matrix (px^2), got {R.tolist()}")
+    if np.linalg.eigvalsh(R)[0] <= 0.0:
+        raise InputError(f"R: must be positive definite, got {R.tolist()}")
+    return R
+
+
+def _usable_observations(observations: Sequence[ArrayLike | None], n_waypoints: int) -> tuple[Array, Array]:
+    """Indices and pixels (N, 2) of the non-``None`` observations, validated."""
+    if isinstance(observations, np.ndarray) and observations.dtype != object:
+        observations = list(observations)
+    try:
+        n_obs = len(observations)
+    except TypeError as err:
+        raise InputError(f"init_observations: expected a sequence of [u, v] or None, got {observations!r}") from err
+    if n_obs != n_waypoints:
+        raise InputError(f"init_observations: {n_obs} entries for {n_waypoints} waypoints; one per waypoint is needed")
+    idx: list[int] = []
+    pix: list[Array] = []
+    for j, z in enumerate(observations):
+        if z is None:
+            continue
+        try:
+            zz = np.array(z, dtype=float).reshape(-1)
+        except (TypeError, ValueError) as err:
+            raise InputError(f"init_observations[{j}]: expected [u, v] or None, got {z!r}") from err
+        if zz.shape != (2,) or not np.all(np.isfinite(zz)):
+            raise InputError(f"init_observations[{j}]: expected two finite pixel coordinates or None, got {z!r}")
+        idx.append(j)
+        pix.append(zz)
+    if len(idx) < MIN_OBSERVATIONS:
+        raise InputError(
+            f"init_observations: {len(idx)} usable observations, at least {MIN_OBSERVATIONS} are needed to initialise"
+        )
+    return np.array(idx, dtype=int), np.array(pix)
+
+
+# ----------------------------------------------------------------------------------------------
+# Linear step
+# ----------------------------------------------------------------------------------------------
+
+
+def _is_planar(points: Array) -> bool:
+    """Whether the points (N, 3) are coplanar; raises for collinear or coincident points."""
+    centred = points - points.mean(axis=0)
+    s = np.linalg.svd(centred, compute_uv=False)
+    if s[0] <= 0.0 or s[1] <= PLANAR_TOL * s[0]:
+        raise InputError(
+            "waypoints: the waypoints with an observation are collinear or coincide; the pose cannot be fitted"
+        )
+    return bool(s[2] <= PLANAR_TOL * s[0])
+
+
+def _linear_candidates(points: Array, pixels: Array, camera: Camera) -> tuple[str, list[tuple[Array, Array]]]:
+    """Candidate camera poses ``(rvec, tvec)`` from IPPE (coplanar points) or SQPnP.
+
+    The pixels are normalised with ``K^-1`` first and OpenCV is given the identity camera
+    matrix, so a skewed ``K`` is handled exactly.
+    """
+    homog = np.column_stack([pixels, np.ones(len(pixels))])
+    normalised = np.linalg.solve(camera.K, homog.T).T
+    img = np.ascontiguousarray(normalised[:, :2] / normalised[:, 2:3]).reshape(-1, 1, 2)
+    obj = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 1, 3)
+    eye = np.eye(3)
+    dist = np.zeros(5)
+    planar = _is_planar(points)
+    attempts = [("sqpnp", cv2.SOLVEPNP_SQPNP)]
+    if planar:  # IPPE first; SQPnP (which also handles planar points) only if IPPE fails
+        attempts.insert(0, ("ippe", cv2.SOLVEPNP_IPPE))
+    errors: list[str] = []
+    for name, flag in attempts:
+        try:
+            n_sol, rvecs, tvecs, _ = cv2.solvePnPGeneric(obj, img, eye, dist, flags=flag)
+        except cv2.error as err:
+            errors.append(f"{name}: {str(err).strip().splitlines()[-1]}")
+            continue
+        cands = [
+            (np.asarray(r, dtype=float).reshape(3), np.asarray(tv, dtype=float).reshape(3))
+            for r, tv in zip(rvecs[:n_sol], tvecs[:n_sol], strict=True)
+        ]
+        cands = [c for c in cands if np.all(np.isfinite(c[0])) and np.all(np.isfinite(c[1]))]
+        if cands:
+            return name, cands
+        errors.append(f"{name}: no solution")
+    raise InputError(f"init_observations: no pose explains the observations ({'; '.join(errors)})")
+
+
+# ----------------------------------------------------------------------------------------------
+# Levenberg-Marquardt on eq. 21
+# ----------------------------------------------------------------------------------------------
+
+
+def _states(omega: Array, t: Array, points: Array) -> Array:
+    n = points.shape[0]
+    return np.column_stack([np.broadcast_to(omega, (n, 3)), np.broadcast_to(t, (n, 3)), points])
+
+
+def _residual(omega: Array, t: Array, points: Array, pixels: Array, camera: Camera) -> tuple[Array, float]:
+    """Residuals ``z - h`` (2N,) and their squared sum (eq. 21); ``inf`` if a point is behind."""
+    z, depth = observe(_states(omega, t, points), camera)
+    r = (pixels - z).reshape(-1)
+    if np.any(depth <= camera.min_depth) or not np.all(np.isfinite(r)):
+        return r, float("inf")
+    return r, float(r @ r)
+
+
+def _pose_jacobian(omega: Array, t: Array, points: Array, camera: Camera) -> Array:
+    """``dh/d(omega, t)`` stacked over the points, shape (N, 2, 6), additive parametrisation."""
+    return observe_jacobian(_states(omega, t, points), camera)[:, :, :6]
+
+
+def _levenberg_marquardt(
+    omega: Array, t: Array, points: Array, pixels: Array, camera: Camera
+) -> tuple[Array, Array, float]:
+    """Minimise eq. 21 from ``(omega, t)``; returns the optimum and its residual (px^2).
+
+    The attitude is updated on the manifold, ``Exp(omega') = Exp(omega) Exp(delta)``, with the
+    local Jacobian ``dh/domega J_r(omega)^-1`` (no singularity at any angle), the translation
+    additively. Marquardt's diagonal scaling with Nielsen's damping update; a step that puts a
+    waypoint behind the camera is rejected.
+    """
+    r, cost = _residual(omega, t, points, pixels, camera)
+    if not np.isfinite(cost):
+        return omega, t, cost
+    lam, nu = 1e-3, 2.0
+    for _ in range(LM_MAX_ITERATIONS):
+        G = _pose_jacobian(omega, t, points, camera)
+        G[:, :, :3] = G[:, :, :3] @ right_jacobian_inv(omega)
+        J = G.reshape(-1, 6)
+        A = J.T @ J
+        g = J.T @ r
+        d = np.maximum(np.diag(A), 1e-12 * max(float(np.max(np.diag(A))), 1e-300))
+        converged = False
+        while True:
+            if lam > 1e16:
+                return omega, t, cost
+            try:
+                delta = np.linalg.solve(A + lam * np.diag(d), g)
+            except np.linalg.LinAlgError:
+                lam, nu = lam * nu, 2.0 * nu
+                continue
+            omega_new = rotvec_compose(omega, delta[:3])
+            t_new = t + delta[3:]
+            r_new, cost_new = _residual(omega_new, t_new, points, pixels, camera)
+            predicted = float(delta @ (2.0 * g - A @ delta))  # cost decrease of the linear model
+            gain = cost - cost_new
+            if np.isfinite(cost_new) and gain >= 0.0 and predicted > 0.0:
+                rho = gain / predicted
+                converged = (
+                    np.linalg.norm(delta) <= _LM_STEP_TOL * (np.linalg.norm(t) + 1.0)
+                    or predicted <= _LM_COST_TOL * cost
+                )
+                omega, t, r, cost = omega_new, t_new, r_new, cost_new
+                lam *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
+                nu = 2.0
+                break
+            if predicted <= _LM_COST_TOL * cost or np.linalg.norm(delta) <= _LM_STEP_TOL * (np.linalg.norm(t) + 1.0):
+                return omega, t, cost  # no descent left at machine precision
+            lam, nu = lam * nu, 2.0 * nu
+        if converged:
+            break
+    return omega, t, cost
+
+
+def _gauss_newton_cov(omega: Array, t: Array, points: Array, camera: Camera, R: Array) -> Array:
+    """Covariance of the eq. 21 estimate of ``(omega, t)`` to first order, shape (6, 6).
+
+    Eq. 21 is an unweighted least-squares problem, so for pixel noise ``R`` the first-order
+    covariance is the sandwich ``A^-1 (sum_k G_k^T R G_k) A^-1`` with ``A = sum_k G_k^T G_k`` and
+    ``G_k`` the first six columns of ``observe_jacobian`` at waypoint ``k``. For an isotropic
+    ``R = r I`` (the paper's) this is exactly ``(J^T R^-1 J)^-1``.
+    """
+    G = _pose_jacobian(omega, t, points, camera)
+    A = np.einsum("kia,kib->ab", G, G)
+    B = np.einsum("kia,ij,kjb->ab", G, R, G)
+    try:
+        A_inv = np.linalg.inv(A)
+    except np.linalg.LinAlgError as err:
+        raise InputError("init_observations: the pose is not observable from these observations") from err
+    cov = A_inv @ B @ A_inv
+    return 0.5 * (cov + cov.T)
+
+
+def inflate_covariance(cov: ArrayLike, cov_inflation: float, attitude_std_floor: float = 0.0) -> Array:
+    """The prior pose covariance from the Gauss-Newton one: scale, then floor the attitude.
+
+    Parameters
+    ----------
+    cov : array-like, shape (..., 6, 6)
+        Gauss-Newton covariance of ``(omega, t)`` (rad^2, m^2).
+    cov_inflation : float
+        Scalar factor ``c > 0``.
+    attitude_std_floor : float
+        ``f >= 0`` (rad), added in quadrature to every attitude direction:
+        ``Sigma = c Sigma_GN + blockdiag(f^2 I_3, 0)``, so no attitude direction has a standard
+        deviation below ``f``.
+
+    Returns
+    -------
+    ndarray, shape (..., 6, 6)
+        Symmetric positive definite when ``cov`` is.
+    """
+    cov = np.array(cov, dtype=float)
+    c = float(cov_inflation)
+    f = float(attitude_std_floor)
+    if not np.isfinite(c) or c <= 0.0:
+        raise InputError(f"cov_inflation: must be a positive number, got {cov_inflation!r}")
+    if not np.isfinite(f) or f < 0.0:
+        raise InputError(f"attitude_std_floor: must be a non-negative number (rad), got {attitude_std_floor!r}")
+    out = c * cov
+    out[..., :3, :3] += f**2 * np.eye(3)
+    return 0.5 * (out + np.swapaxes(out, -1, -2))
+
+
+# ----------------------------------------------------------------------------------------------
+# Public API
+# ----------------------------------------------------------------------------------------------
+
+
+def fit_pose(
+    waypoints: ArrayLike,
+    observations: Sequence[ArrayLike | None],
+    camera: Camera,
+    R: ArrayLike,
+    *,
+    cov_inflation: float | None = None,
+    attitude_std_floor: float | None = None,
+) -> PoseFit:
+    """Receiver pose that best explains the observations of one class's waypoints (eq. 21).
+
+    Parameters
+    ----------
+    waypoints : array-like, shape (n + 1, 3)
+        The class's noiseless waypoints ``w[0..n]`` in the trajectory frame (m).
+    observations : sequence of n + 1 entries, each ndarray (2,) or None
+        Pixels ``z_k`` (px) taken while the sender was at ``w[k]``; ``None`` = not observed.
+    camera : Camera
+        Intrinsics and mounting.
+    R : array-like, shape (2, 2)
+        Pixel noise covariance (px^2); enters the covariance only, not the fit (eq. 21 is unweighted).
+    cov_inflation : float, optional
+        Factor on the Gauss-Newton covariance (:func:`inflate_covariance`); ``None`` uses
+        :data:`DEFAULT_COV_INFLATION`.
+    attitude_std_floor : float, optional
+        Attitude standard-deviation floor (rad) of :func:`inflate_covariance`; ``None`` uses
+        :data:`ATTITUDE_STD_FLOOR`. ``cov_inflation=1.0, attitude_std_floor=0.0`` gives the raw
+        Gauss-Newton covariance.
+
+    Returns
+    -------
+    PoseFit
+
+    Raises
+    ------
+    InputError
+        Fewer than 4 usable observations, malformed inputs, collinear waypoints, or no pose found.
+
+    Notes
+    -----
+    With coplanar used waypoints IPPE gives two poses (the planar ambiguity: the plane's normal
+    mirrored about the line of sight). Both are refined and the lower eq. 21 residual wins; the
+    second candidate is kept only if it is lower by more than a relative ``1e-9``, so that two
+    candidates converging to the same minimum count as the first.
+    """
+    w = _check_waypoints(waypoints, 2)
+    R = _check_R(R)
+    idx, pixels = _usable_observations(observations, w.shape[0])
+    points = w[idx]
+    factor = DEFAULT_COV_INFLATION if cov_inflation is None else cov_inflation
+    if attitude_std_floor is None:
+        attitude_std_floor = ATTITUDE_STD_FLOOR
+    inflate_covariance(np.eye(6), factor, attitude_std_floor)  # validates both before the work
+
+    solver, candidates = _linear_candidates(points, pixels, camera)
+    best: tuple[Array, Array, float, int] | None = None
+    for i, (rvec, tvec) in enumerate(candidates):
+        omega0, t0 = body_pose_from_camera_pose(rvec, tvec, camera)
+        omega, t, cost = _levenberg_marquardt(omega0, t0, points, pixels, camera)
+        if not np.isfinite(cost):
+            continue
+        if best is None or cost < best[2] * (1.0 - 1e-9) - 1e-12:
+            best = (omega, t, cost, i)
+    if best is None:
+        raise InputError("init_observations: no pose puts every observed waypoint in front of the camera")
+    omega, t, cost, i = best
+    cov = inflate_covariance(_gauss_newton_cov(omega, t, points, camera, R), factor, attitude_std_floor)
+    method = f"{solver}{'-alt' if i > 0 else ''}+lm"
+    return PoseFit(omega=omega, t=t, cov=cov, residual_sq=cost, n_used=int(len(idx)), method=method)
+
+
+def initialise_belief(
+    waypoints: ArrayLike,
+    observations: Sequence[ArrayLike | None],
+    camera: Camera,
+    R: ArrayLike,
+    Q: ArrayLike,
+    sigma: float = INIT_SIGMA,
+    cov_inflation: float | None = None,
+    *,
+    attitude_std_floor: float | None = None,
+) -> GaussianMixtureBelief:
+    """Prior belief of Sec. IV-B from one stationary execution, ``k = 0``.
+
+    Parameters
+    ----------
+    waypoints : array-like, shape (M, n + 1, 3)
+        Codebook waypoints (m); every class starts at the shared ``w[:, 0]``.
+    observations : sequence of n + 1 entries, each ndarray (2,) or None
+        The stationary execution's pixels (px).
+    camera : Camera
+    R : array-like, shape (2, 2)
+        Pixel noise (px^2).
+    Q : array-like, shape (9, 9)
+        Process noise; its sender block ``Q[6:9, 6:9]`` is the prior covariance of ``x``.
+    sigma : float
+        The ``sigma`` of eq. 22 (px); the paper uses 100.
+    cov_inflation, attitude_std_floor : float, optional
+        See :func:`fit_pose`.
+
+    Returns
+    -------
+    GaussianMixtureBelief
+        ``mean[m] = (omega_m, t_m, w_m[0])``, ``cov[m] = blockdiag(PoseFit.cov, Q[6:9, 6:9])``,
+        ``log_weights[m] = -residual_m / (2 sigma^2)`` normalised (eq. 22), ``k = 0``.
+
+    Raises
+    ------
+    InputError
+        As :func:`fit_pose` (the message names the class index), or bad ``Q`` / ``sigma``.
+
+    Notes
+    -----
+    The sender block is ``Q_x``: at ``k = 0`` the sender is at ``w[0]`` up to one draw of the
+    sender's transition noise, independent of the receiver pose, so the pose/sender
+    cross-covariance is zero.
+    """
+    W = _check_waypoints(waypoints, 3)
+    try:
+        Q = np.array(Q, dtype=float)
+    except (TypeError, ValueError) as err:
+        raise InputError(f"Q: expected a 9x9 matrix of numbers, got {Q!r}") from err
+    if Q.shape != (9, 9) or not np.all(np.isfinite(Q)):
+        raise InputError(f"Q: expected a finite 9x9 matrix, got shape {Q.shape}")
+    Qx = 0.5 * (Q[6:9, 6:9] + Q[6:9, 6:9].T)
+    if np.linalg.eigvalsh(Qx)[0] <= 0.0:
+        raise InputError(f"Q: the sender block Q[6:9, 6:9] must be positive definite, got {Qx.tolist()}")
+    try:
+        sigma = float(sigma)
+    except (TypeError, ValueError) as err:
+        raise InputError(f"sigma: expected a positive number (px), got {sigma!r}") from err
+    if not np.isfinite(sigma) or sigma <= 0.0:
+        raise InputError(f"sigma: expected a positive number (px), got {sigma!r}")
+
+    _usable_observations(observations, W.shape[1])  # the same for every class: one clear message
+    M = W.shape[0]
+    mean = np.zeros((M, 9))
+    cov = np.zeros((M, 9, 9))
+    log_w = np.zeros(M)
+    failed: dict[int, str] = {}
+    for m in range(M):
+        try:
+            fit = fit_pose(
+                W[m], observations, camera, R, cov_inflation=cov_inflation, attitude_std_floor=attitude_std_floor
+            )
+        except InputError as err:
+            # A class whose waypoints no pose can put in front of the camera cannot have produced
+            # these observations: its likelihood is zero (weight 0, see below), not a user error.
+            if "in front of the camera" not in str(err):
+                raise InputError(f"waypoints[{m}]: {err}") from err
+            failed[m] = str(err)
+            continue
+        mean[m] = np.concatenate([fit.omega, fit.t, W[m, 0]])
+        cov[m, :6, :6] = fit.cov
+        cov[m, 6:, 6:] = Qx
+        cov[m] = 0.5 * (cov[m] + cov[m].T)
+        log_w[m] = -fit.residual_sq / (2.0 * sigma**2)
+    if len(failed) == M:
+        raise InputError(f"init_observations: no class fits: {failed[0]}")
+    if failed:
+        best = max((m for m in range(M) if m not in failed), key=lambda m: log_w[m])
+        for m in failed:
+            # Placeholder state (the best class's pose, the class's own first waypoint) with
+            # weight exactly 0: log-space arithmetic keeps it at 0, it never wins the MAP.
+            mean[m] = np.concatenate([mean[best, :6], W[m, 0]])
+            cov[m] = cov[best]
+            log_w[m] = -np.inf
+    return GaussianMixtureBelief(mean, cov, normalize_log_weights(log_w), k=0)

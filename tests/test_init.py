@@ -1,0 +1,371 @@
+"""Belief initialisation (Sec. IV): PnP + LM on eq. 21, frames, eq. 22 weights, covariance, ambiguity."""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+from fg_motioncomm.codebook import paper_codebook
+from fg_motioncomm.errors import InputError
+from fg_motioncomm.estimators import init as init_mod
+from fg_motioncomm.estimators.init import (
+    DEFAULT_COV_INFLATION,
+    PoseFit,
+    body_pose_from_camera_pose,
+    camera_pose_from_body_pose,
+    fit_pose,
+    inflate_covariance,
+    initialise_belief,
+)
+from fg_motioncomm.experiment.world import ModelWorld
+from fg_motioncomm.geometry import rotation_angle_between, so3_exp, so3_log
+from fg_motioncomm.models import Camera, observe, paper_camera
+from fg_motioncomm.models.camera import R_CB_FORWARD
+from fg_motioncomm.scenario import INIT_SIGMA, paper_Q, paper_R, perturbed_start
+
+PAPER = np.asarray(paper_codebook().waypoints, dtype=float)
+CAMERA = paper_camera()
+R = paper_R()
+Q = paper_Q()
+
+
+def mounted_camera() -> Camera:
+    """A camera tilted and offset on the body, so that R_cb and t_cb both matter."""
+    tilt = so3_exp([0.03, -0.12, 0.05])
+    return Camera(K=CAMERA.K, R_cb=tilt @ R_CB_FORWARD, t_cb=np.array([0.12, -0.04, 0.25]))
+
+
+def noiseless(waypoints: np.ndarray, r0: np.ndarray, camera: Camera = CAMERA) -> list[np.ndarray]:
+    s = np.column_stack([np.tile(r0, (len(waypoints), 1)), waypoints])
+    z, depth = observe(s, camera)
+    assert np.all(depth > 0.5) and np.all(camera.inside(z, depth))
+    return list(z)
+
+
+def oblique_start(bearing_deg: float = 30.0, distance: float = 4.2) -> np.ndarray:
+    """Receiver on the circle about the codebook's centroid at ``bearing_deg`` from -x, facing it."""
+    c = PAPER.reshape(-1, 3).mean(axis=0)
+    b = math.radians(bearing_deg)
+    t = c + np.array([-distance * math.cos(b), -distance * math.sin(b), 0.0])
+    return np.concatenate([[0.0, 0.0, b], t])
+
+
+# --------------------------------------------------------------------------- (a) noiseless recovery
+
+
+@pytest.mark.parametrize("m", range(PAPER.shape[0]))
+@pytest.mark.parametrize("camera", [CAMERA, mounted_camera()], ids=["forward", "mounted"])
+def test_noiseless_recovery_paper_codebook(m: int, camera: Camera) -> None:
+    rng = np.random.default_rng(100 + m)
+    for _ in range(5):
+        r0 = perturbed_start(PAPER, rng)
+        fit = fit_pose(PAPER[m], noiseless(PAPER[m], r0, camera), camera, R)
+        assert fit.method in ("ippe+lm", "ippe-alt+lm")
+        assert fit.n_used == 6
+        assert np.max(np.abs(fit.omega - r0[:3])) < 1e-6
+        assert rotation_angle_between(r0[:3], fit.omega) < 1e-6
+        assert np.max(np.abs(fit.t - r0[3:])) < 1e-6
+        assert fit.residual_sq < 1e-12
+
+
+def test_noiseless_recovery_with_missing_observations() -> None:
+    rng = np.random.default_rng(7)
+    r0 = perturbed_start(PAPER, rng)
+    obs: list[np.ndarray | None] = list(noiseless(PAPER[0], r0))
+    obs[1] = obs[4] = None
+    fit = fit_pose(PAPER[0], obs, CAMERA, R)
+    assert fit.n_used == 4
+    assert np.max(np.abs(fit.pose - r0)) < 1e-6
+
+
+# --------------------------------------------------------------------------- (b) frames
+
+
+@pytest.mark.parametrize("camera", [CAMERA, mounted_camera()], ids=["forward", "mounted"])
+def test_opencv_conversion_agrees_with_observe(camera: Camera) -> None:
+    """The fitted body pose, converted to OpenCV extrinsics, projects exactly as observe does."""
+    rng = np.random.default_rng(3)
+    start = perturbed_start(PAPER, rng)
+    world = ModelWorld(PAPER, 2, camera=camera, start=start)
+    fit = fit_pose(PAPER[2], world.reset(rng), camera, R)
+    rvec, tvec = camera_pose_from_body_pose(fit.omega, fit.t, camera)
+    img, _ = cv2.projectPoints(PAPER[2].reshape(-1, 1, 3), rvec, tvec, camera.K, np.zeros(5))
+    z, _ = observe(np.column_stack([np.tile(fit.pose, (6, 1)), PAPER[2]]), camera)
+    assert np.max(np.abs(img.reshape(-1, 2) - z)) < 1e-9
+    omega, t = body_pose_from_camera_pose(rvec, tvec, camera)
+    assert np.max(np.abs(omega - fit.omega)) < 1e-12
+    assert np.max(np.abs(t - fit.t)) < 1e-12
+
+
+def test_conversion_formulas() -> None:
+    """R_cw = R_cb^T Exp(omega)^T and t_cw = -R_cb^T (Exp(omega)^T t + t_cb), round trip at any angle."""
+    camera = mounted_camera()
+    rng = np.random.default_rng(11)
+    for _ in range(20):
+        axis = rng.normal(size=3)
+        omega = axis / np.linalg.norm(axis) * rng.uniform(0.0, math.pi)
+        t = rng.normal(size=3) * 3.0
+        rvec, tvec = camera_pose_from_body_pose(omega, t, camera)
+        R_cw = so3_exp(rvec)
+        assert np.allclose(R_cw, camera.R_cb.T @ so3_exp(omega).T, atol=1e-12)
+        p = rng.normal(size=3)
+        p_cam = camera.R_cb.T @ (so3_exp(omega).T @ (p - t)) - camera.R_cb.T @ camera.t_cb
+        assert np.allclose(R_cw @ p + tvec, p_cam, atol=1e-12)
+        omega2, t2 = body_pose_from_camera_pose(rvec, tvec, camera)
+        assert rotation_angle_between(omega, omega2) < 1e-10
+        assert np.allclose(t2, t, atol=1e-10)
+
+
+def test_opencv_solution_converted_recovers_the_body_pose() -> None:
+    """An independent cv2.solvePnP on noiseless pixels, converted, is the true body pose."""
+    camera = mounted_camera()
+    r0 = perturbed_start(PAPER, np.random.default_rng(5))
+    z = np.array(noiseless(PAPER[0], r0, camera))
+    ok, rvec, tvec = cv2.solvePnP(PAPER[0].reshape(-1, 1, 3), z.reshape(-1, 1, 2), camera.K, None,
+                                  flags=cv2.SOLVEPNP_SQPNP)
+    assert ok
+    omega, t = body_pose_from_camera_pose(rvec, tvec, camera)
+    assert rotation_angle_between(r0[:3], omega) < 1e-6
+    assert np.max(np.abs(t - r0[3:])) < 1e-6
+
+
+# --------------------------------------------------------------------------- (c) too few observations
+
+
+def test_three_usable_observations_is_an_input_error() -> None:
+    obs: list[np.ndarray | None] = list(noiseless(PAPER[0], oblique_start(0.0)))
+    obs[0] = obs[2] = obs[5] = None
+    with pytest.raises(InputError, match=r"^init_observations: 3 usable observations, at least 4 are needed") as info:
+        fit_pose(PAPER[0], obs, CAMERA, R)
+    assert "\n" not in str(info.value)
+    with pytest.raises(InputError, match=r"^init_observations: 3 usable observations"):
+        initialise_belief(PAPER, obs, CAMERA, R, Q)
+
+
+def test_four_usable_observations_work() -> None:
+    r0 = oblique_start(20.0)
+    obs: list[np.ndarray | None] = list(noiseless(PAPER[1], r0))
+    obs[0] = obs[3] = None
+    fit = fit_pose(PAPER[1], obs, CAMERA, R)
+    assert fit.n_used == 4
+    assert np.max(np.abs(fit.pose - r0)) < 1e-6
+    belief = initialise_belief(PAPER, obs, CAMERA, R, Q)
+    assert belief.n_hypotheses == 3
+
+
+@pytest.mark.parametrize(
+    ("obs", "match"),
+    [
+        ([None] * 6, "0 usable observations"),
+        ([np.array([1.0, 2.0])] * 5, "5 entries for 6 waypoints"),
+        ([np.array([1.0, np.nan])] + [np.array([1.0, 2.0])] * 5, r"init_observations\[0\]"),
+        ([np.array([1.0, 2.0, 3.0])] * 6, r"init_observations\[0\]"),
+    ],
+)
+def test_bad_observations_are_input_errors(obs, match) -> None:
+    with pytest.raises(InputError, match=match):
+        fit_pose(PAPER[0], obs, CAMERA, R)
+
+
+def test_degenerate_waypoints_and_cv2_failures_are_input_errors(monkeypatch) -> None:
+    line = np.column_stack([np.zeros(6), np.linspace(-1, 1, 6), np.zeros(6)])
+    obs = [np.array([320.0 + 10 * i, 240.0]) for i in range(6)]
+    with pytest.raises(InputError, match="collinear"):
+        fit_pose(line, obs, CAMERA, R)
+
+    def broken(*args, **kwargs):
+        raise cv2.error("simulated OpenCV failure")
+
+    monkeypatch.setattr(init_mod.cv2, "solvePnPGeneric", broken)
+    good = noiseless(PAPER[0], oblique_start(10.0))
+    with pytest.raises(InputError, match="no pose explains the observations"):
+        fit_pose(PAPER[0], good, CAMERA, R)
+
+
+def test_bad_parameters_are_input_errors() -> None:
+    obs = noiseless(PAPER[0], oblique_start(10.0))
+    with pytest.raises(InputError, match="^R:"):
+        fit_pose(PAPER[0], obs, CAMERA, -R)
+    with pytest.raises(InputError, match="^cov_inflation:"):
+        fit_pose(PAPER[0], obs, CAMERA, R, cov_inflation=0.0)
+    with pytest.raises(InputError, match="^waypoints:"):
+        fit_pose(PAPER[0, :, :2], obs, CAMERA, R)
+    with pytest.raises(InputError, match="^sigma:"):
+        initialise_belief(PAPER, obs, CAMERA, R, Q, sigma=0.0)
+    with pytest.raises(InputError, match="^Q:"):
+        initialise_belief(PAPER, obs, CAMERA, R, Q[:6, :6])
+
+
+# --------------------------------------------------------------------------- (d) eq. 22 weights and the prior
+
+
+def test_weights_follow_eq22_and_prior_layout() -> None:
+    rng = np.random.default_rng(21)
+    world = ModelWorld(PAPER, 1, start=oblique_start(-15.0))
+    obs = world.reset(rng)
+    fits = [fit_pose(PAPER[m], obs, CAMERA, R) for m in range(3)]
+    for sigma in (7.0, INIT_SIGMA):
+        belief = initialise_belief(PAPER, obs, CAMERA, R, Q, sigma=sigma)
+        assert belief.k == 0
+        assert abs(np.logaddexp.reduce(belief.log_weights)) < 1e-12
+        for a in range(3):
+            for b in range(3):
+                expected = -(fits[a].residual_sq - fits[b].residual_sq) / (2.0 * sigma**2)
+                assert abs((belief.log_weights[a] - belief.log_weights[b]) - expected) < 1e-12
+    # sigma = 7 px makes the residual differences visible: the fits differ in quality
+    assert np.ptp([f.residual_sq for f in fits]) > 10.0
+    for m, fit in enumerate(fits):
+        assert np.array_equal(belief.mean[m], np.concatenate([fit.omega, fit.t, PAPER[m, 0]]))
+        assert np.allclose(belief.cov[m, :6, :6], fit.cov)
+        assert np.array_equal(belief.cov[m, 6:, 6:], Q[6:, 6:])
+        assert not np.any(belief.cov[m, :6, 6:])
+
+
+# --------------------------------------------------------------------------- (e) non-planar codebooks
+
+
+def test_non_planar_codebook_noiseless_recovery() -> None:
+    rng = np.random.default_rng(31)
+    w0 = np.array([0.0, 0.0, 1.0])
+    W = np.concatenate([np.tile(w0, (3, 1, 1)), rng.uniform(-0.8, 0.8, size=(3, 6, 3))], axis=1)
+    for m in range(3):
+        r0 = perturbed_start(W, rng)
+        fit = fit_pose(W[m], noiseless(W[m], r0), CAMERA, R)
+        assert fit.method == "sqpnp+lm"
+        assert fit.n_used == 7
+        assert np.max(np.abs(fit.omega - r0[:3])) < 1e-6
+        assert np.max(np.abs(fit.t - r0[3:])) < 1e-6
+    belief = initialise_belief(W, noiseless(W[0], r0 := perturbed_start(W, rng)), CAMERA, R, Q)
+    assert np.max(np.abs(belief.mean[0, :6] - r0)) < 1e-6
+    assert belief.map_index == 0
+
+
+# --------------------------------------------------------------------------- (f) covariance
+
+
+def _numeric_jacobian(pose: np.ndarray, waypoints: np.ndarray, eps: float = 1e-6) -> np.ndarray:
+    def h(p):
+        return observe(np.column_stack([np.tile(p, (len(waypoints), 1)), waypoints]), CAMERA)[0].reshape(-1)
+
+    J = np.empty((2 * len(waypoints), 6))
+    for i in range(6):
+        d = np.zeros(6)
+        d[i] = eps
+        J[:, i] = (h(pose + d) - h(pose - d)) / (2 * eps)
+    return J
+
+
+def test_covariance_spd_symmetric_and_gauss_newton() -> None:
+    rng = np.random.default_rng(41)
+    for m in range(3):
+        world = ModelWorld(PAPER, m)
+        obs = world.reset(rng)
+        raw = fit_pose(PAPER[m], obs, CAMERA, R, cov_inflation=1.0, attitude_std_floor=0.0)
+        J = _numeric_jacobian(raw.pose, PAPER[m])
+        gn = np.linalg.inv(J.T @ np.kron(np.eye(6), np.linalg.inv(R)) @ J)
+        assert np.allclose(raw.cov, gn, rtol=1e-5, atol=0.0)
+        fit = fit_pose(PAPER[m], obs, CAMERA, R)
+        assert np.allclose(fit.cov, DEFAULT_COV_INFLATION * raw.cov, rtol=1e-12, atol=0.0)
+        for cov in (raw.cov, fit.cov):
+            assert np.array_equal(cov, cov.T)
+            assert np.linalg.eigvalsh(cov)[0] > 0.0
+        belief = initialise_belief(PAPER, obs, CAMERA, R, Q)
+        for C in belief.cov:
+            assert np.array_equal(C, C.T)
+            np.linalg.cholesky(C)
+
+
+def test_attitude_floor_and_inflation() -> None:
+    rng = np.random.default_rng(43)
+    A = rng.normal(size=(6, 6))
+    cov = A @ A.T * 1e-4
+    out = inflate_covariance(cov, 4.0, 0.05)
+    assert np.allclose(out[3:, 3:], 4.0 * cov[3:, 3:])
+    assert np.allclose(out[:3, 3:], 4.0 * cov[:3, 3:])
+    # every attitude direction has at least the floor: the conditional attitude cov >= f^2 I
+    cond = out[:3, :3] - out[:3, 3:] @ np.linalg.solve(out[3:, 3:], out[3:, :3])
+    assert np.linalg.eigvalsh(cond)[0] >= 0.05**2 * (1 - 1e-9)
+    with pytest.raises(InputError, match="attitude_std_floor"):
+        inflate_covariance(cov, 1.0, -1.0)
+
+
+def test_posefit_is_read_only() -> None:
+    fit = fit_pose(PAPER[0], noiseless(PAPER[0], oblique_start(5.0)), CAMERA, R)
+    assert isinstance(fit, PoseFit)
+    with pytest.raises(ValueError, match="read-only"):
+        fit.omega[0] = 1.0
+
+
+# --------------------------------------------------------------------------- IPPE's two candidates
+
+
+def test_ippe_mirror_candidate_is_refined_and_the_lower_residual_kept(monkeypatch) -> None:
+    """If IPPE listed the mirror pose first, the refinement of both would still pick the truth.
+
+    At 45 deg off the normal the mirror pose is a separate local minimum of eq. 21 (residual ~600
+    px^2 for noiseless pixels), so refining only the first candidate would return it.
+    """
+    r0 = oblique_start(45.0)
+    obs = noiseless(PAPER[0], r0)
+    original = init_mod.cv2.solvePnPGeneric
+
+    def swapped(*args, **kwargs):
+        n, rvecs, tvecs, err = original(*args, **kwargs)
+        return n, rvecs[::-1], tvecs[::-1], err[::-1]
+
+    name, candidates = init_mod._linear_candidates(PAPER[0], np.array(obs), CAMERA)
+    mirror = init_mod._levenberg_marquardt(*body_pose_from_camera_pose(*candidates[1], CAMERA), PAPER[0],
+                                           np.array(obs), CAMERA)
+    assert name == "ippe" and mirror[2] > 100.0  # the second candidate alone ends in the mirror minimum
+    monkeypatch.setattr(init_mod.cv2, "solvePnPGeneric", swapped)
+    fit = fit_pose(PAPER[0], obs, CAMERA, R)
+    assert fit.method == "ippe-alt+lm"
+    assert np.max(np.abs(fit.pose - r0)) < 1e-6
+
+
+# --------------------------------------------------------------------------- (g) ambiguity of the paper codebook
+
+
+def test_oblique_view_gives_an_ambiguous_prior() -> None:
+    """From 30 deg off the plane's normal no class of the paper codebook gets more than 0.8."""
+    start = oblique_start(30.0)
+    for m in range(3):
+        world = ModelWorld(PAPER, m, start=start)
+        belief = initialise_belief(PAPER, world.reset(np.random.default_rng(2024 + m)), CAMERA, R, Q)
+        assert np.max(belief.weights) <= 0.8, (m, belief.weights)
+
+
+def test_ambiguity_holds_for_most_seeded_starts() -> None:
+    ambiguous = 0
+    for seed in range(20):
+        rng = np.random.default_rng(seed)
+        world = ModelWorld(PAPER, seed % 3)
+        belief = initialise_belief(PAPER, world.reset(rng), CAMERA, R, Q)
+        ambiguous += bool(np.max(belief.weights) <= 0.8)
+    assert ambiguous > 10
+
+
+def test_a_small_sigma_is_decisive_where_the_papers_is_not() -> None:
+    """Control for the ambiguity tests: they can fail. With sigma of the order of the pixel noise, eq. 22
+    separates the classes from a frontal view; with sigma = 100 px the same data stay ambiguous."""
+    world = ModelWorld(PAPER, 0, start=oblique_start(0.0))
+    obs = world.reset(np.random.default_rng(8))
+    sharp = initialise_belief(PAPER, obs, CAMERA, R, Q, sigma=math.sqrt(R[0, 0]))
+    flat = initialise_belief(PAPER, obs, CAMERA, R, Q)
+    assert np.max(sharp.weights) > 0.8
+    assert np.max(flat.weights) <= 0.8
+
+
+def test_noisy_fit_is_close_to_the_truth() -> None:
+    """A sanity bound on the noisy fit from a frontal view (median errors are in docs/initialisation.md)."""
+    rng = np.random.default_rng(12)
+    errs = []
+    for _ in range(10):
+        start = oblique_start(0.0)
+        world = ModelWorld(PAPER, 0, start=start)
+        fit = fit_pose(PAPER[0], world.reset(rng), CAMERA, R)
+        errs.append(np.linalg.norm(so3_log(so3_exp(start[:3]).T @ so3_exp(fit.omega))))
+    assert np.median(errs) < math.radians(25.0)
