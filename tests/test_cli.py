@@ -17,7 +17,12 @@ from fg_motioncomm.trace import trace_from_dict
 @pytest.fixture(scope="module")
 def episode(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("ep") / "episode.json"
-    assert main(["simulate", "--codebook", "paper", "--class", "tilted", "--steps", "12", "--seed", "3", "--out", str(out)]) == 0
+    assert (
+        main(
+            ["simulate", "--codebook", "paper", "--class", "tilted", "--steps", "12", "--seed", "3", "--out", str(out)]
+        )
+        == 0
+    )
     return out
 
 
@@ -30,7 +35,24 @@ def test_simulate_writes_a_valid_log(episode: Path) -> None:
 
 def test_simulate_is_reproducible(tmp_path: Path, episode: Path) -> None:
     again = tmp_path / "again.json"
-    assert main(["simulate", "--codebook", "paper", "--class", "tilted", "--steps", "12", "--seed", "3", "--out", str(again)]) == 0
+    assert (
+        main(
+            [
+                "simulate",
+                "--codebook",
+                "paper",
+                "--class",
+                "tilted",
+                "--steps",
+                "12",
+                "--seed",
+                "3",
+                "--out",
+                str(again),
+            ]
+        )
+        == 0
+    )
     assert again.read_bytes() == episode.read_bytes()
 
 
@@ -74,7 +96,10 @@ BAD_LOGS = {
     "unknown_truth": (lambda d: d["truth"].update({"class": "square"}), "truth.class"),
     "non_spd_R": (lambda d: d["noise"].update(R=[[1.0, 2.0], [2.0, 1.0]]), "noise.R"),
     "unequal_waypoints": (lambda d: d["codebook"]["classes"]["wide"].pop(), "codebook.classes"),
-    "first_waypoint": (lambda d: d["codebook"]["classes"]["narrow"][0].__setitem__(1, 0.3), "codebook.classes.narrow[0]"),
+    "first_waypoint": (
+        lambda d: d["codebook"]["classes"]["narrow"][0].__setitem__(1, 0.3),
+        "codebook.classes.narrow[0]",
+    ),
 }
 
 
