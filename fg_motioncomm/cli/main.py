@@ -15,6 +15,7 @@ from collections.abc import Sequence
 COMMANDS: dict[str, tuple[str, str]] = {
     "simulate": ("simulate_cmd", "sample an episode from a world and write a fgmc-episode/1 log"),
     "replay": ("replay_cmd", "run an estimator over an episode log and write a fgmc-trace/1 trace"),
+    "compare": ("compare_cmd", "replay episode logs with several estimators and compare them"),
     "codebook": ("codebook_cmd", "show or check a trajectory codebook"),
     "bench": ("bench_cmd", "benchmark belief updates (median of repeated runs)"),
 }

@@ -9,7 +9,7 @@ import sys
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``fgmc replay``."""
     p.add_argument("log", help="fgmc-episode/1 log (JSON)")
-    p.add_argument("--estimator", default="ekf", help="estimator: ekf (default: ekf)")
+    p.add_argument("--estimator", default="ekf", help="estimator: ekf or isam2 (default: ekf)")
     p.add_argument("--out", default=None, help="write the fgmc-trace/1 trace here (default: stdout)")
     p.add_argument("--quiet", action="store_true", help="do not print the per-step table")
 

@@ -20,7 +20,7 @@ from fg_motioncomm.estimators.ekf import MultiHypothesisEKF
 from fg_motioncomm.estimators.init import initialise_belief
 from fg_motioncomm.geometry import rotation_angle_between
 
-ESTIMATORS = ("ekf",)
+ESTIMATORS = ("ekf", "isam2")
 
 
 def make_estimator(name: str, log: EpisodeLog, prior: GaussianMixtureBelief) -> Estimator:
@@ -28,6 +28,10 @@ def make_estimator(name: str, log: EpisodeLog, prior: GaussianMixtureBelief) -> 
     if name == "ekf":
         ekf = MultiHypothesisEKF(np.asarray(log.codebook.waypoints), camera=log.camera, Q=log.Q, R=log.R)
         return EKFEstimator(ekf, prior)
+    if name == "isam2":
+        from fg_motioncomm.estimators.isam2 import ISAM2Estimator
+
+        return ISAM2Estimator(np.asarray(log.codebook.waypoints), prior, camera=log.camera, Q=log.Q, R=log.R)
     raise InputError(f"--estimator: unknown estimator {name!r} (choose from {', '.join(ESTIMATORS)})")
 
 
@@ -73,7 +77,7 @@ def replay(log: EpisodeLog | str | os.PathLike[str], estimator: str = "ekf") -> 
     ----------
     log : EpisodeLog or path
         A validated log, or the path of a ``fgmc-episode/1`` file.
-    estimator : {"ekf"}
+    estimator : {"ekf", "isam2"}
         Which estimator to run.
 
     Returns

@@ -1,0 +1,49 @@
+"""``fgmc compare``: replay logs with several estimators and tabulate how they differ."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Options of ``fgmc compare``."""
+    p.add_argument("logs", nargs="+", help="fgmc-episode/1 logs")
+    p.add_argument("--estimators", default="ekf,isam2", help="comma-separated, the first is the reference")
+    p.add_argument("--json", dest="json_out", default=None, help="also write the comparison as JSON here")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Compare and print one row per log plus a summary."""
+    from fg_motioncomm.errors import InputError
+    from fg_motioncomm.experiment.compare import compare_log, comparison_summary, comparison_table
+    from fg_motioncomm.experiment.replay import ESTIMATORS
+    from fg_motioncomm.jsonio import write_json_atomic
+
+    names = [e.strip() for e in args.estimators.split(",") if e.strip()]
+    unknown = [e for e in names if e not in ESTIMATORS]
+    if len(names) < 2 or unknown or len(set(names)) != len(names):
+        raise InputError(
+            f"--estimators: expected two or more distinct names from {', '.join(ESTIMATORS)}, got {args.estimators!r}"
+        )
+    from fg_motioncomm.episode import load_episode
+
+    logs = [load_episode(path) for path in args.logs]  # validate every file before the work
+    results = []
+    for i, (path, log) in enumerate(zip(args.logs, logs, strict=True)):
+        results.append(compare_log(log, names, name=path))
+        if len(logs) > 1:
+            print(f"[{i + 1}/{len(logs)}] {path}", flush=True)
+    print(comparison_table(results))
+    summary = comparison_summary(results)
+    if args.json_out:
+        write_json_atomic(
+            args.json_out,
+            {
+                "format": "fgmc-compare/1",
+                "estimators": names,
+                "logs": [r.to_dict() for r in results],
+                "summary": summary,
+            },
+        )
+        print(f"wrote {args.json_out}")
+    return 0

@@ -1,0 +1,169 @@
+"""Estimator comparison on recorded logs: the ``fgmc compare`` API.
+
+For each log, every estimator replays it from the same prior; per log we report the largest
+class-weight difference to the first estimator, the steps where the MAP classes differ, the MAP
+hypothesis' final attitude and normalised position errors (when the log has ``truth``) and the
+median time per step.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from fg_motioncomm.episode import EpisodeLog, load_episode
+from fg_motioncomm.experiment.replay import ReplayResult, pose_errors, replay
+
+
+@dataclass(frozen=True)
+class LogComparison:
+    """Comparison of several estimators on one log (the first estimator is the reference)."""
+
+    log: str
+    estimators: tuple[str, ...]
+    steps: int
+    max_weight_diff: dict[str, float]
+    map_differs_at: dict[str, list[int]]
+    final_attitude_error_deg: dict[str, float | None]
+    final_position_error: dict[str, float | None]
+    step_ms_median: dict[str, float]
+    final_true_prob: dict[str, float | None] = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        """JSON-ready dict."""
+        return {
+            "log": self.log,
+            "estimators": list(self.estimators),
+            "steps": self.steps,
+            "max_weight_diff": self.max_weight_diff,
+            "map_differs_at": self.map_differs_at,
+            "final_attitude_error_deg": self.final_attitude_error_deg,
+            "final_position_error": self.final_position_error,
+            "final_true_prob": self.final_true_prob,
+            "step_ms_median": self.step_ms_median,
+        }
+
+
+def compare_log(
+    log: EpisodeLog | str | os.PathLike[str], estimators: Sequence[str], name: str | None = None
+) -> LogComparison:
+    """Replay one log with every estimator and compare them against the first.
+
+    Parameters
+    ----------
+    log : EpisodeLog or path
+    estimators : sequence of str
+        Estimator names, e.g. ``("ekf", "isam2")``; the first is the reference.
+    name : str, optional
+        Label of the log in the result (default: its path).
+    """
+    label = name if name is not None else (str(log) if not isinstance(log, EpisodeLog) else "log")
+    if not isinstance(log, EpisodeLog):
+        log = load_episode(log)
+    results: dict[str, ReplayResult] = {e: replay(log, estimator=e) for e in estimators}
+    ref = results[estimators[0]]
+    W_ref = np.array([b.weights for b in ref.beliefs])
+    map_ref = np.array([b.map_index for b in ref.beliefs])
+    max_dw, differs, att, pos, ptrue, ms = {}, {}, {}, {}, {}, {}
+    d0 = None
+    if log.truth_states is not None:
+        d0 = float(np.linalg.norm(log.truth_states[0, 6:9] - log.truth_states[0, 3:6]))
+    for e, r in results.items():
+        W = np.array([b.weights for b in r.beliefs])
+        max_dw[e] = float(np.abs(W - W_ref).max())
+        maps = np.array([b.map_index for b in r.beliefs])
+        differs[e] = [int(k) for k in np.flatnonzero(maps != map_ref)]
+        if d0 is not None:
+            a, p = pose_errors(r.beliefs[-1], log.truth_states[-1], d0)
+            att[e], pos[e] = a, p
+        else:
+            att[e] = pos[e] = None
+        ptrue[e] = float(W[-1, log.codebook.index(log.truth_class)]) if log.truth_class else None
+        ms[e] = float(np.median(r.step_seconds) * 1e3) if r.step_seconds.size else 0.0
+    return LogComparison(label, tuple(estimators), log.K, max_dw, differs, att, pos, ms, ptrue)
+
+
+def _mean_sem(values: Sequence[float]) -> dict[str, float]:
+    a = np.asarray(values, dtype=float)
+    sem = float(a.std(ddof=1) / np.sqrt(a.size)) if a.size > 1 else 0.0
+    return {"mean": float(a.mean()), "sem": sem}
+
+
+def comparison_summary(results: Sequence[LogComparison]) -> dict:
+    """Aggregate over logs: same-MAP share, mean final errors, paired differences to the reference.
+
+    Returns
+    -------
+    dict
+        ``{"logs", "same_map_share": {est: share}, "max_weight_diff": {est: max},
+        "final_attitude_error_deg" / "final_position_error" / "final_true_prob": {est: {mean, sem}},
+        "paired_minus_reference": {est: {...: {mean, sem}}}, "step_ms_median": {est: median}}``;
+        pose keys are present only when every log has ``truth``.
+    """
+    names = results[0].estimators
+    ref = names[0]
+    total = sum(r.steps + 1 for r in results)
+    out: dict = {
+        "logs": len(results),
+        "same_map_share": {e: 1.0 - sum(len(r.map_differs_at[e]) for r in results) / total for e in names},
+        "max_weight_diff": {e: max(r.max_weight_diff[e] for r in results) for e in names},
+        "step_ms_median": {e: float(np.median([r.step_ms_median[e] for r in results])) for e in names},
+    }
+    keys = ["final_true_prob"]
+    if all(r.final_attitude_error_deg[ref] is not None for r in results):
+        keys = ["final_attitude_error_deg", "final_position_error", "final_true_prob"]
+    paired: dict = {e: {} for e in names[1:]}
+    for key in keys:
+        if any(getattr(r, key)[ref] is None for r in results):
+            continue
+        out[key] = {e: _mean_sem([getattr(r, key)[e] for r in results]) for e in names}
+        for e in names[1:]:
+            paired[e][key] = _mean_sem([getattr(r, key)[e] - getattr(r, key)[ref] for r in results])
+    out["paired_minus_reference"] = paired
+    return out
+
+
+def comparison_table(results: Sequence[LogComparison]) -> str:
+    """Terminal table: one row per log and a summary block."""
+    names = results[0].estimators
+    ref = names[0]
+    has_truth = results[0].final_attitude_error_deg[ref] is not None
+    head = f"{'log':<28} {'K':>3}"
+    for e in names[1:]:
+        head += f"  {'max|dw| ' + e:>14}  {'MAP differs':>11}"
+    for e in names:
+        if has_truth:
+            head += f"  {'att ' + e:>10}  {'pos ' + e:>9}  {'P(true) ' + e:>13}"
+        head += f"  {'ms ' + e:>9}"
+    lines = [head, "-" * len(head)]
+    for r in results:
+        label = r.log if len(r.log) <= 28 else "..." + r.log[-25:]
+        row = f"{label:<28} {r.steps:>3}"
+        for e in names[1:]:
+            row += f"  {r.max_weight_diff[e]:>14.3f}  {len(r.map_differs_at[e]):>5} steps"
+        for e in names:
+            if has_truth:
+                row += f"  {r.final_attitude_error_deg[e]:>10.2f}  {r.final_position_error[e]:>9.3f}"
+                row += f"  {r.final_true_prob[e]:>13.3f}"
+            row += f"  {r.step_ms_median[e]:>9.3f}"
+        lines.append(row)
+    s = comparison_summary(results)
+    lines.append("")
+    lines.append(f"summary over {s['logs']} logs (reference: {ref})")
+    for e in names[1:]:
+        lines.append(
+            f"  {e}: same MAP class as {ref} on {100 * s['same_map_share'][e]:.1f}% of steps, "
+            f"largest weight difference {s['max_weight_diff'][e]:.3f}"
+        )
+    for key, unit in (("final_attitude_error_deg", "deg"), ("final_position_error", "/ d0"), ("final_true_prob", "")):
+        if key not in s:
+            continue
+        vals = ", ".join(f"{e} {s[key][e]['mean']:.3f} +- {s[key][e]['sem']:.3f}" for e in names)
+        diff = s["paired_minus_reference"]
+        pairs = ", ".join(f"{e} - {ref} = {diff[e][key]['mean']:+.3f} +- {diff[e][key]['sem']:.3f}" for e in names[1:])
+        lines.append(f"  {key} {unit}: {vals}; paired {pairs}")
+    lines.append("  median ms per step: " + ", ".join(f"{e} {s['step_ms_median'][e]:.3f}" for e in names))
+    return "\n".join(lines)

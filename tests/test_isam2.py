@@ -1,0 +1,210 @@
+"""The iSAM2 estimator against the EKF: linear limit, low noise, nominal noise, bounded graph."""
+
+from __future__ import annotations
+
+from functools import partial
+
+import gtsam
+import numpy as np
+import pytest
+
+from fg_motioncomm.belief import GaussianMixtureBelief, normalize_log_weights
+from fg_motioncomm.codebook import paper_codebook, separable_codebook
+from fg_motioncomm.estimators.ekf import MultiHypothesisEKF, kalman_update
+from fg_motioncomm.estimators.isam2 import (
+    HypothesisSmoother,
+    ISAM2Estimator,
+    ISAM2Settings,
+    pose_key,
+    sender_key,
+)
+from fg_motioncomm.experiment.replay import initial_belief
+from fg_motioncomm.experiment.simulate import simulate_episode
+from fg_motioncomm.scenario import paper_Q, paper_R
+
+
+def _linear_obs(C, c, z, this, values, H):
+    x = values.atPoint3(this.keys()[1])
+    if H is not None:
+        H[0] = np.zeros((2, 6))
+        H[1] = np.ascontiguousarray(C)
+    return C @ x + c - z
+
+
+def test_linear_gaussian_smoother_equals_kalman_filter() -> None:
+    """On a model linear in the state, marginals and class weights equal the EKF's to 1e-8."""
+    rng = np.random.default_rng(0)
+    M, K = 3, 25
+    C = rng.normal(size=(2, 3))
+    c = rng.normal(size=2)
+    Qx = np.diag([0.02, 0.05, 0.03])
+    R = np.array([[0.5, 0.1], [0.1, 0.3]])
+    drifts = rng.normal(size=(M, 3))
+    mu0, P0 = rng.normal(size=3), np.diag([1.0, 0.5, 2.0])
+    settings = ISAM2Settings(lag=5.0, relinearize=False)
+    smoothers = []
+    for _ in range(M):
+        values = gtsam.Values()
+        values.insert(pose_key(0), gtsam.Pose3())
+        values.insert(sender_key(0), mu0)
+        prior = gtsam.NonlinearFactorGraph()
+        prior.add(gtsam.PriorFactorPose3(pose_key(0), gtsam.Pose3(), gtsam.noiseModel.Isotropic.Sigma(6, 0.1)))
+        prior.add(gtsam.PriorFactorPoint3(sender_key(0), mu0, gtsam.noiseModel.Gaussian.Covariance(P0)))
+        smoothers.append(HypothesisSmoother(values, prior, settings))
+    r_noise = gtsam.noiseModel.Gaussian.Covariance(R)
+    x_noise = gtsam.noiseModel.Gaussian.Covariance(Qx)
+    # the same bank as a Kalman filter
+    mean, cov = np.tile(mu0, (M, 1)), np.tile(P0, (M, 1, 1))
+    log_w_kf = log_w_sm = normalize_log_weights(np.log([0.5, 0.3, 0.2]))
+    truth = mu0.copy()
+    pending = [gtsam.NonlinearFactorGraph() for _ in range(M)]
+    for k in range(K):
+        truth = truth + drifts[2] + rng.multivariate_normal(np.zeros(3), Qx)
+        z = None if k % 6 == 4 else C @ truth + c + rng.multivariate_normal(np.zeros(2), R)
+        mean_bar, cov_bar = mean + drifts, cov + Qx
+        if z is not None:
+            G = np.broadcast_to(C, (M, 2, 3))
+            S = G @ cov_bar @ np.swapaxes(G, 1, 2) + R
+            mean, cov, ll_kf = kalman_update(mean_bar, cov_bar, mean_bar @ C.T + c, G, S, R, z)
+            log_w_kf = normalize_log_weights(log_w_kf + ll_kf)
+        else:
+            mean, cov = mean_bar, cov_bar
+        ll_sm = np.zeros(M)
+        for m, g in enumerate(smoothers):
+            f = pending[m]
+            tight = gtsam.noiseModel.Isotropic.Sigma(6, 0.1)
+            f.add(gtsam.BetweenFactorPose3(pose_key(k), pose_key(k + 1), gtsam.Pose3(), tight))
+            f.add(gtsam.BetweenFactorPoint3(sender_key(k), sender_key(k + 1), drifts[m], x_noise))
+            values = gtsam.Values()
+            values.insert(pose_key(k + 1), gtsam.Pose3())
+            values.insert(sender_key(k + 1), g.estimate.atPoint3(sender_key(k)) + drifts[m])
+            g.add(f, values, new_step=True)
+            pending[m] = gtsam.NonlinearFactorGraph()
+            keys = [pose_key(k + 1), sender_key(k + 1)]
+            if z is None:
+                tangent_cov = g.joint_marginal(keys)
+                x_hat = g.estimate.atPoint3(keys[1])
+            else:
+                factor = gtsam.CustomFactor(r_noise, keys, partial(_linear_obs, C, c, z))
+                ll_sm[m], d, tangent_cov = g.condition(factor, keys, R)
+                x_hat = g.estimate.atPoint3(keys[1]) + d[6:9]
+                pending[m].add(factor)
+            np.testing.assert_allclose(x_hat, mean[m], atol=1e-8)
+            np.testing.assert_allclose(tangent_cov[6:9, 6:9], cov[m], atol=1e-8)
+        if z is not None:
+            np.testing.assert_allclose(ll_sm, ll_kf, atol=1e-8)
+            log_w_sm = normalize_log_weights(log_w_sm + ll_sm)
+        np.testing.assert_allclose(np.exp(log_w_sm), np.exp(log_w_kf), atol=1e-8)
+    # the fixed lag kept the graph bounded: only the last `lag` steps are still variables
+    assert len(smoothers[0].estimate.keys()) <= 2 * (settings.lag + 2)
+
+
+def _low_noise_episode(seed: int, scale: float):
+    cb = paper_codebook()
+    rng = np.random.default_rng(seed)
+    log = simulate_episode(cb, "narrow", 30, rng, Q=paper_Q() * scale, R=paper_R() * scale)
+    prior = initial_belief(log)
+    cov = prior.cov * scale  # an initialisation as precise as the scaled noise
+    mean = prior.mean.copy()
+    for m in range(cb.M):
+        mean[m, :6] = log.truth_states[0, :6] + rng.multivariate_normal(np.zeros(6), cov[m, :6, :6])
+    return cb, log, GaussianMixtureBelief(mean, cov, prior.log_weights)
+
+
+@pytest.mark.parametrize("seed", [2, 3])
+def test_low_noise_agrees_with_ekf(seed: int) -> None:
+    """0.01 x the paper's noise: weights within 0.01 at every step; true-class means close."""
+    cb, log, prior = _low_noise_episode(seed, 0.01)
+    est = ISAM2Estimator(cb.waypoints, prior, log.camera, log.Q, log.R)
+    ekf = MultiHypothesisEKF(cb.waypoints, log.camera, log.Q, log.R)
+    b_ekf = prior
+    m = cb.index(log.truth_class)
+    worst = 0.0
+    for u, z in zip(log.controls, log.observations, strict=True):
+        b = est.step(u, z)
+        b_ekf = ekf.step(b_ekf, u, z)
+        assert np.abs(b.weights - b_ekf.weights).max() < 0.01
+        worst = max(worst, float(np.abs(b.mean[m] - b_ekf.mean[m]).max()))
+        d = b.mean[m] - b_ekf.mean[m]
+        assert d @ np.linalg.solve(b_ekf.cov[m], d) < 0.25  # within half a standard deviation
+    assert worst < 1e-2
+
+
+def test_difference_to_ekf_shrinks_with_the_noise() -> None:
+    """The smoother-EKF difference of the true class is a linearisation effect: O(noise)."""
+    diffs = []
+    for scale in (1e-2, 1e-4):
+        cb, log, prior = _low_noise_episode(2, scale)
+        est = ISAM2Estimator(cb.waypoints, prior, log.camera, log.Q, log.R, settings=ISAM2Settings(relinearize=False))
+        ekf = MultiHypothesisEKF(cb.waypoints, log.camera, log.Q, log.R)
+        b_ekf, m, worst = prior, cb.index(log.truth_class), 0.0
+        for u, z in zip(log.controls, log.observations, strict=True):
+            b, b_ekf = est.step(u, z), ekf.step(b_ekf, u, z)
+            worst = max(worst, float(np.abs(b.mean[m] - b_ekf.mean[m]).max()))
+        diffs.append(worst)
+    assert diffs[1] < 1e-4
+    assert diffs[1] < diffs[0] / 30  # 100x less noise variance: ~100x smaller difference
+
+
+def test_nominal_noise_same_map_on_separable_codebook() -> None:
+    cb = separable_codebook()
+    same = total = 0
+    for seed in range(6):
+        log = simulate_episode(cb, cb.class_names[seed % cb.M], 30, np.random.default_rng(seed))
+        prior = initial_belief(log)
+        est = ISAM2Estimator(cb.waypoints, prior, log.camera, log.Q, log.R)
+        ekf = MultiHypothesisEKF(cb.waypoints, log.camera, log.Q, log.R)
+        b_ekf = prior
+        for u, z in zip(log.controls, log.observations, strict=True):
+            b, b_ekf = est.step(u, z), ekf.step(b_ekf, u, z)
+            same += b.map_index == b_ekf.map_index
+            total += 1
+        assert cb.class_names[b.map_index] == log.truth_class
+    assert same / total >= 0.95
+
+
+def test_missing_observation_and_behind_camera() -> None:
+    cb = paper_codebook()
+    log = simulate_episode(cb, "wide", 3, np.random.default_rng(5))
+    prior = initial_belief(log)
+    est = ISAM2Estimator(cb.waypoints, prior, log.camera, log.Q, log.R)
+    b1 = est.step(log.controls[0], None)
+    np.testing.assert_array_equal(b1.log_weights, prior.log_weights)  # predict only
+    # prior + motion + sender factor, no projection factor (and none pending)
+    assert all(
+        g.smoother.getFactors().size() == 3 and p.size() == 0 for g, p in zip(est.graphs, est._pending, strict=True)
+    )
+    assert np.all(np.linalg.eigvalsh(b1.cov) > 0)
+    assert np.all(np.trace(b1.cov, axis1=1, axis2=2) > np.trace(prior.cov, axis1=1, axis2=2))
+    # a hypothesis whose sender is behind its camera gets the clutter likelihood, no factor
+    mean = b1.mean.copy()
+    mean[1, 6:9] = mean[1, 3:6] - 3.0 * np.array([np.cos(0.0), 0.0, 0.0])
+    moved = GaussianMixtureBelief(mean, b1.cov * 1e-4 + np.eye(9) * 1e-8, b1.log_weights, b1.k)
+    est2 = ISAM2Estimator(cb.waypoints, moved, log.camera, log.Q, log.R)
+    est2.step(np.zeros(6), np.array([320.0, 240.0]))
+    assert est2._pending[1].size() == 0 and est2._pending[0].size() == 1
+
+
+def test_bounded_graph_over_a_long_episode() -> None:
+    cb = paper_codebook()
+    log = simulate_episode(cb, "tilted", 150, np.random.default_rng(9))
+    est = ISAM2Estimator(cb.waypoints, initial_belief(log), log.camera, log.Q, log.R, settings=ISAM2Settings(lag=8.0))
+    sizes = []
+    for u, z in zip(log.controls, log.observations, strict=True):
+        b = est.step(u, z)
+        sizes.append(len(est.graphs[0].estimate.keys()))
+        assert np.all(np.isfinite(b.mean)) and np.all(np.linalg.eigvalsh(b.cov) > 0)
+    assert max(sizes[50:]) <= 2 * (8 + 2) and max(sizes[50:]) == max(sizes[100:])
+
+
+def test_settings_are_checked() -> None:
+    cb = paper_codebook()
+    log = simulate_episode(cb, "wide", 2, np.random.default_rng(0))
+    from fg_motioncomm.errors import InputError
+
+    with pytest.raises(InputError, match="lag"):
+        ISAM2Estimator(cb.waypoints, initial_belief(log), settings=ISAM2Settings(lag=0.5))
+    Q = paper_Q()
+    Q[0, 6] = Q[6, 0] = 1e-4
+    with pytest.raises(InputError, match="noise.Q"):
+        ISAM2Estimator(cb.waypoints, initial_belief(log), Q=Q)
