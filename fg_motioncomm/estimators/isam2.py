@@ -150,12 +150,13 @@ class HypothesisSmoother:
             raise RuntimeError(f"factor keys {list(jf.keys())} differ from marginal keys {keys}")
         A, b = jf.jacobian()
         Sigma = self.joint_marginal(keys)
-        Sw = A @ Sigma @ A.T + np.eye(A.shape[0])
+        SAt = Sigma @ A.T
+        Sw = A @ SAt + np.eye(A.shape[0])
         Sw_inv = np.linalg.inv(Sw)
         _, logdet_w = np.linalg.slogdet(Sw)
         _, logdet_R = np.linalg.slogdet(R)
         loglik = -0.5 * (float(b @ Sw_inv @ b) + logdet_w + logdet_R + A.shape[0] * _LOG_2PI)
-        K = Sigma @ A.T @ Sw_inv
+        K = SAt @ Sw_inv
         IKA = np.eye(Sigma.shape[0]) - K @ A
         cov = IKA @ Sigma @ IKA.T + K @ K.T
         return loglik, K @ b, 0.5 * (cov + cov.T)
