@@ -90,11 +90,20 @@ def body_P_sensor(camera: Camera) -> gtsam.Pose3:
 
 
 def projection_factor(
-    z: ArrayLike, noise: gtsam.noiseModel.Base, pose_key: int, point_key: int, camera: Camera
+    z: ArrayLike,
+    noise: gtsam.noiseModel.Base,
+    pose_key: int,
+    point_key: int,
+    camera: Camera,
+    cache: tuple[gtsam.Cal3_S2, gtsam.Pose3] | None = None,
 ) -> gtsam.GenericProjectionFactorCal3_S2:
-    """GTSAM's built-in projection factor for eqs. 6-10 (error ``h(s) - z``, px)."""
+    """GTSAM's built-in projection factor for eqs. 6-10 (error ``h(s) - z``, px).
+
+    ``cache`` may hold ``(calibration(camera), body_P_sensor(camera))`` to skip rebuilding them.
+    """
+    cal, bps = cache if cache is not None else (calibration(camera), body_P_sensor(camera))
     return gtsam.GenericProjectionFactorCal3_S2(
-        np.asarray(z, dtype=float), noise, pose_key, point_key, calibration(camera), False, False, body_P_sensor(camera)
+        np.asarray(z, dtype=float), noise, pose_key, point_key, cal, False, False, bps
     )
 
 
@@ -138,7 +147,7 @@ def _projection_error(
 
 
 def projection_custom_factor(
-    z: ArrayLike, noise: gtsam.noiseModel.Base, pose_key: int, point_key: int, camera: Camera
+    z: ArrayLike, noise: gtsam.noiseModel.Base, pose_key: int, point_key: int, camera: Camera, cache: object = None
 ) -> gtsam.CustomFactor:
     """Eqs. 6-10 as a ``gtsam.CustomFactor`` with analytic Jacobians (error ``h(s) - z``)."""
     z = np.asarray(z, dtype=float)

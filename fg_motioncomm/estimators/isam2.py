@@ -27,6 +27,8 @@ from numpy.typing import ArrayLike
 from fg_motioncomm.belief import GaussianMixtureBelief, normalize_log_weights
 from fg_motioncomm.errors import InputError
 from fg_motioncomm.estimators.factors import (
+    body_P_sensor,
+    calibration,
     motion_noise_covariance,
     params_from_pose3,
     params_from_tangent,
@@ -71,7 +73,7 @@ class ISAM2Settings:
         ``GenericProjectionFactorCal3_S2`` (default, faster) or our ``CustomFactor``.
     """
 
-    lag: float = 10.0
+    lag: float = 5.0
     relinearize_threshold: float = 0.01
     relinearize_skip: int = 1
     relinearize: bool = True
@@ -236,6 +238,7 @@ class ISAM2Estimator:
         self._log_w = np.array(prior.log_weights, dtype=float)
         self._r_noise = gtsam.noiseModel.Gaussian.Covariance(self.R)
         self._x_noise = gtsam.noiseModel.Gaussian.Covariance(self.Q[6:9, 6:9])
+        self._camera_cache = (calibration(self.camera), body_P_sensor(self.camera))
         self.graphs = []
         for m in range(prior.n_hypotheses):
             values, factors = joint_prior_factor(prior.mean[m], prior.cov[m])
@@ -291,7 +294,7 @@ class ISAM2Estimator:
                 if depth <= self.camera.min_depth:
                     loglik[m] = self.clutter_loglik  # cannot explain a detection: no factor
                 else:
-                    factor = make(z, self._r_noise, keys[0], keys[1], self.camera)
+                    factor = make(z, self._r_noise, keys[0], keys[1], self.camera, self._camera_cache)
                     loglik[m], d, tangent_cov = g.condition(factor, keys, self.R)
                     pose, x = pose.retract(d[0:6]), x + d[6:9]
                     self._pending[m].add(factor)
