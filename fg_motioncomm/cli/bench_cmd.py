@@ -21,7 +21,7 @@ def run(args: argparse.Namespace) -> int:
 
     if args.repeats < 1:
         raise InputError(f"--repeats: must be at least 1, got {args.repeats}")
-    result = run_benchmarks(repeats=args.repeats, seed=args.seed)
+    result = run_benchmarks(repeats=args.repeats, seed=args.seed, breakdown=not args.json)
     if args.json:
         print(json.dumps(result, indent=2))
         return 0
@@ -29,4 +29,13 @@ def run(args: argparse.Namespace) -> int:
     print(f"  belief update (EKF step, M = 3, numba)   {result['belief_update_us']:10.1f} us")
     for name, ms in result["estimator_step_ms"].items():
         print(f"  estimator step {name:<26}{ms * 1e3:10.1f} us")
+    plan = result["plan_time_s"]
+    print(f"  plan mcts (400 iterations, depth 3)      {plan['mcts'] * 1e3:10.2f} ms per action")
+    print(f"  plan greedy (35 actions x 10 samples)    {plan['greedy'] * 1e3:10.2f} ms per action")
+    print(f"  plan random                              {plan['random'] * 1e6:10.2f} us per action")
+    parts = result["mcts_breakdown"]
+    print(
+        f"  mcts breakdown: {parts['generative_calls']:.0f} Algorithm-2 calls x {parts['algorithm2_us']:.2f} us"
+        f" = {parts['algorithm2_ms']:.2f} ms, tree + overhead {parts['tree_and_overhead_ms']:.2f} ms"
+    )
     return 0

@@ -41,14 +41,82 @@ def _median_per_call(fn, calls: int, repeats: int) -> float:
     return float(np.median(runs))
 
 
-def run_benchmarks(repeats: int = 7, seed: int = 0) -> dict:
-    """Measure the figures of ``fgmc-bench/1`` that exist so far.
+def _plan_beliefs(ekf: MultiHypothesisEKF, prior, log) -> list:
+    """Beliefs at steps 0, 6, 12, 18, 24 of the recorded episode (where the planners are timed)."""
+    beliefs = ekf.run(prior, log.controls, log.observations)
+    return beliefs[: log.K : 6]
+
+
+def plan_benchmarks(ekf: MultiHypothesisEKF, beliefs: list, repeats: int, seed: int) -> tuple[dict, dict]:
+    """Median planning time per action (s) of mcts (paper settings), greedy (350 samples), random.
+
+    Each run plans once at every belief of ``beliefs`` (fresh ``default_rng(seed + run)``) and
+    takes the mean; the figure is the median over ``repeats`` runs, after one warm-up run.
+
+    Returns
+    -------
+    plan_time_s : dict
+        ``{"mcts", "greedy", "random"}`` (s).
+    breakdown : dict
+        Where an MCTS search spends its time: ``plan_ms``, ``generative_calls`` (mean per search),
+        ``algorithm2_us`` (one Algorithm-2 call, timed inside greedy's batch), ``algorithm2_ms``
+        (= calls x that) and ``tree_and_overhead_ms`` (the rest: tree descent, UCB, widening,
+        random draws, Python).
+    """
+    from fg_motioncomm.planners import BeliefMDP, GreedyPlanner, MCTSDPWPlanner, RandomPolicy
+
+    mdp = BeliefMDP(ekf)
+    policies = {"mcts": MCTSDPWPlanner(mdp), "greedy": GreedyPlanner(mdp), "random": RandomPolicy(mdp.actions)}
+    times: dict[str, float] = {}
+    calls: list[int] = []
+    for name, pol in policies.items():
+        runs = []
+        for r in range(repeats + 1):
+            rng = np.random.default_rng(seed + r)
+            t0 = time.perf_counter()
+            for b in beliefs:
+                _, info = pol.plan(b, rng)
+                if name == "mcts" and r > 0:
+                    calls.append(info.generative_calls)
+            runs.append((time.perf_counter() - t0) / len(beliefs))
+        times[name] = float(np.median(runs[1:]))
+    greedy = policies["greedy"]
+    per_call = []
+    for r in range(repeats):
+        rng = np.random.default_rng(seed + r)
+        t0 = time.perf_counter()
+        for b in beliefs:
+            greedy.action_rewards(b, rng)
+        per_call.append((time.perf_counter() - t0) / (len(beliefs) * mdp.n_actions * greedy.samples_per_action))
+    alg2 = float(np.median(per_call))
+    n_calls = float(np.mean(calls))
+    breakdown = {
+        "plan_ms": times["mcts"] * 1e3,
+        "generative_calls": n_calls,
+        "algorithm2_us": alg2 * 1e6,
+        "algorithm2_ms": n_calls * alg2 * 1e3,
+        "tree_and_overhead_ms": times["mcts"] * 1e3 - n_calls * alg2 * 1e3,
+    }
+    return times, breakdown
+
+
+def run_benchmarks(repeats: int = 7, seed: int = 0, breakdown: bool = False) -> dict:
+    """Measure the figures of ``fgmc-bench/1``.
+
+    Parameters
+    ----------
+    repeats : int
+        Runs per figure; the median is reported.
+    seed : int
+        Seed of the recorded episode the timings run on.
+    breakdown : bool
+        Also return ``"mcts_breakdown"`` (see :func:`plan_benchmarks`); not part of ``fgmc-bench/1``.
 
     Returns
     -------
     dict
         ``{"format": "fgmc-bench/1", "cpu", "cores", "belief_update_us",
-        "estimator_step_ms": {"ekf": ...}}``.
+        "plan_time_s": {"mcts", "greedy", "random"}, "estimator_step_ms": {"ekf": ...}}``.
     """
     cb = paper_codebook()
     rng = np.random.default_rng(seed)
@@ -64,10 +132,15 @@ def run_benchmarks(repeats: int = 7, seed: int = 0) -> dict:
             b = ekf.step(b, uu, zz)
 
     episode_s = _median_per_call(episode, 20, repeats) / log.K
-    return {
+    plan_s, parts = plan_benchmarks(ekf, _plan_beliefs(ekf, prior, log), repeats, seed)
+    result = {
         "format": "fgmc-bench/1",
         "cpu": cpu_name(),
         "cores": os.cpu_count(),
         "belief_update_us": update_s * 1e6,
+        "plan_time_s": plan_s,
         "estimator_step_ms": {"ekf": episode_s * 1e3},
     }
+    if breakdown:
+        result["mcts_breakdown"] = parts
+    return result

@@ -1,0 +1,66 @@
+"""Belief-space planners of Sec. V: MCTS-DPW, greedy, random and stay, behind one interface.
+
+Every policy answers ``plan(belief, rng) -> (u, PlanInfo)`` (:mod:`.base`). MCTS and greedy
+search the belief MDP of :mod:`.belief_mdp` (Algorithm 2 around the estimator's EKF, reward
+eq. 27 from :mod:`.reward`); the search loops are compiled (:mod:`._kernels`).
+"""
+
+from __future__ import annotations
+
+from fg_motioncomm.planners.base import PlanInfo, Policy
+from fg_motioncomm.planners.belief_mdp import BeliefMDP, Transition
+from fg_motioncomm.planners.greedy import GreedyPlanner
+from fg_motioncomm.planners.mcts_dpw import DPWParams, DPWTree, MCTSDPWPlanner
+from fg_motioncomm.planners.random import RandomPolicy, StayPolicy
+
+#: Names accepted by :func:`make_policy` (and ``fgmc run --policy``).
+POLICIES = ("mcts", "greedy", "random", "stay")
+
+__all__ = [
+    "POLICIES",
+    "BeliefMDP",
+    "DPWParams",
+    "DPWTree",
+    "GreedyPlanner",
+    "MCTSDPWPlanner",
+    "PlanInfo",
+    "Policy",
+    "RandomPolicy",
+    "StayPolicy",
+    "Transition",
+    "make_policy",
+]
+
+
+def make_policy(
+    name: str,
+    mdp: BeliefMDP,
+    *,
+    params: DPWParams | None = None,
+    samples_per_action: int = 10,
+) -> Policy:
+    """Build a policy by name on a belief MDP (whose action table the policy uses).
+
+    Parameters
+    ----------
+    name : {"mcts", "greedy", "random", "stay"}
+    mdp : BeliefMDP
+    params : DPWParams, optional
+        MCTS settings (default: the paper's).
+    samples_per_action : int
+        Greedy's Algorithm-2 calls per action (default 10).
+
+    Raises
+    ------
+    ValueError
+        Unknown name.
+    """
+    if name == "mcts":
+        return MCTSDPWPlanner(mdp, params)
+    if name == "greedy":
+        return GreedyPlanner(mdp, samples_per_action)
+    if name == "random":
+        return RandomPolicy(mdp.actions)
+    if name == "stay":
+        return StayPolicy(mdp.actions)
+    raise ValueError(f"policy: unknown policy {name!r} (choose from {', '.join(POLICIES)})")

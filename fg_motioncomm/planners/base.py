@@ -1,0 +1,75 @@
+"""The policy interface shared by every planner: ``plan(belief, rng) -> (action, info)``.
+
+A policy maps the current Gaussian-mixture belief (eq. 23) to the next control ``u`` (6,);
+every random choice comes from the ``numpy.random.Generator`` passed in, so a seed reproduces
+a run. ``info`` is a :class:`PlanInfo` (in the spirit of MCTS.jl's ``action_info``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from fg_motioncomm.belief import GaussianMixtureBelief
+from fg_motioncomm.geometry import Array
+
+
+@dataclass(frozen=True)
+class PlanInfo:
+    """What a policy did to choose one action.
+
+    Attributes
+    ----------
+    policy : str
+        The policy's name (``"mcts"``, ``"greedy"``, ``"random"``, ``"stay"``).
+    action_index : int
+        Row of the policy's action table that was chosen (-1 if the action is not in a table).
+    value : float
+        Estimated value of the chosen action: mean return over the search horizon (MCTS), mean
+        one-step reward (greedy); ``nan`` for policies that do not estimate one.
+    iterations : int
+        Search iterations (MCTS) or Monte Carlo samples (greedy); 0 otherwise.
+    generative_calls : int
+        Calls of Algorithm 2.
+    search_time_s : float
+        Wall-clock time of :meth:`Policy.plan` (s).
+    tree_size : int
+        State nodes in the search tree (root included); 0 without a tree.
+    action_values : ndarray, shape (A,), or None
+        Per-action value estimates (``nan`` for actions never tried).
+    action_counts : ndarray, shape (A,), or None
+        Per-action visit counts at the root (MCTS) or samples (greedy).
+    """
+
+    policy: str
+    action_index: int
+    value: float = float("nan")
+    iterations: int = 0
+    generative_calls: int = 0
+    search_time_s: float = 0.0
+    tree_size: int = 0
+    action_values: Array | None = None
+    action_counts: Array | None = None
+
+
+@runtime_checkable
+class Policy(Protocol):
+    """A receiver control policy."""
+
+    name: str
+
+    def plan(self, belief: GaussianMixtureBelief, rng: np.random.Generator) -> tuple[Array, PlanInfo]:
+        """Choose the control ``u`` (6,) to apply at ``belief``; return it with a :class:`PlanInfo`."""
+
+
+def argmax_random_ties(values: Array, rng: np.random.Generator) -> int:
+    """Index of the largest finite entry of ``values`` (1-D), exact ties broken uniformly by ``rng``.
+
+    ``nan`` entries are ignored; ``rng`` is only used when there is a tie, so policies whose
+    values never tie consume no random numbers here.
+    """
+    v = np.where(np.isnan(values), -np.inf, values)
+    best = np.flatnonzero(v == v.max())
+    return int(best[0]) if best.size == 1 else int(best[rng.integers(best.size)])

@@ -1,0 +1,184 @@
+"""The belief-state MDP of Sec. V-A as a generative model: Algorithm 2 around the batched EKF.
+
+A state is a Gaussian-mixture belief (eq. 23), an action a row of the control table (the paper's
+35 lateral-step x yaw controls by default). :meth:`BeliefMDP.generate` samples ``(b', r)``:
+
+1. predict every hypothesis with Algorithm 1 (lines 2-6);
+2. sample ``z`` from the predicted mixture ``sum_m phi_m N(h(mu_bar_m), H_m)`` (eqs. 24-25);
+3. if the sampled hypothesis puts its sender behind its camera, or ``z`` falls outside the image,
+   the observation is *missing*, exactly as the real camera would report it: ``b'`` is the
+   prediction with unchanged weights and the reward is 0; otherwise ``b'`` is Algorithm 1's
+   update with ``z``;
+4. ``r = log max(H(b), floor) - log max(H(b'), floor)`` (eq. 27, :mod:`.reward`).
+
+The updater is the estimator's own (:class:`~fg_motioncomm.estimators.ekf.MultiHypothesisEKF`):
+its camera, noise, clutter model and waypoint schedule, through the compiled kernels of
+:mod:`fg_motioncomm.estimators._ekf_kernels`. The planners never look inside a belief; they
+hand slots of a belief *store* (arrays indexed by tree node) to :func:`._kernels.belief_step`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from fg_motioncomm.belief import ENTROPY_FLOOR, GaussianMixtureBelief
+from fg_motioncomm.estimators.ekf import MultiHypothesisEKF
+from fg_motioncomm.geometry import Array
+from fg_motioncomm.planners import _kernels
+from fg_motioncomm.scenario import paper_actions
+
+
+@dataclass(frozen=True)
+class Transition:
+    """One sample of Algorithm 2.
+
+    Attributes
+    ----------
+    belief : GaussianMixtureBelief
+        ``b'`` after ``b.k + 1`` steps.
+    reward : float
+        Eq. 27.
+    observed : bool
+        Whether the sampled observation was inside the image (else ``b'`` is a prediction).
+    z : ndarray, shape (2,), or None
+        The sampled observation (px) when observed.
+    """
+
+    belief: GaussianMixtureBelief
+    reward: float
+    observed: bool
+    z: Array | None
+
+
+@dataclass(frozen=True, eq=False)
+class BeliefMDP:
+    """Generative belief MDP: Algorithm 2 with the estimator's EKF as the updater.
+
+    Parameters
+    ----------
+    ekf : MultiHypothesisEKF
+        Gives the waypoints (hypothesis order), camera, ``Q``, ``R`` and clutter model.
+    actions : ndarray, shape (A, 6)
+        Control table ``u = (u_rot, u_trans)`` (rad, m); default
+        :func:`~fg_motioncomm.scenario.paper_actions` (35 actions).
+    entropy_floor : float
+        Floor (nats) on both entropies of eq. 27.
+    """
+
+    ekf: MultiHypothesisEKF
+    actions: Array = field(default_factory=paper_actions)
+    entropy_floor: float = ENTROPY_FLOOR
+    _model: tuple = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        acts = np.array(self.actions, dtype=float)
+        if acts.ndim != 2 or acts.shape[1] != 6 or acts.shape[0] < 1 or not np.all(np.isfinite(acts)):
+            raise ValueError(f"actions: expected a finite array of shape (A >= 1, 6), got shape {acts.shape}")
+        acts = np.ascontiguousarray(acts)
+        acts.setflags(write=False)
+        object.__setattr__(self, "actions", acts)
+        if not float(self.entropy_floor) > 0.0:
+            raise ValueError(f"entropy_floor: must be positive, got {self.entropy_floor!r}")
+        ekf = self.ekf
+        n = ekf.waypoints.shape[1] - 1
+        disp = np.ascontiguousarray(np.stack([ekf.displacement(j) for j in range(n + 1)]))  # row j(k)
+        cam = ekf.camera
+        model = (
+            acts,
+            disp,
+            np.ascontiguousarray(ekf.Q),
+            np.ascontiguousarray(cam.K),
+            np.ascontiguousarray(cam.R_cb),
+            np.ascontiguousarray(cam.t_cb),
+            np.ascontiguousarray(ekf.R),
+            float(cam.min_depth),
+            float(ekf.clutter_loglik),
+            float(cam.width),
+            float(cam.height),
+            float(self.entropy_floor),
+            int(n),
+        )
+        object.__setattr__(self, "_model", model)
+
+    @property
+    def n_actions(self) -> int:
+        """Number of actions ``A``."""
+        return int(self.actions.shape[0])
+
+    @property
+    def n_hypotheses(self) -> int:
+        """Number of hypotheses ``M``."""
+        return self.ekf.n_hypotheses
+
+    def model_tuple(self) -> tuple:
+        """The constants handed to the kernels (see :func:`._kernels.belief_step`)."""
+        return self._model
+
+    def new_store(self, capacity: int) -> tuple:
+        """Empty belief store with ``capacity`` slots plus scratch (see :func:`._kernels.belief_step`)."""
+        M = self.n_hypotheses
+        return (
+            np.zeros((capacity, M, 9)),
+            np.zeros((capacity, M, 9, 9)),
+            np.zeros((capacity, M)),
+            np.zeros(capacity, dtype=np.int64),
+            np.zeros(capacity),
+            np.zeros(capacity, dtype=np.bool_),
+            np.empty((M, 9)),
+            np.empty((M, 9, 9)),
+            np.empty((M, 2)),
+            np.empty(M),
+            np.empty((M, 2, 9)),
+            np.empty((M, 2, 2)),
+            np.empty(2),
+        )
+
+    def load(self, store: tuple, slot: int, belief: GaussianMixtureBelief) -> None:
+        """Copy ``belief`` into ``store[slot]`` (with its entropy)."""
+        if belief.n_hypotheses != self.n_hypotheses:
+            raise ValueError(f"belief: expected {self.n_hypotheses} hypotheses, got {belief.n_hypotheses}")
+        store[0][slot] = belief.mean
+        store[1][slot] = belief.cov
+        store[2][slot] = belief.log_weights
+        store[3][slot] = belief.k
+        store[4][slot] = belief.entropy
+        store[5][slot] = True
+
+    @staticmethod
+    def belief_at(store: tuple, slot: int) -> GaussianMixtureBelief:
+        """A copy of the belief in ``store[slot]``."""
+        return GaussianMixtureBelief.trusted(
+            store[0][slot].copy(), store[1][slot].copy(), store[2][slot].copy(), int(store[3][slot])
+        )
+
+    def transition(self, belief: GaussianMixtureBelief, action: int, u_hyp: float, normals: ArrayLike) -> Transition:
+        """Algorithm 2 with given random numbers (deterministic; what the searches run).
+
+        Parameters
+        ----------
+        belief : GaussianMixtureBelief
+        action : int
+            Row of :attr:`actions`.
+        u_hyp : float
+            Uniform in [0, 1): the hypothesis ``m`` of eq. 25 is the first whose cumulative
+            weight exceeds it.
+        normals : array-like, shape (2,)
+            Standard normals ``n``: ``z = h(mu_bar_m) + L_m n`` with ``L_m L_m^T = H_m``.
+        """
+        a = int(action)
+        if not 0 <= a < self.n_actions:
+            raise ValueError(f"action: expected an index in [0, {self.n_actions}), got {action!r}")
+        n0, n1 = (float(v) for v in np.asarray(normals, dtype=float).reshape(2))
+        store = self.new_store(2)
+        self.load(store, 0, belief)
+        r = _kernels.belief_step(self._model, store, 0, a, 1, float(u_hyp), n0, n1)
+        observed = bool(store[5][1])
+        return Transition(self.belief_at(store, 1), float(r), observed, store[12].copy() if observed else None)
+
+    def generate(self, belief: GaussianMixtureBelief, action: int, rng: np.random.Generator) -> Transition:
+        """Algorithm 2: sample ``(b', r)`` for ``action`` at ``belief`` with random numbers from ``rng``."""
+        u = float(rng.random())
+        return self.transition(belief, action, u, rng.standard_normal(2))

@@ -1,0 +1,341 @@
+"""Monte Carlo Tree Search (UCT) with Double Progressive Widening on the belief MDP (Sec. V-B).
+
+Three separate things, as in MCTS.jl: :class:`DPWParams` holds only hyper-parameters (Table I
+defaults), :class:`DPWTree` is the search tree as parallel arrays indexed by node id, and
+:class:`MCTSDPWPlanner` holds params + belief MDP + tree and answers ``plan(belief, rng)``.
+
+One iteration descends from the root for at most ``depth`` actions. At a state node b visited
+for the t-th time (t counts this visit):
+
+* **action widening**: the first ``min(A, ceil(C_u t^alpha_u))`` actions of the node's widening
+  order are available (the k-th becomes available when ``k <= ceil(C_u t^alpha_u)``); the order is
+  a uniformly random permutation drawn when the node is created;
+* **UCB1** (eq. 28): among the available actions pick the largest
+  ``totalReward(b,u) / (n(b,u) + 1) + k_ucb sqrt(log t / (n(b,u) + 1))`` (first in widening
+  order on a tie);
+* **state widening**: if the (b, u) edge has at most ``ceil(C n(b,u)^alpha)`` children, call
+  Algorithm 2 and add the sampled b' as a new child; otherwise take an existing child b' with
+  probability ``n(b,u,b') / n(b,u)``.
+
+The search continues through new nodes down to the depth limit, where the value is 0; the
+return of an iteration is the sum of its rewards (undiscounted: with eq. 27 it telescopes to
+``log H(b_0) - log H(b_depth)``), backed up into ``n(b,u)`` and ``totalReward(b,u)`` of every edge
+on the path. The action chosen at the root is the one with the best mean return
+``totalReward / n`` (``final="mean"``, default) or the most visits (``final="visits"``); see
+``docs/planners.md`` for why.
+
+The whole loop runs compiled (:func:`._kernels.dpw_search_belief`), in chunks of
+:data:`CHUNK` iterations, between which the wall-clock budget is checked; the random numbers of
+each chunk are drawn from the ``numpy.random.Generator`` before it runs, so a seed reproduces the
+tree bit for bit (and a time budget only truncates it at a chunk boundary).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from fg_motioncomm.belief import GaussianMixtureBelief
+from fg_motioncomm.geometry import Array
+from fg_motioncomm.planners import _kernels
+from fg_motioncomm.planners.base import PlanInfo, argmax_random_ties
+from fg_motioncomm.planners.belief_mdp import BeliefMDP
+
+#: Iterations per compiled call; the wall-clock budget is checked between chunks.
+CHUNK = 64
+
+
+@dataclass(frozen=True)
+class DPWParams:
+    """Hyper-parameters of MCTS-DPW; defaults are the paper's (Table I, Sec. VI-B).
+
+    Parameters
+    ----------
+    k_ucb : float
+        Exploration constant of UCB1, eq. 28 (Table I: 10); 0 = pure exploitation.
+    C : float
+        State widening: a new child while #children <= ``ceil(C n(b,u)^alpha)`` (Table I: 3).
+    alpha : float
+        State widening exponent in ]0, 1[ (Table I: 0.1).
+    C_u : float
+        Action widening: ``min(A, ceil(C_u t^alpha_u))`` actions available at a node's t-th
+        visit (Table I: 10).
+    alpha_u : float
+        Action widening exponent in ]0, 1[ (Table I: 0.3).
+    depth : int
+        Maximum number of actions along a path (Sec. VI-B: 3); value 0 beyond it.
+    iterations : int
+        Iteration budget (Sec. VI-B: 400).
+    max_time_s : float or None
+        Optional wall-clock budget (s), checked every :data:`CHUNK` iterations; the search stops
+        at whichever budget is reached first.
+    final : {"mean", "visits"}
+        Root action chosen by best mean return (default) or by most visits.
+    """
+
+    k_ucb: float = 10.0
+    C: float = 3.0
+    alpha: float = 0.1
+    C_u: float = 10.0
+    alpha_u: float = 0.3
+    depth: int = 3
+    iterations: int = 400
+    max_time_s: float | None = None
+    final: str = "mean"
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.k_ucb) and self.k_ucb >= 0):
+            raise ValueError(f"k_ucb: must be a non-negative finite number, got {self.k_ucb!r}")
+        for name in ("C", "C_u"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"{name}: must be a positive finite number, got {v!r}")
+        for name in ("alpha", "alpha_u"):
+            v = getattr(self, name)
+            if not 0.0 < v < 1.0:
+                raise ValueError(f"{name}: must be in ]0, 1[, got {v!r}")
+        if int(self.depth) != self.depth or self.depth < 1:
+            raise ValueError(f"depth: must be a positive integer, got {self.depth!r}")
+        if int(self.iterations) != self.iterations or self.iterations < 1:
+            raise ValueError(f"iterations: must be a positive integer, got {self.iterations!r}")
+        if self.max_time_s is not None and not self.max_time_s > 0:
+            raise ValueError(f"max_time_s: must be positive or None, got {self.max_time_s!r}")
+        if self.final not in ("mean", "visits"):
+            raise ValueError(f"final: expected 'mean' or 'visits', got {self.final!r}")
+
+    def vector(self) -> Array:
+        """``(k_ucb, C, alpha, C_u, alpha_u)`` for the kernel."""
+        return np.array([self.k_ucb, self.C, self.alpha, self.C_u, self.alpha_u], dtype=float)
+
+
+@dataclass(frozen=True, eq=False)
+class DPWTree:
+    """Search tree as parallel arrays; node 0 is the root, ``n_nodes`` are in use.
+
+    State-node arrays have shape ``(S,)``; edge arrays ``(S, A)`` are indexed by the node and the
+    *widening slot* ``j`` (the j-th action in the node's order, action id ``order[s, j]``).
+
+    Attributes
+    ----------
+    visits : ndarray of int, shape (S,)
+        ``t(b)``: times the node was visited (leaves at the depth limit stay at 0).
+    widened : ndarray of int, shape (S,)
+        Number of available actions (action progressive widening).
+    order : ndarray of int, shape (S, A)
+        The node's widening order, a random permutation of the action ids.
+    n_sa : ndarray of int, shape (S, A)
+        ``n(b, u)``.
+    total_sa : ndarray, shape (S, A)
+        ``totalReward(b, u)`` (sum of returns backed up through the edge).
+    first_child : ndarray of int, shape (S, A)
+        First child of the edge (-1: none); siblings chain through ``next_sibling``.
+    n_children : ndarray of int, shape (S, A)
+        Number of children of the edge (state progressive widening).
+    n_trans : ndarray of int, shape (S,)
+        ``n(b, u, b')`` of the edge into each node.
+    reward_in : ndarray, shape (S,)
+        Reward of the transition into each node (eq. 27).
+    next_sibling, parent, parent_slot : ndarray of int, shape (S,)
+        Tree links (-1: none).
+    counters : ndarray of int, shape (1,)
+        ``[n_nodes]``.
+    """
+
+    visits: Array
+    widened: Array
+    order: Array
+    n_sa: Array
+    total_sa: Array
+    first_child: Array
+    n_children: Array
+    n_trans: Array
+    reward_in: Array
+    next_sibling: Array
+    parent: Array
+    parent_slot: Array
+    counters: Array
+
+    @classmethod
+    def empty(cls, capacity: int, n_actions: int) -> DPWTree:
+        """Allocate a tree for ``capacity`` state nodes and ``n_actions`` actions."""
+        i = np.int64
+        S, A = int(capacity), int(n_actions)
+        return cls(
+            visits=np.zeros(S, i),
+            widened=np.zeros(S, i),
+            order=np.zeros((S, A), i),
+            n_sa=np.zeros((S, A), i),
+            total_sa=np.zeros((S, A)),
+            first_child=np.full((S, A), -1, i),
+            n_children=np.zeros((S, A), i),
+            n_trans=np.zeros(S, i),
+            reward_in=np.zeros(S),
+            next_sibling=np.full(S, -1, i),
+            parent=np.full(S, -1, i),
+            parent_slot=np.full(S, -1, i),
+            counters=np.zeros(1, i),
+        )
+
+    @property
+    def capacity(self) -> int:
+        """Number of state nodes the arrays can hold."""
+        return int(self.visits.shape[0])
+
+    @property
+    def n_nodes(self) -> int:
+        """State nodes in use."""
+        return int(self.counters[0])
+
+    def as_tuple(self) -> tuple:
+        """The arrays in the order the kernel expects."""
+        return (
+            self.visits, self.widened, self.order, self.n_sa, self.total_sa, self.first_child, self.n_children,
+            self.n_trans, self.reward_in, self.next_sibling, self.parent, self.parent_slot, self.counters,
+        )  # fmt: skip
+
+    def reset(self, u_perm: Array) -> None:
+        """Clear the tree to a root node whose widening order is driven by ``u_perm`` (A,)."""
+        self.counters[0] = 1
+        _kernels.init_node(self.as_tuple(), 0, -1, -1, u_perm)
+
+    def children(self, s: int, slot: int) -> list[int]:
+        """Child node ids of edge ``(s, slot)``, newest first."""
+        out = []
+        c = int(self.first_child[s, slot])
+        while c >= 0:
+            out.append(c)
+            c = int(self.next_sibling[c])
+        return out
+
+    def root_statistics(self) -> tuple[Array, Array]:
+        """Per-action (by action id) root visits ``n`` and mean returns (``nan`` if never tried)."""
+        A = self.order.shape[1]
+        n = np.zeros(A, np.int64)
+        q = np.full(A, np.nan)
+        w = int(self.widened[0])
+        ids = self.order[0, :w]
+        n[ids] = self.n_sa[0, :w]
+        tried = self.n_sa[0, :w] > 0
+        q[ids[tried]] = self.total_sa[0, :w][tried] / self.n_sa[0, :w][tried]
+        return n, q
+
+
+class MCTSDPWPlanner:
+    """MCTS-DPW policy on a :class:`BeliefMDP` (``--policy mcts``).
+
+    Parameters
+    ----------
+    mdp : BeliefMDP
+    params : DPWParams
+        Defaults: the paper's settings.
+
+    Attributes
+    ----------
+    tree : DPWTree
+        The tree of the last :meth:`plan` call (reused buffers: it is overwritten by the next).
+    store : tuple
+        Beliefs of the tree's nodes (slot = node id), see :meth:`BeliefMDP.new_store`.
+    """
+
+    name = "mcts"
+
+    def __init__(self, mdp: BeliefMDP, params: DPWParams | None = None) -> None:
+        self.mdp = mdp
+        self.params = DPWParams() if params is None else params
+        capacity = 1 + self.params.iterations * self.params.depth
+        self.tree = DPWTree.empty(capacity, mdp.n_actions)
+        self.store = mdp.new_store(capacity)
+
+    def plan(self, belief: GaussianMixtureBelief, rng: np.random.Generator) -> tuple[Array, PlanInfo]:
+        """Search from ``belief`` and return the root's best action (see :attr:`DPWParams.final`)."""
+        t0 = time.perf_counter()
+        self.mdp.load(self.store, 0, belief)
+        iterations, calls = grow_tree(self.tree, self.store, self.mdp.model_tuple(), self.params, rng)
+        a, n, q = choose_action(self.tree, self.params.final, rng)
+        info = PlanInfo(
+            policy=self.name,
+            action_index=a,
+            value=float(q[a]),
+            iterations=iterations,
+            generative_calls=calls,
+            search_time_s=time.perf_counter() - t0,
+            tree_size=self.tree.n_nodes,
+            action_values=q,
+            action_counts=n,
+        )
+        return self.mdp.actions[a].copy(), info
+
+
+def grow_tree(
+    tree: DPWTree,
+    store: tuple,
+    model: tuple,
+    params: DPWParams,
+    rng: np.random.Generator,
+    kernel: Callable[..., int] | None = None,
+) -> tuple[int, int]:
+    """Reset ``tree`` to the root (state slot 0 of ``store``) and run the search in place.
+
+    Parameters
+    ----------
+    tree : DPWTree
+        Capacity at least ``1 + params.iterations * params.depth``.
+    store, model : tuple
+        The generative model's state store (slot 0 = the root belief, already loaded) and
+        constants.
+    params : DPWParams
+    rng : numpy.random.Generator
+        Draws, in this order: the root's widening order (A uniforms), then per chunk of
+        :data:`CHUNK` iterations the uniforms ``(c, depth, 2)``, normals ``(c, depth, 2)`` and
+        widening-order uniforms ``(c, depth, A)`` of :func:`._kernels.dpw_search`.
+    kernel : callable, optional
+        ``kernel(model, store, tree_tuple, par, depth, U, Z, P) -> calls``; default
+        :func:`._kernels.dpw_search_belief` (Algorithm 2). Tests pass other generative models.
+
+    Returns
+    -------
+    iterations, generative_calls : int
+    """
+    if tree.capacity < 1 + params.iterations * params.depth:
+        raise ValueError(f"tree: capacity {tree.capacity} < 1 + iterations * depth")
+    kernel = _kernels.dpw_search_belief if kernel is None else kernel
+    t0 = time.perf_counter()
+    A = tree.order.shape[1]
+    tree.reset(rng.random(A))
+    arrays, par = tree.as_tuple(), params.vector()
+    done = calls = 0
+    while done < params.iterations:
+        c = min(CHUNK, params.iterations - done)
+        U = rng.random((c, params.depth, 2))
+        Z = rng.standard_normal((c, params.depth, 2))
+        P = rng.random((c, params.depth, A))
+        calls += int(kernel(model, store, arrays, par, params.depth, U, Z, P))
+        done += c
+        if params.max_time_s is not None and time.perf_counter() - t0 >= params.max_time_s:
+            break
+    return done, calls
+
+
+def choose_action(tree: DPWTree, final: str, rng: np.random.Generator) -> tuple[int, Array, Array]:
+    """The root action to take: best mean return (``"mean"``) or most visits (``"visits"``).
+
+    Exact ties are broken uniformly with ``rng`` (``"visits"``: by mean return first).
+
+    Returns
+    -------
+    action : int
+        Action id.
+    counts : ndarray of int, shape (A,)
+        Root visits per action id.
+    values : ndarray, shape (A,)
+        Mean return per action id (``nan`` if never tried).
+    """
+    n, q = tree.root_statistics()
+    if final == "visits":
+        top = np.flatnonzero(n == n.max())
+        return int(top[argmax_random_ties(q[top], rng)]), n, q
+    return argmax_random_ties(q, rng), n, q

@@ -1,0 +1,468 @@
+"""Planners (Sec. V): Algorithm 2 vs the numpy EKF, reward sign, MCTS-DPW vs exhaustive expectimax,
+widening bounds at every node, reproducibility, greedy / random / stay, speed bookkeeping."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import subprocess
+import sys
+
+import numba
+import numpy as np
+import pytest
+
+from fg_motioncomm.belief import ENTROPY_FLOOR, GaussianMixtureBelief
+from fg_motioncomm.codebook import paper_codebook
+from fg_motioncomm.estimators.ekf import MultiHypothesisEKF, kalman_update
+from fg_motioncomm.experiment.replay import initial_belief
+from fg_motioncomm.experiment.simulate import simulate_episode
+from fg_motioncomm.planners import (
+    POLICIES,
+    BeliefMDP,
+    DPWParams,
+    DPWTree,
+    GreedyPlanner,
+    MCTSDPWPlanner,
+    RandomPolicy,
+    StayPolicy,
+    _kernels,
+    make_policy,
+)
+from fg_motioncomm.planners.base import argmax_random_ties
+from fg_motioncomm.planners.mcts_dpw import CHUNK, choose_action, grow_tree
+from fg_motioncomm.planners.reward import entropy_reward, log_entropy_reward
+from fg_motioncomm.scenario import paper_actions
+
+CB = paper_codebook()
+W = np.asarray(CB.waypoints)
+
+
+@pytest.fixture(scope="module")
+def ekf() -> MultiHypothesisEKF:
+    return MultiHypothesisEKF(W)
+
+
+@pytest.fixture(scope="module")
+def mdp(ekf: MultiHypothesisEKF) -> BeliefMDP:
+    return BeliefMDP(ekf)
+
+
+@pytest.fixture(scope="module")
+def beliefs(ekf: MultiHypothesisEKF) -> list[GaussianMixtureBelief]:
+    """Realistic beliefs: the initialisation and later beliefs of a few recorded episodes."""
+    out = []
+    for seed, cls in ((0, "wide"), (1, "narrow"), (2, "tilted")):
+        log = simulate_episode(CB, cls, 12, np.random.default_rng(seed))
+        out += ekf.run(initial_belief(log), log.controls, log.observations)[::4]
+    return out
+
+
+def odd_beliefs(base: GaussianMixtureBelief) -> list[GaussianMixtureBelief]:
+    """Beliefs that reach the corner cases: a hypothesis facing away (behind its camera), an
+    attitude near pi that must be wrapped, a hypothesis with weight 0, a lopsided mixture."""
+    out = []
+    mean, cov = base.mean.copy(), base.cov.copy()
+    mean[1, 2] += math.pi  # hypothesis 1 looks away from its sender
+    out.append(GaussianMixtureBelief(mean, cov, base.log_weights, base.k))
+    mean = base.mean.copy()
+    mean[:, 0:3] = [0.0, 0.0, math.pi - 0.02]  # about to cross |omega| = pi
+    mean[:, 3:6] = base.mean[:, 6:9] + [4.0, 0.0, 0.0]  # sender 4 m ahead (body x = -trajectory x)
+    out.append(GaussianMixtureBelief(mean, cov * 3.0, base.log_weights, base.k + 3))
+    with np.errstate(divide="ignore"):
+        out.append(GaussianMixtureBelief.from_weights(base.mean, base.cov, [0.7, 0.0, 0.3], base.k + 1))
+    out.append(GaussianMixtureBelief.from_weights(base.mean, base.cov, [1.0, 1e-9, 1e-12], base.k + 7))
+    return out
+
+
+def reference_transition(ekf_np: MultiHypothesisEKF, mdp: BeliefMDP, b, a: int, u: float, n: np.ndarray):
+    """Algorithm 2 written with the numpy EKF: (belief', reward, observed)."""
+    pred = ekf_np.predict(b, mdp.actions[a])
+    cum = np.cumsum(b.weights)
+    m = min(int(np.searchsorted(cum, u, side="right")), b.n_hypotheses - 1)
+    z = None
+    if pred.depth[m] > ekf_np.camera.min_depth:
+        zz = pred.z_hat[m] + np.linalg.cholesky(pred.S[m]) @ n
+        if 0.0 <= zz[0] < ekf_np.camera.width and 0.0 <= zz[1] < ekf_np.camera.height:
+            z = zz
+    b2 = ekf_np.update(b, pred, z)
+    return b2, log_entropy_reward(b.entropy, b2.entropy), z is not None
+
+
+# ------------------------------------------------------------------------------ Algorithm 2
+
+
+def test_belief_step_matches_numpy_ekf(mdp: BeliefMDP, beliefs) -> None:
+    """The fused kernel equals predict -> sample (eq. 25) -> update of the numpy EKF to 1e-10,
+    on realistic and corner-case beliefs, observed and missing samples alike."""
+    ekf_np = dataclasses.replace(mdp.ekf, backend="numpy")
+    rng = np.random.default_rng(0)
+    cases = beliefs + 4 * odd_beliefs(beliefs[0]) + odd_beliefs(beliefs[-1])
+    seen = {True: 0, False: 0}
+    wrapped = 0
+    for b in cases:
+        for _ in range(25):
+            a, u, n = int(rng.integers(mdp.n_actions)), float(rng.random()), rng.standard_normal(2) * 3.0
+            tr = mdp.transition(b, a, u, n)
+            ref, r, observed = reference_transition(ekf_np, mdp, b, a, u, n)
+            assert tr.observed == observed
+            seen[observed] += 1
+            assert tr.belief.k == ref.k == b.k + 1
+            np.testing.assert_allclose(tr.belief.mean, ref.mean, rtol=0, atol=1e-10)
+            np.testing.assert_allclose(tr.belief.cov, ref.cov, rtol=0, atol=1e-10)
+            np.testing.assert_allclose(tr.belief.log_weights, ref.log_weights, rtol=0, atol=1e-10)
+            assert tr.reward == pytest.approx(r, abs=1e-10)
+            if observed:  # did the update leave |omega| <= pi, so that the kernel had to wrap?
+                pred = ekf_np.predict(b, mdp.actions[a])
+                raw = kalman_update(pred.mean, pred.cov, pred.z_hat, pred.G, pred.S, ekf_np.R, tr.z)[0]
+                wrapped += bool(np.any(np.linalg.norm(raw[:, 0:3], axis=1) > math.pi))
+            if not observed:
+                assert tr.z is None and tr.reward == 0.0
+                np.testing.assert_array_equal(tr.belief.log_weights, b.log_weights)
+    assert seen[True] > 50 and seen[False] > 20 and wrapped > 0
+
+
+def test_missing_when_sampled_hypothesis_is_behind_its_camera(mdp: BeliefMDP, beliefs) -> None:
+    """A sample drawn from a hypothesis whose sender is behind its camera is a missing observation."""
+    b = odd_beliefs(beliefs[0])[0]  # hypothesis 1 faces away
+    a = int(np.flatnonzero(np.all(mdp.actions == 0.0, axis=1))[0])
+    pred = dataclasses.replace(mdp.ekf, backend="numpy").predict(b, mdp.actions[a])
+    assert pred.depth[1] <= 0 < pred.depth[0]
+    w = b.weights
+    u_in_1 = w[0] + 0.5 * w[1]  # picks hypothesis 1
+    tr = mdp.transition(b, a, u_in_1, np.zeros(2))
+    assert not tr.observed and tr.reward == 0.0
+    tr0 = mdp.transition(b, a, 0.5 * w[0], np.zeros(2))  # hypothesis 0 at its predicted pixel: seen
+    assert tr0.observed
+
+
+def test_outside_image_is_missing(mdp: BeliefMDP, beliefs) -> None:
+    b = beliefs[0]
+    a = int(np.flatnonzero(np.all(mdp.actions == 0.0, axis=1))[0])
+    far = mdp.transition(b, a, 0.1, np.array([1e4, 0.0]))
+    assert not far.observed and far.z is None and far.reward == 0.0
+    np.testing.assert_array_equal(far.belief.log_weights, b.log_weights)
+
+
+def test_generate_is_reproducible(mdp: BeliefMDP, beliefs) -> None:
+    t1 = mdp.generate(beliefs[1], 3, np.random.default_rng(5))
+    t2 = mdp.generate(beliefs[1], 3, np.random.default_rng(5))
+    assert t1.reward == t2.reward
+    np.testing.assert_array_equal(t1.belief.cov, t2.belief.cov)
+
+
+def test_entropy_kernel_equals_belief_entropy(beliefs) -> None:
+    for b in beliefs + odd_beliefs(beliefs[0]):
+        assert _kernels.entropy_kernel(b.log_weights) == pytest.approx(b.entropy, abs=1e-15)
+
+
+# ------------------------------------------------------------------------------ reward (eq. 27)
+
+
+def test_reward_is_log_entropy_ratio_with_floor() -> None:
+    assert log_entropy_reward(1.0, 0.5) == pytest.approx(math.log(2.0), rel=1e-15)
+    assert log_entropy_reward(0.01, 0.005) == pytest.approx(math.log(2.0), rel=1e-12)  # not discounted
+    assert log_entropy_reward(0.3, 0.0) == pytest.approx(math.log(0.3 / ENTROPY_FLOOR))  # finite
+    assert log_entropy_reward(0.0, 0.0) == 0.0
+    assert log_entropy_reward(1e-14, 1e-15) == 0.0  # both below the floor
+    assert log_entropy_reward(0.2, 0.1, floor=0.15) == pytest.approx(math.log(0.2 / 0.15))
+    with pytest.raises(ValueError, match="floor"):
+        log_entropy_reward(1.0, 0.5, floor=0.0)
+
+
+def test_reward_positive_exactly_when_entropy_drops(mdp: BeliefMDP, beliefs) -> None:
+    """On sampled transitions and on adversarial pairs (one ulp apart), sign(r) = sign(H - H')."""
+    rng = np.random.default_rng(1)
+    n_pos = n_neg = n_zero = 0
+    for b in beliefs:
+        for _ in range(20):
+            tr = mdp.generate(b, int(rng.integers(mdp.n_actions)), rng)
+            h, h2 = max(b.entropy, ENTROPY_FLOOR), max(tr.belief.entropy, ENTROPY_FLOOR)
+            assert (tr.reward > 0) == (h2 < h) and (tr.reward < 0) == (h2 > h) and (tr.reward == 0) == (h2 == h)
+            assert tr.reward == pytest.approx(entropy_reward(b, tr.belief), abs=1e-12)
+            n_pos += tr.reward > 0
+            n_neg += tr.reward < 0
+            n_zero += tr.reward == 0
+    assert n_pos > 0 and n_neg > 0 and n_zero > 0
+    for h in rng.uniform(1e-9, 1.1, 200):
+        for h2 in (np.nextafter(h, 0.0), np.nextafter(h, 2.0), h):
+            r = log_entropy_reward(h, h2)
+            rk = _kernels.reward_kernel(h, h2, ENTROPY_FLOOR)
+            assert r == rk
+            assert (r > 0) == (h2 < h) and (r < 0) == (h2 > h) and (r == 0) == (h2 == h)
+
+
+# ------------------------------------------------------------------------------ a tiny belief problem
+
+FLOOR = ENTROPY_FLOOR
+
+
+@numba.njit
+def _h2(p: float) -> float:
+    h = 0.0
+    for q in (p, 1.0 - p):
+        if q > 0.0:
+            h -= q * math.log(q)
+    return h
+
+
+@numba.njit
+def toy_step(model, store, parent, a, child, u, n0, n1):
+    """Two classes, two places. Action 0 "look" here (accuracy acc[place]), 1 "move" to the other
+    place (no observation), 2 "side look" (accuracy side, anywhere). Binary observations."""
+    acc, side, floor = model
+    p, place, H = store
+    p1 = p[parent]
+    if a == 1:
+        place[child] = 1 - place[parent]
+        p[child] = p1
+        H[child] = H[parent]
+    else:
+        q = acc[place[parent]] if a == 0 else side
+        po1 = p1 * q + (1.0 - p1) * (1.0 - q)
+        p[child] = p1 * q / po1 if u < po1 else p1 * (1.0 - q) / (1.0 - po1)
+        place[child] = place[parent]
+        H[child] = _h2(p[child])
+    return _kernels.reward_kernel(H[parent], H[child], floor)
+
+
+def toy_kernel(model, store, tree, par, depth, U, Z, P):
+    return _kernels.dpw_search(toy_step, model, store, tree, par, depth, U, Z, P)
+
+
+def expectimax(acc, side, p1: float, place: int, d: int) -> list[float]:
+    """Exact action values at (p1, place) with d steps to go (enumerating actions and observations)."""
+    vals = []
+    for a in range(3):
+        if a == 1:
+            vals.append(max(expectimax(acc, side, p1, 1 - place, d - 1)) if d > 1 else 0.0)
+            continue
+        q = acc[place] if a == 0 else side
+        po1 = p1 * q + (1 - p1) * (1 - q)
+        v = 0.0
+        for pn, po in ((p1 * q / po1, po1), (p1 * (1 - q) / (1 - po1), 1 - po1)):
+            rest = max(expectimax(acc, side, pn, place, d - 1)) if d > 1 else 0.0
+            v += po * (log_entropy_reward(_h2(p1), _h2(pn), FLOOR) + rest)
+        vals.append(v)
+    return vals
+
+
+def toy_search(acc, side, params: DPWParams, seed: int) -> tuple[DPWTree, int, int]:
+    cap = 1 + params.iterations * params.depth
+    tree = DPWTree.empty(cap, 3)
+    store = (np.zeros(cap), np.zeros(cap, np.int64), np.zeros(cap))
+    store[0][0], store[2][0] = 0.5, _h2(0.5)
+    rng = np.random.default_rng(seed)
+    _, calls = grow_tree(tree, store, (np.asarray(acc, float), float(side), FLOOR), params, rng, toy_kernel)
+    a, _, _ = choose_action(tree, params.final, rng)
+    return tree, a, calls
+
+
+TOYS = [  # (look accuracy here / there, side accuracy): best first action by expectimax over depth 3
+    ((0.6, 0.95), 0.75),  # move (although greedy, one step ahead, would side-look)
+    ((0.6, 0.7), 0.85),  # side look
+    ((0.95, 0.6), 0.75),  # look here
+]
+
+
+def test_toy_expectimax_best_actions_differ() -> None:
+    best = [int(np.argmax(expectimax(acc, side, 0.5, 0, 3))) for acc, side in TOYS]
+    assert best == [1, 2, 0]
+    one_step = expectimax(*TOYS[0], 0.5, 0, 1)
+    assert int(np.argmax(one_step)) == 2  # a greedy planner gets the first problem wrong
+    for acc, side in TOYS:  # clear margins, so 9 of 10 is a fair demand
+        v = sorted(expectimax(acc, side, 0.5, 0, 3))
+        assert v[-1] - v[-2] > 0.3
+
+
+@pytest.mark.parametrize("toy", TOYS, ids=["move-first", "side-look", "look-here"])
+def test_mcts_finds_the_expectimax_action(toy) -> None:
+    """Paper settings (Table I, depth 3, 400 iterations): the expectimax action in >= 9 of 10 seeds."""
+    acc, side = toy
+    best = int(np.argmax(expectimax(acc, side, 0.5, 0, 3)))
+    picks = [toy_search(acc, side, DPWParams(), seed)[1] for seed in range(10)]
+    assert sum(p == best for p in picks) >= 9, picks
+
+
+# ------------------------------------------------------------------------------ tree invariants
+
+
+def children_after(n: int, C: float, alpha: float) -> int:
+    """Children of an edge after n visits under the state-widening rule (new while c <= ceil(C n^alpha))."""
+    c = 0
+    for i in range(n):
+        if c <= math.ceil(C * i**alpha):
+            c += 1
+    return c
+
+
+def check_tree(tree: DPWTree, params: DPWParams, iterations: int, calls: int) -> None:
+    A = tree.order.shape[1]
+    S = tree.n_nodes
+    assert S == 1 + calls
+    assert tree.visits[0] == iterations
+    depth = np.zeros(S, int)
+    for s in range(1, S):
+        depth[s] = depth[tree.parent[s]] + 1
+    assert depth.max() <= params.depth
+    for s in range(S):
+        t = int(tree.visits[s])
+        assert sorted(tree.order[s]) == list(range(A))
+        # action widening: exactly min(A, ceil(C_u t^alpha_u)) actions available after t visits
+        assert tree.widened[s] == (min(A, math.ceil(params.C_u * t**params.alpha_u)) if t > 0 else 0)
+        assert np.all(tree.n_sa[s, tree.widened[s] :] == 0)
+        if t > 0:
+            assert tree.n_sa[s].sum() == t and depth[s] < params.depth
+        else:
+            assert tree.n_sa[s].sum() == 0
+        for j in range(A):
+            n = int(tree.n_sa[s, j])
+            kids = tree.children(s, j)
+            # state widening: the count follows the rule and stays within ceil(C (n-1)^alpha) + 1
+            assert len(kids) == tree.n_children[s, j] == children_after(n, params.C, params.alpha)
+            if n > 0:
+                assert len(kids) <= math.ceil(params.C * (n - 1) ** params.alpha) + 1
+            assert sum(int(tree.n_trans[c]) for c in kids) == n
+            assert all(tree.parent[c] == s and tree.parent_slot[c] == j for c in kids)
+
+
+@pytest.fixture(scope="module")
+def planned(mdp: BeliefMDP, beliefs):
+    planner = MCTSDPWPlanner(mdp)
+    u, info = planner.plan(beliefs[2], np.random.default_rng(11))
+    return planner, u, info
+
+
+def test_widening_bounds_at_every_node(planned) -> None:
+    planner, _, info = planned
+    check_tree(planner.tree, planner.params, info.iterations, info.generative_calls)
+    assert info.iterations == 400 and info.tree_size == planner.tree.n_nodes
+
+
+def test_widening_bounds_on_a_deep_search() -> None:
+    params = DPWParams(iterations=3000, depth=4, C=1.0, alpha=0.5, C_u=1.0, alpha_u=0.5)
+    tree, _, calls = toy_search(*TOYS[0], params, seed=3)
+    check_tree(tree, params, 3000, calls)
+    assert tree.n_children.max() > 10 and tree.visits[0] == 3000
+
+
+def test_same_seed_same_tree(mdp: BeliefMDP, beliefs, planned) -> None:
+    planner, u, info = planned
+    other = MCTSDPWPlanner(mdp)
+    u2, info2 = other.plan(beliefs[2], np.random.default_rng(11))
+    n = planner.tree.n_nodes
+    assert other.tree.n_nodes == n
+    for f in dataclasses.fields(DPWTree):
+        np.testing.assert_array_equal(getattr(other.tree, f.name)[:n], getattr(planner.tree, f.name)[:n])
+    for a1, a2 in zip(other.store[:6], planner.store[:6], strict=True):
+        np.testing.assert_array_equal(a1[:n], a2[:n])
+    np.testing.assert_array_equal(u, u2)
+    assert info.value == info2.value
+    _, info3 = other.plan(beliefs[2], np.random.default_rng(12))
+    assert not np.array_equal(other.tree.total_sa[:n], planner.tree.total_sa[:n]) or info3.value != info.value
+
+
+def test_plan_info_and_final_choice(planned, mdp: BeliefMDP) -> None:
+    planner, u, info = planned
+    np.testing.assert_array_equal(u, mdp.actions[info.action_index])
+    assert info.value == np.nanmax(info.action_values)
+    assert info.action_counts.sum() == info.iterations
+    n, q = planner.tree.root_statistics()
+    tried = n > 0
+    assert np.all(np.isnan(q[~tried])) and np.all(np.isfinite(q[tried]))
+    assert info.search_time_s > 0 and info.generative_calls > info.iterations
+
+
+def test_time_budget_truncates_at_a_chunk(mdp: BeliefMDP, beliefs) -> None:
+    """A wall-clock budget stops at a chunk boundary; the tree is the iteration-budget tree of that length."""
+    fast = MCTSDPWPlanner(mdp, DPWParams(max_time_s=1e-9))
+    _, info = fast.plan(beliefs[0], np.random.default_rng(3))
+    assert info.iterations == CHUNK
+    short = MCTSDPWPlanner(mdp, DPWParams(iterations=CHUNK))
+    _, info2 = short.plan(beliefs[0], np.random.default_rng(3))
+    assert info2.tree_size == info.tree_size and info2.action_index == info.action_index
+    np.testing.assert_array_equal(short.tree.n_sa[: info.tree_size], fast.tree.n_sa[: info.tree_size])
+
+
+def test_dpw_params_defaults_and_validation() -> None:
+    p = DPWParams()
+    assert (p.k_ucb, p.C, p.alpha, p.C_u, p.alpha_u, p.depth, p.iterations) == (10.0, 3.0, 0.1, 10.0, 0.3, 3, 400)
+    assert p.final == "mean" and p.max_time_s is None
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        p.depth = 4  # type: ignore[misc]
+    for bad in ({"alpha": 1.0}, {"alpha_u": 0.0}, {"C": -1.0}, {"depth": 0}, {"iterations": 0}, {"final": "best"},
+                {"max_time_s": 0.0}):  # fmt: skip
+        with pytest.raises(ValueError):
+            DPWParams(**bad)
+
+
+# ------------------------------------------------------------------------------ greedy, random, stay
+
+
+def test_greedy_takes_the_best_mean_of_ten_samples(mdp: BeliefMDP, beliefs) -> None:
+    greedy = GreedyPlanner(mdp)
+    b = beliefs[1]
+    u, info = greedy.plan(b, np.random.default_rng(4))
+    assert info.generative_calls == 350 and info.action_counts.tolist() == [10] * 35
+    rewards, _ = greedy.action_rewards(b, np.random.default_rng(4))
+    np.testing.assert_array_equal(rewards.mean(axis=1), info.action_values)
+    assert info.action_index == int(np.argmax(info.action_values))
+    np.testing.assert_array_equal(u, mdp.actions[info.action_index])
+    # the batch kernel is Algorithm 2, sample by sample, with the same random numbers
+    rng = np.random.default_rng(4)
+    U, Z = rng.random((35, 10)), rng.standard_normal((35, 10, 2))
+    for a in (0, 17, 34):
+        for i in (0, 9):
+            assert rewards[a, i] == mdp.transition(b, a, U[a, i], Z[a, i]).reward
+
+
+def test_random_and_stay(mdp: BeliefMDP, beliefs) -> None:
+    rnd = RandomPolicy()
+    picks = [rnd.plan(beliefs[0], np.random.default_rng(s))[1].action_index for s in range(400)]
+    assert len(set(picks)) == 35
+    u, info = rnd.plan(beliefs[0], np.random.default_rng(9))
+    np.testing.assert_array_equal(u, paper_actions()[info.action_index])
+    stay = StayPolicy()
+    rng = np.random.default_rng(0)
+    before = rng.bit_generator.state
+    u, info = stay.plan(beliefs[0], rng)
+    assert np.all(u == 0.0) and rng.bit_generator.state == before
+    assert np.all(paper_actions()[info.action_index] == 0.0)
+    assert StayPolicy(paper_actions()[:3]).action_index == -1
+
+
+def test_configurable_action_set(ekf: MultiHypothesisEKF, beliefs) -> None:
+    actions = paper_actions(lateral=(-0.5, 0.5), yaw_deg=(0.0,))
+    small = BeliefMDP(ekf, actions=actions)
+    for name in POLICIES:
+        u, info = make_policy(name, small, params=DPWParams(iterations=50)).plan(beliefs[0], np.random.default_rng(0))
+        assert any(np.array_equal(u, a) for a in actions) or name == "stay"
+
+
+def test_make_policy_and_cli_names(mdp: BeliefMDP) -> None:
+    from fg_motioncomm.cli.run_cmd import POLICIES as CLI_POLICIES
+
+    assert CLI_POLICIES == POLICIES
+    assert [make_policy(n, mdp).name for n in POLICIES] == list(POLICIES)
+    with pytest.raises(ValueError, match="unknown policy"):
+        make_policy("oracle", mdp)
+
+
+def test_ties_are_broken_at_random() -> None:
+    v = np.array([0.0, 1.0, np.nan, 1.0])
+    picks = {argmax_random_ties(v, np.random.default_rng(s)) for s in range(50)}
+    assert picks == {1, 3}
+    rng = np.random.default_rng(0)
+    before = rng.bit_generator.state
+    assert argmax_random_ties(np.array([0.0, 2.0, 1.0]), rng) == 1 and rng.bit_generator.state == before
+
+
+def test_planners_import_one_way() -> None:
+    """models -> estimators -> planners: no experiment, cli or sim import from the planners."""
+    code = (
+        "import sys, fg_motioncomm.planners; "
+        "bad = [m for m in sys.modules if m.split('.')[0] == 'sim' or m.startswith(('fg_motioncomm.experiment', "
+        "'fg_motioncomm.cli'))]; print(bad); sys.exit(1 if bad else 0)"
+    )
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stdout + res.stderr
