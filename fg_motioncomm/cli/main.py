@@ -17,7 +17,9 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "replay": ("replay_cmd", "run an estimator over an episode log and write a fgmc-trace/1 trace"),
     "compare": ("compare_cmd", "replay episode logs with several estimators and compare them"),
     "codebook": ("codebook_cmd", "show or check a trajectory codebook"),
+    "run": ("run_cmd", "run one closed-loop episode (plan, act, observe, update) and write a fgmc-episode/1 log"),
     "bench": ("bench_cmd", "benchmark belief updates (median of repeated runs)"),
+    "render": ("render_cmd", "draw an episode log: camera view per step (GIF/MP4) and a top-down plot (PNG)"),
 }
 
 

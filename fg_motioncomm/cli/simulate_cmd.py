@@ -7,7 +7,13 @@ import argparse
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``fgmc simulate``."""
-    p.add_argument("--world", choices=["model"], default="model", help="world to sample from (default: model)")
+    p.add_argument(
+        "--world",
+        choices=["model", "physics"],
+        default="model",
+        help="world to sample from: model (the filter's equations) or physics (pymunk robots, rendered camera, "
+        "OpenCV detection) (default: model)",
+    )
     p.add_argument("--codebook", default="paper", help="codebook file or built-in name (paper, separable)")
     p.add_argument("--class", dest="true_class", default=None, help="class the sender flies (default: drawn)")
     p.add_argument("--steps", type=int, default=30, help="steps after initialisation (default: 30)")
@@ -23,6 +29,7 @@ def run(args: argparse.Namespace) -> int:
     from fg_motioncomm.episode import save_episode
     from fg_motioncomm.errors import InputError
     from fg_motioncomm.experiment.simulate import simulate_episode
+    from fg_motioncomm.experiment.worlds import make_world
 
     codebook = load_codebook(args.codebook)
     if args.steps < 1:
@@ -31,8 +38,8 @@ def run(args: argparse.Namespace) -> int:
     true_class = args.true_class
     if true_class is None:
         true_class = codebook.class_names[int(rng.integers(codebook.M))]
-    codebook.index(true_class)
-    log = simulate_episode(codebook, true_class, args.steps, rng)
+    world = make_world(args.world, codebook, codebook.index(true_class))
+    log = simulate_episode(codebook, true_class, args.steps, rng, world=world, Q=world.Q, R=world.R)
     save_episode(log, args.out)
     missing = sum(z is None for z in log.observations)
     print(

@@ -1,0 +1,26 @@
+"""``fgmc render``: the camera view per step (GIF or MP4) and a top-down plot of an episode log."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Options of ``fgmc render``."""
+    p.add_argument("log", help="fgmc-episode/1 log with truth.states (JSON)")
+    p.add_argument("--out", required=True, help="animation to write: .gif (Pillow) or .mp4 (OpenCV)")
+    p.add_argument("--plot", default=None, help="top-down plot PNG (default: <out stem>_topdown.png)")
+    p.add_argument("--estimator", default="ekf", help="estimator whose hypotheses are drawn (default: ekf)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the re-rendered background and noise (default: 0)")
+    p.add_argument("--fps", type=float, default=2.0, help="steps per second of the animation (default: 2)")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Replay the log, render every step, write the animation and the plot."""
+    from fg_motioncomm.episode import load_episode
+    from sim.pictures import render_episode
+
+    log = load_episode(args.log)
+    anim, plot = render_episode(log, args.out, plot=args.plot, estimator=args.estimator, seed=args.seed, fps=args.fps)
+    print(f"wrote {anim} ({log.K + 1} frames, steps 0..{log.K}) and {plot}")
+    return 0

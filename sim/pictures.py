@@ -1,0 +1,351 @@
+"""Pictures of an episode log: the camera view per step (GIF/MP4) and a top-down plot (PNG).
+
+``fgmc render LOG --out episode.gif`` calls :func:`render_episode`. For every step ``k = 0..K``
+of the log:
+
+* the frame is re-rendered (:mod:`sim.camera`) from the log's true state ``truth.states[k]``
+  with a background drawn from ``--seed``; for a physics-world log the geometry is the one the
+  detector saw, the background and pixel noise are new;
+* the log's observation ``z_k`` (``steps[k-1].z``, the detection for a physics-world log) is a
+  white cross-hair, or "no detection";
+* every hypothesis' predicted projection ``h(mu_bar)`` (Algorithm 1, line 3, from the estimator's
+  belief after ``k - 1`` steps and ``u_{k-1}``; at ``k = 0`` the prior's ``h(mu_0)``) is a dot
+  with the 2-sigma ellipse of its innovation covariance ``H`` (line 6), coloured by the class
+  probability after step ``k``'s update (colour bar in the side panel; viridis: dark = 0,
+  yellow = 1). Predictions outside the image are drawn as hollow dots on the border.
+
+The top-down plot shows, from the truth, the receiver's path with its heading and field of view
+every few steps, the sender's path, the true class's waypoints, and the MAP hypothesis'
+estimate of the receiver's position.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from fg_motioncomm.belief import GaussianMixtureBelief
+from fg_motioncomm.episode import EpisodeLog
+from fg_motioncomm.errors import InputError
+from fg_motioncomm.estimators.ekf import MultiHypothesisEKF
+from fg_motioncomm.geometry import Array, so3_exp
+from fg_motioncomm.models import observe
+from sim.camera import Background, FrameRenderer
+from sim.sender import TrajectoryPlane
+
+#: Width of the side panel of each animation frame (px).
+PANEL_WIDTH = 240
+
+
+@dataclass(frozen=True)
+class StepPrediction:
+    """What each hypothesis expected to see at one step.
+
+    Attributes
+    ----------
+    z_hat : ndarray, shape (M, 2)
+        Predicted pixel (px).
+    depth : ndarray, shape (M,)
+        Predicted camera depth (m); ``<= min_depth`` = behind the camera.
+    S : ndarray, shape (M, 2, 2) or None
+        Innovation covariance (px^2); ``None`` for the prior (k = 0).
+    """
+
+    z_hat: Array
+    depth: Array
+    S: Array | None
+
+
+def predictions(log: EpisodeLog, beliefs: list[GaussianMixtureBelief]) -> list[StepPrediction]:
+    """Per-hypothesis predicted projections for ``k = 0..K`` (see the module docstring)."""
+    ekf = MultiHypothesisEKF(np.asarray(log.codebook.waypoints), camera=log.camera, Q=log.Q, R=log.R, backend="numpy")
+    z0, d0 = observe(beliefs[0].mean, log.camera)
+    out = [StepPrediction(z0, d0, None)]
+    for k, u in enumerate(log.controls):
+        pred = ekf.predict(beliefs[k], u)
+        out.append(StepPrediction(pred.z_hat, pred.depth, pred.S))
+    return out
+
+
+def weight_colours(weights: Array) -> list[tuple[int, int, int]]:
+    """BGR colours (0..255) of class probabilities ``weights`` (M,) on the viridis map."""
+    import matplotlib
+
+    cmap = matplotlib.colormaps["viridis"]
+    return [tuple(int(round(255 * c)) for c in cmap(float(w))[2::-1]) for w in weights]
+
+
+def _ellipse(img: np.ndarray, centre: Array, S: Array, colour: tuple[int, int, int]) -> None:
+    """Draw the 2-sigma ellipse of covariance ``S`` (2, 2) (px^2) around ``centre``."""
+    vals, vecs = np.linalg.eigh(0.5 * (S + S.T))
+    vals = np.maximum(vals, 1e-9)
+    axes = (int(round(2.0 * math.sqrt(vals[1]))), int(round(2.0 * math.sqrt(vals[0]))))
+    if max(axes) > 4000:
+        return
+    angle = math.degrees(math.atan2(vecs[1, 1], vecs[0, 1]))
+    c = (int(round(centre[0] - 0.5)), int(round(centre[1] - 0.5)))
+    cv2.ellipse(img, c, axes, angle, 0, 360, colour, 1, cv2.LINE_AA)
+
+
+def annotate_frame(
+    image: np.ndarray,
+    k: int,
+    log: EpisodeLog,
+    pred: StepPrediction,
+    belief: GaussianMixtureBelief,
+) -> np.ndarray:
+    """The camera image with the observation and the hypotheses, plus the side panel.
+
+    Parameters
+    ----------
+    image : ndarray, shape (H, W, 3), uint8
+        BGR camera frame of step ``k``.
+    k : int
+        Step (0 = after initialisation).
+    log : EpisodeLog
+    pred : StepPrediction
+        Predictions of step ``k``.
+    belief : GaussianMixtureBelief
+        Belief after step ``k`` (its weights colour the hypotheses).
+
+    Returns
+    -------
+    ndarray, shape (H, W + PANEL_WIDTH, 3), uint8
+    """
+    cam = log.camera
+    h, w = image.shape[:2]
+    img = image.copy()
+    names = log.codebook.class_names
+    weights = belief.weights
+    colours = weight_colours(weights)
+    font = cv2.FONT_HERSHEY_SIMPLEX
+    for m in np.argsort(weights):  # most probable drawn last, on top
+        z, colour = pred.z_hat[m], colours[m]
+        if not pred.depth[m] > cam.min_depth or not np.all(np.isfinite(z)):
+            continue
+        inside = bool(cam.inside(z, pred.depth[m]))
+        zc = np.clip(z, [4.0, 4.0], [w - 5.0, h - 5.0])
+        c = (int(round(zc[0] - 0.5)), int(round(zc[1] - 0.5)))
+        if pred.S is not None and inside:
+            _ellipse(img, z, pred.S[m], colour)
+        cv2.circle(img, c, 4, colour, -1 if inside else 2, cv2.LINE_AA)
+        cv2.circle(img, c, 5, (0, 0, 0), 1, cv2.LINE_AA)
+        # labels fanned out to the right, one row per class, with a leader line
+        anchor = (min(c[0] + 40, w - 70), int(np.clip(c[1] - 30 + 16 * m, 12, h - 4)))
+        cv2.line(img, c, (anchor[0] - 3, anchor[1] - 4), (0, 0, 0), 3, cv2.LINE_AA)
+        cv2.line(img, c, (anchor[0] - 3, anchor[1] - 4), colour, 1, cv2.LINE_AA)
+        cv2.rectangle(img, (anchor[0] - 2, anchor[1] - 10), (anchor[0] + 8, anchor[1]), (0, 0, 0), -1)
+        cv2.rectangle(img, (anchor[0] - 1, anchor[1] - 9), (anchor[0] + 7, anchor[1] - 1), colour, -1)
+        cv2.putText(img, names[m], (anchor[0] + 12, anchor[1]), font, 0.45, (0, 0, 0), 3, cv2.LINE_AA)
+        cv2.putText(img, names[m], (anchor[0] + 12, anchor[1]), font, 0.45, (255, 255, 255), 1, cv2.LINE_AA)
+    z_obs = None if k == 0 else log.observations[k - 1]
+    if z_obs is not None:
+        c = (int(round(z_obs[0] - 0.5)), int(round(z_obs[1] - 0.5)))
+        for col, th in (((0, 0, 0), 3), ((255, 255, 255), 1)):
+            cv2.line(img, (c[0] - 14, c[1]), (c[0] - 5, c[1]), col, th, cv2.LINE_AA)
+            cv2.line(img, (c[0] + 5, c[1]), (c[0] + 14, c[1]), col, th, cv2.LINE_AA)
+            cv2.line(img, (c[0], c[1] - 14), (c[0], c[1] - 5), col, th, cv2.LINE_AA)
+            cv2.line(img, (c[0], c[1] + 5), (c[0], c[1] + 14), col, th, cv2.LINE_AA)
+    panel = np.full((h, PANEL_WIDTH, 3), 32, np.uint8)
+    white, grey = (240, 240, 240), (170, 170, 170)
+    y = 26
+
+    def text(s: str, colour: tuple[int, int, int] = white, scale: float = 0.5) -> None:
+        nonlocal y
+        cv2.putText(panel, s, (12, y), font, scale, colour, 1, cv2.LINE_AA)
+        y += int(24 * scale / 0.5)
+
+    text(f"step {k} / {log.K}", scale=0.6)
+    if k == 0:
+        text("prior (after the stationary", grey)
+        text("execution)", grey)
+    else:
+        u = log.controls[k - 1]
+        text(f"u: lateral {u[4]:+.1f} m, yaw {math.degrees(u[2]):+.0f} deg", grey, 0.42)
+        text("z: " + ("no detection" if z_obs is None else f"({z_obs[0]:.1f}, {z_obs[1]:.1f}) px"), grey, 0.42)
+    y += 8
+    text("P(class):" if k == 0 else "P(class) after the update:")
+    for m, name in enumerate(names):
+        mark = " *" if name == log.truth_class else ""
+        cv2.putText(panel, f"{name}{mark}", (12, y + 12), font, 0.45, white, 1, cv2.LINE_AA)
+        x0, x1 = 100, PANEL_WIDTH - 50
+        cv2.rectangle(panel, (x0, y), (x1, y + 14), (70, 70, 70), -1)
+        cv2.rectangle(panel, (x0, y), (x0 + int(round((x1 - x0) * weights[m])), y + 14), colours[m], -1)
+        cv2.putText(panel, f"{weights[m]:.2f}", (x1 + 4, y + 12), font, 0.42, white, 1, cv2.LINE_AA)
+        y += 24
+    y += 12
+    text(f"entropy {belief.entropy:.3f} nats", grey, 0.45)
+    if log.truth_class:
+        text(f"* true class: {log.truth_class}", grey, 0.45)
+    y += 10
+    text("dot: predicted h(mu_bar),", grey, 0.42)
+    text("ring: 2-sigma of H, colour: P", grey, 0.42)
+    text("cross: observation z", grey, 0.42)
+    bar_y = y + 4
+    bar = np.array(weight_colours(np.linspace(0.0, 1.0, PANEL_WIDTH - 24)), np.uint8)
+    panel[bar_y : bar_y + 12, 12 : PANEL_WIDTH - 12] = bar[None, :, :]
+    cv2.putText(panel, "P = 0", (12, bar_y + 28), font, 0.4, grey, 1, cv2.LINE_AA)
+    cv2.putText(panel, "1", (PANEL_WIDTH - 22, bar_y + 28), font, 0.4, grey, 1, cv2.LINE_AA)
+    return np.concatenate([img, panel], axis=1)
+
+
+def write_animation(frames: list[np.ndarray], path: str | os.PathLike[str], fps: float) -> Path:
+    """Write BGR frames as an animated GIF (Pillow) or an MP4 (OpenCV, ``mp4v``), by suffix."""
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    suffix = out.suffix.lower()
+    tmp = out.with_name(f".{out.name}.tmp{suffix}")
+    if suffix == ".gif":
+        from PIL import Image
+
+        images = [Image.fromarray(cv2.cvtColor(f, cv2.COLOR_BGR2RGB)).quantize(colors=255, method=2) for f in frames]
+        images[0].save(tmp, save_all=True, append_images=images[1:], duration=int(round(1000 / fps)), loop=0)
+    elif suffix == ".mp4":
+        h, w = frames[0].shape[:2]
+        writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), float(fps), (w, h))
+        if not writer.isOpened():
+            raise InputError(f"--out: OpenCV cannot write MP4 here ({out}); use a .gif")
+        for f in frames:
+            writer.write(f)
+        writer.release()
+    else:
+        raise InputError(f"--out: expected a .gif or .mp4 file name, got {str(out)!r}")
+    os.replace(tmp, out)
+    return out
+
+
+def plot_topdown(log: EpisodeLog, beliefs: list[GaussianMixtureBelief], path: str | os.PathLike[str]) -> Path:
+    """Top-down plot of both robots' true paths and the MAP receiver estimate, and the sender in its plane (PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib.figure import Figure
+    from matplotlib.patches import Polygon
+
+    S = np.asarray(log.truth_states)
+    m_true = log.codebook.index(log.truth_class)
+    w = np.asarray(log.codebook.waypoints)[m_true]
+    fig = Figure(figsize=(12.0, 6.0), dpi=110, layout="constrained")
+    ax, ax2 = fig.subplots(1, 2, width_ratios=[1.6, 1.0])
+    hfov = math.radians(log.camera.fov_deg[0]) / 2
+    every = max(1, log.K // 6)
+    for k in range(0, log.K + 1, every):
+        R = so3_exp(S[k, 0:3])
+        axis = R @ log.camera.R_cb[:, 2]
+        yaw = math.atan2(axis[1], axis[0])
+        p = S[k, 3:5]
+        reach = float(np.linalg.norm(S[k, 6:8] - p)) + 0.6  # the wedge reaches past the sender
+        wedge = [p, p + reach * np.array([math.cos(yaw + hfov), math.sin(yaw + hfov)]),
+                 p + reach * np.array([math.cos(yaw - hfov), math.sin(yaw - hfov)])]  # fmt: skip
+        ax.add_patch(Polygon(wedge, closed=True, facecolor="C0", alpha=0.04, edgecolor="C0", lw=0.5))
+        ax.annotate("", xy=p + 0.4 * np.array([math.cos(yaw), math.sin(yaw)]), xytext=p,
+                    arrowprops={"arrowstyle": "-|>", "color": "C0", "lw": 1.2})  # fmt: skip
+        ax.annotate(f"{k}", p, xytext=(-12, -12), textcoords="offset points", fontsize=7, color="C0")
+    ax.plot(S[:, 3], S[:, 4], "-o", color="C0", ms=3, lw=1.5, label="receiver (truth)")
+    est = np.array([b.mean[b.map_index, 3:5] for b in beliefs])
+    ax.plot(est[:, 0], est[:, 1], "--", color="C0", alpha=0.6, lw=1.0, label="receiver (MAP estimate)")
+    ax.plot(S[:, 6], S[:, 7], "-", color="C1", lw=1.0, alpha=0.8, label="sender (truth)")
+    ax.plot(S[:, 6], S[:, 7], "o", color="C1", ms=3)
+    ax.plot(w[:, 0], w[:, 1], "kx", ms=7, label=f"waypoints of {log.truth_class!r}")
+    ax.plot(*S[0, 3:5], marker="s", color="C0", ms=8, ls="none", label="receiver start")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.margins(0.08)
+    ax.grid(True, alpha=0.3)
+    ax.set_xlabel("x (m), trajectory frame")
+    ax.set_ylabel("y (m)")
+    final = beliefs[-1]
+    ax.set_title(
+        f"top-down: {log.K} steps, true class {log.truth_class}, final MAP "
+        f"{log.codebook.class_names[final.map_index]} (P = {final.weights[final.map_index]:.2f})",
+        fontsize=10,
+    )
+    ax.legend(loc="best", fontsize=8)
+    # the sender in its own (vertical) plane: where it actually was at each step vs. the waypoints
+    try:
+        plane = TrajectoryPlane.from_points(w, tol=math.inf)
+    except ValueError:  # pragma: no cover - tol=inf accepts any points
+        plane = None
+    if plane is not None:
+        ab = plane.to_plane(S[:, 6:9])
+        wab = plane.to_plane(w)
+        ax2.plot(wab[:, 0], wab[:, 1], "k--", lw=0.8, alpha=0.6)
+        ax2.plot(wab[:, 0], wab[:, 1], "kx", ms=8, label=f"waypoints of {log.truth_class!r}")
+        for j, q in enumerate(wab):
+            ax2.annotate(f"{j}", q, xytext=(6, 4), textcoords="offset points", fontsize=8)
+        ax2.plot(ab[:, 0], ab[:, 1], "o", color="C1", ms=4, alpha=0.7, label="sender at the step times (truth)")
+        dev = np.array([np.min(np.linalg.norm(wab - q, axis=1)) for q in ab])
+        ax2.set_title(f"sender in its plane: largest miss {100 * dev.max():.1f} cm", fontsize=10)
+        ax2.set_aspect("equal", adjustable="datalim")
+        ax2.margins(0.15)
+        ax2.grid(True, alpha=0.3)
+        ax2.set_xlabel("horizontal in-plane axis (m)")
+        ax2.set_ylabel("z (m)")
+        ax2.legend(loc="center", fontsize=8)
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.name}.tmp.png")
+    fig.savefig(tmp)
+    os.replace(tmp, out)
+    return out
+
+
+def render_episode(
+    log: EpisodeLog,
+    out: str | os.PathLike[str],
+    plot: str | os.PathLike[str] | None = None,
+    estimator: str = "ekf",
+    seed: int = 0,
+    fps: float = 2.0,
+) -> tuple[Path, Path]:
+    """Replay ``log`` through ``estimator`` and write the animation and the top-down plot.
+
+    Parameters
+    ----------
+    log : EpisodeLog
+        Needs ``truth`` with ``states`` (the frames are rendered from them).
+    out : path
+        ``.gif`` or ``.mp4``.
+    plot : path, optional
+        PNG of the top-down plot; ``<out stem>_topdown.png`` next to ``out`` by default.
+    estimator : str
+        Estimator of :func:`fg_motioncomm.experiment.replay.replay`.
+    seed : int
+        Seed of the re-rendered background and pixel noise.
+    fps : float
+        Frames (steps) per second of the animation.
+
+    Returns
+    -------
+    (animation path, plot path)
+
+    Raises
+    ------
+    InputError
+        The log has no true states, or a bad output name or frame rate.
+    """
+    from fg_motioncomm.experiment.replay import replay
+
+    if log.truth_states is None or log.truth_class is None:
+        raise InputError("truth.states: the log has no true states to render the camera view and the paths from")
+    if not fps > 0 or not math.isfinite(fps):
+        raise InputError(f"--fps: must be a positive number, got {fps}")
+    out = Path(out)
+    if out.suffix.lower() not in (".gif", ".mp4"):
+        raise InputError(f"--out: expected a .gif or .mp4 file name, got {str(out)!r}")
+    plot = out.with_name(out.stem + "_topdown.png") if plot is None else Path(plot)
+    if plot.suffix.lower() != ".png":
+        raise InputError(f"--plot: expected a .png file name, got {str(plot)!r}")
+    result = replay(log, estimator=estimator)
+    preds = predictions(log, result.beliefs)
+    rng = np.random.default_rng(seed)
+    renderer = FrameRenderer(log.camera, Background.generate(rng))
+    frames = []
+    for k in range(log.K + 1):
+        frame = renderer.render(log.truth_states[k], rng)
+        frames.append(annotate_frame(frame.image, k, log, preds[k], result.beliefs[k]))
+    return write_animation(frames, out, fps), plot_topdown(log, result.beliefs, plot)
