@@ -14,7 +14,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``fgmc run``."""
     p.add_argument("--policy", choices=POLICIES, default="mcts", help="receiver policy (default: mcts)")
     p.add_argument("--estimator", default="ekf", help="running estimator (default: ekf)")
-    p.add_argument("--world", choices=["model"], default="model", help="world the episode runs in (default: model)")
+    p.add_argument(
+        "--world", choices=["model", "physics"], default="model", help="world the episode runs in (default: model)"
+    )
     p.add_argument("--codebook", default="paper", help="codebook file or built-in name (paper, separable)")
     p.add_argument("--class", dest="true_class", default=None, help="class the sender flies (default: drawn)")
     p.add_argument("--steps", type=int, default=30, help="steps after initialisation (default: 30)")
@@ -50,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
     from fg_motioncomm.estimators.ekf import MultiHypothesisEKF
     from fg_motioncomm.experiment.closed_loop import run_closed_loop, seed_sequence
     from fg_motioncomm.experiment.replay import ESTIMATORS
-    from fg_motioncomm.experiment.world import ModelWorld
+    from fg_motioncomm.experiment.worlds import make_world
     from fg_motioncomm.planners import BeliefMDP, DPWParams, make_policy
 
     if args.estimator not in ESTIMATORS:
@@ -65,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
     except InputError as err:
         raise InputError(f"--class: {err}") from None
     W = np.asarray(codebook.waypoints)
-    world = ModelWorld(W, m)
+    world = make_world(args.world, codebook, m)
     params = DPWParams()
     if args.iterations is not None:
         params = dataclasses.replace(params, iterations=args.iterations)

@@ -44,7 +44,6 @@ def make_world(
     camera: Camera | None = None,
     Q: ArrayLike | None = None,
     R: ArrayLike | None = None,
-    rng: np.random.Generator | None = None,
 ) -> World:
     """Build the named world for a codebook and the class its sender flies.
 
@@ -62,9 +61,6 @@ def make_world(
     R : array-like, shape (2, 2), optional
         Observation noise (px^2): sampled by the model world, only declared by the physics
         world. :func:`default_R` of the world by default.
-    rng : numpy.random.Generator, optional
-        Not used by the built-in worlds (every draw of theirs comes from the generator passed to
-        ``reset`` and ``step``); accepted for worlds that draw fixed parameters when built.
 
     Returns
     -------
@@ -77,7 +73,6 @@ def make_world(
         Unknown name, bad class index, or a codebook the physics world cannot fly (its class's
         waypoints are not in one vertical plane).
     """
-    del rng
     if name not in WORLDS:
         raise InputError(f"--world: unknown world {name!r} (choose from {', '.join(WORLDS)})")
     if not 0 <= int(true_class_index) < codebook.M:
