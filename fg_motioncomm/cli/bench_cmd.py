@@ -27,8 +27,10 @@ def run(args: argparse.Namespace) -> int:
         return 0
     print(f"machine: {result['cpu']}, {result['cores']} cores; median of {args.repeats} runs")
     print(f"  belief update (EKF step, M = 3, numba)   {result['belief_update_us']:10.1f} us")
-    for name, ms in result["estimator_step_ms"].items():
-        print(f"  estimator step {name:<26}{ms * 1e3:10.1f} us")
+    steps = result["estimator_step_ms"]
+    print(f"  estimator step ekf (30-step episode)     {steps['ekf'] * 1e3:10.1f} us")
+    print(f"  estimator step isam2 (steps 1-100)       {steps['isam2']:10.2f} ms")
+    print(f"  estimator step isam2 (steps 900-1000)    {steps['isam2_late']:10.2f} ms")
     plan = result["plan_time_s"]
     print(f"  plan mcts (400 iterations, depth 3)      {plan['mcts'] * 1e3:10.2f} ms per action")
     print(f"  plan greedy (35 actions x 10 samples)    {plan['greedy'] * 1e3:10.2f} ms per action")

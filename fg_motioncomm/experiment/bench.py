@@ -100,6 +100,32 @@ def plan_benchmarks(ekf: MultiHypothesisEKF, beliefs: list, repeats: int, seed: 
     return times, breakdown
 
 
+def isam2_step_benchmark(repeats: int, seed: int, steps: int = 1000) -> dict[str, float]:
+    """Per-step time (ms) of the iSAM2 estimator, M = 3, over a ``steps``-step episode.
+
+    Returns ``{"isam2": median of steps 1-100, "isam2_late": median of steps 900-1000}`` (for
+    ``steps = 1000``; generally the first and the last tenth), each the median over ``repeats``
+    replays of the same recorded model-world episode.
+    """
+    from fg_motioncomm.estimators.isam2 import ISAM2Estimator
+
+    cb = paper_codebook()
+    log = simulate_episode(cb, cb.class_names[1], steps, np.random.default_rng(seed))
+    prior = initial_belief(log)
+    tenth = max(1, steps // 10)
+    early, late = [], []
+    for _ in range(repeats):
+        est = ISAM2Estimator(np.asarray(cb.waypoints), prior, camera=log.camera, Q=log.Q, R=log.R)
+        times = np.empty(steps)
+        for i, (u, z) in enumerate(zip(log.controls, log.observations, strict=True)):
+            t0 = time.perf_counter()
+            est.step(u, z)
+            times[i] = time.perf_counter() - t0
+        early.append(np.median(times[:tenth]))
+        late.append(np.median(times[-tenth:]))
+    return {"isam2": float(np.median(early)) * 1e3, "isam2_late": float(np.median(late)) * 1e3}
+
+
 def run_benchmarks(repeats: int = 7, seed: int = 0, breakdown: bool = False) -> dict:
     """Measure the figures of ``fgmc-bench/1``.
 
@@ -116,7 +142,9 @@ def run_benchmarks(repeats: int = 7, seed: int = 0, breakdown: bool = False) -> 
     -------
     dict
         ``{"format": "fgmc-bench/1", "cpu", "cores", "belief_update_us",
-        "plan_time_s": {"mcts", "greedy", "random"}, "estimator_step_ms": {"ekf": ...}}``.
+        "plan_time_s": {"mcts", "greedy", "random"},
+        "estimator_step_ms": {"ekf", "isam2", "isam2_late"}}``. The iSAM2 figures take the median
+        over ``min(repeats, 3)`` replays of a 1000-step episode (about 3 s each).
     """
     cb = paper_codebook()
     rng = np.random.default_rng(seed)
@@ -139,7 +167,7 @@ def run_benchmarks(repeats: int = 7, seed: int = 0, breakdown: bool = False) -> 
         "cores": os.cpu_count(),
         "belief_update_us": update_s * 1e6,
         "plan_time_s": plan_s,
-        "estimator_step_ms": {"ekf": episode_s * 1e3},
+        "estimator_step_ms": {"ekf": episode_s * 1e3, **isam2_step_benchmark(max(1, min(repeats, 3)), seed)},
     }
     if breakdown:
         result["mcts_breakdown"] = parts
