@@ -13,6 +13,7 @@ from collections.abc import Sequence
 
 #: command -> (module under fg_motioncomm.cli, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
+    "demo": ("demo_cmd", "the main demo: decode one paper-scenario episode live and draw it"),
     "simulate": ("simulate_cmd", "sample an episode from a world and write a fgmc-episode/1 log"),
     "replay": ("replay_cmd", "run an estimator over an episode log and write a fgmc-trace/1 trace"),
     "compare": ("compare_cmd", "replay episode logs with several estimators and compare them"),
