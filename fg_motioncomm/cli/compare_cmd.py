@@ -7,15 +7,24 @@ import argparse
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``fgmc compare``."""
-    p.add_argument("logs", nargs="+", help="fgmc-episode/1 logs")
+    p.add_argument("logs", nargs="+", help="fgmc-episode/1 logs, or folders searched for them (e.g. an experiment run)")
     p.add_argument("--estimators", default="ekf,isam2", help="comma-separated, the first is the reference")
     p.add_argument("--json", dest="json_out", default=None, help="also write the comparison as JSON here")
+    p.add_argument("--plot", default=None, help="PNG of the per-step paired differences and times")
 
 
 def run(args: argparse.Namespace) -> int:
     """Compare and print one row per log plus a summary."""
+    from pathlib import Path
+
     from fg_motioncomm.errors import InputError
-    from fg_motioncomm.experiment.compare import compare_log, comparison_summary, comparison_table
+    from fg_motioncomm.experiment.compare import (
+        compare_log,
+        comparison_summary,
+        comparison_table,
+        episode_logs_in,
+        plot_paired_differences,
+    )
     from fg_motioncomm.experiment.replay import ESTIMATORS
     from fg_motioncomm.jsonio import write_json_atomic
 
@@ -27,9 +36,18 @@ def run(args: argparse.Namespace) -> int:
         )
     from fg_motioncomm.episode import load_episode
 
-    logs = [load_episode(path) for path in args.logs]  # validate every file before the work
+    paths: list[str] = []
+    for given in args.logs:
+        if Path(given).is_dir():
+            found = episode_logs_in(given)
+            if not found:
+                raise InputError(f"{given}: no fgmc-episode/1 logs in this folder")
+            paths.extend(str(p) for p in found)
+        else:
+            paths.append(given)
+    logs = [load_episode(path) for path in paths]  # validate every file before the work
     results = []
-    for i, (path, log) in enumerate(zip(args.logs, logs, strict=True)):
+    for i, (path, log) in enumerate(zip(paths, logs, strict=True)):
         results.append(compare_log(log, names, name=path))
         if len(logs) > 1:
             print(f"[{i + 1}/{len(logs)}] {path}", flush=True)
@@ -46,4 +64,6 @@ def run(args: argparse.Namespace) -> int:
             },
         )
         print(f"wrote {args.json_out}")
+    if args.plot:
+        print(f"wrote {plot_paired_differences(results, args.plot)}")
     return 0

@@ -11,6 +11,7 @@ from __future__ import annotations
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -31,6 +32,9 @@ class LogComparison:
     final_position_error: dict[str, float | None]
     step_ms_median: dict[str, float]
     final_true_prob: dict[str, float | None] = field(default_factory=dict)
+    #: per estimator, per-step series over k = 0..K: "true_prob", "attitude_error_deg",
+    #: "position_error" (the last two only with truth), "step_ms" (k = 1..K)
+    series: dict[str, dict[str, list[float]]] = field(default_factory=dict)
 
     def to_dict(self) -> dict:
         """JSON-ready dict."""
@@ -44,6 +48,7 @@ class LogComparison:
             "final_position_error": self.final_position_error,
             "final_true_prob": self.final_true_prob,
             "step_ms_median": self.step_ms_median,
+            "series": self.series,
         }
 
 
@@ -67,7 +72,7 @@ def compare_log(
     ref = results[estimators[0]]
     W_ref = np.array([b.weights for b in ref.beliefs])
     map_ref = np.array([b.map_index for b in ref.beliefs])
-    max_dw, differs, att, pos, ptrue, ms = {}, {}, {}, {}, {}, {}
+    max_dw, differs, att, pos, ptrue, ms, series = {}, {}, {}, {}, {}, {}, {}
     d0 = None
     if log.truth_states is not None:
         d0 = float(np.linalg.norm(log.truth_states[0, 6:9] - log.truth_states[0, 3:6]))
@@ -83,7 +88,86 @@ def compare_log(
             att[e] = pos[e] = None
         ptrue[e] = float(W[-1, log.codebook.index(log.truth_class)]) if log.truth_class else None
         ms[e] = float(np.median(r.step_seconds) * 1e3) if r.step_seconds.size else 0.0
-    return LogComparison(label, tuple(estimators), log.K, max_dw, differs, att, pos, ms, ptrue)
+        ser: dict[str, list[float]] = {"step_ms": [float(t * 1e3) for t in r.step_seconds]}
+        if log.truth_class:
+            ser["true_prob"] = [float(w) for w in W[:, log.codebook.index(log.truth_class)]]
+        if d0 is not None:
+            errs = [pose_errors(b, s, d0) for b, s in zip(r.beliefs, log.truth_states, strict=True)]
+            ser["attitude_error_deg"] = [a for a, _ in errs]
+            ser["position_error"] = [p for _, p in errs]
+        series[e] = ser
+    return LogComparison(label, tuple(estimators), log.K, max_dw, differs, att, pos, ms, ptrue, series)
+
+
+def episode_logs_in(path: str | os.PathLike[str]) -> list[Path]:
+    """The ``fgmc-episode/1`` files under a folder (recursively), sorted; other JSON files are skipped."""
+    from fg_motioncomm.errors import InputError
+    from fg_motioncomm.jsonio import read_json
+
+    found = []
+    for p in sorted(Path(path).rglob("*.json")):
+        try:
+            obj = read_json(p)
+        except InputError:
+            continue
+        if isinstance(obj, dict) and obj.get("format") == "fgmc-episode/1":
+            found.append(p)
+    return found
+
+
+def plot_paired_differences(results: Sequence[LogComparison], path: str | os.PathLike[str]) -> Path:
+    """Per-step paired differences (other - reference) over logs, mean +- sem, and time per step.
+
+    Panels: P(true class), attitude error (deg), normalised position error (those present),
+    and the per-step time of each estimator (ms, log scale).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = results[0].estimators
+    ref = names[0]
+    keys = [k for k in ("true_prob", "attitude_error_deg", "position_error") if k in results[0].series[ref]]
+    labels = {
+        "true_prob": "P(true class)",
+        "attitude_error_deg": "attitude error (deg)",
+        "position_error": "position error / d0",
+    }
+    K = min(r.steps for r in results)
+    fig, axes = plt.subplots(1, len(keys) + 1, figsize=(4.2 * (len(keys) + 1), 3.6))
+    k = np.arange(K + 1)
+    for ax, key in zip(axes, keys, strict=False):
+        for e in names[1:]:
+            D = np.array([np.array(r.series[e][key][: K + 1]) - np.array(r.series[ref][key][: K + 1]) for r in results])
+            mean = D.mean(axis=0)
+            sem = D.std(axis=0, ddof=1) / np.sqrt(len(D)) if len(D) > 1 else np.zeros_like(mean)
+            ax.plot(k, mean, label=f"{e} - {ref}")
+            ax.fill_between(k, mean - sem, mean + sem, alpha=0.25)
+        ax.axhline(0.0, color="k", lw=0.8)
+        ax.set_title(f"{labels[key]}: paired difference")
+        ax.set_xlabel("step k")
+        ax.grid(alpha=0.3)
+        ax.legend(frameon=False)
+    ax = axes[-1]
+    for e in names:
+        T = np.array([r.series[e]["step_ms"][:K] for r in results])
+        ax.plot(np.arange(1, K + 1), np.median(T, axis=0), label=e)
+    ax.set_yscale("log")
+    ax.set_title("time per step (median over logs)")
+    ax.set_xlabel("step k")
+    ax.set_ylabel("ms")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(frameon=False)
+    fig.suptitle(f"{len(results)} logs, mean +- standard error")
+    fig.tight_layout()
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.name}.tmp.png")
+    fig.savefig(tmp, dpi=100)
+    plt.close(fig)
+    os.replace(tmp, out)
+    return out
 
 
 def _mean_sem(values: Sequence[float]) -> dict[str, float]:
