@@ -47,11 +47,13 @@ MIN_OBSERVATIONS = 4
 #: The used waypoints are coplanar when the smallest singular value of the centred points is at
 #: most this fraction of the largest (i.e. an out-of-plane spread of ~1e-6 m per metre of extent).
 PLANAR_TOL = 1e-6
-#: Default scalar inflation of the Gauss-Newton pose covariance: the factor that makes the mean
-#: NEES of the true class's pose 6 on the paper's scenario (measured with
-#: ``examples/init_study.py --episodes 200 --seed 0``: raw mean NEES 137.9; see
-#: ``docs/initialisation.md`` for why the 95th percentile cannot be matched at the same time).
-DEFAULT_COV_INFLATION = 23.0
+#: Default scalar inflation of the Gauss-Newton pose covariance: the factor that makes the median
+#: NEES of the true class's pose match chi2(6) on the paper's scenario (raw median 23.7 / 5.35;
+#: ``examples/init_study.py --episodes 200 --seed 0``). It leaves the 82 % of fits on the right
+#: side of the planar ambiguity consistent (mean NEES 6.5); the 18 % mirror-side fits are a second
+#: mode no Gaussian inflation covers, and covering them (c = 23) made decoding and pose estimates
+#: worse for both estimators (``docs/initialisation.md``).
+DEFAULT_COV_INFLATION = 4.5
 #: Default floor on the prior attitude standard deviation (rad, :func:`inflate_covariance`); the
 #: study found that no floor improves the NEES distribution of the scalar inflation, so none.
 ATTITUDE_STD_FLOOR = 0.0
