@@ -222,8 +222,10 @@ def main(argv: list[str] | None = None) -> int:
         ("library default", DEFAULT_COV_INFLATION, ATTITUDE_STD_FLOOR),
     ]
 
-    print(f"codebook: {source}, classes {', '.join(names)}; {args.episodes} episodes x {W.shape[0]} true classes "
-          f"= {n_rows} fits, seed {args.seed} ({elapsed:.1f} s)")
+    print(
+        f"codebook: {source}, classes {', '.join(names)}; {args.episodes} episodes x {W.shape[0]} true classes "
+        f"= {n_rows} fits, seed {args.seed} ({elapsed:.1f} s)"
+    )
     print()
     print("pose error of the true class (raw fit)")
     print(f"  {'':24s} {'median':>8s} {'p90':>8s} {'p99':>8s} {'max':>8s}")
@@ -238,23 +240,31 @@ def main(argv: list[str] | None = None) -> int:
     for label, c, f in configs:
         s = nees_stats(err, cov, c, f)
         table.append({"covariance": label, "factor": c, "attitude_std_floor_deg": math.degrees(f), **s})
-        print(f"  {label:28s} {c:6.2f} {math.degrees(f):5.1f} deg {s['mean']:8.2f} {s['median']:8.2f} "
-              f"{s['p95']:8.2f} {s['inside95']:7.1%}")
+        print(
+            f"  {label:28s} {c:6.2f} {math.degrees(f):5.1f} deg {s['mean']:8.2f} {s['median']:8.2f} "
+            f"{s['p95']:8.2f} {s['inside95']:7.1%}"
+        )
     s_ok = ~d["mirror"].astype(bool)
     s = nees_stats(err[s_ok], cov[s_ok], DEFAULT_COV_INFLATION, ATTITUDE_STD_FLOOR)
-    print(f"  {'default, mirror cases out':28s} {'':6s} {'':9s} {s['mean']:8.2f} {s['median']:8.2f} {s['p95']:8.2f} "
-          f"{s['inside95']:7.1%}")
+    print(
+        f"  {'default, mirror cases out':28s} {'':6s} {'':9s} {s['mean']:8.2f} {s['median']:8.2f} {s['p95']:8.2f} "
+        f"{s['inside95']:7.1%}"
+    )
     print()
     print(f"prior weights (eq. 22, sigma = {INIT_SIGMA:g} px)")
     ambiguous = np.mean(d["max_w"] <= AMBIGUOUS_MAX_WEIGHT)
     print(f"  share of fits with max weight <= {AMBIGUOUS_MAX_WEIGHT}: {ambiguous:.1%}")
     q = np.percentile(d["max_w"], [50, 90, 100])
     print(f"  max weight median / p90 / max: {q[0]:.3f} / {q[1]:.3f} / {q[2]:.3f}")
-    print(f"  weight of the true class: mean {np.mean(d['true_w']):.3f}; "
-          f"true class is the MAP: {np.mean(d['map_true']):.1%}")
+    print(
+        f"  weight of the true class: mean {np.mean(d['true_w']):.3f}; "
+        f"true class is the MAP: {np.mean(d['map_true']):.1%}"
+    )
     ambiguous_sharp = np.mean(d["max_w_sharp"] <= AMBIGUOUS_MAX_WEIGHT)
-    print(f"  (for comparison, sigma = sqrt(R_11) = {math.sqrt(paper_R()[0, 0]):.2f} px: share with max weight <= "
-          f"{AMBIGUOUS_MAX_WEIGHT}: {ambiguous_sharp:.1%})")
+    print(
+        f"  (for comparison, sigma = sqrt(R_11) = {math.sqrt(paper_R()[0, 0]):.2f} px: share with max weight <= "
+        f"{AMBIGUOUS_MAX_WEIGHT}: {ambiguous_sharp:.1%})"
+    )
 
     ekf: dict[float, dict[str, float]] = {}
     if args.ekf_episodes > 0:
@@ -262,8 +272,10 @@ def main(argv: list[str] | None = None) -> int:
         t0 = time.perf_counter()
         ekf = ekf_check(args.ekf_episodes, args.seed + 100_000, factors)
         print()
-        print(f"downstream EKF, {args.ekf_episodes} x {W.shape[0]} episodes of 30 random controls "
-              f"(seeds from {args.seed + 100_000}, {time.perf_counter() - t0:.1f} s)")
+        print(
+            f"downstream EKF, {args.ekf_episodes} x {W.shape[0]} episodes of 30 random controls "
+            f"(seeds from {args.seed + 100_000}, {time.perf_counter() - t0:.1f} s)"
+        )
         print(f"  {'c':>6s} {'P(true) mean':>13s} {'MAP = true':>11s}")
         for c, v in ekf.items():
             print(f"  {c:6.1f} {v['p_true_mean']:13.3f} {v['map_correct']:11.1%}")

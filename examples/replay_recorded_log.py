@@ -1,0 +1,31 @@
+"""Replay a recorded fgmc-episode/1 log with both estimators and print how they saw it.
+
+fgmc simulate --seed 4 --out episode.json
+python examples/replay_recorded_log.py episode.json
+"""
+
+from __future__ import annotations
+
+import sys
+
+import fg_motioncomm
+from fg_motioncomm.episode import load_episode
+from fg_motioncomm.trace import save_trace, trace_from_dict
+
+
+def main(path: str) -> None:
+    log = load_episode(path)  # validated: a malformed file raises InputError naming the field
+    for estimator in ("ekf", "isam2"):
+        result = fg_motioncomm.replay(log, estimator=estimator)
+        final = result.beliefs[-1]
+        probs = ", ".join(f"{n} {p:.3f}" for n, p in zip(result.class_names, final.weights, strict=True))
+        print(f"{estimator:>5}: after {log.K} steps {probs}; entropy {final.entropy:.3f} nats")
+        save_trace(trace_from_dict(result.to_trace()), f"trace-{estimator}.json")
+    if log.truth_class:
+        print(f"true class: {log.truth_class}")
+
+
+if __name__ == "__main__":
+    if len(sys.argv) != 2:
+        sys.exit(__doc__)
+    main(sys.argv[1])
