@@ -1,0 +1,42 @@
+"""The example scripts run as documented (small settings) and print what they promise."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+
+
+def run(script: str, *args: str, cwd: Path) -> str:
+    out = subprocess.run(
+        [sys.executable, str(EXAMPLES / script), *args], capture_output=True, text=True, cwd=cwd, timeout=600
+    )
+    assert out.returncode == 0, out.stderr
+    return out.stdout
+
+
+def test_own_codebook(tmp_path: Path) -> None:
+    text = run("own_codebook.py", "--episodes", "3", cwd=tmp_path)
+    assert (tmp_path / "my-codebook.json").exists() and (tmp_path / "my-codebook.png").exists()
+    assert "decoded" in text and "of 3 episodes" in text
+
+
+def test_replay_recorded_log(tmp_path: Path) -> None:
+    from fg_motioncomm.cli.main import main
+
+    assert main(["simulate", "--steps", "5", "--seed", "1", "--out", str(tmp_path / "ep.json")]) == 0
+    text = run("replay_recorded_log.py", str(tmp_path / "ep.json"), cwd=tmp_path)
+    assert text.count("after 5 steps") == 2
+    assert (tmp_path / "trace-ekf.json").exists() and (tmp_path / "trace-isam2.json").exists()
+
+
+@pytest.mark.parametrize(("script", "args", "needle"), [
+    ("compare_estimators.py", ("--logs", "2"), "same MAP class"),
+    ("decode_one_message.py", ("--seed", "1"), "decoded:"),
+])  # fmt: skip
+def test_other_examples(script: str, args: tuple[str, ...], needle: str, tmp_path: Path) -> None:
+    assert needle in run(script, *args, cwd=tmp_path)
