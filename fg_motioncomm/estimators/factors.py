@@ -73,7 +73,10 @@ def motion_noise_covariance(Q: ArrayLike, omega_next: ArrayLike) -> Array:
     omega_next : array-like, shape (3,)
         Predicted attitude at which the chart is evaluated (rad).
     """
-    T = tangent_from_params(omega_next)[0:6, 0:6]
+    omega_next = np.asarray(omega_next, dtype=float)
+    T = np.zeros((6, 6))
+    T[0:3, 0:3] = gtsam.Rot3.ExpmapDerivative(omega_next)
+    T[3:6, 3:6] = gtsam.Rot3.Expmap(omega_next).matrix().T
     C = T @ np.asarray(Q, dtype=float)[0:6, 0:6] @ T.T
     return 0.5 * (C + C.T)
 

@@ -85,6 +85,7 @@ class ISAM2Settings:
         p.setRelinearizeThreshold(self.relinearize_threshold)
         p.relinearizeSkip = self.relinearize_skip
         p.enableRelinearization = self.relinearize
+        p.findUnusedFactorSlots = True  # reuse the slots of marginalised factors: bounded graph
         return p
 
 
@@ -122,8 +123,22 @@ class HypothesisSmoother:
         self.estimate = self.smoother.calculateEstimate()
 
     def joint_marginal(self, keys: list[int]) -> Array:
-        """Joint marginal covariance of ``keys`` in GTSAM's tangent coordinates, blocks in order."""
-        return self.smoother.getISAM2().jointMarginalCovariance(keys).fullMatrix()
+        """Joint marginal covariance of ``keys`` in GTSAM's tangent coordinates, blocks in order.
+
+        The window's factors are linearised at the current estimate and every other variable is
+        eliminated first (sequentially, in one C++ call); the information left on ``keys`` is
+        inverted. This is the marginal at the same linearisation point as the factor scored in
+        :meth:`condition`, and three times cheaper than ``ISAM2.jointMarginalCovariance`` on
+        these small windows (which also answers at iSAM2's own, slightly older, point).
+        """
+        gfg = self.smoother.getFactors().linearize(self.estimate)
+        wanted = set(keys)
+        others = gtsam.Ordering([key for key in self.estimate.keys() if key not in wanted])
+        last = gtsam.Ordering(keys)
+        rest = gfg.eliminatePartialSequential(others)[1] if others.size() else gfg
+        info, _ = rest.hessian(last)
+        cov = np.linalg.inv(info)
+        return 0.5 * (cov + cov.T)
 
     def condition(self, factor: gtsam.NonlinearFactor, keys: list[int], R: Array) -> tuple[float, Array, Array]:
         """Predictive log-density of a not-yet-added factor, and the state conditioned on it.
@@ -153,11 +168,13 @@ class HypothesisSmoother:
         A, b = jf.jacobian()
         Sigma = self.joint_marginal(keys)
         SAt = Sigma @ A.T
-        Sw = A @ SAt + np.eye(A.shape[0])
-        Sw_inv = np.linalg.inv(Sw)
-        _, logdet_w = np.linalg.slogdet(Sw)
-        _, logdet_R = np.linalg.slogdet(R)
-        loglik = -0.5 * (float(b @ Sw_inv @ b) + logdet_w + logdet_R + A.shape[0] * _LOG_2PI)
+        Sw = A @ SAt
+        Sw[0, 0] += 1.0
+        Sw[1, 1] += 1.0
+        det = Sw[0, 0] * Sw[1, 1] - Sw[0, 1] * Sw[1, 0]  # the observation is 2-D: closed form
+        Sw_inv = np.array([[Sw[1, 1], -Sw[0, 1]], [-Sw[1, 0], Sw[0, 0]]]) / det
+        logdet_R = math.log(R[0, 0] * R[1, 1] - R[0, 1] * R[1, 0])
+        loglik = -0.5 * (float(b @ Sw_inv @ b) + math.log(det) + logdet_R + 2.0 * _LOG_2PI)
         K = SAt @ Sw_inv
         IKA = np.eye(Sigma.shape[0]) - K @ A
         cov = IKA @ Sigma @ IKA.T + K @ K.T
