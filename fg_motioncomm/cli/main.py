@@ -21,6 +21,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "run": ("run_cmd", "run one closed-loop episode (plan, act, observe, update) and write a fgmc-episode/1 log"),
     "bench": ("bench_cmd", "benchmark belief updates (median of repeated runs)"),
     "render": ("render_cmd", "draw an episode log: camera view per step (GIF/MP4) and a top-down plot (PNG)"),
+    "experiment": ("experiment_cmd", "paired evaluation: episodes x policies x estimators x worlds (resumable)"),
+    "plot": ("plot_cmd", "redraw the figures of an experiment run from its saved files"),
 }
 
 

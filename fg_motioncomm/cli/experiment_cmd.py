@@ -1,0 +1,220 @@
+"""``fgmc experiment``: the paired evaluation of Sec. VI-B (episodes x policies x estimators x worlds).
+
+Resumable: each finished arm episode is appended to ``OUT/results.jsonl`` at once; rerunning
+the same command skips what is done. Ctrl-C stops the workers, writes ``summary.json`` for what
+is done and exits with 130. At the end: ``summary.json`` (``fgmc-summary/1``), the figures
+(``fgmc plot OUT`` redraws them) and the headline table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import re
+import sys
+import time
+from typing import TextIO
+
+#: Names repeated here so that --help stays fast (checked against the library in the tests).
+POLICIES = ("mcts", "greedy", "random", "stay")
+ESTIMATORS = ("ekf", "isam2")
+WORLDS = ("model", "physics")
+SCHEDULER_RE = re.compile(r"^[a-z][a-z0-9+.-]*://\S+$")
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Options of ``fgmc experiment``."""
+    p.add_argument("--codebook", default="paper", help="codebook file or built-in name (default: paper)")
+    p.add_argument("--episodes", type=int, default=30, help="paired episodes per arm (default: 30)")
+    p.add_argument(
+        "--policies", default=",".join(POLICIES), help=f"comma-separated policies (default: {','.join(POLICIES)})"
+    )
+    p.add_argument("--estimators", default="ekf", help=f"comma-separated from {','.join(ESTIMATORS)} (default: ekf)")
+    p.add_argument("--world", default="model", help=f"world, or comma-separated worlds, from {','.join(WORLDS)}")
+    p.add_argument("--steps", type=int, default=30, help="steps after initialisation (default: 30)")
+    p.add_argument("--seed", type=int, default=0, help="run seed; episode e uses child e of it (default: 0)")
+    p.add_argument("--iterations", type=int, default=None, help="MCTS iterations per action (default: 400)")
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help=f"local worker processes (default: all cores, {os.cpu_count()}); ignored with --scheduler",
+    )
+    p.add_argument(
+        "--scheduler", default=None, help="run on a Dask cluster instead, e.g. tcp://host:8786 (pip extra 'dask')"
+    )
+    p.add_argument("--out", required=True, help="run folder: results.jsonl, logs/, summary.json, figures")
+    p.add_argument("--no-figures", action="store_true", help="do not draw the figures (fgmc plot OUT draws them)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _names(value: str, option: str, allowed: tuple[str, ...]) -> tuple[str, ...]:
+    from fg_motioncomm.errors import InputError
+
+    names = tuple(v.strip() for v in value.split(","))
+    if not names or any(not n for n in names):
+        raise InputError(f"{option}: expected comma-separated names from {', '.join(allowed)}, got {value!r}")
+    for n in names:
+        if n not in allowed:
+            raise InputError(f"{option}: unknown name {n!r} (choose from {', '.join(allowed)})")
+    if len(set(names)) != len(names):
+        raise InputError(f"{option}: a name is repeated in {value!r}")
+    return names
+
+
+def _check(args: argparse.Namespace) -> None:
+    from fg_motioncomm.errors import InputError
+
+    for opt, value, low in (("--episodes", args.episodes, 1), ("--steps", args.steps, 1), ("--seed", args.seed, 0)):
+        if value < low:
+            raise InputError(f"{opt}: must be at least {low}, got {value}")
+    if args.iterations is not None and args.iterations < 1:
+        raise InputError(f"--iterations: must be at least 1, got {args.iterations}")
+    if args.workers is not None and args.workers < 1:
+        raise InputError(f"--workers: must be at least 1, got {args.workers}")
+    if args.scheduler is not None and not SCHEDULER_RE.match(args.scheduler):
+        raise InputError(f"--scheduler: expected an address like tcp://host:8786, got {args.scheduler!r}")
+    if os.path.exists(args.out) and not os.path.isdir(args.out):
+        raise InputError(f"--out: {args.out!r} exists and is not a folder")
+
+
+class Progress:
+    """A one-line progress bar on a stream: done/total, rate, elapsed time and time left.
+
+    On a terminal the line is redrawn in place; otherwise a line is printed at every tenth of
+    the work, so logs stay short.
+    """
+
+    def __init__(self, stream: TextIO, width: int = 24) -> None:
+        self.stream = stream
+        self.width = width
+        self.tty = bool(getattr(stream, "isatty", lambda: False)())
+        self.t0 = time.perf_counter()
+        self.total = self.before = 0
+        self._last_decile = -1
+        self._drawn = False
+
+    def start(self, total: int, done_before: int) -> None:
+        """Set the amount of work; ``done_before`` arm episodes were already recorded."""
+        self.total, self.before = total, done_before
+        self.t0 = time.perf_counter()
+        if done_before:
+            print(f"resuming: {done_before}/{total} arm episodes already in results.jsonl", file=self.stream)
+        self.update(0, "")
+
+    def update(self, finished: int, last: str) -> None:
+        """Redraw after ``finished`` arm episodes of this run; ``last`` names the latest."""
+        done = self.before + finished
+        elapsed = time.perf_counter() - self.t0
+        rate = finished / elapsed if finished and elapsed > 0 else 0.0
+        left = (self.total - done) / rate if rate > 0 else math.nan
+        frac = done / self.total if self.total else 1.0
+        fill = int(round(frac * self.width))
+        bar = "#" * fill + "-" * (self.width - fill)
+        line = (
+            f"[{bar}] {done}/{self.total} arm episodes  {rate:.2f}/s  elapsed {_clock(elapsed)}"
+            f"  ETA {_clock(left)}" + (f"  {last}" if last else "")
+        )
+        if self.tty:
+            self.stream.write("\r" + line[:150].ljust(150 if self._drawn else 0))
+            self.stream.flush()
+            self._drawn = True
+            return
+        decile = int(frac * 10)
+        if decile != self._last_decile or done == self.total:
+            self._last_decile = decile
+            print(line, file=self.stream, flush=True)
+
+    def close(self) -> None:
+        """End the line."""
+        if self.tty and self._drawn:
+            self.stream.write("\n")
+            self.stream.flush()
+            self._drawn = False
+
+
+def _clock(seconds: float) -> str:
+    if not math.isfinite(seconds):
+        return "--:--"
+    s = int(round(seconds))
+    h, rem = divmod(s, 3600)
+    return f"{h}:{rem // 60:02d}:{rem % 60:02d}" if h else f"{rem // 60}:{rem % 60:02d}"
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run (or resume) the experiment, then summarise, draw and print the headline table."""
+    _check(args)
+    policies = _names(args.policies, "--policies", POLICIES)
+    estimators = _names(args.estimators, "--estimators", ESTIMATORS)
+    worlds = _names(args.world, "--world", WORLDS)
+    from fg_motioncomm.codebook import load_codebook
+    from fg_motioncomm.experiment.results import format_table, headline_rows, summarise_run
+    from fg_motioncomm.experiment.runner import ExperimentConfig, run_experiment
+
+    codebook = load_codebook(args.codebook)
+    if "physics" in worlds:  # refuse a codebook the physics world cannot fly before any work
+        from fg_motioncomm.experiment.worlds import make_world
+
+        for m in range(codebook.M):
+            make_world("physics", codebook, m)
+    config = ExperimentConfig(
+        codebook=codebook, episodes=args.episodes, policies=policies, estimators=estimators, worlds=worlds,
+        steps=args.steps, seed=args.seed, iterations=args.iterations, codebook_spec=str(args.codebook),
+    )  # fmt: skip
+    err = sys.stderr
+    progress = Progress(err)
+    quiet = args.quiet
+
+    def on_start(outcome) -> None:
+        if not quiet:
+            arms = len(policies) * len(estimators) * len(worlds)
+            where = f"Dask {args.scheduler}" if args.scheduler else f"{args.workers or os.cpu_count()} worker(s)"
+            print(
+                f"fgmc experiment: {arms} arms x {args.episodes} episodes x {args.steps} steps, codebook "
+                f"{codebook.name}, seed {args.seed}, {where} -> {args.out}",
+                file=err,
+            )
+            progress.start(outcome.total, outcome.done_before)
+
+    def on_result(outcome, record) -> None:
+        if not quiet:
+            tag = f"e{record['episode']} {record['policy']}/{record['estimator']}/{record['world']}"
+            progress.update(outcome.finished, tag + (" (skipped: initialisation failed)" if "error" in record else ""))
+
+    t0 = time.perf_counter()
+    try:
+        outcome = run_experiment(
+            config, args.out, workers=args.workers, scheduler=args.scheduler, on_result=on_result, on_start=on_start
+        )
+    except KeyboardInterrupt:
+        progress.close()
+        from fg_motioncomm.experiment.results import CONFIG_FILE
+
+        if not os.path.exists(os.path.join(args.out, CONFIG_FILE)):  # stopped before anything was written
+            print("fgmc experiment: interrupted before the first arm episode", file=err)
+            return 130
+        summary = summarise_run(args.out)
+        done = sum(a["episodes"] for a in summary["arms"]) + len(summary["skipped"])
+        print(
+            f"fgmc experiment: interrupted; {done} arm episodes are in {args.out}/results.jsonl and summary.json; "
+            "rerun the same command to resume",
+            file=err,
+        )
+        return 130
+    progress.close()
+    summary = summarise_run(args.out)
+    print(format_table(headline_rows(summary)))
+    if summary["skipped"]:
+        print(f"skipped (initialisation failed): {len(summary['skipped'])} arm episodes, listed in summary.json")
+    wall = time.perf_counter() - t0
+    print(
+        f"{outcome.finished} arm episodes run, {outcome.done_before} already done; {wall:.1f} s; "
+        f"wrote {args.out}/summary.json"
+    )
+    if not args.no_figures:
+        from fg_motioncomm.experiment.figures import draw_all
+
+        paths = draw_all(args.out)
+        print(f"wrote {', '.join(str(p) for p in paths)}")
+    return 0

@@ -1,0 +1,305 @@
+"""Figures of an experiment run, drawn from its saved files only (``fgmc plot DIR``).
+
+From ``summary.json``: Fig. 6 (classification error and entropy vs step), Fig. 7 (attitude and
+normalised position error vs step), the reliability diagram of the class probabilities and the
+planning-time table; from ``results.jsonl`` of a single-episode run: the Fig. 8 style plot
+(pose errors of one long episode, one panel column per estimator). Every curve of Fig. 6/7 is an
+arm's mean over episodes with a band of +- one standard error. Colour = policy, line style =
+estimator; one row of panels per world. Files are written to a temporary name and moved into
+place, so a reader never sees half a PNG.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fg_motioncomm.experiment.results import (
+    RESULTS_FILE,
+    load_summary,
+    plan_time_rows,
+    read_results,
+    tables_markdown,
+)
+
+POLICY_COLORS = {"mcts": "C0", "greedy": "C1", "random": "C2", "stay": "C3"}
+ESTIMATOR_STYLES = {"ekf": "-", "isam2": "--"}
+FIG6_FILE = "fig6_classification.png"
+FIG7_FILE = "fig7_pose.png"
+CALIBRATION_FILE = "calibration.png"
+PLAN_TIME_FILE = "plan_time_table.png"
+FIG8_FILE = "fig8_long_episode.png"
+TABLES_FILE = "tables.md"
+
+
+def _figure(**kwargs: Any):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib.figure import Figure
+
+    return Figure(dpi=110, layout="constrained", **kwargs)
+
+
+def _save(fig, path: str | os.PathLike[str]) -> Path:
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.name}.tmp.png")
+    fig.savefig(tmp)
+    os.replace(tmp, out)
+    return out
+
+
+def _style(arm: dict[str, Any], k: int) -> dict[str, Any]:
+    return {
+        "color": POLICY_COLORS.get(arm["policy"], f"C{4 + k % 6}"),
+        "ls": ESTIMATOR_STYLES.get(arm["estimator"], ":"),
+    }
+
+
+def _label(arm: dict[str, Any], summary: dict[str, Any]) -> str:
+    estimators = {a["estimator"] for a in summary["arms"]}
+    return arm["policy"] if len(estimators) == 1 else f"{arm['policy']} / {arm['estimator']}"
+
+
+def _worlds(summary: dict[str, Any]) -> list[str]:
+    return list(dict.fromkeys(a["world"] for a in summary["arms"]))
+
+
+def plot_step_curves(
+    summary: dict[str, Any],
+    path: str | os.PathLike[str],
+    series: Sequence[tuple[str, str]],
+    title: str,
+) -> Path:
+    """Mean +- sem vs step of some per-step series, one line per arm, one row of panels per world.
+
+    Parameters
+    ----------
+    summary : dict
+        A validated ``fgmc-summary/1`` object.
+    path : str or path-like
+        PNG to write.
+    series : sequence of (key, axis label)
+        Keys of ``arms[i].steps[k]`` to draw, one panel each.
+    title : str
+        Figure title (the world and episode count are added per row).
+    """
+    from matplotlib.ticker import MaxNLocator
+
+    worlds = _worlds(summary)
+    fig = _figure(figsize=(5.4 * len(series), 3.9 * max(1, len(worlds))))
+    axes = fig.subplots(max(1, len(worlds)), len(series), squeeze=False)
+    for row, world in enumerate(worlds):
+        arms = [a for a in summary["arms"] if a["world"] == world]
+        for col, (key, ylabel) in enumerate(series):
+            ax = axes[row, col]
+            for i, arm in enumerate(arms):
+                k = np.array([s["k"] for s in arm["steps"]])
+                mean = np.array([s[key]["mean"] for s in arm["steps"]])
+                sem = np.array([s[key]["sem"] for s in arm["steps"]])
+                st = _style(arm, i)
+                ax.plot(k, mean, lw=1.8, label=f"{_label(arm, summary)} (N={arm['episodes']})", **st)
+                ax.fill_between(k, mean - sem, mean + sem, color=st["color"], alpha=0.15, lw=0)
+            ax.set_xlabel("step k")
+            ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+            ax.set_ylabel(ylabel)
+            ax.set_ylim(bottom=0.0)
+            ax.grid(True, alpha=0.3)
+            ax.set_title(f"{world} world", fontsize=10)
+            if col == len(series) - 1:
+                ax.legend(fontsize=8, frameon=False)
+    fig.suptitle(f"{title}: mean ± standard error over episodes (codebook {summary['codebook']}, seed "
+                 f"{summary['seed']})", fontsize=11)  # fmt: skip
+    return _save(fig, path)
+
+
+def plot_fig6(summary: dict[str, Any], path: str | os.PathLike[str]) -> Path:
+    """Fig. 6: classification error ``1 - P(m_true)`` (left) and entropy in nats (right) vs step."""
+    return plot_step_curves(
+        summary, path, [("class_error", "classification error 1 - P(m_true)"), ("entropy", "entropy (nats)")], "Fig. 6"
+    )
+
+
+def plot_fig7(summary: dict[str, Any], path: str | os.PathLike[str]) -> Path:
+    """Fig. 7: attitude error in degrees (left) and normalised position error (right) vs step."""
+    return plot_step_curves(
+        summary,
+        path,
+        [("attitude_error_deg", "attitude error (deg)"), ("position_error", "position error / initial distance")],
+        "Fig. 7",
+    )
+
+
+def plot_calibration(summary: dict[str, Any], path: str | os.PathLike[str]) -> Path:
+    """Reliability diagram: observed frequency of the MAP class being right vs its predicted probability.
+
+    One column per world. Top: one line per arm through its non-empty bins (at the bins' mean
+    predicted probability, marker area ~ count); the diagonal is perfect calibration. Bottom:
+    beliefs per bin.
+    """
+    worlds = _worlds(summary) or ["model"]
+    fig = _figure(figsize=(6.0 * len(worlds), 6.4))
+    axes = fig.subplots(2, len(worlds), squeeze=False, sharex=True, height_ratios=[3, 1])
+    for col, world in enumerate(worlds):
+        top, bottom = axes[0, col], axes[1, col]
+        top.plot([0, 1], [0, 1], color="k", lw=0.8, ls=":", label="calibrated")
+        arms = [a for a in summary["arms"] if a["world"] == world]
+        width = 0.1 / (len(arms) + 1)
+        for i, arm in enumerate(arms):
+            bins = [b for b in arm["calibration"] if b["count"] > 0]
+            if not bins:
+                continue
+            x = np.array([b.get("predicted", 0.5 * (b["p_low"] + b["p_high"])) for b in bins])
+            y = np.array([b["observed"] for b in bins])
+            c = np.array([b["count"] for b in bins], dtype=float)
+            st = _style(arm, i)
+            top.plot(x, y, lw=1.4, label=f"{_label(arm, summary)} (N={arm['episodes']})", **st)
+            top.scatter(x, y, s=15 + 185 * c / c.max(), color=st["color"], alpha=0.7, zorder=3)
+            lows = np.array([b["p_low"] for b in bins])
+            bottom.bar(lows + width * (i + 0.5), c, width=width, color=st["color"], alpha=0.8, align="edge")
+        top.set_ylabel("observed P(MAP class is true)")
+        top.set_xlim(0.0, 1.0)
+        top.set_ylim(0.0, 1.02)
+        top.grid(True, alpha=0.3)
+        top.legend(fontsize=8, frameon=False, loc="upper left")
+        top.set_title(f"{world} world", fontsize=10)
+        bottom.set_xlabel("predicted P(MAP class)")
+        bottom.set_ylabel("beliefs")
+        bottom.grid(True, alpha=0.3)
+    fig.suptitle(
+        f"Calibration of the class probabilities: all steps of all episodes (seed {summary['seed']})", fontsize=11
+    )
+    return _save(fig, path)
+
+
+def plot_plan_time_table(summary: dict[str, Any], path: str | os.PathLike[str]) -> Path:
+    """The planning-time table (median and mean time per action, the paper's, estimator step) as a PNG."""
+    import textwrap
+
+    rows = plan_time_rows(summary)
+    header = ["\n".join(textwrap.wrap(h, 14)) for h in rows[0]]
+    fig = _figure(figsize=(9.6, 1.3 + 0.3 * len(rows)))
+    ax = fig.add_subplot()
+    ax.axis("off")
+    table = ax.table(cellText=rows[1:], colLabels=header, loc="center", cellLoc="center")
+    table.auto_set_font_size(False)
+    table.set_fontsize(9)
+    table.scale(1.0, 1.35)
+    for (r, _c), cell in table.get_celld().items():
+        if r == 0:
+            cell.set_text_props(fontweight="bold")
+            cell.set_facecolor("#e8e8e8")
+            cell.set_height(cell.get_height() * 2.2)
+    its = sorted({a.get("iterations") or 400 for a in summary["arms"] if a["policy"] == "mcts"})
+    this_run = f"; this run: MCTS {', '.join(map(str, its))} iterations" if its else ""
+    ax.set_title(f"planning time per action (paper: MCTS 400 iterations, greedy 350 samples{this_run})", fontsize=10)
+    return _save(fig, path)
+
+
+def plot_long_episode(records: Sequence[dict[str, Any]], path: str | os.PathLike[str]) -> Path:
+    """Fig. 8 style: attitude error (top) and position error (bottom) of one episode per estimator.
+
+    Parameters
+    ----------
+    records : sequence of dict
+        ``fgmc-result/1`` records of one episode (any arms); one panel column per estimator,
+        one line per policy (line style per world).
+    path : str or path-like
+    """
+    from matplotlib.ticker import MaxNLocator
+
+    recs = [r for r in records if "error" not in r]
+    if not recs:
+        raise ValueError("plot_long_episode: no successful records")
+    estimators = list(dict.fromkeys(r["estimator"] for r in recs))
+    worlds = list(dict.fromkeys(r["world"] for r in recs))
+    fig = _figure(figsize=(5.2 * len(estimators), 6.4))
+    axes = fig.subplots(2, len(estimators), squeeze=False, sharex=True)
+    world_ls = ["-", "--", ":"]
+    top_max = [0.0, 0.0]
+    for col, est in enumerate(estimators):
+        for r in (r for r in recs if r["estimator"] == est):
+            k = np.arange(len(r["attitude_error_deg"]))
+            label = r["policy"] + (f" / {r['world']}" if len(worlds) > 1 else "")
+            st = {"color": POLICY_COLORS.get(r["policy"], "C5"), "ls": world_ls[worlds.index(r["world"]) % 3]}
+            axes[0, col].plot(k, r["attitude_error_deg"], lw=1.6, label=label, **st)
+            axes[1, col].plot(k, r["position_error"], lw=1.6, label=label, **st)
+            top_max = [max(top_max[0], max(r["attitude_error_deg"])), max(top_max[1], max(r["position_error"]))]
+        axes[0, col].set_title(f"{est}: episode {recs[0]['episode']}, true class {recs[0]['class']}", fontsize=10)
+        axes[1, col].set_xlabel("step k")
+        axes[1, col].xaxis.set_major_locator(MaxNLocator(integer=True))
+    for col in range(len(estimators)):
+        for row, ylabel in enumerate(("attitude error (deg)", "position error / initial distance")):
+            ax = axes[row, col]
+            ax.set_ylim(0.0, 1.05 * top_max[row] if top_max[row] > 0 else 1.0)  # shared scale: side by side
+            ax.grid(True, alpha=0.3)
+            ax.set_ylabel(ylabel)
+        axes[0, col].legend(fontsize=8, frameon=False)
+    fig.suptitle("Fig. 8: pose errors over one long episode (MAP hypothesis)", fontsize=11)
+    return _save(fig, path)
+
+
+def draw_all(run_dir: str | os.PathLike[str], out_dir: str | os.PathLike[str] | None = None) -> list[Path]:
+    """Draw every figure of a run folder from its saved files; returns the files written.
+
+    Parameters
+    ----------
+    run_dir : str or path-like
+        Folder of ``fgmc experiment --out``: ``summary.json`` is required; ``results.jsonl`` is
+        read for the Fig. 8 plot of a single-episode run.
+    out_dir : str or path-like, optional
+        Where to write (default: ``run_dir``).
+
+    Returns
+    -------
+    list of Path
+        ``fig6_classification.png``, ``fig7_pose.png``, ``calibration.png``,
+        ``plan_time_table.png``, ``tables.md`` and, for a run of one episode,
+        ``fig8_long_episode.png`` (from the records of the summary's arms).
+
+    Raises
+    ------
+    InputError
+        No or an invalid ``summary.json``.
+    """
+    src = Path(run_dir)
+    dst = src if out_dir is None else Path(out_dir)
+    summary = load_summary(src)
+    written: list[Path] = []
+    if summary["arms"]:
+        written.append(plot_fig6(summary, dst / FIG6_FILE))
+        written.append(plot_fig7(summary, dst / FIG7_FILE))
+        written.append(plot_calibration(summary, dst / CALIBRATION_FILE))
+        written.append(plot_plan_time_table(summary, dst / PLAN_TIME_FILE))
+    tables = dst / TABLES_FILE
+    tmp = tables.with_name(f".{tables.name}.tmp")
+    dst.mkdir(parents=True, exist_ok=True)
+    tmp.write_text(tables_markdown(summary), encoding="utf-8")
+    os.replace(tmp, tables)
+    written.append(tables)
+    if summary["episodes"] == 1 and summary["arms"] and (src / RESULTS_FILE).exists():
+        arms = {(a["policy"], a["estimator"], a["world"]) for a in summary["arms"]}
+        records = [
+            r
+            for r in read_results(src / RESULTS_FILE)
+            if r["episode"] == 0 and "error" not in r and (r["policy"], r["estimator"], r["world"]) in arms
+        ]
+        if records:
+            written.append(plot_long_episode(records, dst / FIG8_FILE))
+    return written
+
+
+__all__ = [
+    "draw_all",
+    "plot_calibration",
+    "plot_fig6",
+    "plot_fig7",
+    "plot_long_episode",
+    "plot_plan_time_table",
+    "plot_step_curves",
+]

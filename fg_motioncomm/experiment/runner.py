@@ -1,0 +1,425 @@
+"""Paired closed-loop experiments (Sec. VI-B): episodes x policies x estimators x worlds.
+
+An *arm* is one (policy, estimator, world); an *arm episode* is one episode of one arm, the
+unit of work, of result records and of resuming. Every arm runs the same episodes: episode
+``e`` has the seed ``seed_sequence(seed, e)`` and the true class ``classes[e % M]`` (balanced:
+10 per class for 30 episodes of the paper's 3 classes), so the true class, the true start and
+the world's noise streams are the same in every arm
+(:mod:`~fg_motioncomm.experiment.closed_loop` derives one stream per world step from the
+episode seed); arm differences are paired. This is the design of
+``examples/compare_policies.py``, whose numbers the model-world EKF arms reproduce.
+
+Execution (:func:`run_experiment`): the pending arm episodes (those without a record in
+``results.jsonl``) are run by :func:`run_arm_episode` in-process (``workers = 1``), in local
+processes (``concurrent.futures.ProcessPoolExecutor``, ``spawn``), or on a Dask cluster
+(``scheduler="tcp://host:port"``, ``dask.distributed.Client.submit``); the same function and
+the same records either way. Only this process writes files (:mod:`.results`): per finished
+arm episode its log, then its result line, so an interrupted run loses only what was in flight.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import signal
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fg_motioncomm.codebook import BUILTINS, Codebook, codebook_from_dict
+from fg_motioncomm.errors import InputError
+from fg_motioncomm.experiment.results import (
+    RESULT_FORMAT,
+    RESULTS_FILE,
+    ResultKey,
+    ResultsWriter,
+    check_resumable,
+    log_relpath,
+    read_results,
+    result_key,
+    write_config,
+)
+from fg_motioncomm.jsonio import write_json_atomic
+
+#: Seconds to wait for a Dask scheduler to answer.
+DASK_CONNECT_TIMEOUT_S = 20.0
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    """What an experiment runs.
+
+    Parameters
+    ----------
+    codebook : Codebook
+    episodes : int
+        Episodes per arm (``>= 1``).
+    policies, estimators, worlds : tuple of str
+        Names from ``POLICIES``, ``ESTIMATORS``, ``WORLDS``.
+    steps : int
+        Steps after initialisation (30 = 6 executions for n = 5).
+    seed : int
+        Run seed (``>= 0``); episode ``e`` uses ``seed_sequence(seed, e)``.
+    iterations : int, optional
+        MCTS iterations per action (default: the paper's 400).
+    codebook_spec : str
+        How the codebook was given (``"paper"`` or a path); recorded in the summary.
+    """
+
+    codebook: Codebook
+    episodes: int
+    policies: tuple[str, ...]
+    estimators: tuple[str, ...]
+    worlds: tuple[str, ...] = ("model",)
+    steps: int = 30
+    seed: int = 0
+    iterations: int | None = None
+    codebook_spec: str = ""
+
+    def to_dict(self) -> dict[str, Any]:
+        """Settings as stored in ``experiment.json`` (without its ``format`` tag)."""
+        spec = self.codebook_spec if self.codebook_spec in BUILTINS else self.codebook.name
+        return {
+            "codebook_spec": spec,
+            "codebook": self.codebook.to_dict(),
+            "episodes": self.episodes,
+            "policies": list(self.policies),
+            "estimators": list(self.estimators),
+            "worlds": list(self.worlds),
+            "steps": self.steps,
+            "seed": self.seed,
+            "iterations": self.iterations,
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> ExperimentConfig:
+        """Inverse of :meth:`to_dict` (accepts the stored ``experiment.json``)."""
+        return cls(
+            codebook=codebook_from_dict(d["codebook"]),
+            episodes=int(d["episodes"]),
+            policies=tuple(d["policies"]),
+            estimators=tuple(d["estimators"]),
+            worlds=tuple(d["worlds"]),
+            steps=int(d["steps"]),
+            seed=int(d["seed"]),
+            iterations=d.get("iterations"),
+            codebook_spec=str(d.get("codebook_spec", "")),
+        )
+
+    def jobs(self) -> list[ArmJob]:
+        """Every arm episode, episode-major (all arms of episode 0 first), then world, estimator, policy.
+
+        Episode-major order keeps an interrupted run's finished episodes paired across arms.
+        """
+        return [
+            ArmJob(self.codebook, e, p, est, w, self.steps, self.seed, self.iterations)
+            for e in range(self.episodes)
+            for w in self.worlds
+            for est in self.estimators
+            for p in self.policies
+        ]
+
+
+@dataclass(frozen=True)
+class ArmJob:
+    """One arm episode: what :func:`run_arm_episode` needs (picklable, sent to workers)."""
+
+    codebook: Codebook
+    episode: int
+    policy: str
+    estimator: str
+    world: str
+    steps: int
+    seed: int
+    iterations: int | None = None
+
+    @property
+    def key(self) -> ResultKey:
+        """``(episode, policy, estimator, world)``."""
+        return (self.episode, self.policy, self.estimator, self.world)
+
+    @property
+    def class_index(self) -> int:
+        """True class of the episode: ``episode % M``."""
+        return self.episode % self.codebook.M
+
+
+def run_arm_episode(job: ArmJob) -> dict[str, Any]:
+    """Run one arm episode; return its result record and episode log.
+
+    The policy plans on a :class:`~fg_motioncomm.estimators.ekf.MultiHypothesisEKF` with the
+    world's camera, ``Q`` and ``R`` (as ``fgmc run`` does); the estimator is the job's.
+
+    Parameters
+    ----------
+    job : ArmJob
+
+    Returns
+    -------
+    dict
+        ``{"record": <fgmc-result/1 record>, "log": <fgmc-episode/1 object> or None}``. The
+        record has per step ``k = 0 .. K``: ``weights`` (M class probabilities), ``entropy``
+        (nats), ``attitude_error_deg``, ``position_error`` (normalised by ``initial_distance_m``);
+        per action ``k = 1 .. K``: ``observed``, ``plan_time_s``, ``estimator_time_s``; and
+        ``episode_s`` (wall clock). An initialisation that cannot be done gives a record with
+        ``error`` and no log.
+    """
+    from fg_motioncomm.episode import episode_to_dict
+    from fg_motioncomm.estimators.ekf import MultiHypothesisEKF
+    from fg_motioncomm.experiment.closed_loop import run_closed_loop, seed_sequence
+    from fg_motioncomm.experiment.metrics import pose_error_series
+    from fg_motioncomm.experiment.worlds import make_world
+    from fg_motioncomm.planners import BeliefMDP, DPWParams, make_policy
+
+    cb = job.codebook
+    m = job.class_index
+    base: dict[str, Any] = {
+        "format": RESULT_FORMAT,
+        "episode": job.episode,
+        "policy": job.policy,
+        "estimator": job.estimator,
+        "world": job.world,
+        "seed": job.seed,
+        "steps": job.steps,
+        "iterations": job.iterations,
+        "class": cb.class_names[m],
+    }
+    t0 = time.perf_counter()
+    world = make_world(job.world, cb, m)
+    params = DPWParams() if job.iterations is None else dataclasses.replace(DPWParams(), iterations=job.iterations)
+    mdp = BeliefMDP(MultiHypothesisEKF(np.asarray(cb.waypoints), camera=world.camera, Q=world.Q, R=world.R))
+    policy = make_policy(job.policy, mdp, params=params)
+    try:
+        res = run_closed_loop(
+            cb, world, policy, steps=job.steps, estimator=job.estimator, seed=seed_sequence(job.seed, job.episode),
+            Q=world.Q, R=world.R, true_class=cb.class_names[m],
+        )  # fmt: skip
+    except InputError as err:
+        return {"record": {**base, "error": str(err)}, "log": None}
+    S = res.log.truth_states
+    att, pos = pose_error_series(S, np.array([b.mean[b.map_index] for b in res.beliefs]))
+    record = {
+        **base,
+        "classes": list(cb.class_names),
+        "weights": [b.weights.tolist() for b in res.beliefs],
+        "entropy": [float(b.entropy) for b in res.beliefs],
+        "attitude_error_deg": att.tolist(),
+        "position_error": pos.tolist(),
+        "initial_distance_m": float(np.linalg.norm(S[0, 6:9] - S[0, 3:6])),
+        "observed": [s.z is not None for s in res.steps],
+        "plan_time_s": [float(s.plan.search_time_s) for s in res.steps],
+        "estimator_time_s": [float(s.estimator_s) for s in res.steps],
+        "episode_s": time.perf_counter() - t0,
+        "log": log_relpath(job.key),
+    }
+    return {"record": record, "log": episode_to_dict(res.log)}
+
+
+# ----------------------------------------------------------------------------- executors
+
+
+def _ignore_sigint() -> None:
+    """Worker initialiser: Ctrl-C is the parent's to handle (it stops the workers)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+class _Executor:
+    """Runs jobs and yields ``(job, result)`` as they finish; :meth:`stop` abandons the rest."""
+
+    def results(self, jobs: list[ArmJob]) -> Iterator[tuple[ArmJob, dict[str, Any]]]:
+        raise NotImplementedError
+
+    def stop(self) -> None:
+        """Abandon unfinished jobs and release the workers (idempotent)."""
+
+
+class _Serial(_Executor):
+    def results(self, jobs: list[ArmJob]) -> Iterator[tuple[ArmJob, dict[str, Any]]]:
+        for job in jobs:
+            yield job, run_arm_episode(job)
+
+
+class _Processes(_Executor):
+    def __init__(self, workers: int) -> None:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        # spawn: no state inherited from this process; every worker loads the cached kernels
+        self.pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_ignore_sigint)
+
+    def results(self, jobs: list[ArmJob]) -> Iterator[tuple[ArmJob, dict[str, Any]]]:
+        from concurrent.futures import as_completed
+
+        futures = {self.pool.submit(run_arm_episode, job): job for job in jobs}
+        for fut in as_completed(futures):
+            yield futures[fut], fut.result()
+        self.drained = True
+
+    drained = False
+
+    def stop(self) -> None:
+        if self.drained:
+            self.pool.shutdown(wait=True)
+            return
+        # interrupted or failed: stop the workers now rather than after their current job
+        procs = list((getattr(self.pool, "_processes", None) or {}).values())
+        self.pool.shutdown(wait=False, cancel_futures=True)
+        for p in procs:
+            if p.is_alive():
+                p.terminate()
+        for p in procs:
+            p.join(timeout=5)
+
+
+class _Dask(_Executor):
+    def __init__(self, scheduler: Any) -> None:
+        try:
+            from dask.distributed import Client
+        except ImportError:
+            raise InputError("--scheduler: needs dask.distributed (pip install 'fg-motioncomm[dask]')") from None
+        if isinstance(scheduler, Client):
+            self.client, self.own = scheduler, False
+        else:
+            try:
+                self.client, self.own = Client(scheduler, timeout=DASK_CONNECT_TIMEOUT_S), True
+            except Exception as err:  # noqa: BLE001 - any failure to connect is the user's address
+                reason = str(err).splitlines()[0] if str(err) else type(err).__name__
+                raise InputError(f"--scheduler: cannot connect to {scheduler}: {reason}") from None
+        self.futures: list[Any] = []
+
+    def results(self, jobs: list[ArmJob]) -> Iterator[tuple[ArmJob, dict[str, Any]]]:
+        from dask.distributed import as_completed
+
+        by_future = {}
+        for job in jobs:
+            fut = self.client.submit(run_arm_episode, job, pure=False)
+            by_future[fut] = job
+            self.futures.append(fut)
+        for fut in as_completed(self.futures):
+            yield by_future[fut], fut.result()
+
+    def stop(self) -> None:
+        if self.futures:
+            self.client.cancel(self.futures)
+            self.futures = []
+        if self.own:
+            self.client.close()
+
+
+def make_executor(workers: int = 1, scheduler: Any = None, jobs: int | None = None) -> _Executor:
+    """In-process, local processes or Dask (a scheduler address or a ``dask.distributed.Client``)."""
+    if scheduler is not None:
+        return _Dask(scheduler)
+    n = workers if jobs is None else min(workers, jobs)
+    return _Serial() if n <= 1 else _Processes(n)
+
+
+# ----------------------------------------------------------------------------- the run
+
+
+@dataclass
+class RunOutcome:
+    """What :func:`run_experiment` did.
+
+    Attributes
+    ----------
+    total : int
+        Arm episodes of the settings.
+    done_before : int
+        Already in ``results.jsonl`` when the run started (skipped).
+    finished : int
+        Finished by this run.
+    seconds : float
+        Wall-clock time of this run.
+    """
+
+    total: int
+    done_before: int
+    finished: int = 0
+    seconds: float = 0.0
+
+
+def pending_jobs(config: ExperimentConfig, out_dir: str | os.PathLike[str]) -> tuple[list[ArmJob], int]:
+    """Jobs of ``config`` without a record in ``out_dir/results.jsonl``, and how many have one."""
+    done = {result_key(r) for r in read_results(Path(out_dir) / RESULTS_FILE)}
+    jobs = config.jobs()
+    todo = [j for j in jobs if j.key not in done]
+    return todo, len(jobs) - len(todo)
+
+
+def run_experiment(
+    config: ExperimentConfig,
+    out_dir: str | os.PathLike[str],
+    *,
+    workers: int | None = None,
+    scheduler: Any = None,
+    on_result: Callable[[RunOutcome, dict[str, Any]], None] | None = None,
+    on_start: Callable[[RunOutcome], None] | None = None,
+) -> RunOutcome:
+    """Run the pending arm episodes of ``config`` into ``out_dir`` (resumable).
+
+    Parameters
+    ----------
+    config : ExperimentConfig
+    out_dir : str or path-like
+        Run folder (created); see :mod:`.results` for its files. A folder of a run with other
+        codebook, seed, steps or iterations is refused.
+    workers : int, optional
+        Local processes (default ``os.cpu_count()``); 1 runs in this process. Ignored with
+        ``scheduler``.
+    scheduler : str or dask.distributed.Client, optional
+        Run on a Dask cluster instead (``"tcp://host:port"``).
+    on_result : callable, optional
+        ``on_result(outcome, record)`` after each arm episode is written (progress output).
+    on_start : callable, optional
+        ``on_start(outcome)`` once the pending work is known, before any is started.
+
+    Returns
+    -------
+    RunOutcome
+
+    Raises
+    ------
+    InputError
+        Incompatible folder, unreachable scheduler, unwritable files.
+    KeyboardInterrupt
+        Passed on after the workers were stopped; every finished arm episode is on disk.
+    """
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"--out: {os.fspath(out_dir)!r} exists and is not a folder")
+    settings = config.to_dict()
+    check_resumable(out, settings)
+    todo, done_before = pending_jobs(config, out)
+    # connect (or start workers) before writing anything: a bad --scheduler leaves no folder behind
+    executor = make_executor(workers or os.cpu_count() or 1, scheduler, len(todo)) if todo else None
+    outcome = RunOutcome(total=done_before + len(todo), done_before=done_before)
+    t0 = time.perf_counter()
+    writer = None
+    try:
+        writer = ResultsWriter(out / RESULTS_FILE)  # locks the folder against a second run
+        write_config(out, settings)
+        if on_start is not None:
+            on_start(outcome)
+        if executor is None:
+            return outcome
+        for _job, result in executor.results(todo):
+            record = result["record"]
+            if result["log"] is not None:
+                write_json_atomic(out / record["log"], result["log"])
+            writer.append(record)
+            outcome.finished += 1
+            outcome.seconds = time.perf_counter() - t0
+            if on_result is not None:
+                on_result(outcome, record)
+    finally:
+        if executor is not None:
+            executor.stop()
+        if writer is not None:
+            writer.close()
+        outcome.seconds = time.perf_counter() - t0
+    return outcome

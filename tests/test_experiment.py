@@ -1,0 +1,525 @@
+"""fgmc experiment: paired design, resume and interruption, metrics on hand-made inputs with known
+answers, the fgmc-summary/1 validator, and Dask against local execution."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fg_motioncomm.belief import GaussianMixtureBelief
+from fg_motioncomm.cli.main import main
+from fg_motioncomm.codebook import paper_codebook
+from fg_motioncomm.episode import load_episode
+from fg_motioncomm.errors import InputError
+from fg_motioncomm.experiment import metrics
+from fg_motioncomm.experiment.replay import pose_errors, replay
+from fg_motioncomm.experiment.results import (
+    RESULTS_FILE,
+    TIMING_FIELDS,
+    ResultsWriter,
+    build_summary,
+    load_summary,
+    read_config,
+    read_results,
+    result_key,
+    summarise_run,
+    validate_summary,
+)
+from fg_motioncomm.experiment.runner import ExperimentConfig, run_arm_episode, run_experiment
+
+CB = paper_codebook()
+CONFIG = ExperimentConfig(
+    codebook=CB, episodes=3, policies=("mcts", "random", "stay"), estimators=("ekf", "isam2"),
+    steps=4, seed=5, iterations=16, codebook_spec="paper",
+)  # fmt: skip
+N_JOBS = 3 * 3 * 2
+
+
+def without_timing(record: dict) -> dict:
+    return {k: v for k, v in record.items() if k not in TIMING_FIELDS}
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("exp") / "run"
+    outcome = run_experiment(CONFIG, out, workers=1)
+    assert outcome.total == N_JOBS and outcome.finished == N_JOBS and outcome.done_before == 0
+    return out
+
+
+# ----------------------------------------------------------------------------- paired design
+
+
+def test_every_arm_of_an_episode_shares_class_start_and_noise(run_dir: Path) -> None:
+    records = read_results(run_dir / RESULTS_FILE)
+    assert len(records) == N_JOBS and len({result_key(r) for r in records}) == N_JOBS
+    starts = []
+    for e in range(CONFIG.episodes):
+        recs = [r for r in records if r["episode"] == e]
+        assert len(recs) == 6 and {r["class"] for r in recs} == {CB.class_names[e % CB.M]}
+        logs = [load_episode(run_dir / r["log"]) for r in recs]
+        ref = logs[0]
+        for log in logs:
+            assert log.truth_class == CB.class_names[e % CB.M]
+            np.testing.assert_array_equal(log.truth_states[0], ref.truth_states[0])  # true start, sender at w0
+            assert [None if z is None else z.tolist() for z in log.init_observations] == [
+                None if z is None else z.tolist() for z in ref.init_observations
+            ]
+        # same initialisation -> the same k = 0 belief in every arm
+        assert all(r["weights"][0] == recs[0]["weights"][0] for r in recs)
+        # the stay arms apply the same (zero) controls, so their worlds are identical step by step
+        stay = [log for log, r in zip(logs, recs, strict=True) if r["policy"] == "stay"]
+        np.testing.assert_array_equal(stay[0].truth_states, stay[1].truth_states)
+        starts.append(ref.truth_states[0])
+    assert not np.array_equal(starts[0], starts[1])  # episodes differ
+
+
+def test_records_are_what_the_saved_logs_replay_to(run_dir: Path) -> None:
+    """Two routes: the record's weights and pose errors equal a replay of its log with its estimator."""
+    for rec in read_results(run_dir / RESULTS_FILE)[:6]:
+        log = load_episode(run_dir / rec["log"])
+        res = replay(log, rec["estimator"])
+        np.testing.assert_allclose([b.weights for b in res.beliefs], rec["weights"], rtol=0, atol=1e-12)
+        d0 = rec["initial_distance_m"]
+        errs = np.array([pose_errors(b, s, d0) for b, s in zip(res.beliefs, log.truth_states, strict=True)])
+        np.testing.assert_allclose(errs[:, 0], rec["attitude_error_deg"], atol=1e-9)
+        np.testing.assert_allclose(errs[:, 1], rec["position_error"], atol=1e-12)
+        assert rec["observed"] == [z is not None for z in log.observations]
+
+
+def test_same_job_same_record() -> None:
+    job = CONFIG.jobs()[0]
+    a, b = run_arm_episode(job), run_arm_episode(job)
+    assert without_timing(a["record"]) == without_timing(b["record"]) and a["log"] == b["log"]
+
+
+# ----------------------------------------------------------------------------- resume, interruption
+
+
+def test_resume_skips_done_keys_and_ignores_a_truncated_last_line(run_dir: Path, tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    shutil.copytree(run_dir, out)
+    path = out / RESULTS_FILE
+    lines = path.read_text().splitlines(keepends=True)
+    removed = {result_key(json.loads(x)) for x in lines[-3:]}
+    path.write_text("".join(lines[:-3]) + lines[-3][: len(lines[-3]) // 2])  # a write cut short
+    assert {result_key(r) for r in read_results(path)} == {result_key(json.loads(x)) for x in lines[:-3]}
+    ran: list = []
+    outcome = run_experiment(CONFIG, out, workers=1, on_result=lambda o, r: ran.append(result_key(r)))
+    assert set(ran) == removed and outcome.done_before == N_JOBS - 3
+    text = path.read_text()
+    assert text.endswith("\n") and all(json.loads(x) for x in text.splitlines())  # the torn tail was cut off
+    again = {result_key(r): without_timing(r) for r in read_results(path)}
+    first = {result_key(r): without_timing(r) for r in read_results(run_dir / RESULTS_FILE)}
+    assert again == first
+    nothing: list = []
+    assert run_experiment(CONFIG, out, workers=1, on_result=lambda o, r: nothing.append(r)).finished == 0
+    assert not nothing
+
+
+def test_read_results_refuses_a_corrupt_line_before_the_last(tmp_path: Path) -> None:
+    path = tmp_path / RESULTS_FILE
+    path.write_text('{"format": "fgmc-result/1"\n{}\n')
+    with pytest.raises(InputError, match="line 1"):
+        read_results(path)
+    assert read_results(tmp_path / "missing.jsonl") == []
+
+
+def test_writer_appends_whole_lines(tmp_path: Path) -> None:
+    path = tmp_path / RESULTS_FILE
+    path.write_text('{"a": 1}\n{"b": ')
+    with ResultsWriter(path) as w:
+        w.append({"c": 2})
+    assert path.read_text() == '{"a": 1}\n{"c":2}\n'
+    with ResultsWriter(path) as w, pytest.raises(ValueError):
+        w.append({"x": float("nan")})
+    assert path.read_text() == '{"a": 1}\n{"c":2}\n'
+
+
+def test_a_second_run_into_the_same_folder_is_refused(tmp_path: Path) -> None:
+    with ResultsWriter(tmp_path / RESULTS_FILE):
+        with pytest.raises(InputError, match="--out: .* another fgmc experiment"):
+            ResultsWriter(tmp_path / RESULTS_FILE)
+        with pytest.raises(InputError, match="another fgmc experiment"):
+            run_experiment(CONFIG, tmp_path, workers=1)
+    assert not (tmp_path / RESULTS_FILE).read_text()
+
+
+def test_interrupt_leaves_complete_lines_and_a_summary(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+
+    def stop_after_two(outcome, record) -> None:
+        if outcome.finished == 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_experiment(CONFIG, out, workers=1, on_result=stop_after_two)
+    assert len(read_results(out / RESULTS_FILE)) == 2
+    summary = summarise_run(out)
+    assert not summary["complete"] and sum(a["episodes"] for a in summary["arms"]) == 2
+    validate_summary(json.loads((out / "summary.json").read_text()))
+    assert run_experiment(CONFIG, out, workers=1).finished == N_JOBS - 2
+
+
+def test_cli_ctrl_c_exits_130_with_summary(tmp_path: Path, monkeypatch, capsys: pytest.CaptureFixture[str]) -> None:
+    import fg_motioncomm.experiment.runner as runner
+
+    calls = {"n": 0}
+    real = runner.run_arm_episode
+
+    def flaky(job):
+        calls["n"] += 1
+        if calls["n"] == 3:
+            raise KeyboardInterrupt
+        return real(job)
+
+    monkeypatch.setattr(runner, "run_arm_episode", flaky)
+    out = tmp_path / "run"
+    argv = ["experiment", "--episodes", "2", "--steps", "2", "--policies", "random,stay", "--estimators", "ekf",
+            "--workers", "1", "--out", str(out)]  # fmt: skip
+    assert main(argv) == 130
+    err = capsys.readouterr().err
+    assert "interrupted" in err and "resume" in err
+    summary = load_summary(out)
+    assert sum(a["episodes"] for a in summary["arms"]) == 2 and not summary["complete"]
+    monkeypatch.setattr(runner, "run_arm_episode", real)
+    assert main(argv) == 0
+    assert load_summary(out)["complete"]
+
+
+def test_sigint_to_a_multiprocess_run(tmp_path: Path) -> None:
+    """A real Ctrl-C: workers stopped, complete lines only, summary written, exit 130."""
+    out = tmp_path / "run"
+    argv = [
+        sys.executable,
+        "-m",
+        "fg_motioncomm.cli.main",
+        "experiment",
+        "--episodes",
+        "40",
+        "--steps",
+        "30",
+        "--policies",
+        "greedy",
+        "--estimators",
+        "ekf",
+        "--workers",
+        "2",
+        "--out",
+        str(out),
+        "--no-figures",
+    ]
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            if (out / RESULTS_FILE).exists() and (out / RESULTS_FILE).read_text().count("\n") >= 2:
+                break
+            time.sleep(0.1)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, err
+    text = (out / RESULTS_FILE).read_text()
+    assert text.endswith("\n") and 2 <= text.count("\n") < 40
+    summary = load_summary(out)
+    assert summary["arms"][0]["episodes"] == len(read_results(out / RESULTS_FILE))
+
+
+# ----------------------------------------------------------------------------- metrics, known answers
+
+
+def test_decision_step_is_strictly_above_the_threshold() -> None:
+    W = np.array([[0.5, 0.5], [0.95, 0.05], [0.96, 0.04], [0.2, 0.8]])
+    assert metrics.decision_step(W) == 2
+    assert metrics.decision_step(W[:2]) is None
+    assert metrics.decision_step(W, threshold=0.7) == 1
+
+
+@pytest.mark.parametrize(
+    ("steps", "expected"),
+    [
+        ([3, 5, None], 5.0),
+        ([3, None, None], None),
+        ([2, 4], 3.0),
+        ([2, None], 2.0),  # exactly half never: the lower middle value
+        ([1, 2, 3, None], 2.5),
+        ([1, None, None, None], None),
+        ([None], None),
+        ([], None),
+        ([7], 7.0),
+    ],
+)
+def test_median_steps_to_decision(steps, expected) -> None:
+    assert metrics.median_steps_to_decision(steps) == expected
+
+
+def test_calibration_bins() -> None:
+    p = [0.35, 0.36, 0.95, 1.0, 0.5, 0.1]
+    ok = [True, False, True, True, False, True]
+    table = metrics.calibration_table(p, ok)
+    assert [(b["p_low"], b["p_high"], b["count"]) for b in table] == [
+        (0.1, 0.2, 1), (0.3, 0.4, 2), (0.5, 0.6, 1), (0.9, 1.0, 2),
+    ]  # fmt: skip
+    assert [b["observed"] for b in table] == [1.0, 0.5, 0.0, 1.0]
+    assert table[1]["predicted"] == pytest.approx(0.355) and table[3]["predicted"] == pytest.approx(0.975)
+
+
+def test_mean_sem() -> None:
+    mean, sem = metrics.mean_sem([[1.0, 0.0], [2.0, 0.0], [3.0, 0.0], [4.0, 0.0]])
+    assert mean.tolist() == [2.5, 0.0]
+    assert sem[0] == pytest.approx(math.sqrt(5.0 / 3.0) / 2.0) and sem[1] == 0.0
+    assert metrics.mean_sem([[3.0, 1.0]])[1].tolist() == [0.0, 0.0]
+
+
+def test_entropy_and_class_error_match_the_belief() -> None:
+    rng = np.random.default_rng(0)
+    for w in ([1 / 3] * 3, [1.0, 0.0, 0.0], rng.dirichlet([1, 1, 1]), [0.5, 0.5 - 1e-300, 1e-300]):
+        w = np.asarray(w) / np.sum(w)
+        b = GaussianMixtureBelief.from_weights(np.zeros((3, 9)), np.tile(np.eye(9), (3, 1, 1)), w)
+        assert metrics.entropy(b.weights) == pytest.approx(b.entropy, abs=1e-12)
+    assert metrics.entropy([1 / 3] * 3) == pytest.approx(math.log(3))
+    np.testing.assert_allclose(metrics.class_error([[0.2, 0.8], [0.9, 0.1]], 1), [0.2, 0.9])
+
+
+def test_pose_error_series_matches_pose_errors() -> None:
+    rng = np.random.default_rng(1)
+    S = rng.normal(size=(5, 9))
+    mu = S + 0.1 * rng.normal(size=(5, 9))
+    att, pos = metrics.pose_error_series(S, mu)
+    d0 = float(np.linalg.norm(S[0, 6:9] - S[0, 3:6]))
+    for k in range(5):
+        b = GaussianMixtureBelief.from_weights(mu[k : k + 1], np.eye(9)[None], [1.0])
+        a, p = pose_errors(b, S[k], d0)
+        assert att[k] == pytest.approx(a, abs=1e-9) and pos[k] == pytest.approx(p, abs=1e-12)
+
+
+def test_arm_metrics_on_a_hand_made_arm() -> None:
+    # episode 0 (true 0): decides at k = 2 rightly; episode 1 (true 1): decides at k = 1 wrongly, ends right
+    W = np.array([
+        [[0.5, 0.5], [0.7, 0.3], [0.97, 0.03]],
+        [[0.5, 0.5], [0.96, 0.04], [0.4, 0.6]],
+    ])  # fmt: skip
+    H = metrics.entropy(W)
+    out = metrics.arm_metrics(
+        W, [0, 1], H, np.zeros((2, 3)), np.ones((2, 3)), plan_s=[[1.0, 3.0], [2.0, 10.0]],
+        observed=[[True, False], [True, True]],
+    )  # fmt: skip
+    assert out["episodes"] == 2 and [s["k"] for s in out["steps"]] == [0, 1, 2]
+    assert out["steps"][2]["class_error"]["mean"] == pytest.approx((0.03 + 0.4) / 2)
+    assert out["steps"][0]["class_error"] == {"mean": 0.5, "sem": 0.0}
+    assert out["plan_time_s_median"] == 2.5 and out["no_observation_share"] == 0.25
+    assert out["decoding_accuracy"] == 1.0
+    assert out["steps_to_decision_median"] == 1.5 and out["wrong_decision_share"] == 0.5
+    cal = {b["p_low"]: (b["count"], b["observed"]) for b in out["calibration"]}
+    # MAP probabilities: 0.5 x 2 (ties: argmax takes class 0; right for episode 0), 0.7, 0.97, 0.96, 0.6
+    assert cal == {0.5: (2, 0.5), 0.6: (1, 1.0), 0.7: (1, 1.0), 0.9: (2, 0.5)}
+
+
+# ----------------------------------------------------------------------------- summary format
+
+SPEC_EXAMPLE = {
+    "format": "fgmc-summary/1", "codebook": "paper", "episodes": 30, "seed": 0,
+    "arms": [{"policy": "mcts", "estimator": "isam2", "world": "model", "episodes": 30,
+              "steps": [{"k": 0, "class_error": {"mean": 0.66, "sem": 0.0}, "entropy": {"mean": 1.09, "sem": 0.0},
+                         "attitude_error_deg": {"mean": 12.0, "sem": 1.0},
+                         "position_error": {"mean": 0.2, "sem": 0.02}}],
+              "plan_time_s_median": 0.02, "no_observation_share": 0.07, "decoding_accuracy": 0.8,
+              "steps_to_decision_median": 0, "wrong_decision_share": 0.1,
+              "calibration": [{"p_low": 0.9, "p_high": 1.0, "count": 40, "observed": 0.88}]}],
+}  # fmt: skip
+
+
+def test_summary_of_the_run_validates(run_dir: Path) -> None:
+    assert ExperimentConfig.from_dict(read_config(run_dir)) == CONFIG
+    summary = summarise_run(run_dir)
+    validate_summary(json.loads((run_dir / "summary.json").read_text()))
+    assert summary["complete"] and summary["codebook"] == "paper" and summary["episodes"] == 3
+    arms = [(a["world"], a["estimator"], a["policy"]) for a in summary["arms"]]
+    assert arms == [("model", e, p) for e in CONFIG.estimators for p in CONFIG.policies]
+    assert all(a["episodes"] == 3 and len(a["steps"]) == CONFIG.steps + 1 for a in summary["arms"])
+    # the k = 0 belief is the shared initialisation: identical in every arm
+    assert len({json.dumps(a["steps"][0]) for a in summary["arms"]}) == 1
+    # against the records directly
+    recs = [r for r in read_results(run_dir / RESULTS_FILE) if (r["policy"], r["estimator"]) == ("stay", "ekf")]
+    final = [1 - r["weights"][-1][r["classes"].index(r["class"])] for r in recs]
+    arm = next(a for a in summary["arms"] if (a["policy"], a["estimator"]) == ("stay", "ekf"))
+    assert arm["steps"][-1]["class_error"]["mean"] == pytest.approx(np.mean(final), abs=1e-15)
+    assert sum(b["count"] for b in arm["calibration"]) == 3 * (CONFIG.steps + 1)
+
+
+def test_the_spec_example_validates() -> None:
+    validate_summary(SPEC_EXAMPLE)
+
+
+def _edit(path: str, value):
+    d = json.loads(json.dumps(SPEC_EXAMPLE))
+    *head, last = path.split(".")
+    node = d
+    for p in head:
+        node = node[int(p)] if p.isdigit() else node[p]
+    if value is KeyError:
+        del node[last]
+    else:
+        node[int(last) if last.isdigit() else last] = value
+    return d
+
+
+@pytest.mark.parametrize(
+    ("path", "value", "needle"),
+    [
+        ("format", "fgmc-summary/2", "format"),
+        ("arms.0.steps.0.k", 1, "steps[0].k"),
+        ("arms.0.steps.0.entropy.sem", -0.1, "entropy.sem"),
+        ("arms.0.steps.0.position_error", KeyError, "position_error"),
+        ("arms.0.decoding_accuracy", 1.2, "decoding_accuracy"),
+        ("arms.0.steps_to_decision_median", 5, "steps_to_decision_median"),
+        ("arms.0.calibration.0.p_low", 1.0, "calibration[0]"),
+        ("arms.0.calibration.0.count", 2.5, "count"),
+        ("arms.0.plan_time_s_median", float("nan"), "plan_time_s_median"),
+        ("arms.0.wrong_decision_share", KeyError, "wrong_decision_share"),
+        ("seed", -1, "seed"),
+    ],
+)
+def test_summary_validator_refuses(path: str, value, needle: str) -> None:
+    with pytest.raises(InputError, match=needle.replace("[", r"\[").replace("]", r"\]")):
+        validate_summary(_edit(path, value))
+
+
+def test_build_summary_leaves_out_arms_and_episodes_outside_the_settings(run_dir: Path) -> None:
+    records = read_results(run_dir / RESULTS_FILE)
+    small = {**CONFIG.to_dict(), "episodes": 2, "policies": ["stay"], "estimators": ["ekf"]}
+    s = build_summary(small, records)
+    assert [(a["policy"], a["estimator"], a["episodes"]) for a in s["arms"]] == [("stay", "ekf", 2)]
+    assert s["complete"]
+
+
+# ----------------------------------------------------------------------------- CLI checks
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["--episodes", "0"], "--episodes"),
+        (["--steps", "0"], "--steps"),
+        (["--seed", "-1"], "--seed"),
+        (["--iterations", "0"], "--iterations"),
+        (["--workers", "0"], "--workers"),
+        (["--policies", "mcts,oracle"], "--policies"),
+        (["--policies", "mcts,mcts"], "--policies"),
+        (["--policies", ""], "--policies"),
+        (["--estimators", "ukf"], "--estimators"),
+        (["--world", "moon"], "--world"),
+        (["--scheduler", "localhost:8786"], "--scheduler"),
+        (["--codebook", "/nonexistent/cb.json"], "cb.json"),
+    ],
+)
+def test_cli_refuses_bad_options(args, needle, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "run"
+    assert main(["experiment", *args, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and needle in err[0] and "Traceback" not in err[0]
+    assert not out.exists()
+
+
+def test_cli_refuses_a_file_as_out_and_a_foreign_run(run_dir: Path, tmp_path: Path, capsys) -> None:
+    f = tmp_path / "file"
+    f.write_text("x")
+    assert main(["experiment", "--out", str(f)]) == 2
+    assert "--out" in capsys.readouterr().err
+    other = tmp_path / "copy"
+    shutil.copytree(run_dir, other)
+    before = (other / RESULTS_FILE).read_bytes()
+    for args, needle in (
+        (["--seed", "6", "--steps", "4", "--iterations", "16"], "--seed"),
+        (["--seed", "5", "--steps", "5", "--iterations", "16"], "--steps"),
+        (["--seed", "5", "--steps", "4"], "--iterations"),
+        (["--seed", "5", "--steps", "4", "--iterations", "16", "--codebook", "separable"], "codebook"),
+    ):
+        assert main(["experiment", *args, "--episodes", "3", "--out", str(other)]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and needle in err[0]
+    assert (other / RESULTS_FILE).read_bytes() == before
+
+
+def test_cli_names_match_the_library() -> None:
+    from fg_motioncomm.cli import experiment_cmd
+    from fg_motioncomm.experiment.replay import ESTIMATORS
+    from fg_motioncomm.experiment.worlds import WORLDS
+    from fg_motioncomm.planners import POLICIES
+
+    assert experiment_cmd.POLICIES == POLICIES and experiment_cmd.ESTIMATORS == ESTIMATORS
+    assert experiment_cmd.WORLDS == WORLDS
+
+
+def test_progress_bar_off_a_terminal(capsys: pytest.CaptureFixture[str]) -> None:
+    import io
+
+    from fg_motioncomm.cli.experiment_cmd import Progress
+
+    s = io.StringIO()
+    p = Progress(s)
+    p.start(100, 20)
+    for i in range(1, 81):
+        p.update(i, f"e{i}")
+    p.close()
+    lines = s.getvalue().splitlines()
+    assert lines[0].startswith("resuming: 20/100") and "100/100" in lines[-1]
+    assert len(lines) <= 12 and all("ETA" in x for x in lines[1:])
+
+
+# ----------------------------------------------------------------------------- Dask
+
+
+def test_dask_local_cluster_gives_the_same_records(run_dir: Path, tmp_path: Path) -> None:
+    distributed = pytest.importorskip("dask.distributed")
+    cfg = ExperimentConfig(
+        codebook=CB, episodes=2, policies=("mcts", "stay"), estimators=("ekf", "isam2"), steps=4, seed=5,
+        iterations=16, codebook_spec="paper",
+    )  # fmt: skip
+    out = tmp_path / "dask"
+    with distributed.LocalCluster(n_workers=1, processes=False, dashboard_address=None) as cluster:
+        outcome = run_experiment(cfg, out, scheduler=cluster.scheduler_address)
+    assert outcome.finished == 8
+    got = {result_key(r): without_timing(r) for r in read_results(out / RESULTS_FILE)}
+    local = {
+        result_key(r): without_timing(r)
+        for r in read_results(run_dir / RESULTS_FILE)
+        if r["episode"] < 2 and r["policy"] in cfg.policies
+    }
+    assert got == local
+    for rec in got.values():
+        assert (out / rec["log"]).read_bytes() == (run_dir / rec["log"]).read_bytes()
+
+
+def test_cli_scheduler_without_a_cluster_is_one_line(tmp_path: Path, capsys, monkeypatch) -> None:
+    pytest.importorskip("dask.distributed")
+    import fg_motioncomm.experiment.runner as runner
+
+    monkeypatch.setattr(runner, "DASK_CONNECT_TIMEOUT_S", 1.0)
+    out = tmp_path / "run"
+    argv = ["experiment", "--episodes", "1", "--steps", "1", "--policies", "stay", "--scheduler", "tcp://127.0.0.1:9",
+            "--out", str(out)]  # fmt: skip
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--scheduler" in err[0] and "tcp://127.0.0.1:9" in err[0]
+
+
+@pytest.mark.skipif(os.name != "posix", reason="POSIX signals")
+def test_nothing_left_running(run_dir: Path) -> None:
+    """The module's runs left no worker processes behind."""
+    import multiprocessing
+
+    assert multiprocessing.active_children() == []

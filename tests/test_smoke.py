@@ -1,0 +1,157 @@
+"""Smoke tests: every fgmc command on small settings (both worlds where it applies), and every file
+it writes checked against its format (fgmc-episode/1, fgmc-trace/1, fgmc-compare/1, fgmc-bench/1,
+fgmc-summary/1, fgmc-result/1, PNG, GIF)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from fg_motioncomm.cli.main import COMMANDS, main
+from fg_motioncomm.episode import episode_from_dict
+from fg_motioncomm.experiment.results import read_results, validate_summary
+from fg_motioncomm.trace import trace_from_dict
+
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+def fgmc(*argv: str) -> None:
+    """Run one command; it must succeed."""
+    assert main(list(argv)) == 0, argv
+
+
+def episode(path: Path):
+    return episode_from_dict(json.loads(path.read_text()))
+
+
+def is_png(path: Path) -> bool:
+    return path.read_bytes()[:8] == PNG
+
+
+@pytest.fixture(scope="module")
+def work(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return tmp_path_factory.mktemp("smoke")
+
+
+@pytest.fixture(scope="module")
+def logs(work: Path) -> dict[str, Path]:
+    """``fgmc simulate`` in both worlds."""
+    out = {}
+    for world, steps in (("model", "6"), ("physics", "3")):
+        out[world] = work / f"sim-{world}.json"
+        fgmc(
+            "simulate", "--world", world, "--class", "narrow", "--steps", steps, "--seed", "1", "--out", str(out[world])
+        )
+        log = episode(out[world])
+        assert log.K == int(steps) and log.truth_class == "narrow" and log.truth_states.shape == (int(steps) + 1, 9)
+    return out
+
+
+@pytest.mark.parametrize("world", ["model", "physics"])
+@pytest.mark.parametrize("estimator", ["ekf", "isam2"])
+def test_replay(world: str, estimator: str, logs: dict[str, Path], work: Path) -> None:
+    out = work / f"trace-{world}-{estimator}.json"
+    fgmc("replay", str(logs[world]), "--estimator", estimator, "--out", str(out), "--quiet")
+    trace = trace_from_dict(json.loads(out.read_text()))
+    assert trace.estimator == estimator and len(trace.beliefs) == episode(logs[world]).K + 1
+
+
+def test_compare(logs: dict[str, Path], work: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    js, png = work / "compare.json", work / "compare.png"
+    fgmc("compare", str(logs["model"]), str(logs["physics"]), "--json", str(js), "--plot", str(png))
+    d = json.loads(js.read_text())
+    assert d["format"] == "fgmc-compare/1" and d["estimators"] == ["ekf", "isam2"] and len(d["logs"]) == 2
+    assert is_png(png) and "ekf" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(("world", "policy"), [("model", "mcts"), ("physics", "greedy")])
+def test_run(world: str, policy: str, work: Path) -> None:
+    out = work / f"run-{world}.json"
+    fgmc("run", "--world", world, "--policy", policy, "--steps", "2", "--iterations", "16", "--seed", "2",
+         "--out", str(out), "--quiet")  # fmt: skip
+    assert episode(out).K == 2
+
+
+def test_render(logs: dict[str, Path], work: Path) -> None:
+    gif, plot = work / "anim.gif", work / "top.png"
+    fgmc("render", str(logs["physics"]), "--out", str(gif), "--plot", str(plot))
+    assert gif.read_bytes()[:6] in (b"GIF89a", b"GIF87a") and is_png(plot)
+
+
+def test_codebook_show(work: Path) -> None:
+    for name in ("paper", "separable"):
+        out = work / f"cb-{name}.png"
+        fgmc("codebook", "show", name, "--out", str(out))
+        assert is_png(out)
+
+
+def test_bench_json(capsys: pytest.CaptureFixture[str]) -> None:
+    fgmc("bench", "--repeats", "1", "--json")
+    d = json.loads(capsys.readouterr().out)
+    assert d["format"] == "fgmc-bench/1" and set(d["plan_time_s"]) >= {"mcts", "greedy", "random"}
+    assert {"ekf", "isam2", "isam2_late"} <= set(d["estimator_step_ms"]) and d["belief_update_us"] > 0
+
+
+def test_demo(work: Path) -> None:
+    out = work / "demo"
+    fgmc("demo", "--world", "model", "--steps", "2", "--out", str(out))
+    assert episode(out / "episode.json").K == 2
+    assert len(trace_from_dict(json.loads((out / "trace.json").read_text())).beliefs) == 3
+    assert is_png(out / "probabilities.png")
+
+
+@pytest.fixture(scope="module")
+def experiment(work: Path) -> Path:
+    """``fgmc experiment`` in both worlds on one run folder (4 arms x 2 episodes x 2 steps)."""
+    out = work / "exp"
+    fgmc("experiment", "--episodes", "2", "--steps", "2", "--policies", "mcts,stay", "--estimators", "ekf",
+         "--world", "model,physics", "--iterations", "16", "--workers", "1", "--out", str(out), "--quiet")  # fmt: skip
+    return out
+
+
+def test_experiment_files(experiment: Path) -> None:
+    summary = validate_summary(json.loads((experiment / "summary.json").read_text()))
+    assert summary["complete"] and {a["world"] for a in summary["arms"]} == {"model", "physics"}
+    records = read_results(experiment / "results.jsonl")
+    assert len(records) == 8 and all("error" not in r for r in records)
+    for r in records:
+        log = episode(experiment / r["log"])
+        assert log.K == 2 and log.truth_class == r["class"]
+    for name in ("fig6_classification.png", "fig7_pose.png", "calibration.png", "plan_time_table.png"):
+        assert is_png(experiment / name)
+    assert (experiment / "tables.md").read_text().startswith("# Experiment summary")
+
+
+def test_plot_redraws_from_the_saved_files(experiment: Path, work: Path) -> None:
+    out = work / "replot"
+    fgmc("plot", str(experiment), "--out", str(out))
+    for name in ("fig6_classification.png", "fig7_pose.png", "calibration.png", "plan_time_table.png"):
+        assert is_png(out / name)
+    assert (out / "tables.md").read_text() == (experiment / "tables.md").read_text()
+
+
+def test_long_episode_draws_fig8(work: Path) -> None:
+    out = work / "long"
+    fgmc("experiment", "--episodes", "1", "--steps", "8", "--policies", "mcts", "--estimators", "ekf,isam2",
+         "--iterations", "16", "--workers", "1", "--out", str(out), "--quiet")  # fmt: skip
+    assert is_png(out / "fig8_long_episode.png")
+    (out / "fig8_long_episode.png").unlink()
+    fgmc("plot", str(out))
+    assert is_png(out / "fig8_long_episode.png")
+
+
+def test_plot_refuses_a_folder_without_summary(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["plot", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "summary.json" in err[0]
+    assert main(["plot", str(tmp_path / "missing")]) == 2
+
+
+def test_every_command_is_smoke_tested() -> None:
+    """Every command of the CLI is run by some test of this file."""
+    import re
+
+    called = set(re.findall(r'fgmc\(\s*"([a-z]+)"', Path(__file__).read_text()))
+    assert set(COMMANDS) <= called, f"commands without a smoke test: {sorted(set(COMMANDS) - called)}"
