@@ -208,3 +208,12 @@ def test_settings_are_checked() -> None:
     Q[0, 6] = Q[6, 0] = 1e-4
     with pytest.raises(InputError, match="noise.Q"):
         ISAM2Estimator(cb.waypoints, initial_belief(log), Q=Q)
+
+
+def test_ill_conditioned_window_falls_back_instead_of_failing() -> None:
+    """Regression: a wrong hypothesis drifting to its camera plane made the window singular."""
+    from fg_motioncomm.experiment.runner import ArmJob, run_arm_episode
+
+    out = run_arm_episode(ArmJob(paper_codebook(), 19, "random", "isam2", "model", 30, 0))
+    assert "error" not in out["record"]
+    assert len(out["record"]["entropy"]) == 31

@@ -85,7 +85,6 @@ class ISAM2Settings:
         p.setRelinearizeThreshold(self.relinearize_threshold)
         p.relinearizeSkip = self.relinearize_skip
         p.enableRelinearization = self.relinearize
-        p.findUnusedFactorSlots = True  # reuse the slots of marginalised factors: bounded graph
         return p
 
 
@@ -129,15 +128,22 @@ class HypothesisSmoother:
         eliminated first (sequentially, in one C++ call); the information left on ``keys`` is
         inverted. This is the marginal at the same linearisation point as the factor scored in
         :meth:`condition`, and three times cheaper than ``ISAM2.jointMarginalCovariance`` on
-        these small windows (which also answers at iSAM2's own, slightly older, point).
+        these small windows (which answers at iSAM2's own, slightly older, point, and is the
+        fallback when the window is too ill-conditioned to eliminate at the estimate).
         """
         gfg = self.smoother.getFactors().linearize(self.estimate)
         wanted = set(keys)
         others = gtsam.Ordering([key for key in self.estimate.keys() if key not in wanted])
         last = gtsam.Ordering(keys)
-        rest = gfg.eliminatePartialSequential(others)[1] if others.size() else gfg
-        info, _ = rest.hessian(last)
-        cov = np.linalg.inv(info)
+        try:
+            rest = gfg.eliminatePartialSequential(others)[1] if others.size() else gfg
+            info, _ = rest.hessian(last)
+            cov = np.linalg.inv(info)
+        except (RuntimeError, np.linalg.LinAlgError):
+            # Ill-conditioned at the estimate (e.g. a wrong hypothesis whose sender drifted close
+            # to its camera plane, where a projection factor's Jacobian explodes): fall back to
+            # iSAM2's own marginal at its linearisation point.
+            cov = self.smoother.getISAM2().jointMarginalCovariance(keys).fullMatrix()
         return 0.5 * (cov + cov.T)
 
     def condition(self, factor: gtsam.NonlinearFactor, keys: list[int], R: Array) -> tuple[float, Array, Array]:

@@ -198,8 +198,11 @@ def run_arm_episode(job: ArmJob) -> dict[str, Any]:
             cb, world, policy, steps=job.steps, estimator=job.estimator, seed=seed_sequence(job.seed, job.episode),
             Q=world.Q, R=world.R, true_class=cb.class_names[m],
         )  # fmt: skip
-    except InputError as err:
-        return {"record": {**base, "error": str(err)}, "log": None}
+    except (InputError, RuntimeError, np.linalg.LinAlgError) as err:
+        # A failed initialisation, or a numerical failure of an estimator: recorded (and counted
+        # as skipped in the summary) rather than ending the whole run.
+        first_line = next((line for line in str(err).splitlines() if line.strip()), type(err).__name__)
+        return {"record": {**base, "error": first_line}, "log": None}
     S = res.log.truth_states
     att, pos = pose_error_series(S, np.array([b.mean[b.map_index] for b in res.beliefs]))
     record = {
