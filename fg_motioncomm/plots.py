@@ -18,6 +18,25 @@ from fg_motioncomm.geometry import Array
 PLANAR_TOL = 1e-9
 
 
+def save_figure(fig, path: str | os.PathLike[str], dpi: float | None = None) -> Path:
+    """Write a matplotlib figure to a PNG atomically (temporary file, then rename); returns the path.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+    path : path
+        Target file; its folder is created.
+    dpi : float, optional
+        Resolution; the figure's own by default.
+    """
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.name}.tmp.png")
+    fig.savefig(tmp, dpi=dpi if dpi is not None else "figure")
+    os.replace(tmp, out)
+    return out
+
+
 def plane_axes(points: Array) -> tuple[Array, Array, str, str]:
     """Two in-plane axes to draw 3-D waypoints on, and their labels.
 
@@ -111,7 +130,4 @@ def plot_codebook(codebook: Codebook, path: str | os.PathLike[str]) -> Path:
     ax.set_ylabel(ylabel)
     ax.set_title(f"codebook {codebook.name!r}: {codebook.M} classes, n = {codebook.n}")
     ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=9)
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out)
-    return out
+    return save_figure(fig, path)

@@ -286,12 +286,9 @@ def plot_topdown(log: EpisodeLog, beliefs: list[GaussianMixtureBelief], path: st
         ax2.set_xlabel("horizontal in-plane axis (m)")
         ax2.set_ylabel("z (m)")
         ax2.legend(loc="center", fontsize=8)
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.tmp.png")
-    fig.savefig(tmp)
-    os.replace(tmp, out)
-    return out
+    from fg_motioncomm.plots import save_figure
+
+    return save_figure(fig, path)
 
 
 def render_episode(

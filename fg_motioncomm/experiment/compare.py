@@ -161,12 +161,10 @@ def plot_paired_differences(results: Sequence[LogComparison], path: str | os.Pat
     ax.legend(frameon=False)
     fig.suptitle(f"{len(results)} logs, mean +- standard error")
     fig.tight_layout()
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.tmp.png")
-    fig.savefig(tmp, dpi=100)
+    from fg_motioncomm.plots import save_figure
+
+    out = save_figure(fig, path, dpi=100)
     plt.close(fig)
-    os.replace(tmp, out)
     return out
 
 

@@ -56,10 +56,8 @@ def plot_probabilities(
     ax2.set_ylim(bottom=0)
     ax2.grid(alpha=0.3)
     fig.tight_layout()
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.tmp.png")
-    fig.savefig(tmp, dpi=110)
+    from fg_motioncomm.plots import save_figure
+
+    out = save_figure(fig, path, dpi=110)
     plt.close(fig)
-    os.replace(tmp, out)
     return out

@@ -46,12 +46,9 @@ def _figure(**kwargs: Any):
 
 
 def _save(fig, path: str | os.PathLike[str]) -> Path:
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.tmp.png")
-    fig.savefig(tmp)
-    os.replace(tmp, out)
-    return out
+    from fg_motioncomm.plots import save_figure
+
+    return save_figure(fig, path)
 
 
 def _style(arm: dict[str, Any], k: int) -> dict[str, Any]:
