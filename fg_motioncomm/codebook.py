@@ -62,7 +62,7 @@ from fg_motioncomm.jsonio import (
     expect_str,
     finite_array,
     join_list,
-    read_json,
+    load_validated,
     read_only,
     short_repr,
     write_json_atomic,
@@ -239,9 +239,7 @@ def codebook_from_dict(d: Any, field: str = "codebook") -> Codebook:
         if len(pts) < MIN_WAYPOINTS:
             raise InputError(f"{cfield}: expected at least {MIN_WAYPOINTS} waypoints [x, y, z], got {len(pts)}")
         if rows and len(pts) != len(rows[0]):
-            raise InputError(
-                f"{cfield}: expected {len(rows[0])} waypoints like class {names[0]!r}, got {len(pts)}"
-            )
+            raise InputError(f"{cfield}: expected {len(rows[0])} waypoints like class {names[0]!r}, got {len(pts)}")
         rows.append([finite_array(p, f"{cfield}[{j}]", (3,), what=_WAYPOINT) for j, p in enumerate(pts)])
     waypoints = np.array(rows, dtype=float)
     _check(name, names, waypoints, "m", field)
@@ -332,11 +330,7 @@ def load_codebook(spec: str | os.PathLike[str]) -> Codebook:
     path = Path(spec)
     if not path.exists() and path.suffix == "" and len(path.parts) == 1:
         raise InputError(f"codebook {os.fspath(spec)!r}: not a built-in codebook ({join_list(BUILTINS)}) nor a file")
-    d = read_json(path)
-    try:
-        return codebook_from_dict(d)
-    except InputError as err:
-        raise InputError(f"{os.fspath(spec)}: {err}") from None
+    return load_validated(path, codebook_from_dict)
 
 
 def save_codebook(codebook: Codebook, path: str | os.PathLike[str]) -> None:

@@ -37,8 +37,8 @@ from fg_motioncomm.jsonio import (
     finite_array,
     finite_number,
     join_list,
+    load_validated,
     positive_int,
-    read_json,
     read_only,
     short_repr,
     write_json_atomic,
@@ -356,11 +356,7 @@ def load_episode(path: str | os.PathLike[str]) -> EpisodeLog:
     InputError
         One line: ``<path>: <field>: <problem>``.
     """
-    d = read_json(path)
-    try:
-        return episode_from_dict(d)
-    except InputError as err:
-        raise InputError(f"{os.fspath(path)}: {err}") from None
+    return load_validated(path, episode_from_dict)
 
 
 def save_episode(log: EpisodeLog, path: str | os.PathLike[str]) -> None:

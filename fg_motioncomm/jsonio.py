@@ -22,9 +22,9 @@ import math
 import numbers
 import os
 import tempfile
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -99,6 +99,24 @@ def read_json(path: str | os.PathLike[str]) -> Any:
         raise InputError(f"{name}: duplicate key {err.args[0]!r} in one JSON object") from None
     except RecursionError:
         raise InputError(f"{name}: not valid JSON (nested too deeply)") from None
+
+
+T = TypeVar("T")
+
+
+def load_validated(path: str | os.PathLike[str], parse: Callable[[Any], T]) -> T:
+    """Read a JSON file and validate it with ``parse``; a refusal is prefixed with the file.
+
+    Raises
+    ------
+    InputError
+        One line: ``<path>: <field>: <problem>`` (or the file error of :func:`read_json`).
+    """
+    d = read_json(path)
+    try:
+        return parse(d)
+    except InputError as err:
+        raise InputError(f"{os.fspath(path)}: {err}") from None
 
 
 def _plain(obj: Any) -> Any:
@@ -324,9 +342,7 @@ def expect_list(value: Any, field: str, length: int | None = None, what: str = "
     return list(value)
 
 
-def check_keys(
-    obj: Mapping[str, Any], field: str, required: Iterable[str], optional: Iterable[str] = ()
-) -> None:
+def check_keys(obj: Mapping[str, Any], field: str, required: Iterable[str], optional: Iterable[str] = ()) -> None:
     """Refuse a missing required key or a key that is neither required nor optional.
 
     Unknown keys are refused rather than ignored: a misspelt optional key (``"prios"``) would

@@ -32,7 +32,7 @@ from fg_motioncomm.jsonio import (
     finite_array,
     finite_number,
     join_list,
-    read_json,
+    load_validated,
     short_repr,
     write_json_atomic,
 )
@@ -202,8 +202,4 @@ def load_trace(path: str | os.PathLike[str]) -> Trace:
     InputError
         One line: ``<path>: <field>: <problem>``.
     """
-    d = read_json(path)
-    try:
-        return trace_from_dict(d)
-    except InputError as err:
-        raise InputError(f"{os.fspath(path)}: {err}") from None
+    return load_validated(path, trace_from_dict)
