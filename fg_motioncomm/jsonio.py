@@ -17,12 +17,13 @@ holds what they share:
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import numbers
 import os
 import tempfile
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -102,6 +103,39 @@ def read_json(path: str | os.PathLike[str]) -> Any:
 
 
 T = TypeVar("T")
+
+
+@contextlib.contextmanager
+def atomic_output(path: str | os.PathLike[str], option: str = "--out") -> Iterator[Path]:
+    """Yield a temporary file next to ``path``; on success it replaces ``path``, on failure it goes.
+
+    For writers that need a file name (matplotlib, Pillow, OpenCV). A ``path`` that is a folder,
+    or a folder that cannot be created or written, is an :class:`InputError` naming ``option``;
+    nothing is left behind either way.
+
+    Examples
+    --------
+    >>> with atomic_output("fig.png") as tmp:      # doctest: +SKIP
+    ...     fig.savefig(tmp)
+    """
+    target = Path(path)
+    if target.is_dir():
+        raise InputError(f"{option}: {os.fspath(target)!r} is a folder, not a file name")
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        fd, name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=f".tmp{target.suffix}", dir=target.parent)
+        os.close(fd)
+    except OSError as err:
+        raise InputError(f"{option}: cannot write {os.fspath(target)!r}: {err.strerror or err}") from None
+    tmp = Path(name)
+    try:
+        yield tmp
+        os.replace(tmp, target)
+    except OSError as err:
+        raise InputError(f"{option}: cannot write {os.fspath(target)!r}: {err.strerror or err}") from None
+    finally:
+        if tmp.exists():
+            tmp.unlink()
 
 
 def load_validated(path: str | os.PathLike[str], parse: Callable[[Any], T]) -> T:

@@ -13,28 +13,27 @@ import numpy as np
 
 from fg_motioncomm.codebook import Codebook
 from fg_motioncomm.geometry import Array
+from fg_motioncomm.jsonio import atomic_output
 
 #: Waypoints whose x spread is below this (m) are drawn in the (y, z) plane directly.
 PLANAR_TOL = 1e-9
 
 
-def save_figure(fig, path: str | os.PathLike[str], dpi: float | None = None) -> Path:
+def save_figure(fig, path: str | os.PathLike[str], dpi: float | None = None, option: str = "--out") -> Path:
     """Write a matplotlib figure to a PNG atomically (temporary file, then rename); returns the path.
 
     Parameters
     ----------
     fig : matplotlib.figure.Figure
     path : path
-        Target file; its folder is created.
+        Target file; its folder is created. A folder as target is an ``InputError`` naming
+        ``option``, and nothing is left behind on failure.
     dpi : float, optional
         Resolution; the figure's own by default.
     """
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.tmp.png")
-    fig.savefig(tmp, dpi=dpi if dpi is not None else "figure")
-    os.replace(tmp, out)
-    return out
+    with atomic_output(path, option) as tmp:
+        fig.savefig(tmp, dpi=dpi if dpi is not None else "figure", format="png")
+    return Path(path)
 
 
 def plane_axes(points: Array) -> tuple[Array, Array, str, str]:

@@ -34,6 +34,7 @@ from fg_motioncomm.episode import EpisodeLog
 from fg_motioncomm.errors import InputError
 from fg_motioncomm.estimators.ekf import MultiHypothesisEKF
 from fg_motioncomm.geometry import Array, so3_exp
+from fg_motioncomm.jsonio import atomic_output
 from fg_motioncomm.models import observe
 from sim.camera import Background, FrameRenderer
 from sim.sender import TrajectoryPlane
@@ -197,25 +198,27 @@ def annotate_frame(
 def write_animation(frames: list[np.ndarray], path: str | os.PathLike[str], fps: float) -> Path:
     """Write BGR frames as an animated GIF (Pillow) or an MP4 (OpenCV, ``mp4v``), by suffix."""
     out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
     suffix = out.suffix.lower()
-    tmp = out.with_name(f".{out.name}.tmp{suffix}")
-    if suffix == ".gif":
-        from PIL import Image
-
-        images = [Image.fromarray(cv2.cvtColor(f, cv2.COLOR_BGR2RGB)).quantize(colors=255, method=2) for f in frames]
-        images[0].save(tmp, save_all=True, append_images=images[1:], duration=int(round(1000 / fps)), loop=0)
-    elif suffix == ".mp4":
-        h, w = frames[0].shape[:2]
-        writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), float(fps), (w, h))
-        if not writer.isOpened():
-            raise InputError(f"--out: OpenCV cannot write MP4 here ({out}); use a .gif")
-        for f in frames:
-            writer.write(f)
-        writer.release()
-    else:
+    if suffix not in (".gif", ".mp4"):
         raise InputError(f"--out: expected a .gif or .mp4 file name, got {str(out)!r}")
-    os.replace(tmp, out)
+    with atomic_output(out) as tmp:
+        if suffix == ".gif":
+            from PIL import Image
+
+            images = [
+                Image.fromarray(cv2.cvtColor(f, cv2.COLOR_BGR2RGB)).quantize(colors=255, method=2) for f in frames
+            ]
+            images[0].save(
+                tmp, format="GIF", save_all=True, append_images=images[1:], duration=int(round(1000 / fps)), loop=0
+            )
+        else:
+            h, w = frames[0].shape[:2]
+            writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), float(fps), (w, h))
+            if not writer.isOpened():
+                raise InputError(f"--out: OpenCV cannot write MP4 here ({out}); use a .gif")
+            for f in frames:
+                writer.write(f)
+            writer.release()
     return out
 
 

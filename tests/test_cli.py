@@ -154,3 +154,32 @@ def test_console_script_and_exit_codes(tmp_path: Path) -> None:
         text=True,
     )
     assert bad.returncode == 2 and "missing.json" in bad.stderr and "Traceback" not in bad.stderr
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["run", "--seed", "-1", "--steps", "2"], "--seed"),
+        (["simulate", "--seed", "-3", "--out", "{tmp}/q.json"], "--seed"),
+        (["bench", "--seed", "-1"], "--seed"),
+        (["demo", "--policy", "bad", "--out", "{tmp}/d"], "--policy"),
+        (["codebook", "show", "paper", "--out", "{tmp}"], "is a folder"),
+        (["run", "--out", "{tmp}", "--steps", "2"], "is a folder"),
+        (["simulate", "--out", "{tmp}"], "is a folder"),
+        (["simulate", "--class", "nope", "--out", "{tmp}/q.json"], "--class"),
+    ],
+)
+def test_bad_options_exit_2_and_leave_nothing(args, needle, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    before = set(tmp_path.iterdir())
+    assert _exit_code([a.replace("{tmp}", str(tmp_path)) for a in args]) == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert needle in err and "Traceback" not in err
+    assert set(tmp_path.iterdir()) == before  # no output, no temporary file
+
+
+def _exit_code(argv: list[str]) -> int:
+    """Exit code of ``fgmc argv``: argparse's own refusals exit through SystemExit."""
+    try:
+        return main(argv)
+    except SystemExit as stop:
+        return int(stop.code)

@@ -14,6 +14,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Measure and print."""
+    from fg_motioncomm.cli.options import check_seed
+
+    check_seed(args.seed)
     import json
 
     from fg_motioncomm.errors import InputError

@@ -10,12 +10,14 @@ from __future__ import annotations
 
 import argparse
 
+from fg_motioncomm.cli.run_cmd import POLICIES
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``fgmc demo``."""
     p.add_argument("--out", default="fgmc-demo", help="folder for the log, trace and figures (default: fgmc-demo)")
     p.add_argument("--world", choices=["model", "physics"], default="physics", help="world (default: physics)")
-    p.add_argument("--policy", default="mcts", help="receiver policy: mcts, greedy, random, stay (default: mcts)")
+    p.add_argument("--policy", choices=POLICIES, default="mcts", help="receiver policy (default: mcts)")
     p.add_argument("--estimator", default="isam2", help="running estimator: ekf or isam2 (default: isam2)")
     p.add_argument("--codebook", default="paper", help="codebook file or built-in name (default: paper)")
     p.add_argument("--class", dest="true_class", default=None, help="class the sender flies (default: drawn)")
@@ -25,6 +27,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run the episode (through ``fgmc run``), then write the trace and the pictures."""
+    from fg_motioncomm.cli.options import check_seed
+
+    check_seed(args.seed)
     import time
     from pathlib import Path
 

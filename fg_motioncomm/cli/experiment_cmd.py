@@ -66,7 +66,7 @@ def _names(value: str, option: str, allowed: tuple[str, ...]) -> tuple[str, ...]
 def _check(args: argparse.Namespace) -> None:
     from fg_motioncomm.errors import InputError
 
-    for opt, value, low in (("--episodes", args.episodes, 1), ("--steps", args.steps, 1), ("--seed", args.seed, 0)):
+    for opt, value, low in (("--episodes", args.episodes, 1), ("--steps", args.steps, 1)):
         if value < low:
             raise InputError(f"{opt}: must be at least {low}, got {value}")
     if args.iterations is not None and args.iterations < 1:
@@ -144,6 +144,9 @@ def _clock(seconds: float) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Run (or resume) the experiment, then summarise, draw and print the headline table."""
+    from fg_motioncomm.cli.options import check_seed
+
+    check_seed(args.seed)
     _check(args)
     policies = _names(args.policies, "--policies", POLICIES)
     estimators = _names(args.estimators, "--estimators", ESTIMATORS)

@@ -19,7 +19,8 @@ def run(args: argparse.Namespace) -> int:
 
     d = Path(args.dir)
     if not d.is_dir():
-        raise InputError(f"{args.dir}: no such folder (a run folder of fgmc experiment --out)")
+        problem = "is a file, not a folder" if d.exists() else "no such folder"
+        raise InputError(f"{args.dir}: {problem} (expected a run folder of fgmc experiment --out)")
     if not (d / "summary.json").exists():
         raise InputError(f"{d / 'summary.json'}: no such file (rerun the fgmc experiment command to write it)")
     if args.out is not None and Path(args.out).exists() and not Path(args.out).is_dir():

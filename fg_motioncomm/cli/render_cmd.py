@@ -17,6 +17,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Replay the log, render every step, write the animation and the plot."""
+    from fg_motioncomm.cli.options import check_seed
+
+    check_seed(args.seed)
     from fg_motioncomm.episode import load_episode
     from sim.pictures import render_episode
 

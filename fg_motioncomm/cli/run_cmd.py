@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 
 #: The policies of ``fg_motioncomm.planners.POLICIES`` (repeated here so --help stays fast).
@@ -36,10 +37,15 @@ def _check(args: argparse.Namespace) -> None:
         raise InputError(f"--iterations: must be at least 1, got {args.iterations}")
     if args.max_time is not None and not (math.isfinite(args.max_time) and args.max_time > 0):
         raise InputError(f"--max-time: must be a positive number of seconds, got {args.max_time}")
+    if args.out is not None and os.path.isdir(args.out):
+        raise InputError(f"--out: {args.out!r} is a folder, not a file name")
 
 
 def run(args: argparse.Namespace) -> int:
     """Run the episode; prints one table row per step as it is taken, then a summary."""
+    from fg_motioncomm.cli.options import check_seed
+
+    check_seed(args.seed)
     _check(args)
     import dataclasses
     import time

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -23,6 +24,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Simulate and write the log; prints one summary line."""
+    from fg_motioncomm.cli.options import check_seed
+
+    check_seed(args.seed)
     import numpy as np
 
     from fg_motioncomm.codebook import load_codebook
@@ -38,7 +42,13 @@ def run(args: argparse.Namespace) -> int:
     true_class = args.true_class
     if true_class is None:
         true_class = codebook.class_names[int(rng.integers(codebook.M))]
-    world = make_world(args.world, codebook, codebook.index(true_class))
+    try:
+        m = codebook.index(true_class)
+    except InputError as err:
+        raise InputError(f"--class: {err}") from None
+    if os.path.isdir(args.out):
+        raise InputError(f"--out: {args.out!r} is a folder, not a file name")
+    world = make_world(args.world, codebook, m)
     log = simulate_episode(codebook, true_class, args.steps, rng, world=world, Q=world.Q, R=world.R)
     save_episode(log, args.out)
     missing = sum(z is None for z in log.observations)

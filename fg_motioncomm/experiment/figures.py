@@ -25,6 +25,7 @@ from fg_motioncomm.experiment.results import (
     read_results,
     tables_markdown,
 )
+from fg_motioncomm.jsonio import atomic_output
 
 POLICY_COLORS = {"mcts": "C0", "greedy": "C1", "random": "C2", "stay": "C3"}
 ESTIMATOR_STYLES = {"ekf": "-", "isam2": "--"}
@@ -274,10 +275,8 @@ def draw_all(run_dir: str | os.PathLike[str], out_dir: str | os.PathLike[str] | 
         written.append(plot_calibration(summary, dst / CALIBRATION_FILE))
         written.append(plot_plan_time_table(summary, dst / PLAN_TIME_FILE))
     tables = dst / TABLES_FILE
-    tmp = tables.with_name(f".{tables.name}.tmp")
-    dst.mkdir(parents=True, exist_ok=True)
-    tmp.write_text(tables_markdown(summary), encoding="utf-8")
-    os.replace(tmp, tables)
+    with atomic_output(tables) as tmp:
+        tmp.write_text(tables_markdown(summary), encoding="utf-8")
     written.append(tables)
     if summary["episodes"] == 1 and summary["arms"] and (src / RESULTS_FILE).exists():
         arms = {(a["policy"], a["estimator"], a["world"]) for a in summary["arms"]}
