@@ -31,6 +31,7 @@ from fg_motioncomm.models import (
     sender_displacement,
     transition,
     transition_jacobian,
+    waypoint_index,
 )
 from fg_motioncomm.scenario import paper_Q, paper_R
 
@@ -113,7 +114,7 @@ class MultiHypothesisEKF:
         if self.backend not in ("numba", "numpy"):
             raise ValueError(f"backend: expected 'numba' or 'numpy', got {self.backend!r}")
         if self.clutter_loglik is None:
-            object.__setattr__(self, "clutter_loglik", math.log(1e-3 / (self.camera.width * self.camera.height)))
+            object.__setattr__(self, "clutter_loglik", self.camera.clutter_log_density())
 
     @property
     def n_hypotheses(self) -> int:
@@ -122,8 +123,7 @@ class MultiHypothesisEKF:
 
     def displacement(self, k: int) -> Array:
         """Sender displacement of step ``k`` per hypothesis, shape (M, 3) (m)."""
-        n = self.waypoints.shape[1] - 1
-        return self._displacements[0 if k == 0 else (k - 1) % n + 1]
+        return self._displacements[waypoint_index(k, self.waypoints.shape[1] - 1)]
 
     def predict(self, belief: GaussianMixtureBelief, u: ArrayLike) -> Prediction:
         """Lines 2-6 of Algorithm 1 for every hypothesis.

@@ -47,8 +47,15 @@ def tangent_from_params(omega: ArrayLike) -> Array:
     (GTSAM's ``Rot3.ExpmapDerivative`` is our :func:`~fg_motioncomm.geometry.right_jacobian`;
     ``tests/test_factors.py`` checks that.)
     """
-    omega = np.asarray(omega, dtype=float)
     T = np.eye(9)
+    T[0:6, 0:6] = _pose_tangent_from_params(omega)
+    return T
+
+
+def _pose_tangent_from_params(omega: ArrayLike) -> Array:
+    """The (6, 6) pose block ``blockdiag(J_r(omega), Exp(omega)^T)`` of :func:`tangent_from_params`."""
+    omega = np.asarray(omega, dtype=float)
+    T = np.zeros((6, 6))
     T[0:3, 0:3] = gtsam.Rot3.ExpmapDerivative(omega)
     T[3:6, 3:6] = gtsam.Rot3.Expmap(omega).matrix().T
     return T
@@ -73,10 +80,7 @@ def motion_noise_covariance(Q: ArrayLike, omega_next: ArrayLike) -> Array:
     omega_next : array-like, shape (3,)
         Predicted attitude at which the chart is evaluated (rad).
     """
-    omega_next = np.asarray(omega_next, dtype=float)
-    T = np.zeros((6, 6))
-    T[0:3, 0:3] = gtsam.Rot3.ExpmapDerivative(omega_next)
-    T[3:6, 3:6] = gtsam.Rot3.Expmap(omega_next).matrix().T
+    T = _pose_tangent_from_params(omega_next)
     C = T @ np.asarray(Q, dtype=float)[0:6, 0:6] @ T.T
     return 0.5 * (C + C.T)
 

@@ -255,7 +255,7 @@ class ISAM2Estimator:
         if self.waypoints.shape[0] != prior.n_hypotheses:
             raise ValueError(f"prior has {prior.n_hypotheses} hypotheses, the codebook {self.waypoints.shape[0]}")
         if clutter_loglik is None:
-            clutter_loglik = math.log(1e-3 / (self.camera.width * self.camera.height))
+            clutter_loglik = self.camera.clutter_log_density()
         self.clutter_loglik = clutter_loglik
         self._k = prior.k
         self._log_w = np.array(prior.log_weights, dtype=float)

@@ -95,6 +95,12 @@ class Camera:
                 & np.all(np.isfinite(z), axis=-1)
             )
 
+    def clutter_log_density(self, false_alarm: float = 1e-3) -> float:
+        """Log-density (per px^2) of a false detection: probability ``false_alarm`` spread uniformly
+        over the image. The estimators score a detection with it under a hypothesis that puts its
+        sender behind the camera (where eq. 15 has no meaning)."""
+        return math.log(false_alarm / (self.width * self.height))
+
     def to_dict(self) -> dict:
         """The ``camera`` object of a ``fgmc-episode/1`` log."""
         return {
