@@ -164,7 +164,7 @@ def run_benchmarks(repeats: int = 7, seed: int = 0, breakdown: bool = False) -> 
     result = {
         "format": "fgmc-bench/1",
         "cpu": cpu_name(),
-        "cores": os.cpu_count(),
+        "cores": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count(),
         "belief_update_us": update_s * 1e6,
         "plan_time_s": plan_s,
         "estimator_step_ms": {"ekf": episode_s * 1e3, **isam2_step_benchmark(max(1, min(repeats, 3)), seed)},
