@@ -23,6 +23,7 @@ policies on the same episode.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -189,13 +190,8 @@ def run_closed_loop(
         records.append(rec)
         if on_step is not None:
             on_step(rec)
-    log = EpisodeLog(
-        codebook=codebook,
-        camera=world.camera,
-        Q=Q,
-        R=R,
-        prior=None,
-        init_observations=tuple(init_obs),
+    log = dataclasses.replace(
+        header,
         controls=np.array([r.u for r in records]),
         observations=tuple(r.z for r in records),
         truth_class=true_class,

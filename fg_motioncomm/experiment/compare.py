@@ -16,7 +16,8 @@ from pathlib import Path
 import numpy as np
 
 from fg_motioncomm.episode import EpisodeLog, load_episode
-from fg_motioncomm.experiment.replay import ReplayResult, pose_errors, replay
+from fg_motioncomm.experiment.metrics import pose_error_series
+from fg_motioncomm.experiment.replay import ReplayResult, replay
 
 
 @dataclass(frozen=True)
@@ -73,28 +74,24 @@ def compare_log(
     W_ref = np.array([b.weights for b in ref.beliefs])
     map_ref = np.array([b.map_index for b in ref.beliefs])
     max_dw, differs, att, pos, ptrue, ms, series = {}, {}, {}, {}, {}, {}, {}
-    d0 = None
-    if log.truth_states is not None:
-        d0 = float(np.linalg.norm(log.truth_states[0, 6:9] - log.truth_states[0, 3:6]))
     for e, r in results.items():
         W = np.array([b.weights for b in r.beliefs])
         max_dw[e] = float(np.abs(W - W_ref).max())
         maps = np.array([b.map_index for b in r.beliefs])
         differs[e] = [int(k) for k in np.flatnonzero(maps != map_ref)]
-        if d0 is not None:
-            a, p = pose_errors(r.beliefs[-1], log.truth_states[-1], d0)
-            att[e], pos[e] = a, p
-        else:
-            att[e] = pos[e] = None
+        errors = None
+        if log.truth_states is not None:
+            errors = pose_error_series(log.truth_states, np.array([b.mean[b.map_index] for b in r.beliefs]))
+        att[e] = float(errors[0][-1]) if errors is not None else None
+        pos[e] = float(errors[1][-1]) if errors is not None else None
         ptrue[e] = float(W[-1, log.codebook.index(log.truth_class)]) if log.truth_class else None
         ms[e] = float(np.median(r.step_seconds) * 1e3) if r.step_seconds.size else 0.0
         ser: dict[str, list[float]] = {"step_ms": [float(t * 1e3) for t in r.step_seconds]}
         if log.truth_class:
             ser["true_prob"] = [float(w) for w in W[:, log.codebook.index(log.truth_class)]]
-        if d0 is not None:
-            errs = [pose_errors(b, s, d0) for b, s in zip(r.beliefs, log.truth_states, strict=True)]
-            ser["attitude_error_deg"] = [a for a, _ in errs]
-            ser["position_error"] = [p for _, p in errs]
+        if errors is not None:
+            ser["attitude_error_deg"] = errors[0].tolist()
+            ser["position_error"] = errors[1].tolist()
         series[e] = ser
     return LogComparison(label, tuple(estimators), log.K, max_dw, differs, att, pos, ms, ptrue, series)
 

@@ -7,7 +7,8 @@ import math
 import numpy as np
 
 from fg_motioncomm.episode import EpisodeLog
-from fg_motioncomm.experiment.replay import ReplayResult, pose_errors
+from fg_motioncomm.experiment.metrics import pose_error_series
+from fg_motioncomm.experiment.replay import ReplayResult
 
 
 def replay_table(log: EpisodeLog, result: ReplayResult) -> str:
@@ -34,9 +35,9 @@ def replay_table(log: EpisodeLog, result: ReplayResult) -> str:
         head,
         "-" * len(head),
     ]
-    d0 = None
-    if has_truth:
-        d0 = float(np.linalg.norm(log.truth_states[0, 6:9] - log.truth_states[0, 3:6]))
+    errors = None
+    if has_truth:  # attitude (deg) and position / d0 errors of the MAP hypothesis, per step
+        errors = pose_error_series(log.truth_states, np.array([b.mean[b.map_index] for b in result.beliefs]))
     for k, b in enumerate(result.beliefs):
         if k == 0:
             ctrl, obs = f"{'':>5} {'':>4}", f"{'prior':>13}"
@@ -50,8 +51,7 @@ def replay_table(log: EpisodeLog, result: ReplayResult) -> str:
         mark = "" if log.truth_class is None else ("*" if names[b.map_index] == log.truth_class else " ")
         row += f"  {b.entropy:>6.3f}  {names[b.map_index] + mark:<{width}}"
         if has_truth:
-            att, pos = pose_errors(b, log.truth_states[k], d0)
-            row += f"  {att:>7.2f}  {pos:>5.3f}"
+            row += f"  {errors[0][k]:>7.2f}  {errors[1][k]:>5.3f}"
         lines.append(row)
     final = result.beliefs[-1]
     summary = f"final: P({names[final.map_index]}) = {final.weights[final.map_index]:.3f}, H = {final.entropy:.3f} nats"
