@@ -188,13 +188,31 @@ def test_missing_observation_and_behind_camera() -> None:
 def test_bounded_graph_over_a_long_episode() -> None:
     cb = paper_codebook()
     log = simulate_episode(cb, "tilted", 150, np.random.default_rng(9))
-    est = ISAM2Estimator(cb.waypoints, initial_belief(log), log.camera, log.Q, log.R, settings=ISAM2Settings(lag=8.0))
-    sizes = []
+    ests = [
+        ISAM2Estimator(cb.waypoints, initial_belief(log), log.camera, log.Q, log.R, settings=ISAM2Settings(lag=8.0)),
+        ISAM2Estimator(
+            cb.waypoints,
+            initial_belief(log),
+            log.camera,
+            log.Q,
+            log.R,
+            settings=ISAM2Settings(lag=8.0, reuse_factor_slots=False),
+        ),
+    ]
+    sizes, slots, slots_unreused = [], [], []
     for u, z in zip(log.controls, log.observations, strict=True):
-        b = est.step(u, z)
-        sizes.append(len(est.graphs[0].estimate.keys()))
+        b, b_unreused = (est.step(u, z) for est in ests)
+        sizes.append(len(ests[0].graphs[0].estimate.keys()))
+        slots.append(ests[0].graphs[0].smoother.getFactors().size())
+        slots_unreused.append(ests[1].graphs[0].smoother.getFactors().size())
         assert np.all(np.isfinite(b.mean)) and np.all(np.linalg.eigvalsh(b.cov) > 0)
+        # reusing emptied factor slots changes nothing but the bookkeeping
+        np.testing.assert_allclose(b.mean, b_unreused.mean, atol=1e-8)
+        np.testing.assert_allclose(b.log_weights, b_unreused.log_weights, atol=1e-8)
     assert max(sizes[50:]) <= 2 * (8 + 2) and max(sizes[50:]) == max(sizes[100:])
+    # live factors: prior/marginal + 3 per step in the window; no empty slots pile up
+    assert max(slots[50:]) == max(slots[100:]) <= 3 * (8 + 2) + 4
+    assert slots_unreused[-1] > 3 * slots[-1]  # without reuse, the list grows with the episode
 
 
 def test_settings_are_checked() -> None:
@@ -217,3 +235,51 @@ def test_ill_conditioned_window_falls_back_instead_of_failing() -> None:
     out = run_arm_episode(ArmJob(paper_codebook(), 19, "random", "isam2", "model", 30, 0))
     assert "error" not in out["record"]
     assert len(out["record"]["entropy"]) == 31
+
+
+def test_compiled_kernels_equal_their_numpy_definitions() -> None:
+    """The smoother's numba algebra against the readable numpy definitions, to 1e-12."""
+    from fg_motioncomm.estimators._smoother_kernels import (
+        condition_kernel,
+        motion_noise_kernel,
+        params_cov_kernel,
+        trailing_marginal_kernel,
+    )
+    from fg_motioncomm.estimators.factors import motion_noise_covariance, params_from_tangent
+
+    rng = np.random.default_rng(4)
+    for omega in (rng.normal(size=3), np.array([1e-7, 0.0, -2e-7]), np.array([0.0, 0.0, 3.1])):
+        out = np.empty((6, 6))
+        motion_noise_kernel(paper_Q()[0:6, 0:6].copy(), omega, out)
+        np.testing.assert_allclose(out, motion_noise_covariance(paper_Q(), omega), atol=1e-12)
+        X = rng.normal(size=(9, 9))
+        C = X @ X.T
+        B = params_from_tangent(omega)
+        params_cov_kernel(omega, C, out9 := np.empty((9, 9)))
+        np.testing.assert_allclose(out9, B @ C @ B.T, atol=1e-12)
+    X = rng.normal(size=(30, 30))
+    H = X @ X.T + 0.1 * np.eye(30)
+    cov = np.empty((9, 9))
+    assert trailing_marginal_kernel(H, 9, cov)
+    np.testing.assert_allclose(cov, np.linalg.inv(H)[-9:, -9:], rtol=1e-9, atol=1e-12)
+    assert not trailing_marginal_kernel(H - 2.0 * np.linalg.eigvalsh(H)[-1] * np.eye(30), 9, cov)
+    # a time-ordered chain: block-tridiagonal information, the envelope path of the kernel
+    Hc = np.zeros((45, 45))
+    for j in range(4):
+        J = rng.normal(size=(9, 18))
+        Hc[9 * j : 9 * j + 18, 9 * j : 9 * j + 18] += J.T @ J
+    Hc += 0.5 * np.eye(45)
+    assert trailing_marginal_kernel(Hc, 9, cov)
+    np.testing.assert_allclose(cov, np.linalg.inv(Hc)[-9:, -9:], rtol=1e-9, atol=1e-12)
+    # Kalman conditioning on a whitened 2-D factor
+    A, b = rng.normal(size=(2, 9)), rng.normal(size=2)
+    Sigma = np.linalg.inv(H[:9, :9])
+    R = np.array([[4.0, 1.0], [1.0, 3.0]])
+    delta, post = np.empty(9), np.empty((9, 9))
+    ll = condition_kernel(A, b, Sigma, float(np.log(np.linalg.det(R))), delta, post)
+    S = A @ Sigma @ A.T + np.eye(2)
+    ll_ref = -0.5 * (b @ np.linalg.solve(S, b) + np.log(np.linalg.det(S) * np.linalg.det(R)) + 2 * np.log(2 * np.pi))
+    K = Sigma @ A.T @ np.linalg.inv(S)
+    assert abs(ll - ll_ref) < 1e-12
+    np.testing.assert_allclose(delta, K @ b, atol=1e-12)
+    np.testing.assert_allclose(post, Sigma - K @ S @ K.T, atol=1e-12)  # the Joseph form's value

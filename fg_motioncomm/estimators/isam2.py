@@ -26,12 +26,16 @@ from numpy.typing import ArrayLike
 
 from fg_motioncomm.belief import GaussianMixtureBelief, normalize_log_weights
 from fg_motioncomm.errors import InputError
+from fg_motioncomm.estimators._smoother_kernels import (
+    condition_kernel,
+    motion_noise_kernel,
+    params_cov_kernel,
+    trailing_marginal_kernel,
+)
 from fg_motioncomm.estimators.factors import (
     body_P_sensor,
     calibration,
-    motion_noise_covariance,
     params_from_pose3,
-    params_from_tangent,
     pose3_from_params,
     projection_custom_factor,
     projection_factor,
@@ -71,6 +75,11 @@ class ISAM2Settings:
         configuration in which the smoother reproduces the EKF exactly on a linear model).
     projection : {"builtin", "custom"}
         ``GenericProjectionFactorCal3_S2`` (default, faster) or our ``CustomFactor``.
+    reuse_factor_slots : bool
+        iSAM2's ``findUnusedFactorSlots``: put new factors into the slots that marginalisation
+        emptied. Without it the factor list grows by one empty slot per marginalised factor
+        (3800 slots after 1000 steps, and a step 13 % slower); the estimates are the same to
+        1e-10 (``tests/test_isam2.py``).
     """
 
     lag: float = 5.0
@@ -78,6 +87,7 @@ class ISAM2Settings:
     relinearize_skip: int = 1
     relinearize: bool = True
     projection: str = "builtin"
+    reuse_factor_slots: bool = True
 
     def isam2_params(self) -> gtsam.ISAM2Params:
         """The ``gtsam.ISAM2Params`` for these settings."""
@@ -85,6 +95,7 @@ class ISAM2Settings:
         p.setRelinearizeThreshold(self.relinearize_threshold)
         p.relinearizeSkip = self.relinearize_skip
         p.enableRelinearization = self.relinearize
+        p.findUnusedFactorSlots = self.reuse_factor_slots
         return p
 
 
@@ -124,27 +135,28 @@ class HypothesisSmoother:
     def joint_marginal(self, keys: list[int]) -> Array:
         """Joint marginal covariance of ``keys`` in GTSAM's tangent coordinates, blocks in order.
 
-        The window's factors are linearised at the current estimate and every other variable is
-        eliminated first (sequentially, in one C++ call); the information left on ``keys`` is
-        inverted. This is the marginal at the same linearisation point as the factor scored in
-        :meth:`condition`, and three times cheaper than ``ISAM2.jointMarginalCovariance`` on
+        The window's factors are linearised at the current estimate; the dense information
+        matrix of the window, ordered with ``keys`` last, is factored once (Cholesky) and the
+        marginal read from its trailing block (``_smoother_kernels.trailing_marginal_kernel``).
+        This is the marginal at the same linearisation point as the factor scored in
+        :meth:`condition`, and several times cheaper than ``ISAM2.jointMarginalCovariance`` on
         these small windows (which answers at iSAM2's own, slightly older, point, and is the
-        fallback when the window is too ill-conditioned to eliminate at the estimate).
+        fallback when the window is not numerically positive definite at the estimate).
         """
         gfg = self.smoother.getFactors().linearize(self.estimate)
         wanted = set(keys)
-        others = gtsam.Ordering([key for key in self.estimate.keys() if key not in wanted])
-        last = gtsam.Ordering(keys)
-        try:
-            rest = gfg.eliminatePartialSequential(others)[1] if others.size() else gfg
-            info, _ = rest.hessian(last)
-            cov = np.linalg.inv(info)
-        except (RuntimeError, np.linalg.LinAlgError):
-            # Ill-conditioned at the estimate (e.g. a wrong hypothesis whose sender drifted close
-            # to its camera plane, where a projection factor's Jacobian explodes): fall back to
-            # iSAM2's own marginal at its linearisation point.
+        # time order (P_j, X_j, P_j+1, ...) keeps the chain's information matrix banded
+        others = sorted((key for key in self.estimate.keys() if key not in wanted), key=_time_then_kind)
+        H, _ = gfg.hessian(gtsam.Ordering(others + list(keys)))
+        d = sum(_key_dim(key) for key in keys)
+        cov = np.empty((d, d))
+        if not trailing_marginal_kernel(H, d, cov):
+            # Not positive definite at the estimate (e.g. a wrong hypothesis whose sender drifted
+            # close to its camera plane, where a projection factor's Jacobian explodes): fall
+            # back to iSAM2's own marginal at its linearisation point.
             cov = self.smoother.getISAM2().jointMarginalCovariance(keys).fullMatrix()
-        return 0.5 * (cov + cov.T)
+            cov = 0.5 * (cov + cov.T)
+        return cov
 
     def condition(self, factor: gtsam.NonlinearFactor, keys: list[int], R: Array) -> tuple[float, Array, Array]:
         """Predictive log-density of a not-yet-added factor, and the state conditioned on it.
@@ -173,18 +185,26 @@ class HypothesisSmoother:
             raise RuntimeError(f"factor keys {list(jf.keys())} differ from marginal keys {keys}")
         A, b = jf.jacobian()
         Sigma = self.joint_marginal(keys)
-        SAt = Sigma @ A.T
-        Sw = A @ SAt
-        Sw[0, 0] += 1.0
-        Sw[1, 1] += 1.0
-        det = Sw[0, 0] * Sw[1, 1] - Sw[0, 1] * Sw[1, 0]  # the observation is 2-D: closed form
-        Sw_inv = np.array([[Sw[1, 1], -Sw[0, 1]], [-Sw[1, 0], Sw[0, 0]]]) / det
+        delta = np.empty(Sigma.shape[0])
+        cov = np.empty_like(Sigma)
         logdet_R = math.log(R[0, 0] * R[1, 1] - R[0, 1] * R[1, 0])
-        loglik = -0.5 * (float(b @ Sw_inv @ b) + math.log(det) + logdet_R + 2.0 * _LOG_2PI)
-        K = SAt @ Sw_inv
-        IKA = np.eye(Sigma.shape[0]) - K @ A
-        cov = IKA @ Sigma @ IKA.T + K @ K.T
-        return loglik, K @ b, 0.5 * (cov + cov.T)
+        loglik = condition_kernel(A, b, Sigma, logdet_R, delta, cov)
+        return loglik, delta, cov
+
+
+_INDEX_BITS = 56  # a gtsam symbol key is (character << 56) | index
+_INDEX_MASK = (1 << _INDEX_BITS) - 1
+_POSE_CHR = ord("p")
+
+
+def _key_dim(key: int) -> int:
+    """Tangent dimension of a pose (6) or sender (3) key."""
+    return 6 if key >> _INDEX_BITS == _POSE_CHR else 3
+
+
+def _time_then_kind(key: int) -> tuple[int, int]:
+    """Sort key: step index, then the pose before the sender."""
+    return key & _INDEX_MASK, key >> _INDEX_BITS
 
 
 def joint_prior_factor(mean: Array, cov: Array) -> tuple[gtsam.Values, gtsam.NonlinearFactorGraph]:
@@ -262,6 +282,8 @@ class ISAM2Estimator:
         self._r_noise = gtsam.noiseModel.Gaussian.Covariance(self.R)
         self._x_noise = gtsam.noiseModel.Gaussian.Covariance(self.Q[6:9, 6:9])
         self._camera_cache = (calibration(self.camera), body_P_sensor(self.camera))
+        self._cam_axis = np.ascontiguousarray(self.camera.R_cb[:, 2])  # depth = R_cb[:, 2] . (p_body - t_cb)
+        self._Q6 = np.ascontiguousarray(self.Q[0:6, 0:6])
         self.graphs = []
         for m in range(prior.n_hypotheses):
             values, factors = joint_prior_factor(prior.mean[m], prior.cov[m])
@@ -294,6 +316,7 @@ class ISAM2Estimator:
         loglik = np.zeros(M)
         mean = np.empty((M, 9))
         cov = np.empty((M, 9, 9))
+        motion_cov = np.empty((6, 6))
         make = projection_factor if self.settings.projection == "builtin" else projection_custom_factor
         for m, g in enumerate(self.graphs):
             k0, k1 = g.k, g.k + 1
@@ -301,7 +324,8 @@ class ISAM2Estimator:
             pose_pred = pose0.compose(delta)
             omega_pred, _ = params_from_pose3(pose_pred)
             factors = self._pending[m]
-            motion_noise = gtsam.noiseModel.Gaussian.Covariance(motion_noise_covariance(self.Q, omega_pred))
+            motion_noise_kernel(self._Q6, omega_pred, motion_cov)
+            motion_noise = gtsam.noiseModel.Gaussian.Covariance(motion_cov)
             factors.add(gtsam.BetweenFactorPose3(pose_key(k0), pose_key(k1), delta, motion_noise))
             factors.add(gtsam.BetweenFactorPoint3(sender_key(k0), sender_key(k1), disp[m], self._x_noise))
             values = gtsam.Values()
@@ -313,7 +337,7 @@ class ISAM2Estimator:
             pose, x = g.estimate.atPose3(keys[0]), g.estimate.atPoint3(keys[1])
             tangent_cov = None
             if z is not None:
-                depth = float(self.camera.to_camera(pose.transformTo(x))[2])
+                depth = float(self._cam_axis @ (pose.transformTo(x) - self.camera.t_cb))
                 if depth <= self.camera.min_depth:
                     loglik[m] = self.clutter_loglik  # cannot explain a detection: no factor
                 else:
@@ -326,9 +350,7 @@ class ISAM2Estimator:
             self._posterior[m] = (pose, x)
             omega, t = params_from_pose3(pose)
             mean[m] = np.concatenate([omega, t, x])
-            B = params_from_tangent(omega)
-            C = B @ tangent_cov @ B.T
-            cov[m] = 0.5 * (C + C.T)
+            params_cov_kernel(omega, tangent_cov, cov[m])
         self._k += 1
         if z is not None:
             self._log_w = normalize_log_weights(self._log_w + loglik)
