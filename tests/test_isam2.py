@@ -99,10 +99,11 @@ def test_linear_gaussian_smoother_equals_kalman_filter() -> None:
     assert len(smoothers[0].estimate.keys()) <= 2 * (settings.lag + 2)
 
 
-def _low_noise_episode(seed: int, scale: float):
+def _low_noise_episode(seed: int, scale: float, true_class: str = "narrow"):
+    """An episode of the paper's model with ``Q, R`` scaled by ``scale`` (noise std by sqrt(scale))."""
     cb = paper_codebook()
     rng = np.random.default_rng(seed)
-    log = simulate_episode(cb, "narrow", 30, rng, Q=paper_Q() * scale, R=paper_R() * scale)
+    log = simulate_episode(cb, true_class, 30, rng, Q=paper_Q() * scale, R=paper_R() * scale)
     prior = initial_belief(log)
     cov = prior.cov * scale  # an initialisation as precise as the scaled noise
     mean = prior.mean.copy()
@@ -111,9 +112,32 @@ def _low_noise_episode(seed: int, scale: float):
     return cb, log, GaussianMixtureBelief(mean, cov, prior.log_weights)
 
 
+@pytest.mark.parametrize(("seed", "true_class"), [(2, "narrow"), (3, "wide"), (4, "tilted"), (5, "narrow")])
+def test_low_noise_agrees_with_ekf(seed: int, true_class: str) -> None:
+    """0.01 x the paper's noise (std; Q and R x 1e-4): weights within 0.01, means within 1e-3.
+
+    Means are compared for the true class and for every hypothesis both estimators still give
+    more than 1e-3; a hypothesis the data have rejected sits tens of sigmas from its
+    observations, where two linearisations need not agree (docs/estimators.md).
+    """
+    cb, log, prior = _low_noise_episode(seed, 1e-4, true_class)
+    est = ISAM2Estimator(cb.waypoints, prior, log.camera, log.Q, log.R)
+    ekf = MultiHypothesisEKF(cb.waypoints, log.camera, log.Q, log.R)
+    b_ekf = prior
+    m = cb.index(log.truth_class)
+    for u, z in zip(log.controls, log.observations, strict=True):
+        b = est.step(u, z)
+        b_ekf = ekf.step(b_ekf, u, z)
+        assert np.abs(b.weights - b_ekf.weights).max() < 0.01
+        live = np.flatnonzero((b.weights > 1e-3) & (b_ekf.weights > 1e-3))
+        for j in {m, *live.tolist()}:
+            assert np.abs(b.mean[j] - b_ekf.mean[j]).max() < 1e-3
+    assert b.map_index == b_ekf.map_index == m
+
+
 @pytest.mark.parametrize("seed", [2, 3])
-def test_low_noise_agrees_with_ekf(seed: int) -> None:
-    """0.01 x the paper's noise: weights within 0.01 at every step; true-class means close."""
+def test_low_noise_variance_agrees_with_ekf(seed: int) -> None:
+    """0.01 x the paper's noise *variance* (std x 0.1): weights within 0.01, true-class means within 1e-3."""
     cb, log, prior = _low_noise_episode(seed, 0.01)
     est = ISAM2Estimator(cb.waypoints, prior, log.camera, log.Q, log.R)
     ekf = MultiHypothesisEKF(cb.waypoints, log.camera, log.Q, log.R)
@@ -127,7 +151,7 @@ def test_low_noise_agrees_with_ekf(seed: int) -> None:
         worst = max(worst, float(np.abs(b.mean[m] - b_ekf.mean[m]).max()))
         d = b.mean[m] - b_ekf.mean[m]
         assert d @ np.linalg.solve(b_ekf.cov[m], d) < 0.25  # within half a standard deviation
-    assert worst < 1e-2
+    assert worst < 1e-3
 
 
 def test_difference_to_ekf_shrinks_with_the_noise() -> None:
@@ -146,21 +170,82 @@ def test_difference_to_ekf_shrinks_with_the_noise() -> None:
     assert diffs[1] < diffs[0] / 30  # 100x less noise variance: ~100x smaller difference
 
 
-def test_nominal_noise_same_map_on_separable_codebook() -> None:
-    cb = separable_codebook()
+def _simulate_like_cli(codebook, seed: int):
+    """The episode of ``fgmc simulate --codebook NAME --seed SEED`` (model world, 30 steps)."""
+    from fg_motioncomm.experiment.worlds import make_world
+
+    rng = np.random.default_rng(seed)
+    true_class = codebook.class_names[int(rng.integers(codebook.M))]
+    world = make_world("model", codebook, codebook.index(true_class))
+    return simulate_episode(codebook, true_class, 30, rng, world=world, Q=world.Q, R=world.R)
+
+
+def _nominal_comparison(codebook, seeds):
+    from fg_motioncomm.experiment.metrics import pose_error_series
+
     same = total = 0
-    for seed in range(6):
-        log = simulate_episode(cb, cb.class_names[seed % cb.M], 30, np.random.default_rng(seed))
+    err = {"ekf": [], "isam2": []}
+    for seed in seeds:
+        log = _simulate_like_cli(codebook, seed)
         prior = initial_belief(log)
-        est = ISAM2Estimator(cb.waypoints, prior, log.camera, log.Q, log.R)
-        ekf = MultiHypothesisEKF(cb.waypoints, log.camera, log.Q, log.R)
+        est = ISAM2Estimator(codebook.waypoints, prior, log.camera, log.Q, log.R)
+        ekf = MultiHypothesisEKF(codebook.waypoints, log.camera, log.Q, log.R)
         b_ekf = prior
         for u, z in zip(log.controls, log.observations, strict=True):
             b, b_ekf = est.step(u, z), ekf.step(b_ekf, u, z)
             same += b.map_index == b_ekf.map_index
             total += 1
-        assert cb.class_names[b.map_index] == log.truth_class
-    assert same / total >= 0.95
+        for name, final in (("isam2", b), ("ekf", b_ekf)):
+            # rows: start (sets d0 = |x_0 - t_0|) and last step
+            means = np.stack([prior.mean[prior.map_index], final.mean[final.map_index]])
+            att, pos = pose_error_series(log.truth_states[[0, -1]], means)
+            err[name].append((att[1], pos[1]))
+    return same / total, {name: np.mean(v, axis=0) for name, v in err.items()}
+
+
+def test_nominal_noise_paper_codebook_same_map_and_pose_no_worse() -> None:
+    """20 seeded episodes at the paper's noise: same MAP class on >= 95 % of steps, final pose no worse."""
+    share, err = _nominal_comparison(paper_codebook(), range(20))
+    assert share >= 0.95
+    assert err["isam2"][0] <= err["ekf"][0]  # mean attitude error of the MAP hypothesis (deg)
+    assert err["isam2"][1] <= err["ekf"][1]  # mean position error / initial distance
+
+
+def test_nominal_noise_separable_codebook_same_map() -> None:
+    share, _ = _nominal_comparison(separable_codebook(), range(6))
+    assert share >= 0.95
+
+
+def test_first_estimate_motion_factor_equals_the_custom_factor_in_the_graph() -> None:
+    """The compiled, linearised-once motion factor gives the same beliefs as the CustomFactor.
+
+    With relinearisation on but a threshold no delta reaches, iSAM2 linearises the
+    ``CustomFactor``s only at their insertion points: the same graph as the default.
+    """
+    cb = paper_codebook()
+    log = simulate_episode(cb, "tilted", 25, np.random.default_rng(11))
+    prior = initial_belief(log)
+    fast = ISAM2Estimator(cb.waypoints, prior, log.camera, log.Q, log.R)
+    never = ISAM2Settings(relinearize=True, relinearize_threshold=1e9)
+    callbacks = ISAM2Estimator(cb.waypoints, prior, log.camera, log.Q, log.R, settings=never)
+    assert isinstance(callbacks.graphs[0].smoother.getFactors().at(0), gtsam.CustomFactor)
+    for u, z in zip(log.controls, log.observations, strict=True):
+        a, b = fast.step(u, z), callbacks.step(u, z)
+        np.testing.assert_allclose(a.mean, b.mean, atol=1e-9)
+        np.testing.assert_allclose(a.cov, b.cov, atol=1e-9)
+        np.testing.assert_allclose(a.log_weights, b.log_weights, atol=1e-9)
+
+
+@pytest.mark.parametrize("settings", [ISAM2Settings(chart="pose3"), ISAM2Settings(chart="pose3", relinearize=True)])
+def test_pose3_chart_decodes_the_separable_codebook(settings: ISAM2Settings) -> None:
+    cb = separable_codebook()
+    for seed in range(3):
+        log = _simulate_like_cli(cb, seed)
+        est = ISAM2Estimator(cb.waypoints, initial_belief(log), log.camera, log.Q, log.R, settings=settings)
+        for u, z in zip(log.controls, log.observations, strict=True):
+            b = est.step(u, z)
+            assert np.all(np.linalg.eigvalsh(b.cov) > 0)
+        assert cb.class_names[b.map_index] == log.truth_class and b.weights.max() > 0.9
 
 
 def test_missing_observation_and_behind_camera() -> None:
@@ -220,6 +305,8 @@ def test_settings_are_checked() -> None:
     log = simulate_episode(cb, "wide", 2, np.random.default_rng(0))
     from fg_motioncomm.errors import InputError
 
+    with pytest.raises(InputError, match="chart"):
+        ISAM2Estimator(cb.waypoints, initial_belief(log), settings=ISAM2Settings(chart="se3"))
     with pytest.raises(InputError, match="lag"):
         ISAM2Estimator(cb.waypoints, initial_belief(log), settings=ISAM2Settings(lag=0.5))
     Q = paper_Q()
@@ -235,6 +322,20 @@ def test_ill_conditioned_window_falls_back_instead_of_failing() -> None:
     out = run_arm_episode(ArmJob(paper_codebook(), 19, "random", "isam2", "model", 30, 0))
     assert "error" not in out["record"]
     assert len(out["record"]["entropy"]) == 31
+
+
+def test_window_marginal_equals_isam2_bayes_tree_marginal() -> None:
+    cb = paper_codebook()
+    log = simulate_episode(cb, "wide", 12, np.random.default_rng(3))
+    est = ISAM2Estimator(cb.waypoints, initial_belief(log), log.camera, log.Q, log.R)
+    for u, z in zip(log.controls, log.observations, strict=True):
+        est.step(u, z)
+        for g in est.graphs:
+            keys = [pose_key(g.k), sender_key(g.k)]
+            isam = g.smoother.getISAM2()
+            ours = g.window_marginal(keys, isam.getLinearizationPoint())
+            theirs = isam.jointMarginalCovariance(keys).fullMatrix()
+            np.testing.assert_allclose(ours, theirs, rtol=1e-7, atol=1e-10)
 
 
 def test_compiled_kernels_equal_their_numpy_definitions() -> None:

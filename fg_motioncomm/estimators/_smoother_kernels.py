@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from fg_motioncomm.estimators._ekf_kernels import _exp, _jr, _jr_inv, _mm, _mmt, jit
+from fg_motioncomm.estimators._ekf_kernels import _exp, _jr, _jr_inv, _mm, _mmt, _skew, jit
 
 _LOG_2PI = math.log(2.0 * math.pi)
 
@@ -160,3 +160,116 @@ def condition_kernel(
         for j in range(n):
             cov[i, j] += K[i, 0] * K[j, 0] + K[i, 1] * K[j, 1]
     return -0.5 * (maha + math.log(det) + logdet_R + 2.0 * _LOG_2PI)
+
+
+@jit
+def paper_update_kernel(
+    omega: np.ndarray,
+    t: np.ndarray,
+    x: np.ndarray,
+    d: np.ndarray,
+    tangent_cov: np.ndarray,
+    mean: np.ndarray,
+    cov: np.ndarray,
+) -> None:
+    """A tangent correction ``d`` and covariance at ``(omega, t, x)`` in the paper's chart.
+
+    With ``B = blockdiag(J_r(omega)^-1, Exp(omega), I_3)``: ``mean = (omega, t, x) + B d`` (the
+    EKF's additive update, eq. 8) and ``cov = B C B^T``; both at the linearisation point.
+    """
+    W = np.empty((3, 3))
+    J = np.empty((3, 3))
+    E = np.empty((3, 3))
+    _jr_inv(omega, W, J)
+    _exp(omega, W, E)
+    B = np.zeros((9, 9))
+    for i in range(3):
+        for j in range(3):
+            B[i, j] = J[i, j]
+            B[3 + i, 3 + j] = E[i, j]
+        B[6 + i, 6 + i] = 1.0
+    for i in range(3):
+        mean[i] = omega[i]
+        mean[3 + i] = t[i]
+        mean[6 + i] = x[i]
+    for i in range(9):
+        acc = 0.0
+        for j in range(9):
+            acc += B[i, j] * d[j]
+        mean[i] += acc
+    _sandwich(B, tangent_cov, cov)
+
+
+@jit
+def _near(w: np.ndarray, ref: np.ndarray, out: np.ndarray) -> None:
+    """out = the rotation vector of the rotation ``w`` that is closest to ``ref``."""
+    th = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
+    f = 1.0
+    if th > 1e-9:
+        g = 1.0 - 2.0 * math.pi / th
+        d_w = 0.0
+        d_alt = 0.0
+        for i in range(3):
+            d_w += (w[i] - ref[i]) ** 2
+            d_alt += (g * w[i] - ref[i]) ** 2
+        if d_alt < d_w:
+            f = g
+    for i in range(3):
+        out[i] = f * w[i]
+
+
+@jit
+def paper_motion_kernel(
+    w_pred: np.ndarray,
+    w1: np.ndarray,
+    R0: np.ndarray,
+    R1: np.ndarray,
+    Ru: np.ndarray,
+    t0: np.ndarray,
+    t1: np.ndarray,
+    u_trans: np.ndarray,
+    whitening: np.ndarray,
+    A0: np.ndarray,
+    A1: np.ndarray,
+    b: np.ndarray,
+) -> None:
+    """Whitened linearisation ``A0 d0 + A1 d1 - b`` of the paper's motion residual (eqs. 2, 5).
+
+    Same equations as ``factors.paper_motion_error_and_jacobians``: ``w_pred = Log(R0 Exp(u_rot))``
+    and ``w1 = Log(R1)`` (taken nearest ``w_pred`` here), ``e = (w1 - w_pred,
+    t1 - t0 - R0 u_trans)``, ``b = -L^-1 e``, ``A_i = L^-1 H_i``.
+    """
+    W = np.empty((3, 3))
+    Jp = np.empty((3, 3))
+    J1 = np.empty((3, 3))
+    w1n = np.empty(3)
+    _near(w1, w_pred, w1n)
+    _jr_inv(w_pred, W, Jp)
+    _jr_inv(w1n, W, J1)
+    e = np.empty(6)
+    for i in range(3):
+        e[i] = w1n[i] - w_pred[i]
+        e[3 + i] = t1[i] - t0[i] - (R0[i, 0] * u_trans[0] + R0[i, 1] * u_trans[1] + R0[i, 2] * u_trans[2])
+    H0 = np.zeros((6, 6))
+    H1 = np.zeros((6, 6))
+    S = np.empty((3, 3))
+    _skew(u_trans, S)
+    for i in range(3):
+        for j in range(3):
+            a = 0.0  # -(J_r^-1(w_pred) Ru^T)
+            c = 0.0  # R0 [u]_x
+            for r in range(3):
+                a += Jp[i, r] * Ru[j, r]
+                c += R0[i, r] * S[r, j]
+            H0[i, j] = -a
+            H0[3 + i, j] = c
+            H0[3 + i, 3 + j] = -R0[i, j]
+            H1[i, j] = J1[i, j]
+            H1[3 + i, 3 + j] = R1[i, j]
+    _mm(whitening, H0, A0)
+    _mm(whitening, H1, A1)
+    for i in range(6):
+        acc = 0.0
+        for j in range(6):
+            acc += whitening[i, j] * e[j]
+        b[i] = -acc

@@ -29,19 +29,23 @@ from fg_motioncomm.errors import InputError
 from fg_motioncomm.estimators._smoother_kernels import (
     condition_kernel,
     motion_noise_kernel,
+    paper_update_kernel,
     params_cov_kernel,
     trailing_marginal_kernel,
 )
 from fg_motioncomm.estimators.factors import (
     body_P_sensor,
     calibration,
+    paper_motion_factor,
+    paper_motion_linear_factor,
+    paper_prior_factor,
     params_from_pose3,
     pose3_from_params,
     projection_custom_factor,
     projection_factor,
     tangent_from_params,
 )
-from fg_motioncomm.geometry import Array
+from fg_motioncomm.geometry import Array, wrap_rotvec
 from fg_motioncomm.models import Camera, paper_camera, sender_displacement
 from fg_motioncomm.scenario import paper_Q, paper_R
 
@@ -66,13 +70,22 @@ class ISAM2Settings:
     ----------
     lag : float
         Fixed lag in steps: states older than ``lag`` steps are marginalised (bounded cost).
-    relinearize_threshold : float
-        iSAM2 relinearisation threshold on the tangent-space delta.
-    relinearize_skip : int
-        Check for relinearisation every ``relinearize_skip`` updates.
+    chart : {"paper", "pose3"}
+        How the prior and the motion noise are modelled. ``"paper"`` (default): the paper's
+        additive Gaussian noise on ``(omega, t)``, as ``CustomFactor``s (``factors.paper_*``) --
+        the EKF's own model. ``"pose3"``: a Gaussian on the ``Pose3`` tangent
+        (``LinearContainerFactor`` prior, ``BetweenFactorPose3``), the covariances mapped to
+        first order (``factors.motion_noise_covariance``).
     relinearize : bool
-        ``False`` keeps every factor at the linearisation point it was created with (the
-        configuration in which the smoother reproduces the EKF exactly on a linear model).
+        ``False`` (default) keeps every factor at its first estimate, the point it was created
+        at, which is where the EKF linearises it too (first-estimate Jacobians); ``True`` lets
+        iSAM2 relinearise. Why the default is ``False``: ``docs/estimators.md`` (relinearising
+        bearing factors inside a window whose marginal prior is fixed makes the class weights
+        over-confident; measured against a particle-filter posterior).
+    relinearize_threshold : float
+        iSAM2 relinearisation threshold on the tangent-space delta (with ``relinearize``).
+    relinearize_skip : int
+        Check for relinearisation every ``relinearize_skip`` updates (with ``relinearize``).
     projection : {"builtin", "custom"}
         ``GenericProjectionFactorCal3_S2`` (default, faster) or our ``CustomFactor``.
     reuse_factor_slots : bool
@@ -83,9 +96,10 @@ class ISAM2Settings:
     """
 
     lag: float = 5.0
+    chart: str = "paper"
+    relinearize: bool = False
     relinearize_threshold: float = 0.01
     relinearize_skip: int = 1
-    relinearize: bool = True
     projection: str = "builtin"
     reuse_factor_slots: bool = True
 
@@ -135,27 +149,37 @@ class HypothesisSmoother:
     def joint_marginal(self, keys: list[int]) -> Array:
         """Joint marginal covariance of ``keys`` in GTSAM's tangent coordinates, blocks in order.
 
-        The window's factors are linearised at the current estimate; the dense information
-        matrix of the window, ordered with ``keys`` last, is factored once (Cholesky) and the
-        marginal read from its trailing block (``_smoother_kernels.trailing_marginal_kernel``).
-        This is the marginal at the same linearisation point as the factor scored in
-        :meth:`condition`, and several times cheaper than ``ISAM2.jointMarginalCovariance`` on
-        these small windows (which answers at iSAM2's own, slightly older, point, and is the
-        fallback when the window is not numerically positive definite at the estimate).
+        The marginal of the window's factors linearised at iSAM2's linearisation point (with
+        relinearisation off: every factor at its first estimate, as in the EKF), computed by
+        :meth:`window_marginal` (one banded Cholesky, no Python callbacks). It is the marginal
+        iSAM2's Bayes tree holds; ``ISAM2.jointMarginalCovariance`` gives the same to round-off
+        (``tests/test_isam2.py``) at 2.5 times the cost and is the fallback should the dense
+        window not be numerically positive definite.
         """
-        gfg = self.smoother.getFactors().linearize(self.estimate)
+        isam = self.smoother.getISAM2()
+        try:
+            return self.window_marginal(keys, isam.getLinearizationPoint())
+        except RuntimeError:
+            cov = isam.jointMarginalCovariance(keys).fullMatrix()
+            return 0.5 * (cov + cov.T)
+
+    def window_marginal(self, keys: list[int], point: gtsam.Values) -> Array:
+        """Joint marginal of ``keys`` from the window's factors linearised at ``point``.
+
+        The dense information matrix of the window, time-ordered (banded) with ``keys`` last, is
+        factored once (Cholesky) and the marginal read from its trailing block
+        (``_smoother_kernels.trailing_marginal_kernel``). Raises ``RuntimeError`` if it is not
+        numerically positive definite.
+        """
+        gfg = self.smoother.getFactors().linearize(point)
         wanted = set(keys)
         # time order (P_j, X_j, P_j+1, ...) keeps the chain's information matrix banded
-        others = sorted((key for key in self.estimate.keys() if key not in wanted), key=_time_then_kind)
+        others = sorted((key for key in point.keys() if key not in wanted), key=_time_then_kind)
         H, _ = gfg.hessian(gtsam.Ordering(others + list(keys)))
         d = sum(_key_dim(key) for key in keys)
         cov = np.empty((d, d))
         if not trailing_marginal_kernel(H, d, cov):
-            # Not positive definite at the estimate (e.g. a wrong hypothesis whose sender drifted
-            # close to its camera plane, where a projection factor's Jacobian explodes): fall
-            # back to iSAM2's own marginal at its linearisation point.
-            cov = self.smoother.getISAM2().jointMarginalCovariance(keys).fullMatrix()
-            cov = 0.5 * (cov + cov.T)
+            raise RuntimeError(f"the smoother's window is not positive definite at step {self.k}")
         return cov
 
     def condition(self, factor: gtsam.NonlinearFactor, keys: list[int], R: Array) -> tuple[float, Array, Array]:
@@ -228,6 +252,16 @@ def joint_prior_factor(mean: Array, cov: Array) -> tuple[gtsam.Values, gtsam.Non
     return values, graph
 
 
+def paper_joint_prior(mean: Array, cov: Array) -> tuple[gtsam.Values, gtsam.NonlinearFactorGraph]:
+    """``(P_0, X_0)`` values and the joint prior in the paper's chart (``factors.paper_prior_factor``)."""
+    values = gtsam.Values()
+    values.insert(pose_key(0), pose3_from_params(mean[0:3], mean[3:6]))
+    values.insert(sender_key(0), np.asarray(mean[6:9], dtype=float))
+    graph = gtsam.NonlinearFactorGraph()
+    graph.add(paper_prior_factor(mean, cov, pose_key(0), sender_key(0)))
+    return values, graph
+
+
 class ISAM2Estimator:
     """Multi-hypothesis estimator with one iSAM2 smoother per class (Estimator protocol).
 
@@ -268,6 +302,8 @@ class ISAM2Estimator:
         self.settings = ISAM2Settings() if settings is None else settings
         if self.settings.projection not in ("builtin", "custom"):
             raise InputError(f"projection: expected 'builtin' or 'custom', got {self.settings.projection!r}")
+        if self.settings.chart not in ("paper", "pose3"):
+            raise InputError(f"chart: expected 'paper' or 'pose3', got {self.settings.chart!r}")
         if self.settings.lag < 1:
             raise InputError(f"lag: must be at least 1 step, got {self.settings.lag}")
         if np.any(self.Q[0:6, 6:9] != 0.0):
@@ -284,11 +320,20 @@ class ISAM2Estimator:
         self._camera_cache = (calibration(self.camera), body_P_sensor(self.camera))
         self._cam_axis = np.ascontiguousarray(self.camera.R_cb[:, 2])  # depth = R_cb[:, 2] . (p_body - t_cb)
         self._Q6 = np.ascontiguousarray(self.Q[0:6, 0:6])
+        self._motion_noise = gtsam.noiseModel.Gaussian.Covariance(self.Q[0:6, 0:6])  # chart "paper"
+        self._motion_whitening = np.linalg.inv(np.linalg.cholesky(self.Q[0:6, 0:6]))
+        # Linearised at its mean, the paper-chart prior *is* the tangent prior of
+        # joint_prior_factor; only a relinearising graph needs the CustomFactor.
+        relinearised_paper = self.settings.chart == "paper" and self.settings.relinearize
+        prior_factor = paper_joint_prior if relinearised_paper else joint_prior_factor
         self.graphs = []
         for m in range(prior.n_hypotheses):
-            values, factors = joint_prior_factor(prior.mean[m], prior.cov[m])
+            values, factors = prior_factor(prior.mean[m], prior.cov[m])
             self.graphs.append(HypothesisSmoother(values, factors, self.settings))
         self._pending = [gtsam.NonlinearFactorGraph() for _ in range(prior.n_hypotheses)]
+        self._no_correction = np.zeros(9)
+        # where each graph first linearised its newest pose (its value when inserted)
+        self._lin_pose = [pose3_from_params(prior.mean[m, 0:3], prior.mean[m, 3:6]) for m in range(prior.n_hypotheses)]
         self._posterior = [
             (pose3_from_params(prior.mean[m, 0:3], prior.mean[m, 3:6]), np.array(prior.mean[m, 6:9]))
             for m in range(prior.n_hypotheses)
@@ -318,24 +363,36 @@ class ISAM2Estimator:
         cov = np.empty((M, 9, 9))
         motion_cov = np.empty((6, 6))
         make = projection_factor if self.settings.projection == "builtin" else projection_custom_factor
+        paper = self.settings.chart == "paper"
         for m, g in enumerate(self.graphs):
             k0, k1 = g.k, g.k + 1
             pose0, x0 = self._posterior[m]
             pose_pred = pose0.compose(delta)
-            omega_pred, _ = params_from_pose3(pose_pred)
             factors = self._pending[m]
-            motion_noise_kernel(self._Q6, omega_pred, motion_cov)
-            motion_noise = gtsam.noiseModel.Gaussian.Covariance(motion_cov)
-            factors.add(gtsam.BetweenFactorPose3(pose_key(k0), pose_key(k1), delta, motion_noise))
+            if paper and not self.settings.relinearize:
+                factors.add(
+                    paper_motion_linear_factor(
+                        u, self._lin_pose[m], pose_pred, self._motion_whitening, pose_key(k0), pose_key(k1)
+                    )
+                )
+                self._lin_pose[m] = pose_pred
+            elif paper:
+                factors.add(paper_motion_factor(u, self._motion_noise, pose_key(k0), pose_key(k1)))
+            else:
+                omega_pred, _ = params_from_pose3(pose_pred)
+                motion_noise_kernel(self._Q6, omega_pred, motion_cov)
+                motion_noise = gtsam.noiseModel.Gaussian.Covariance(motion_cov)
+                factors.add(gtsam.BetweenFactorPose3(pose_key(k0), pose_key(k1), delta, motion_noise))
             factors.add(gtsam.BetweenFactorPoint3(sender_key(k0), sender_key(k1), disp[m], self._x_noise))
             values = gtsam.Values()
             values.insert(pose_key(k1), pose_pred)
-            values.insert(sender_key(k1), x0 + disp[m])
+            values.insertPoint3(sender_key(k1), x0 + disp[m])
             g.add(factors, values, new_step=True)
             self._pending[m] = gtsam.NonlinearFactorGraph()
             keys = [pose_key(k1), sender_key(k1)]
             pose, x = g.estimate.atPose3(keys[0]), g.estimate.atPoint3(keys[1])
             tangent_cov = None
+            d = self._no_correction
             if z is not None:
                 depth = float(self._cam_axis @ (pose.transformTo(x) - self.camera.t_cb))
                 if depth <= self.camera.min_depth:
@@ -343,14 +400,25 @@ class ISAM2Estimator:
                 else:
                     factor = make(z, self._r_noise, keys[0], keys[1], self.camera, self._camera_cache)
                     loglik[m], d, tangent_cov = g.condition(factor, keys, self.R)
-                    pose, x = pose.retract(d[0:6]), x + d[6:9]
                     self._pending[m].add(factor)
             if tangent_cov is None:
                 tangent_cov = g.joint_marginal(keys)
-            self._posterior[m] = (pose, x)
             omega, t = params_from_pose3(pose)
-            mean[m] = np.concatenate([omega, t, x])
-            params_cov_kernel(omega, tangent_cov, cov[m])
+            if paper:
+                # the EKF's additive update at the linearisation point, in (omega, t, x)
+                paper_update_kernel(omega, t, x, d, tangent_cov, mean[m], cov[m])
+                if mean[m, 0:3] @ mean[m, 0:3] > math.pi**2:
+                    mean[m, 0:3], J = wrap_rotvec(mean[m, 0:3])
+                    cov[m, 0:3, :] = J @ cov[m, 0:3, :]
+                    cov[m, :, 0:3] = cov[m, :, 0:3] @ J.T
+                    cov[m] = 0.5 * (cov[m] + cov[m].T)
+                self._posterior[m] = (pose3_from_params(mean[m, 0:3], mean[m, 3:6]), mean[m, 6:9].copy())
+            else:
+                pose, x = pose.retract(d[0:6]), x + d[6:9]
+                omega, t = params_from_pose3(pose)
+                self._posterior[m] = (pose, x)
+                mean[m] = np.concatenate([omega, t, x])
+                params_cov_kernel(omega, tangent_cov, cov[m])
         self._k += 1
         if z is not None:
             self._log_w = normalize_log_weights(self._log_w + loglik)
