@@ -167,14 +167,29 @@ def test_console_script_and_exit_codes(tmp_path: Path) -> None:
         (["run", "--out", "{tmp}", "--steps", "2"], "is a folder"),
         (["simulate", "--out", "{tmp}"], "is a folder"),
         (["simulate", "--class", "nope", "--out", "{tmp}/q.json"], "--class"),
+        (["replay", "{log}", "--estimator", "isam2", "--isam2-lag", "0", "--out", "{tmp}/t.json"], "--isam2-lag"),
+        (["compare", "{log}", "{log}", "--isam2-lag", "nan", "--json", "{tmp}/c.json"], "--isam2-lag"),
+        (["replay", "{log}", "--isam2-chart", "se3", "--out", "{tmp}/t.json"], "--isam2-chart"),
     ],
 )
-def test_bad_options_exit_2_and_leave_nothing(args, needle, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_bad_options_exit_2_and_leave_nothing(
+    args, needle, tmp_path: Path, episode: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     before = set(tmp_path.iterdir())
+    args = [str(episode) if a == "{log}" else a for a in args]
     assert _exit_code([a.replace("{tmp}", str(tmp_path)) for a in args]) == 2
     err = capsys.readouterr().err.strip().splitlines()[-1]
     assert needle in err and "Traceback" not in err
     assert set(tmp_path.iterdir()) == before  # no output, no temporary file
+
+
+def test_isam2_options_reach_the_estimator(episode: Path, tmp_path: Path) -> None:
+    traces = {}
+    for name, extra in (("default", []), ("pose3", ["--isam2-chart", "pose3", "--isam2-relinearize"])):
+        out = tmp_path / f"{name}.json"
+        assert main(["replay", str(episode), "--estimator", "isam2", "--quiet", "--out", str(out), *extra]) == 0
+        traces[name] = json.loads(out.read_text())
+    assert traces["default"]["steps"] != traces["pose3"]["steps"]  # a different model, other numbers
 
 
 def _exit_code(argv: list[str]) -> int:

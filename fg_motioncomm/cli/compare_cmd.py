@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from fg_motioncomm.cli.options import add_isam2_options, isam2_settings_from
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``fgmc compare``."""
@@ -11,6 +13,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--estimators", default="ekf,isam2", help="comma-separated, the first is the reference")
     p.add_argument("--json", dest="json_out", default=None, help="also write the comparison as JSON here")
     p.add_argument("--plot", default=None, help="PNG of the per-step paired differences and times")
+    add_isam2_options(p)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -45,10 +48,11 @@ def run(args: argparse.Namespace) -> int:
             paths.extend(str(p) for p in found)
         else:
             paths.append(given)
+    settings = isam2_settings_from(args)
     logs = [load_episode(path) for path in paths]  # validate every file before the work
     results = []
     for i, (path, log) in enumerate(zip(paths, logs, strict=True)):
-        results.append(compare_log(log, names, name=path))
+        results.append(compare_log(log, names, name=path, isam2_settings=settings))
         if len(logs) > 1:
             print(f"[{i + 1}/{len(logs)}] {path}", flush=True)
     print(comparison_table(results))

@@ -2,6 +2,12 @@
 
 from __future__ import annotations
 
+import argparse
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from fg_motioncomm.estimators.isam2 import ISAM2Settings
+
 
 def check_seed(value: int, option: str = "--seed") -> int:
     """A random seed must be a non-negative integer (numpy's ``SeedSequence`` takes no negative entropy)."""
@@ -10,3 +16,32 @@ def check_seed(value: int, option: str = "--seed") -> int:
     if value < 0:
         raise InputError(f"{option}: must be a non-negative integer, got {value}")
     return value
+
+
+def add_isam2_options(p: argparse.ArgumentParser) -> None:
+    """``--isam2-lag``, ``--isam2-chart``, ``--isam2-relinearize`` (settings of the isam2 estimator)."""
+    g = p.add_argument_group("isam2 estimator (docs/estimators.md)")
+    g.add_argument("--isam2-lag", type=float, default=5.0, help="fixed lag in steps (default: 5)")
+    g.add_argument(
+        "--isam2-chart",
+        choices=("paper", "pose3"),
+        default="paper",
+        help="prior and motion noise: the paper's additive (omega, t) model, or a Gaussian on the Pose3 tangent",
+    )
+    g.add_argument(
+        "--isam2-relinearize",
+        action="store_true",
+        help="let iSAM2 relinearise (default: every factor keeps its first-estimate Jacobians)",
+    )
+
+
+def isam2_settings_from(args: argparse.Namespace) -> ISAM2Settings:
+    """The ``ISAM2Settings`` of the options added by :func:`add_isam2_options`, checked."""
+    import math
+
+    from fg_motioncomm.errors import InputError
+    from fg_motioncomm.estimators.isam2 import ISAM2Settings
+
+    if not math.isfinite(args.isam2_lag) or args.isam2_lag < 1:
+        raise InputError(f"--isam2-lag: must be a number of steps >= 1, got {args.isam2_lag}")
+    return ISAM2Settings(lag=args.isam2_lag, chart=args.isam2_chart, relinearize=args.isam2_relinearize)

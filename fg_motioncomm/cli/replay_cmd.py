@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from fg_motioncomm.cli.options import add_isam2_options, isam2_settings_from
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``fgmc replay``."""
@@ -12,6 +14,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--estimator", default="ekf", help="estimator: ekf or isam2 (default: ekf)")
     p.add_argument("--out", default=None, help="write the fgmc-trace/1 trace here (default: stdout)")
     p.add_argument("--quiet", action="store_true", help="do not print the per-step table")
+    add_isam2_options(p)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -22,7 +25,7 @@ def run(args: argparse.Namespace) -> int:
     from fg_motioncomm.jsonio import dumps_json, write_json_atomic
 
     log = load_episode(args.log)
-    result = replay(log, estimator=args.estimator)
+    result = replay(log, estimator=args.estimator, isam2_settings=isam2_settings_from(args))
     trace = result.to_trace()
     table_stream = sys.stdout if args.out else sys.stderr
     if not args.quiet:

@@ -12,12 +12,16 @@ import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from fg_motioncomm.episode import EpisodeLog, load_episode
 from fg_motioncomm.experiment.metrics import pose_error_series
 from fg_motioncomm.experiment.replay import ReplayResult, replay
+
+if TYPE_CHECKING:
+    from fg_motioncomm.estimators.isam2 import ISAM2Settings
 
 
 @dataclass(frozen=True)
@@ -54,7 +58,10 @@ class LogComparison:
 
 
 def compare_log(
-    log: EpisodeLog | str | os.PathLike[str], estimators: Sequence[str], name: str | None = None
+    log: EpisodeLog | str | os.PathLike[str],
+    estimators: Sequence[str],
+    name: str | None = None,
+    isam2_settings: ISAM2Settings | None = None,
 ) -> LogComparison:
     """Replay one log with every estimator and compare them against the first.
 
@@ -65,11 +72,13 @@ def compare_log(
         Estimator names, e.g. ``("ekf", "isam2")``; the first is the reference.
     name : str, optional
         Label of the log in the result (default: its path).
+    isam2_settings : ISAM2Settings, optional
+        Settings of the ``"isam2"`` estimator (default ``ISAM2Settings()``).
     """
     label = name if name is not None else (str(log) if not isinstance(log, EpisodeLog) else "log")
     if not isinstance(log, EpisodeLog):
         log = load_episode(log)
-    results: dict[str, ReplayResult] = {e: replay(log, estimator=e) for e in estimators}
+    results: dict[str, ReplayResult] = {e: replay(log, e, isam2_settings) for e in estimators}
     ref = results[estimators[0]]
     W_ref = np.array([b.weights for b in ref.beliefs])
     map_ref = np.array([b.map_index for b in ref.beliefs])

@@ -9,6 +9,7 @@ from __future__ import annotations
 import os
 import time
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -20,18 +21,29 @@ from fg_motioncomm.estimators.ekf import MultiHypothesisEKF
 from fg_motioncomm.estimators.init import initialise_belief
 from fg_motioncomm.geometry import rotation_angle_between
 
+if TYPE_CHECKING:
+    from fg_motioncomm.estimators.isam2 import ISAM2Settings
+
 ESTIMATORS = ("ekf", "isam2")
 
 
-def make_estimator(name: str, log: EpisodeLog, prior: GaussianMixtureBelief) -> Estimator:
-    """Build the named estimator for a log's codebook, camera and noise, started at ``prior``."""
+def make_estimator(
+    name: str, log: EpisodeLog, prior: GaussianMixtureBelief, isam2_settings: ISAM2Settings | None = None
+) -> Estimator:
+    """Build the named estimator for a log's codebook, camera and noise, started at ``prior``.
+
+    ``isam2_settings`` (lag, chart, relinearisation) applies to ``"isam2"``; default
+    ``ISAM2Settings()``.
+    """
     if name == "ekf":
         ekf = MultiHypothesisEKF(np.asarray(log.codebook.waypoints), camera=log.camera, Q=log.Q, R=log.R)
         return EKFEstimator(ekf, prior)
     if name == "isam2":
         from fg_motioncomm.estimators.isam2 import ISAM2Estimator
 
-        return ISAM2Estimator(np.asarray(log.codebook.waypoints), prior, camera=log.camera, Q=log.Q, R=log.R)
+        return ISAM2Estimator(
+            np.asarray(log.codebook.waypoints), prior, camera=log.camera, Q=log.Q, R=log.R, settings=isam2_settings
+        )
     raise InputError(f"--estimator: unknown estimator {name!r} (choose from {', '.join(ESTIMATORS)})")
 
 
@@ -70,7 +82,9 @@ def initial_belief(log: EpisodeLog) -> GaussianMixtureBelief:
     return initialise_belief(np.asarray(log.codebook.waypoints), log.init_observations, log.camera, log.R, log.Q)
 
 
-def replay(log: EpisodeLog | str | os.PathLike[str], estimator: str = "ekf") -> ReplayResult:
+def replay(
+    log: EpisodeLog | str | os.PathLike[str], estimator: str = "ekf", isam2_settings: ISAM2Settings | None = None
+) -> ReplayResult:
     """Run an estimator over a recorded log.
 
     Parameters
@@ -79,6 +93,8 @@ def replay(log: EpisodeLog | str | os.PathLike[str], estimator: str = "ekf") -> 
         A validated log, or the path of a ``fgmc-episode/1`` file.
     estimator : {"ekf", "isam2"}
         Which estimator to run.
+    isam2_settings : ISAM2Settings, optional
+        Lag, chart and relinearisation of the ``"isam2"`` estimator (default ``ISAM2Settings()``).
 
     Returns
     -------
@@ -94,7 +110,7 @@ def replay(log: EpisodeLog | str | os.PathLike[str], estimator: str = "ekf") -> 
     if estimator not in ESTIMATORS:
         raise InputError(f"--estimator: unknown estimator {estimator!r} (choose from {', '.join(ESTIMATORS)})")
     prior = initial_belief(log)
-    est = make_estimator(estimator, log, prior)
+    est = make_estimator(estimator, log, prior, isam2_settings)
     beliefs = [prior]
     times = []
     for u, z in zip(log.controls, log.observations, strict=True):
