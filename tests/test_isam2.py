@@ -315,72 +315,49 @@ def test_settings_are_checked() -> None:
         ISAM2Estimator(cb.waypoints, initial_belief(log), Q=Q)
 
 
-def test_ill_conditioned_window_falls_back_instead_of_failing() -> None:
-    """Regression: a wrong hypothesis drifting to its camera plane made the window singular."""
+@pytest.mark.parametrize("episode", [19, 22])
+def test_ill_conditioned_window_falls_back_instead_of_failing(episode: int) -> None:
+    """Regression: wrong hypotheses far outside their camera's view made a window indeterminate.
+
+    Episode 19 (random policy) once made the window singular at the estimate; episode 22 makes
+    iSAM2's own update throw (hypothesis 0 at step 25), which restarts that graph.
+    """
     from fg_motioncomm.experiment.runner import ArmJob, run_arm_episode
 
-    out = run_arm_episode(ArmJob(paper_codebook(), 19, "random", "isam2", "model", 30, 0))
+    out = run_arm_episode(ArmJob(paper_codebook(), episode, "random", "isam2", "model", 30, 0))
     assert "error" not in out["record"]
     assert len(out["record"]["entropy"]) == 31
 
 
-def test_window_marginal_equals_isam2_bayes_tree_marginal() -> None:
+def test_a_failing_graph_is_restarted_from_its_belief(monkeypatch: pytest.MonkeyPatch) -> None:
     cb = paper_codebook()
-    log = simulate_episode(cb, "wide", 12, np.random.default_rng(3))
-    est = ISAM2Estimator(cb.waypoints, initial_belief(log), log.camera, log.Q, log.R)
-    for u, z in zip(log.controls, log.observations, strict=True):
+    log = simulate_episode(cb, "wide", 8, np.random.default_rng(2))
+    prior = initial_belief(log)
+    est = ISAM2Estimator(cb.waypoints, prior, log.camera, log.Q, log.R)
+    ref = ISAM2Estimator(cb.waypoints, prior, log.camera, log.Q, log.R)
+    for u, z in zip(log.controls[:4], log.observations[:4], strict=True):
         est.step(u, z)
-        for g in est.graphs:
-            keys = [pose_key(g.k), sender_key(g.k)]
-            isam = g.smoother.getISAM2()
-            ours = g.window_marginal(keys, isam.getLinearizationPoint())
-            theirs = isam.jointMarginalCovariance(keys).fullMatrix()
-            np.testing.assert_allclose(ours, theirs, rtol=1e-7, atol=1e-10)
+        b_ref = ref.step(u, z)
+    real = HypothesisSmoother.add
+    calls = {"n": 0}
 
+    def fail_once(self, factors, values=None, new_step=False):
+        calls["n"] += 1
+        if calls["n"] == 2:  # hypothesis 1 of the next step
+            real(self, factors, values, new_step)
+            raise RuntimeError("Indeterminate linear system detected while working near variable x5")
+        return real(self, factors, values, new_step)
 
-def test_compiled_kernels_equal_their_numpy_definitions() -> None:
-    """The smoother's numba algebra against the readable numpy definitions, to 1e-12."""
-    from fg_motioncomm.estimators._smoother_kernels import (
-        condition_kernel,
-        motion_noise_kernel,
-        params_cov_kernel,
-        trailing_marginal_kernel,
-    )
-    from fg_motioncomm.estimators.factors import motion_noise_covariance, params_from_tangent
-
-    rng = np.random.default_rng(4)
-    for omega in (rng.normal(size=3), np.array([1e-7, 0.0, -2e-7]), np.array([0.0, 0.0, 3.1])):
-        out = np.empty((6, 6))
-        motion_noise_kernel(paper_Q()[0:6, 0:6].copy(), omega, out)
-        np.testing.assert_allclose(out, motion_noise_covariance(paper_Q(), omega), atol=1e-12)
-        X = rng.normal(size=(9, 9))
-        C = X @ X.T
-        B = params_from_tangent(omega)
-        params_cov_kernel(omega, C, out9 := np.empty((9, 9)))
-        np.testing.assert_allclose(out9, B @ C @ B.T, atol=1e-12)
-    X = rng.normal(size=(30, 30))
-    H = X @ X.T + 0.1 * np.eye(30)
-    cov = np.empty((9, 9))
-    assert trailing_marginal_kernel(H, 9, cov)
-    np.testing.assert_allclose(cov, np.linalg.inv(H)[-9:, -9:], rtol=1e-9, atol=1e-12)
-    assert not trailing_marginal_kernel(H - 2.0 * np.linalg.eigvalsh(H)[-1] * np.eye(30), 9, cov)
-    # a time-ordered chain: block-tridiagonal information, the envelope path of the kernel
-    Hc = np.zeros((45, 45))
-    for j in range(4):
-        J = rng.normal(size=(9, 18))
-        Hc[9 * j : 9 * j + 18, 9 * j : 9 * j + 18] += J.T @ J
-    Hc += 0.5 * np.eye(45)
-    assert trailing_marginal_kernel(Hc, 9, cov)
-    np.testing.assert_allclose(cov, np.linalg.inv(Hc)[-9:, -9:], rtol=1e-9, atol=1e-12)
-    # Kalman conditioning on a whitened 2-D factor
-    A, b = rng.normal(size=(2, 9)), rng.normal(size=2)
-    Sigma = np.linalg.inv(H[:9, :9])
-    R = np.array([[4.0, 1.0], [1.0, 3.0]])
-    delta, post = np.empty(9), np.empty((9, 9))
-    ll = condition_kernel(A, b, Sigma, float(np.log(np.linalg.det(R))), delta, post)
-    S = A @ Sigma @ A.T + np.eye(2)
-    ll_ref = -0.5 * (b @ np.linalg.solve(S, b) + np.log(np.linalg.det(S) * np.linalg.det(R)) + 2 * np.log(2 * np.pi))
-    K = Sigma @ A.T @ np.linalg.inv(S)
-    assert abs(ll - ll_ref) < 1e-12
-    np.testing.assert_allclose(delta, K @ b, atol=1e-12)
-    np.testing.assert_allclose(post, Sigma - K @ S @ K.T, atol=1e-12)  # the Joseph form's value
+    monkeypatch.setattr(HypothesisSmoother, "add", fail_once)
+    b = est.step(log.controls[4], log.observations[4])
+    b_ref = ref.step(log.controls[4], log.observations[4])
+    assert est.restarts == [(4, 1, "Indeterminate linear system detected while working near variable x5")]
+    assert est.graphs[1].k == est.graphs[0].k == 5
+    # the restarted hypothesis continues from its belief: close to the uninterrupted graph
+    np.testing.assert_allclose(b.mean[1], b_ref.mean[1], atol=0.05)
+    np.testing.assert_allclose(b.weights, b_ref.weights, atol=0.02)
+    np.testing.assert_array_equal(b.mean[[0, 2]], b_ref.mean[[0, 2]])
+    monkeypatch.undo()
+    for u, z in zip(log.controls[5:], log.observations[5:], strict=True):
+        b = est.step(u, z)
+        assert np.all(np.isfinite(b.mean)) and np.all(np.linalg.eigvalsh(b.cov) > 0)

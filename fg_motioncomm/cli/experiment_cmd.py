@@ -183,7 +183,8 @@ def run(args: argparse.Namespace) -> int:
     def on_result(outcome, record) -> None:
         if not quiet:
             tag = f"e{record['episode']} {record['policy']}/{record['estimator']}/{record['world']}"
-            progress.update(outcome.finished, tag + (" (skipped: initialisation failed)" if "error" in record else ""))
+            skipped = " (skipped: initialisation or estimator failed)" if "error" in record else ""
+            progress.update(outcome.finished, tag + skipped)
 
     t0 = time.perf_counter()
     try:
@@ -209,7 +210,8 @@ def run(args: argparse.Namespace) -> int:
     summary = summarise_run(args.out)
     print(format_table(headline_rows(summary)))
     if summary["skipped"]:
-        print(f"skipped (initialisation failed): {len(summary['skipped'])} arm episodes, listed in summary.json")
+        n = len(summary["skipped"])
+        print(f"skipped (initialisation or estimator failed): {n} arm episodes, listed in summary.json")
     wall = time.perf_counter() - t0
     print(
         f"{outcome.finished} arm episodes run, {outcome.done_before} already done; {wall:.1f} s; "

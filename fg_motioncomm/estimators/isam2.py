@@ -122,17 +122,25 @@ class HypothesisSmoother:
     Parameters
     ----------
     prior_values : gtsam.Values
-        Initial ``P_0`` and ``X_0``.
+        Initial ``P_k`` and ``X_k``.
     prior_factors : gtsam.NonlinearFactorGraph
-        The prior on ``(P_0, X_0)``.
+        The prior on ``(P_k, X_k)``.
     settings : ISAM2Settings
+    k : int
+        Step of the prior (0 at the start of an episode).
     """
 
-    def __init__(self, prior_values: gtsam.Values, prior_factors: gtsam.NonlinearFactorGraph, settings: ISAM2Settings):
+    def __init__(
+        self,
+        prior_values: gtsam.Values,
+        prior_factors: gtsam.NonlinearFactorGraph,
+        settings: ISAM2Settings,
+        k: int = 0,
+    ) -> None:
         self.settings = settings
         self.smoother = gtsam.IncrementalFixedLagSmoother(settings.lag, settings.isam2_params())
-        self.k = 0
-        self.smoother.update(prior_factors, prior_values, {pose_key(0): 0.0, sender_key(0): 0.0})
+        self.k = k
+        self.smoother.update(prior_factors, prior_values, {pose_key(k): float(k), sender_key(k): float(k)})
         self.estimate = self.smoother.calculateEstimate()
 
     def add(
@@ -231,8 +239,8 @@ def _time_then_kind(key: int) -> tuple[int, int]:
     return key & _INDEX_MASK, key >> _INDEX_BITS
 
 
-def joint_prior_factor(mean: Array, cov: Array) -> tuple[gtsam.Values, gtsam.NonlinearFactorGraph]:
-    """``(P_0, X_0)`` values and a joint Gaussian prior factor from a belief's (9,) mean and (9, 9) cov.
+def joint_prior_factor(mean: Array, cov: Array, k: int = 0) -> tuple[gtsam.Values, gtsam.NonlinearFactorGraph]:
+    """``(P_k, X_k)`` values and a joint Gaussian prior factor from a belief's (9,) mean and (9, 9) cov.
 
     The covariance on ``(omega, t, x)`` is mapped to GTSAM's tangent (:func:`tangent_from_params`)
     and kept whole (cross-covariances included) in a ``LinearContainerFactor``.
@@ -242,23 +250,23 @@ def joint_prior_factor(mean: Array, cov: Array) -> tuple[gtsam.Values, gtsam.Non
     L = np.linalg.cholesky(0.5 * (C + C.T))
     A = np.linalg.inv(L)  # whitening: ||A xi||^2 = xi^T C^-1 xi
     values = gtsam.Values()
-    values.insert(pose_key(0), pose3_from_params(mean[0:3], mean[3:6]))
-    values.insert(sender_key(0), np.asarray(mean[6:9], dtype=float))
+    values.insert(pose_key(k), pose3_from_params(mean[0:3], mean[3:6]))
+    values.insert(sender_key(k), np.asarray(mean[6:9], dtype=float))
     jf = gtsam.JacobianFactor(
-        pose_key(0), A[:, 0:6], sender_key(0), A[:, 6:9], np.zeros(9), gtsam.noiseModel.Unit.Create(9)
+        pose_key(k), A[:, 0:6], sender_key(k), A[:, 6:9], np.zeros(9), gtsam.noiseModel.Unit.Create(9)
     )
     graph = gtsam.NonlinearFactorGraph()
     graph.add(gtsam.LinearContainerFactor(jf, values))
     return values, graph
 
 
-def paper_joint_prior(mean: Array, cov: Array) -> tuple[gtsam.Values, gtsam.NonlinearFactorGraph]:
-    """``(P_0, X_0)`` values and the joint prior in the paper's chart (``factors.paper_prior_factor``)."""
+def paper_joint_prior(mean: Array, cov: Array, k: int = 0) -> tuple[gtsam.Values, gtsam.NonlinearFactorGraph]:
+    """``(P_k, X_k)`` values and the joint prior in the paper's chart (``factors.paper_prior_factor``)."""
     values = gtsam.Values()
-    values.insert(pose_key(0), pose3_from_params(mean[0:3], mean[3:6]))
-    values.insert(sender_key(0), np.asarray(mean[6:9], dtype=float))
+    values.insert(pose_key(k), pose3_from_params(mean[0:3], mean[3:6]))
+    values.insert(sender_key(k), np.asarray(mean[6:9], dtype=float))
     graph = gtsam.NonlinearFactorGraph()
-    graph.add(paper_prior_factor(mean, cov, pose_key(0), sender_key(0)))
+    graph.add(paper_prior_factor(mean, cov, pose_key(k), sender_key(k)))
     return values, graph
 
 
@@ -325,13 +333,15 @@ class ISAM2Estimator:
         # Linearised at its mean, the paper-chart prior *is* the tangent prior of
         # joint_prior_factor; only a relinearising graph needs the CustomFactor.
         relinearised_paper = self.settings.chart == "paper" and self.settings.relinearize
-        prior_factor = paper_joint_prior if relinearised_paper else joint_prior_factor
+        self._prior_factor = paper_joint_prior if relinearised_paper else joint_prior_factor
         self.graphs = []
         for m in range(prior.n_hypotheses):
-            values, factors = prior_factor(prior.mean[m], prior.cov[m])
+            values, factors = self._prior_factor(prior.mean[m], prior.cov[m])
             self.graphs.append(HypothesisSmoother(values, factors, self.settings))
         self._pending = [gtsam.NonlinearFactorGraph() for _ in range(prior.n_hypotheses)]
         self._no_correction = np.zeros(9)
+        #: (step, hypothesis, reason) of every graph restarted after a numerical failure
+        self.restarts: list[tuple[int, int, str]] = []
         # where each graph first linearised its newest pose (its value when inserted)
         self._lin_pose = [pose3_from_params(prior.mean[m, 0:3], prior.mean[m, 3:6]) for m in range(prior.n_hypotheses)]
         self._posterior = [
@@ -361,69 +371,101 @@ class ISAM2Estimator:
         loglik = np.zeros(M)
         mean = np.empty((M, 9))
         cov = np.empty((M, 9, 9))
-        motion_cov = np.empty((6, 6))
-        make = projection_factor if self.settings.projection == "builtin" else projection_custom_factor
-        paper = self.settings.chart == "paper"
-        for m, g in enumerate(self.graphs):
-            k0, k1 = g.k, g.k + 1
-            pose0, x0 = self._posterior[m]
-            pose_pred = pose0.compose(delta)
-            factors = self._pending[m]
-            if paper and not self.settings.relinearize:
-                factors.add(
-                    paper_motion_linear_factor(
-                        u, self._lin_pose[m], pose_pred, self._motion_whitening, pose_key(k0), pose_key(k1)
-                    )
-                )
-                self._lin_pose[m] = pose_pred
-            elif paper:
-                factors.add(paper_motion_factor(u, self._motion_noise, pose_key(k0), pose_key(k1)))
-            else:
-                omega_pred, _ = params_from_pose3(pose_pred)
-                motion_noise_kernel(self._Q6, omega_pred, motion_cov)
-                motion_noise = gtsam.noiseModel.Gaussian.Covariance(motion_cov)
-                factors.add(gtsam.BetweenFactorPose3(pose_key(k0), pose_key(k1), delta, motion_noise))
-            factors.add(gtsam.BetweenFactorPoint3(sender_key(k0), sender_key(k1), disp[m], self._x_noise))
-            values = gtsam.Values()
-            values.insert(pose_key(k1), pose_pred)
-            values.insertPoint3(sender_key(k1), x0 + disp[m])
-            g.add(factors, values, new_step=True)
-            self._pending[m] = gtsam.NonlinearFactorGraph()
-            keys = [pose_key(k1), sender_key(k1)]
-            pose, x = g.estimate.atPose3(keys[0]), g.estimate.atPoint3(keys[1])
-            tangent_cov = None
-            d = self._no_correction
-            if z is not None:
-                depth = float(self._cam_axis @ (pose.transformTo(x) - self.camera.t_cb))
-                if depth <= self.camera.min_depth:
-                    loglik[m] = self.clutter_loglik  # cannot explain a detection: no factor
-                else:
-                    factor = make(z, self._r_noise, keys[0], keys[1], self.camera, self._camera_cache)
-                    loglik[m], d, tangent_cov = g.condition(factor, keys, self.R)
-                    self._pending[m].add(factor)
-            if tangent_cov is None:
-                tangent_cov = g.joint_marginal(keys)
-            omega, t = params_from_pose3(pose)
-            if paper:
-                # the EKF's additive update at the linearisation point, in (omega, t, x)
-                paper_update_kernel(omega, t, x, d, tangent_cov, mean[m], cov[m])
-                if mean[m, 0:3] @ mean[m, 0:3] > math.pi**2:
-                    mean[m, 0:3], J = wrap_rotvec(mean[m, 0:3])
-                    cov[m, 0:3, :] = J @ cov[m, 0:3, :]
-                    cov[m, :, 0:3] = cov[m, :, 0:3] @ J.T
-                    cov[m] = 0.5 * (cov[m] + cov[m].T)
-                self._posterior[m] = (pose3_from_params(mean[m, 0:3], mean[m, 3:6]), mean[m, 6:9].copy())
-            else:
-                pose, x = pose.retract(d[0:6]), x + d[6:9]
-                omega, t = params_from_pose3(pose)
-                self._posterior[m] = (pose, x)
-                mean[m] = np.concatenate([omega, t, x])
-                params_cov_kernel(omega, tangent_cov, cov[m])
+        for m in range(M):
+            k_graph = self.graphs[m].k
+            try:
+                loglik[m] = self._advance(m, u, delta, disp[m], z, mean[m], cov[m])
+            except RuntimeError as err:
+                # GTSAM found this hypothesis' window numerically indeterminate (seen with a
+                # wrong hypothesis far outside its camera's view): restart its graph from its
+                # belief at this step, which already holds everything the window knew to first
+                # order, and redo the step once. A second failure propagates.
+                reason = next((line for line in str(err).splitlines() if line.strip()), type(err).__name__)
+                self.restarts.append((self._k, m, reason))
+                self._restart(m, k_graph)
+                loglik[m] = self._advance(m, u, delta, disp[m], z, mean[m], cov[m])
         self._k += 1
         if z is not None:
             self._log_w = normalize_log_weights(self._log_w + loglik)
         self._belief = GaussianMixtureBelief.trusted(mean, cov, self._log_w.copy(), self._k)
         return self._belief
+
+    def _advance(
+        self, m: int, u: Array, delta: gtsam.Pose3, disp: Array, z: Array | None, mean: Array, cov: Array
+    ) -> float:
+        """One step of hypothesis ``m``: writes its belief into ``mean`` (9,) and ``cov`` (9, 9).
+
+        Returns the log-likelihood of ``z`` under the hypothesis (0 without an observation).
+        """
+        g = self.graphs[m]
+        k0, k1 = g.k, g.k + 1
+        pose0, x0 = self._posterior[m]
+        pose_pred = pose0.compose(delta)
+        factors = self._pending[m]
+        paper = self.settings.chart == "paper"
+        if paper and not self.settings.relinearize:
+            W = self._motion_whitening
+            factors.add(paper_motion_linear_factor(u, self._lin_pose[m], pose_pred, W, pose_key(k0), pose_key(k1)))
+        elif paper:
+            factors.add(paper_motion_factor(u, self._motion_noise, pose_key(k0), pose_key(k1)))
+        else:
+            omega_pred, _ = params_from_pose3(pose_pred)
+            motion_cov = np.empty((6, 6))
+            motion_noise_kernel(self._Q6, omega_pred, motion_cov)
+            motion_noise = gtsam.noiseModel.Gaussian.Covariance(motion_cov)
+            factors.add(gtsam.BetweenFactorPose3(pose_key(k0), pose_key(k1), delta, motion_noise))
+        factors.add(gtsam.BetweenFactorPoint3(sender_key(k0), sender_key(k1), disp, self._x_noise))
+        values = gtsam.Values()
+        values.insert(pose_key(k1), pose_pred)
+        values.insertPoint3(sender_key(k1), x0 + disp)
+        g.add(factors, values, new_step=True)
+        self._lin_pose[m] = pose_pred
+        self._pending[m] = gtsam.NonlinearFactorGraph()
+        keys = [pose_key(k1), sender_key(k1)]
+        pose, x = g.estimate.atPose3(keys[0]), g.estimate.atPoint3(keys[1])
+        loglik = 0.0
+        tangent_cov = None
+        pending = None
+        d = self._no_correction
+        if z is not None:
+            depth = float(self._cam_axis @ (pose.transformTo(x) - self.camera.t_cb))
+            if depth <= self.camera.min_depth:
+                loglik = self.clutter_loglik  # cannot explain a detection: no factor
+            else:
+                make = projection_factor if self.settings.projection == "builtin" else projection_custom_factor
+                pending = make(z, self._r_noise, keys[0], keys[1], self.camera, self._camera_cache)
+                loglik, d, tangent_cov = g.condition(pending, keys, self.R)
+        if tangent_cov is None:
+            tangent_cov = g.joint_marginal(keys)
+        if pending is not None:
+            self._pending[m].add(pending)
+        omega, t = params_from_pose3(pose)
+        if paper:
+            # the EKF's additive update at the linearisation point, in (omega, t, x)
+            paper_update_kernel(omega, t, x, d, tangent_cov, mean, cov)
+            if mean[0:3] @ mean[0:3] > math.pi**2:
+                mean[0:3], J = wrap_rotvec(mean[0:3])
+                cov[0:3, :] = J @ cov[0:3, :]
+                cov[:, 0:3] = cov[:, 0:3] @ J.T
+                cov[:, :] = 0.5 * (cov + cov.T)
+            self._posterior[m] = (pose3_from_params(mean[0:3], mean[3:6]), mean[6:9].copy())
+        else:
+            pose, x = pose.retract(d[0:6]), x + d[6:9]
+            omega, t = params_from_pose3(pose)
+            self._posterior[m] = (pose, x)
+            mean[:] = np.concatenate([omega, t, x])
+            params_cov_kernel(omega, tangent_cov, cov)
+        return loglik
+
+    def _restart(self, m: int, k: int) -> None:
+        """A fresh graph for hypothesis ``m`` at graph step ``k``, its prior that hypothesis' current belief."""
+        b = self._belief
+        values, factors = self._prior_factor(b.mean[m], b.cov[m], k)
+        self.graphs[m] = HypothesisSmoother(values, factors, self.settings, k=k)
+        self._pending[m] = gtsam.NonlinearFactorGraph()
+        pose = pose3_from_params(b.mean[m, 0:3], b.mean[m, 3:6])
+        self._lin_pose[m] = pose
+        self._posterior[m] = (pose, np.array(b.mean[m, 6:9]))
 
     def flush(self) -> None:
         """Commit the pending observation factors to the graphs (e.g. before reading a smoothed path)."""
