@@ -35,7 +35,7 @@ from fg_motioncomm.belief import GaussianMixtureBelief
 from fg_motioncomm.episode import EpisodeLog, load_episode
 from fg_motioncomm.errors import InputError
 from fg_motioncomm.estimators.isam2 import ISAM2Settings
-from fg_motioncomm.experiment.compare import episode_logs_in
+from fg_motioncomm.experiment.compare import expand_log_paths
 from fg_motioncomm.experiment.replay import initial_belief, replay
 from fg_motioncomm.models.camera import Camera
 from fg_motioncomm.models.joint import observe, observe_jacobian, transition
@@ -233,20 +233,6 @@ def print_table(ref: list[np.ndarray], estimates: dict[str, list[np.ndarray]]) -
         print(f"{label:24s} {r['map']:8.1%} {res:>9s} {r['kl']:13.4f} {r['dw']:8.4f} {r['final']:10.2f}")
 
 
-def log_paths(given: list[str]) -> list[str]:
-    """Files as given, folders expanded to the ``fgmc-episode/1`` logs in them (as ``fgmc compare``)."""
-    paths: list[str] = []
-    for g in given:
-        if Path(g).is_dir():
-            found = episode_logs_in(g)
-            if not found:
-                raise InputError(f"{g}: no fgmc-episode/1 logs in this folder")
-            paths.extend(str(p) for p in found)
-        else:
-            paths.append(g)
-    return paths
-
-
 def save_reference(path: str, log_runs: list[list[np.ndarray]], paths: list[str]) -> None:
     """``logpost`` (runs, logs, K + 1, M) to ``path`` (NaN-padded where logs differ in K or M), with ``paths``."""
     k1, m = max(lp.shape[0] for lp in log_runs[0]), max(lp.shape[1] for lp in log_runs[0])
@@ -284,7 +270,7 @@ def run(args: argparse.Namespace) -> None:
     """Load the logs, compute the reference, replay the estimators, print (and save)."""
     if args.save and not Path(args.save).resolve().parent.is_dir():
         raise InputError(f"--save: folder {Path(args.save).resolve().parent} does not exist")
-    paths = log_paths(args.logs)
+    paths = expand_log_paths(args.logs)
     logs = [load_episode(p) for p in paths]  # validate every file before the work
     for p, log in zip(paths, logs, strict=True):
         if log.K == 0:

@@ -18,14 +18,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Compare and print one row per log plus a summary."""
-    from pathlib import Path
 
     from fg_motioncomm.errors import InputError
     from fg_motioncomm.experiment.compare import (
         compare_log,
         comparison_summary,
         comparison_table,
-        episode_logs_in,
+        expand_log_paths,
         plot_paired_differences,
     )
     from fg_motioncomm.experiment.replay import ESTIMATORS
@@ -39,15 +38,7 @@ def run(args: argparse.Namespace) -> int:
         )
     from fg_motioncomm.episode import load_episode
 
-    paths: list[str] = []
-    for given in args.logs:
-        if Path(given).is_dir():
-            found = episode_logs_in(given)
-            if not found:
-                raise InputError(f"{given}: no fgmc-episode/1 logs in this folder")
-            paths.extend(str(p) for p in found)
-        else:
-            paths.append(given)
+    paths = expand_log_paths(args.logs)
     settings = isam2_settings_from(args)
     logs = [load_episode(path) for path in paths]  # validate every file before the work
     results = []

@@ -53,19 +53,26 @@ def motion_noise_kernel(Q6: np.ndarray, omega: np.ndarray, out: np.ndarray) -> N
 
 
 @jit
-def params_cov_kernel(omega: np.ndarray, tangent_cov: np.ndarray, out: np.ndarray) -> None:
-    """``out = B C B^T`` with ``B = blockdiag(J_r(omega)^-1, Exp(omega), I_3)`` (9 x 9)."""
+def _params_matrix(omega: np.ndarray, B: np.ndarray) -> None:
+    """``B = blockdiag(J_r(omega)^-1, Exp(omega), I_3)`` (9 x 9): tangent to ``(omega, t, x)``."""
     W = np.empty((3, 3))
     J = np.empty((3, 3))
     E = np.empty((3, 3))
     _jr_inv(omega, W, J)
     _exp(omega, W, E)
-    B = np.zeros((9, 9))
+    B[:, :] = 0.0
     for i in range(3):
         for j in range(3):
             B[i, j] = J[i, j]
             B[3 + i, 3 + j] = E[i, j]
         B[6 + i, 6 + i] = 1.0
+
+
+@jit
+def params_cov_kernel(omega: np.ndarray, tangent_cov: np.ndarray, out: np.ndarray) -> None:
+    """``out = B C B^T`` with ``B = blockdiag(J_r(omega)^-1, Exp(omega), I_3)`` (9 x 9)."""
+    B = np.empty((9, 9))
+    _params_matrix(omega, B)
     _sandwich(B, tangent_cov, out)
 
 
@@ -177,17 +184,8 @@ def paper_update_kernel(
     With ``B = blockdiag(J_r(omega)^-1, Exp(omega), I_3)``: ``mean = (omega, t, x) + B d`` (the
     EKF's additive update, eq. 8) and ``cov = B C B^T``; both at the linearisation point.
     """
-    W = np.empty((3, 3))
-    J = np.empty((3, 3))
-    E = np.empty((3, 3))
-    _jr_inv(omega, W, J)
-    _exp(omega, W, E)
-    B = np.zeros((9, 9))
-    for i in range(3):
-        for j in range(3):
-            B[i, j] = J[i, j]
-            B[3 + i, 3 + j] = E[i, j]
-        B[6 + i, 6 + i] = 1.0
+    B = np.empty((9, 9))
+    _params_matrix(omega, B)
     for i in range(3):
         mean[i] = omega[i]
         mean[3 + i] = t[i]

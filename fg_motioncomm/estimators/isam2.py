@@ -79,9 +79,9 @@ class ISAM2Settings:
     relinearize : bool
         ``False`` (default) keeps every factor at its first estimate, the point it was created
         at, which is where the EKF linearises it too (first-estimate Jacobians); ``True`` lets
-        iSAM2 relinearise. Why the default is ``False``: ``docs/estimators.md`` (relinearising
-        bearing factors inside a window whose marginal prior is fixed makes the class weights
-        over-confident; measured against a particle-filter posterior).
+        iSAM2 relinearise. With both defaults the smoother is the EKF's model and linearisation
+        as a smoother; ``docs/estimators.md`` compares the four combinations against a
+        particle-filter reference posterior.
     relinearize_threshold : float
         iSAM2 relinearisation threshold on the tangent-space delta (with ``relinearize``).
     relinearize_skip : int

@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from fg_motioncomm.episode import EpisodeLog, load_episode
+from fg_motioncomm.errors import InputError
 from fg_motioncomm.experiment.metrics import pose_error_series
 from fg_motioncomm.experiment.replay import ReplayResult, replay
 
@@ -105,9 +106,25 @@ def compare_log(
     return LogComparison(label, tuple(estimators), log.K, max_dw, differs, att, pos, ms, ptrue, series)
 
 
+def expand_log_paths(given: Sequence[str]) -> list[str]:
+    """Files as given, folders replaced by the ``fgmc-episode/1`` logs in them (sorted).
+
+    Raises ``InputError`` for a folder without logs.
+    """
+    paths: list[str] = []
+    for g in given:
+        if Path(g).is_dir():
+            found = episode_logs_in(g)
+            if not found:
+                raise InputError(f"{g}: no fgmc-episode/1 logs in this folder")
+            paths.extend(str(p) for p in found)
+        else:
+            paths.append(g)
+    return paths
+
+
 def episode_logs_in(path: str | os.PathLike[str]) -> list[Path]:
     """The ``fgmc-episode/1`` files under a folder (recursively), sorted; other JSON files are skipped."""
-    from fg_motioncomm.errors import InputError
     from fg_motioncomm.jsonio import read_json
 
     found = []
