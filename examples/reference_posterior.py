@@ -1,6 +1,6 @@
 """Particle-filter reference for the class posterior of recorded logs, and how close the estimators come to it.
 
-python examples/reference_posterior.py LOG_OR_FOLDER [...] [--particles 20000] [--runs 2] [--save ref.npz]
+python examples/reference_posterior.py LOG_OR_FOLDER [...] [--particles 20000] [--runs 1] [--seed 0] [--save ref.npz]
 
 For every class m a particle filter (N particles drawn from the class's prior) estimates the
 evidence p(z_1:k | m) as the running product of the weighted mean incremental weights
@@ -33,7 +33,7 @@ import numpy as np
 
 from fg_motioncomm.belief import GaussianMixtureBelief
 from fg_motioncomm.episode import EpisodeLog, load_episode
-from fg_motioncomm.errors import InputError
+from fg_motioncomm.errors import InputError, first_line
 from fg_motioncomm.estimators.isam2 import ISAM2Settings
 from fg_motioncomm.experiment.compare import expand_log_paths
 from fg_motioncomm.experiment.replay import initial_belief, replay
@@ -45,6 +45,8 @@ from fg_motioncomm.models.sender import sender_displacement
 ESTIMATORS = (
     ("ekf", "ekf", None),
     ("isam2", "isam2", None),
+    ("isam2 paper relinearised", "isam2", ISAM2Settings(relinearize=True)),
+    ("isam2 pose3", "isam2", ISAM2Settings(chart="pose3")),
     ("isam2 pose3 relinearised", "isam2", ISAM2Settings(chart="pose3", relinearize=True)),
 )
 PRIOR_SHARE = 0.1  # share of particles proposed from the plain transition
@@ -268,6 +270,8 @@ def replay_estimators(logs: list[EpisodeLog]) -> dict[str, list[np.ndarray]]:
 
 def run(args: argparse.Namespace) -> None:
     """Load the logs, compute the reference, replay the estimators, print (and save)."""
+    if args.save and Path(args.save).is_dir():
+        raise InputError(f"--save: {args.save!r} is a folder, not a file name")
     if args.save and not Path(args.save).resolve().parent.is_dir():
         raise InputError(f"--save: folder {Path(args.save).resolve().parent} does not exist")
     paths = expand_log_paths(args.logs)
@@ -310,6 +314,9 @@ def main(argv: list[str] | None = None) -> int:
     except InputError as err:
         print(f"reference_posterior.py: error: {err}", file=sys.stderr)
         return 2
+    except RuntimeError as err:  # every particle of a class died, or an estimator failed
+        print(f"reference_posterior.py: error: {first_line(err)}", file=sys.stderr)
+        return 1
     return 0
 
 

@@ -170,6 +170,8 @@ def test_console_script_and_exit_codes(tmp_path: Path) -> None:
         (["replay", "{log}", "--estimator", "isam2", "--isam2-lag", "0", "--out", "{tmp}/t.json"], "--isam2-lag"),
         (["compare", "{log}", "{log}", "--isam2-lag", "nan", "--json", "{tmp}/c.json"], "--isam2-lag"),
         (["replay", "{log}", "--isam2-chart", "se3", "--out", "{tmp}/t.json"], "--isam2-chart"),
+        (["replay", "{log}", "--isam2-lag", "3", "--out", "{tmp}/t.json"], "does not run"),  # --estimator ekf
+        (["compare", "{log}", "--estimators", "ekf,isam2", "--isam2-lag", "0.5", "--json", "{tmp}/c"], "--isam2-lag"),
     ],
 )
 def test_bad_options_exit_2_and_leave_nothing(
@@ -183,13 +185,36 @@ def test_bad_options_exit_2_and_leave_nothing(
     assert set(tmp_path.iterdir()) == before  # no output, no temporary file
 
 
-def test_isam2_options_reach_the_estimator(episode: Path, tmp_path: Path) -> None:
-    traces = {}
-    for name, extra in (("default", []), ("pose3", ["--isam2-chart", "pose3", "--isam2-relinearize"])):
-        out = tmp_path / f"{name}.json"
-        assert main(["replay", str(episode), "--estimator", "isam2", "--quiet", "--out", str(out), *extra]) == 0
-        traces[name] = json.loads(out.read_text())
-    assert traces["default"]["steps"] != traces["pose3"]["steps"]  # a different model, other numbers
+@pytest.mark.parametrize(
+    "extra", [["--isam2-lag", "2"], ["--isam2-chart", "pose3"], ["--isam2-relinearize"]], ids=lambda a: a[0]
+)
+def test_each_isam2_option_reaches_the_estimator(extra: list[str], episode: Path, tmp_path: Path) -> None:
+    """Every option changes the numbers, through ``fgmc replay`` and ``fgmc compare`` alike."""
+    out = {}
+    for name, options in (("default", []), ("changed", extra)):
+        trace = tmp_path / f"{name}.json"
+        cmp = tmp_path / f"{name}-compare.json"
+        assert main(["replay", str(episode), "--estimator", "isam2", "--quiet", "--out", str(trace), *options]) == 0
+        assert main(["compare", str(episode), str(episode), "--json", str(cmp), *options]) == 0
+        out[name] = (json.loads(trace.read_text())["steps"], json.loads(cmp.read_text())["logs"][0]["series"]["isam2"])
+    assert out["default"][0] != out["changed"][0]
+    assert out["default"][1]["true_prob"] != out["changed"][1]["true_prob"]
+
+
+def test_estimator_failure_is_one_line_and_exit_1(
+    episode: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from fg_motioncomm.estimators.isam2 import HypothesisSmoother
+
+    def indeterminate(self, factors, values=None, new_step=False):
+        raise RuntimeError("\nIndeterminate linear system detected while working near variable x1\n\nmore text")
+
+    monkeypatch.setattr(HypothesisSmoother, "add", indeterminate)
+    out = tmp_path / "t.json"
+    assert main(["replay", str(episode), "--estimator", "isam2", "--out", str(out)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "even after restarting its graph" in err[0] and "Traceback" not in err[0]
+    assert not out.exists()
 
 
 def _exit_code(argv: list[str]) -> int:

@@ -50,6 +50,6 @@ def test_reference_posterior(tmp_path: Path) -> None:
     text = run("reference_posterior.py", str(log), "--particles", "2000", "--runs", "2", cwd=tmp_path)
     assert "run-to-run stability (2 runs" in text and "MAP agreement between runs: 100.0%" in text
     rows = {line[:24].strip(): line[24:].split() for line in text.splitlines() if line.startswith(("ekf", "isam2"))}
-    assert set(rows) == {"ekf", "isam2", "isam2 pose3 relinearised"}
+    assert set(rows) == {"ekf", "isam2", "isam2 paper relinearised", "isam2 pose3", "isam2 pose3 relinearised"}
     assert rows["ekf"][-1] == "1.00"  # final-step MAP equals the reference's on this easy log
     assert float(rows["ekf"][2]) < 0.05  # mean KL(reference || EKF)

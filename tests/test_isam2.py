@@ -128,7 +128,7 @@ def test_low_noise_agrees_with_ekf(seed: int, true_class: str) -> None:
     for u, z in zip(log.controls, log.observations, strict=True):
         b = est.step(u, z)
         b_ekf = ekf.step(b_ekf, u, z)
-        assert np.abs(b.weights - b_ekf.weights).max() < 0.01
+        assert np.abs(b.weights - b_ekf.weights).max() < 1e-8  # the issue asks for 0.01
         live = np.flatnonzero((b.weights > 1e-3) & (b_ekf.weights > 1e-3))
         for j in {m, *live.tolist()}:
             assert np.abs(b.mean[j] - b_ekf.mean[j]).max() < 1e-3
@@ -315,18 +315,74 @@ def test_settings_are_checked() -> None:
         ISAM2Estimator(cb.waypoints, initial_belief(log), Q=Q)
 
 
-@pytest.mark.parametrize("episode", [19, 22])
-def test_ill_conditioned_window_falls_back_instead_of_failing(episode: int) -> None:
+@pytest.mark.parametrize(("episode", "restarts"), [(19, 0), (22, 1)])
+def test_ill_conditioned_window_falls_back_instead_of_failing(
+    episode: int, restarts: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
     """Regression: wrong hypotheses far outside their camera's view made a window indeterminate.
 
-    Episode 19 (random policy) once made the window singular at the estimate; episode 22 makes
-    iSAM2's own update throw (hypothesis 0 at step 25), which restarts that graph.
+    Episode 19 (random policy) once made the window singular at the estimate (no longer with
+    first-estimate linearisation); in episode 22 iSAM2's own update throws (hypothesis 0 at step
+    25), and that graph is restarted.
     """
     from fg_motioncomm.experiment.runner import ArmJob, run_arm_episode
 
+    made: list[ISAM2Estimator] = []
+    real_init = ISAM2Estimator.__init__
+
+    def init(self, *args, **kwargs):
+        real_init(self, *args, **kwargs)
+        made.append(self)
+
+    monkeypatch.setattr(ISAM2Estimator, "__init__", init)
     out = run_arm_episode(ArmJob(paper_codebook(), episode, "random", "isam2", "model", 30, 0))
     assert "error" not in out["record"]
     assert len(out["record"]["entropy"]) == 31
+    assert len(made) == 1 and len(made[0].restarts) == restarts
+    if restarts:
+        assert made[0].restarts[0][:2] == (25, 0) and "ndetermin" in made[0].restarts[0][2]
+
+
+def test_marginal_falls_back_to_the_bayes_tree(monkeypatch: pytest.MonkeyPatch) -> None:
+    cb = paper_codebook()
+    log = simulate_episode(cb, "wide", 6, np.random.default_rng(4))
+    est = ISAM2Estimator(cb.waypoints, initial_belief(log), log.camera, log.Q, log.R)
+    for u, z in zip(log.controls, log.observations, strict=True):
+        est.step(u, z)
+    g = est.graphs[2]
+    keys = [pose_key(g.k), sender_key(g.k)]
+    direct = g.joint_marginal(keys)
+
+    def singular(self, keys, point):
+        raise RuntimeError("the smoother's window is not positive definite")
+
+    monkeypatch.setattr(HypothesisSmoother, "window_marginal", singular)
+    np.testing.assert_allclose(g.joint_marginal(keys), direct, rtol=1e-7, atol=1e-10)
+
+
+def test_only_gtsams_indeterminate_error_restarts_and_only_once(monkeypatch: pytest.MonkeyPatch) -> None:
+    from fg_motioncomm.errors import EstimatorError
+
+    cb = paper_codebook()
+    log = simulate_episode(cb, "wide", 3, np.random.default_rng(2))
+    est = ISAM2Estimator(cb.waypoints, initial_belief(log), log.camera, log.Q, log.R)
+
+    def other(self, factors, values=None, new_step=False):
+        raise RuntimeError("factor keys differ")
+
+    monkeypatch.setattr(HypothesisSmoother, "add", other)
+    with pytest.raises(RuntimeError, match="factor keys differ"):
+        est.step(log.controls[0], log.observations[0])
+    assert est.restarts == []
+
+    def always(self, factors, values=None, new_step=False):
+        raise RuntimeError("\nIndeterminate linear system detected while working near variable x1")
+
+    monkeypatch.setattr(HypothesisSmoother, "add", always)
+    est = ISAM2Estimator(cb.waypoints, initial_belief(log), log.camera, log.Q, log.R)
+    with pytest.raises(EstimatorError, match=r"hypothesis 0 failed at step 1 even after restarting"):
+        est.step(log.controls[0], log.observations[0])
+    assert len(est.restarts) == 1
 
 
 def test_a_failing_graph_is_restarted_from_its_belief(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -361,3 +417,71 @@ def test_a_failing_graph_is_restarted_from_its_belief(monkeypatch: pytest.Monkey
     for u, z in zip(log.controls[5:], log.observations[5:], strict=True):
         b = est.step(u, z)
         assert np.all(np.isfinite(b.mean)) and np.all(np.linalg.eigvalsh(b.cov) > 0)
+
+
+def test_window_marginal_equals_isam2_bayes_tree_marginal() -> None:
+    cb = paper_codebook()
+    log = simulate_episode(cb, "wide", 12, np.random.default_rng(3))
+    est = ISAM2Estimator(cb.waypoints, initial_belief(log), log.camera, log.Q, log.R)
+    for u, z in zip(log.controls, log.observations, strict=True):
+        est.step(u, z)
+        for g in est.graphs:
+            keys = [pose_key(g.k), sender_key(g.k)]
+            isam = g.smoother.getISAM2()
+            ours = g.window_marginal(keys, isam.getLinearizationPoint())
+            theirs = isam.jointMarginalCovariance(keys).fullMatrix()
+            np.testing.assert_allclose(ours, theirs, rtol=1e-7, atol=1e-10)
+
+
+def test_compiled_kernels_equal_their_numpy_definitions() -> None:
+    """The smoother's numba algebra against the readable numpy definitions, to 1e-12."""
+    from fg_motioncomm.estimators._smoother_kernels import (
+        condition_kernel,
+        motion_noise_kernel,
+        paper_update_kernel,
+        params_cov_kernel,
+        trailing_marginal_kernel,
+    )
+    from fg_motioncomm.estimators.factors import motion_noise_covariance, params_from_tangent
+
+    rng = np.random.default_rng(4)
+    for omega in (rng.normal(size=3), np.array([1e-7, 0.0, -2e-7]), np.array([0.0, 0.0, 3.1])):
+        out = np.empty((6, 6))
+        motion_noise_kernel(paper_Q()[0:6, 0:6].copy(), omega, out)
+        np.testing.assert_allclose(out, motion_noise_covariance(paper_Q(), omega), atol=1e-12)
+        X = rng.normal(size=(9, 9))
+        C = X @ X.T
+        B = params_from_tangent(omega)
+        params_cov_kernel(omega, C, out9 := np.empty((9, 9)))
+        np.testing.assert_allclose(out9, B @ C @ B.T, atol=1e-12)
+        t, x, d = rng.normal(size=3), rng.normal(size=3), rng.normal(size=9)
+        mean, cov9 = np.empty(9), np.empty((9, 9))
+        paper_update_kernel(omega, t, x, d, C, mean, cov9)
+        np.testing.assert_allclose(mean, np.concatenate([omega, t, x]) + B @ d, atol=1e-12)
+        np.testing.assert_allclose(cov9, B @ C @ B.T, atol=1e-12)
+    X = rng.normal(size=(30, 30))
+    H = X @ X.T + 0.1 * np.eye(30)
+    cov = np.empty((9, 9))
+    assert trailing_marginal_kernel(H, 9, cov)
+    np.testing.assert_allclose(cov, np.linalg.inv(H)[-9:, -9:], rtol=1e-9, atol=1e-12)
+    assert not trailing_marginal_kernel(H - 2.0 * np.linalg.eigvalsh(H)[-1] * np.eye(30), 9, cov)
+    # a time-ordered chain: block-tridiagonal information, the envelope path of the kernel
+    Hc = np.zeros((45, 45))
+    for j in range(4):
+        J = rng.normal(size=(9, 18))
+        Hc[9 * j : 9 * j + 18, 9 * j : 9 * j + 18] += J.T @ J
+    Hc += 0.5 * np.eye(45)
+    assert trailing_marginal_kernel(Hc, 9, cov)
+    np.testing.assert_allclose(cov, np.linalg.inv(Hc)[-9:, -9:], rtol=1e-9, atol=1e-12)
+    # Kalman conditioning on a whitened 2-D factor
+    A, b = rng.normal(size=(2, 9)), rng.normal(size=2)
+    Sigma = np.linalg.inv(H[:9, :9])
+    R = np.array([[4.0, 1.0], [1.0, 3.0]])
+    delta, post = np.empty(9), np.empty((9, 9))
+    ll = condition_kernel(A, b, Sigma, float(np.log(np.linalg.det(R))), delta, post)
+    S = A @ Sigma @ A.T + np.eye(2)
+    ll_ref = -0.5 * (b @ np.linalg.solve(S, b) + np.log(np.linalg.det(S) * np.linalg.det(R)) + 2 * np.log(2 * np.pi))
+    K = Sigma @ A.T @ np.linalg.inv(S)
+    assert abs(ll - ll_ref) < 1e-12
+    np.testing.assert_allclose(delta, K @ b, atol=1e-12)
+    np.testing.assert_allclose(post, Sigma - K @ S @ K.T, atol=1e-12)  # the Joseph form's value

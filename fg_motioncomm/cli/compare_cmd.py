@@ -39,7 +39,7 @@ def run(args: argparse.Namespace) -> int:
     from fg_motioncomm.episode import load_episode
 
     paths = expand_log_paths(args.logs)
-    settings = isam2_settings_from(args)
+    settings = isam2_settings_from(args, "isam2" in names)
     logs = [load_episode(path) for path in paths]  # validate every file before the work
     results = []
     for i, (path, log) in enumerate(zip(paths, logs, strict=True)):

@@ -60,7 +60,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return 2
-    from fg_motioncomm.errors import InputError
+    from fg_motioncomm.errors import EstimatorError, InputError
 
     mod = importlib.import_module(f"fg_motioncomm.cli.{COMMANDS[args.command][0]}")
     try:
@@ -68,6 +68,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except InputError as err:
         print(f"fgmc {args.command}: error: {err}", file=sys.stderr)
         return 2
+    except EstimatorError as err:
+        print(f"fgmc {args.command}: error: {err}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print(f"fgmc {args.command}: interrupted", file=sys.stderr)
         return 130

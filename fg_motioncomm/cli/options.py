@@ -20,28 +20,48 @@ def check_seed(value: int, option: str = "--seed") -> int:
 
 def add_isam2_options(p: argparse.ArgumentParser) -> None:
     """``--isam2-lag``, ``--isam2-chart``, ``--isam2-relinearize`` (settings of the isam2 estimator)."""
+    from fg_motioncomm.estimators.isam2 import ISAM2Settings
+
+    d = ISAM2Settings()
     g = p.add_argument_group("isam2 estimator (docs/estimators.md)")
-    g.add_argument("--isam2-lag", type=float, default=5.0, help="fixed lag in steps (default: 5)")
+    g.add_argument("--isam2-lag", type=float, default=None, help=f"fixed lag in steps (default: {d.lag:g})")
     g.add_argument(
         "--isam2-chart",
         choices=("paper", "pose3"),
-        default="paper",
-        help="prior and motion noise: the paper's additive (omega, t) model, or a Gaussian on the Pose3 tangent",
+        default=None,
+        help="prior and motion noise: the paper's additive (omega, t) model, or a Gaussian on the Pose3 tangent "
+        f"(default: {d.chart})",
     )
     g.add_argument(
         "--isam2-relinearize",
         action="store_true",
+        default=None,
         help="let iSAM2 relinearise (default: every factor keeps its first-estimate Jacobians)",
     )
 
 
-def isam2_settings_from(args: argparse.Namespace) -> ISAM2Settings:
-    """The ``ISAM2Settings`` of the options added by :func:`add_isam2_options`, checked."""
+def isam2_settings_from(args: argparse.Namespace, isam2_used: bool) -> ISAM2Settings:
+    """The ``ISAM2Settings`` of the options added by :func:`add_isam2_options`, checked.
+
+    ``isam2_used`` says whether the command runs the isam2 estimator at all; if not, any
+    ``--isam2-*`` option is refused rather than ignored.
+    """
+    import dataclasses
     import math
 
     from fg_motioncomm.errors import InputError
     from fg_motioncomm.estimators.isam2 import ISAM2Settings
 
-    if not math.isfinite(args.isam2_lag) or args.isam2_lag < 1:
-        raise InputError(f"--isam2-lag: must be a number of steps >= 1, got {args.isam2_lag}")
-    return ISAM2Settings(lag=args.isam2_lag, chart=args.isam2_chart, relinearize=args.isam2_relinearize)
+    given = {
+        "lag": args.isam2_lag,
+        "chart": args.isam2_chart,
+        "relinearize": args.isam2_relinearize,
+    }
+    given = {k: v for k, v in given.items() if v is not None}
+    if given and not isam2_used:
+        option = "--isam2-" + next(iter(given)).replace("_", "-")
+        raise InputError(f"{option}: applies to the isam2 estimator, which this command does not run")
+    lag = given.get("lag")
+    if lag is not None and (not math.isfinite(lag) or lag < 1):
+        raise InputError(f"--isam2-lag: must be a number of steps >= 1, got {lag}")
+    return dataclasses.replace(ISAM2Settings(), **given)

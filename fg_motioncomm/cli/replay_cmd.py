@@ -24,8 +24,9 @@ def run(args: argparse.Namespace) -> int:
     from fg_motioncomm.experiment.report import replay_table
     from fg_motioncomm.jsonio import dumps_json, write_json_atomic
 
+    settings = isam2_settings_from(args, args.estimator == "isam2")
     log = load_episode(args.log)
-    result = replay(log, estimator=args.estimator, isam2_settings=isam2_settings_from(args))
+    result = replay(log, estimator=args.estimator, isam2_settings=settings)
     trace = result.to_trace()
     table_stream = sys.stdout if args.out else sys.stderr
     if not args.quiet:

@@ -182,7 +182,8 @@ def paper_update_kernel(
     """A tangent correction ``d`` and covariance at ``(omega, t, x)`` in the paper's chart.
 
     With ``B = blockdiag(J_r(omega)^-1, Exp(omega), I_3)``: ``mean = (omega, t, x) + B d`` (the
-    EKF's additive update, eq. 8) and ``cov = B C B^T``; both at the linearisation point.
+    EKF's additive update, eq. 8) and ``cov = B C B^T``; both at the point ``(omega, t, x)`` where
+    ``d`` and ``C`` live (the estimator passes the graph's current estimate of the newest state).
     """
     B = np.empty((9, 9))
     _params_matrix(omega, B)

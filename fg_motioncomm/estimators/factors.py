@@ -10,7 +10,7 @@ so a covariance ``Sigma`` on ``(omega, t)`` is ``T Sigma T^T`` on ``xi`` with
 ``T = blockdiag(J_r(omega), Exp(omega)^T)`` (:func:`tangent_from_params`). The receiver's motion
 noise ``Q_r, Q_t`` therefore becomes the ``BetweenFactorPose3`` noise
 ``blockdiag(J_r(omega') Q_r J_r(omega')^T, R'^T Q_t R')`` at the predicted pose
-(:func:`motion_noise_covariance`); ``tests/test_isam2.py`` checks the mapping by sampling.
+(:func:`motion_noise_covariance`); ``tests/test_factors.py`` checks the mapping by sampling.
 
 That mapping is first order only: a Gaussian on ``xi`` is not the paper's Gaussian on
 ``(omega, t)``, and with the initialisation's wide priors (tens of degrees, metres) the

@@ -1,12 +1,15 @@
 """Factor-graph estimator: one GTSAM iSAM2 smoother per trajectory hypothesis (design centrepiece).
 
 Each class m keeps its own graph over receiver poses ``P_k`` (``Pose3``) and sender positions
-``X_k`` (``Point3``): a joint prior from the initialisation, a ``BetweenFactorPose3`` per step
-from the control (eqs. 2, 5, noise ``Q_r, Q_t`` mapped to the ``Pose3`` tangent), a
-``BetweenFactorPoint3`` per step with class m's waypoint displacement (noise ``Q_x``), and a
-projection factor per observation (eqs. 6-10, ``R_cb``, ``t_cb``). Only the new factors are
-given to iSAM2 each step. An ``IncrementalFixedLagSmoother`` marginalises states older than
-``lag`` steps so that the cost per step does not grow with the episode.
+``X_k`` (``Point3``): a joint prior from the initialisation, a motion factor per step from the
+control (eqs. 2, 5), a ``BetweenFactorPoint3`` per step with class m's waypoint displacement
+(noise ``Q_x``), and a projection factor per observation (eqs. 6-10, ``R_cb``, ``t_cb``). By
+default the prior and the motion factor are the paper's model, additive noise ``Q_r, Q_t`` on
+``(omega, t)`` (``factors.paper_*``), kept at their first-estimate linearisation
+(``ISAM2Settings``: ``chart="paper"``, ``relinearize=False``); ``chart="pose3"`` uses a
+``BetweenFactorPose3`` with the noise mapped to the ``Pose3`` tangent instead. Only the new
+factors are given to iSAM2 each step. An ``IncrementalFixedLagSmoother`` marginalises states
+older than ``lag`` steps so that the cost per step does not grow with the episode.
 
 Class weights (eqs. 14, 15): before the factor of ``z_{k+1}`` is added, the predictive density
 ``p(z_{k+1} | z_{1:k}, m) = N(z; h(s_hat), G Sigma G^T + R)`` is evaluated from the graph's
@@ -25,7 +28,8 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from fg_motioncomm.belief import GaussianMixtureBelief, normalize_log_weights
-from fg_motioncomm.errors import InputError
+from fg_motioncomm.errors import EstimatorError, InputError, first_line
+from fg_motioncomm.estimators._ekf_kernels import wrap_kernel
 from fg_motioncomm.estimators._smoother_kernels import (
     condition_kernel,
     motion_noise_kernel,
@@ -45,11 +49,9 @@ from fg_motioncomm.estimators.factors import (
     projection_factor,
     tangent_from_params,
 )
-from fg_motioncomm.geometry import Array, wrap_rotvec
+from fg_motioncomm.geometry import Array
 from fg_motioncomm.models import Camera, paper_camera, sender_displacement
 from fg_motioncomm.scenario import paper_Q, paper_R
-
-_LOG_2PI = math.log(2.0 * math.pi)
 
 
 def pose_key(k: int) -> int:
@@ -72,8 +74,9 @@ class ISAM2Settings:
         Fixed lag in steps: states older than ``lag`` steps are marginalised (bounded cost).
     chart : {"paper", "pose3"}
         How the prior and the motion noise are modelled. ``"paper"`` (default): the paper's
-        additive Gaussian noise on ``(omega, t)``, as ``CustomFactor``s (``factors.paper_*``) --
-        the EKF's own model. ``"pose3"``: a Gaussian on the ``Pose3`` tangent
+        additive Gaussian noise on ``(omega, t)`` (``factors.paper_*``), the EKF's own model:
+        ``CustomFactor``s when relinearising, otherwise the same factors linearised once
+        (``LinearContainerFactor``s, no Python callbacks). ``"pose3"``: a Gaussian on the ``Pose3`` tangent
         (``LinearContainerFactor`` prior, ``BetweenFactorPose3``), the covariances mapped to
         first order (``factors.motion_noise_covariance``).
     relinearize : bool
@@ -91,8 +94,9 @@ class ISAM2Settings:
     reuse_factor_slots : bool
         iSAM2's ``findUnusedFactorSlots``: put new factors into the slots that marginalisation
         emptied. Without it the factor list grows by one empty slot per marginalised factor
-        (3800 slots after 1000 steps, and a step 13 % slower); the estimates are the same to
-        1e-10 (``tests/test_isam2.py``).
+        (measured: 3800 slots after 1000 steps instead of 19, and a step 13 % slower, with
+        estimates equal to 1e-10; ``tests/test_isam2.py`` checks bounded slots and equal
+        estimates, to 1e-8, over 150 steps).
     """
 
     lag: float = 5.0
@@ -158,8 +162,9 @@ class HypothesisSmoother:
         """Joint marginal covariance of ``keys`` in GTSAM's tangent coordinates, blocks in order.
 
         The marginal of the window's factors linearised at iSAM2's linearisation point (with
-        relinearisation off: every factor at its first estimate, as in the EKF), computed by
-        :meth:`window_marginal` (one banded Cholesky, no Python callbacks). It is the marginal
+        relinearisation off: every factor at its first estimate), computed by
+        :meth:`window_marginal` (one banded Cholesky; no Python callbacks unless the graph holds
+        ``CustomFactor``s, i.e. ``chart="paper"`` with relinearisation). It is the marginal
         iSAM2's Bayes tree holds; ``ISAM2.jointMarginalCovariance`` gives the same to round-off
         (``tests/test_isam2.py``) at 2.5 times the cost and is the fallback should the dense
         window not be numerically positive definite.
@@ -202,7 +207,10 @@ class HypothesisSmoother:
         - the conditioned tangent mean and covariance are the Kalman update
           ``d = K b``, ``Sigma' = (I - K A) Sigma (I - K A)^T + K K^T`` (Joseph form) with
           ``K = Sigma A^T (A Sigma A^T + I)^-1`` -- what iSAM2's own update computes for the
-          marginal of these keys when the factor is added at this linearisation point.
+          marginal of these keys when the factor is added (up to the small difference between
+          the estimate, where the factor is linearised here, and iSAM2's linearisation point,
+          where ``Sigma`` is taken and where iSAM2 will linearise the factor: about 0.02 in the
+          tangent on nominal logs, zero in the linear limit).
 
         Returns
         -------
@@ -216,6 +224,8 @@ class HypothesisSmoother:
         if list(jf.keys()) != list(keys):
             raise RuntimeError(f"factor keys {list(jf.keys())} differ from marginal keys {keys}")
         A, b = jf.jacobian()
+        if A.shape[0] != 2:
+            raise ValueError(f"condition: expects a 2-D observation factor, got {A.shape[0]} rows")
         Sigma = self.joint_marginal(keys)
         delta = np.empty(Sigma.shape[0])
         cov = np.empty_like(Sigma)
@@ -227,6 +237,11 @@ class HypothesisSmoother:
 _INDEX_BITS = 56  # a gtsam symbol key is (character << 56) | index
 _INDEX_MASK = (1 << _INDEX_BITS) - 1
 _POSE_CHR = ord("p")
+
+
+def _is_indeterminate(err: BaseException) -> bool:
+    """Whether GTSAM raised its indeterminate-linear-system error."""
+    return "ndetermin" in str(err)
 
 
 def _key_dim(key: int) -> int:
@@ -334,20 +349,16 @@ class ISAM2Estimator:
         # joint_prior_factor; only a relinearising graph needs the CustomFactor.
         relinearised_paper = self.settings.chart == "paper" and self.settings.relinearize
         self._prior_factor = paper_joint_prior if relinearised_paper else joint_prior_factor
-        self.graphs = []
-        for m in range(prior.n_hypotheses):
-            values, factors = self._prior_factor(prior.mean[m], prior.cov[m])
-            self.graphs.append(HypothesisSmoother(values, factors, self.settings))
-        self._pending = [gtsam.NonlinearFactorGraph() for _ in range(prior.n_hypotheses)]
         self._no_correction = np.zeros(9)
         #: (step, hypothesis, reason) of every graph restarted after a numerical failure
         self.restarts: list[tuple[int, int, str]] = []
-        # where each graph first linearised its newest pose (its value when inserted)
-        self._lin_pose = [pose3_from_params(prior.mean[m, 0:3], prior.mean[m, 3:6]) for m in range(prior.n_hypotheses)]
-        self._posterior = [
-            (pose3_from_params(prior.mean[m, 0:3], prior.mean[m, 3:6]), np.array(prior.mean[m, 6:9]))
-            for m in range(prior.n_hypotheses)
-        ]
+        M = prior.n_hypotheses
+        self.graphs: list[HypothesisSmoother] = [None] * M  # type: ignore[list-item]
+        self._pending: list[gtsam.NonlinearFactorGraph] = [None] * M  # type: ignore[list-item]
+        self._lin_pose: list[gtsam.Pose3] = [None] * M  # type: ignore[list-item]
+        self._posterior: list[tuple[gtsam.Pose3, Array]] = [None] * M  # type: ignore[list-item]
+        for m in range(M):
+            self._start_hypothesis(m, prior.mean[m], prior.cov[m], 0)
         self._belief = prior
 
     @property
@@ -379,11 +390,18 @@ class ISAM2Estimator:
                 # GTSAM found this hypothesis' window numerically indeterminate (seen with a
                 # wrong hypothesis far outside its camera's view): restart its graph from its
                 # belief at this step, which already holds everything the window knew to first
-                # order, and redo the step once. A second failure propagates.
-                reason = next((line for line in str(err).splitlines() if line.strip()), type(err).__name__)
-                self.restarts.append((self._k, m, reason))
-                self._restart(m, k_graph)
-                loglik[m] = self._advance(m, u, delta, disp[m], z, mean[m], cov[m])
+                # order, and redo the step once. Any other error, or a second failure, is raised.
+                if not _is_indeterminate(err):
+                    raise
+                self.restarts.append((self._k, m, first_line(err)))
+                self._start_hypothesis(m, self._belief.mean[m], self._belief.cov[m], k_graph)
+                try:
+                    loglik[m] = self._advance(m, u, delta, disp[m], z, mean[m], cov[m])
+                except RuntimeError as again:
+                    raise EstimatorError(
+                        f"isam2: hypothesis {m} failed at step {self._k + 1} even after restarting its graph: "
+                        f"{first_line(again)}"
+                    ) from again
         self._k += 1
         if z is not None:
             self._log_w = normalize_log_weights(self._log_w + loglik)
@@ -443,11 +461,7 @@ class ISAM2Estimator:
         if paper:
             # the EKF's additive update at the linearisation point, in (omega, t, x)
             paper_update_kernel(omega, t, x, d, tangent_cov, mean, cov)
-            if mean[0:3] @ mean[0:3] > math.pi**2:
-                mean[0:3], J = wrap_rotvec(mean[0:3])
-                cov[0:3, :] = J @ cov[0:3, :]
-                cov[:, 0:3] = cov[:, 0:3] @ J.T
-                cov[:, :] = 0.5 * (cov + cov.T)
+            wrap_kernel(mean[None], cov[None])  # |omega| <= pi, as the EKF keeps it
             self._posterior[m] = (pose3_from_params(mean[0:3], mean[3:6]), mean[6:9].copy())
         else:
             pose, x = pose.retract(d[0:6]), x + d[6:9]
@@ -457,15 +471,14 @@ class ISAM2Estimator:
             params_cov_kernel(omega, tangent_cov, cov)
         return loglik
 
-    def _restart(self, m: int, k: int) -> None:
-        """A fresh graph for hypothesis ``m`` at graph step ``k``, its prior that hypothesis' current belief."""
-        b = self._belief
-        values, factors = self._prior_factor(b.mean[m], b.cov[m], k)
+    def _start_hypothesis(self, m: int, mean: Array, cov: Array, k: int) -> None:
+        """(Re)start hypothesis ``m``'s graph at graph step ``k`` from the belief ``mean`` (9,), ``cov`` (9, 9)."""
+        values, factors = self._prior_factor(mean, cov, k)
         self.graphs[m] = HypothesisSmoother(values, factors, self.settings, k=k)
         self._pending[m] = gtsam.NonlinearFactorGraph()
-        pose = pose3_from_params(b.mean[m, 0:3], b.mean[m, 3:6])
-        self._lin_pose[m] = pose
-        self._posterior[m] = (pose, np.array(b.mean[m, 6:9]))
+        pose = pose3_from_params(mean[0:3], mean[3:6])
+        self._lin_pose[m] = pose  # where the graph first linearises its newest pose
+        self._posterior[m] = (pose, np.array(mean[6:9], dtype=float))
 
     def flush(self) -> None:
         """Commit the pending observation factors to the graphs (e.g. before reading a smoothed path)."""

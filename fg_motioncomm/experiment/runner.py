@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from fg_motioncomm.codebook import BUILTINS, Codebook, codebook_from_dict
-from fg_motioncomm.errors import InputError
+from fg_motioncomm.errors import InputError, first_line
 from fg_motioncomm.experiment.results import (
     RESULT_FORMAT,
     RESULTS_FILE,
@@ -201,8 +201,7 @@ def run_arm_episode(job: ArmJob) -> dict[str, Any]:
     except (InputError, RuntimeError, np.linalg.LinAlgError) as err:
         # A failed initialisation, or a numerical failure of an estimator: recorded (and counted
         # as skipped in the summary) rather than ending the whole run.
-        first_line = next((line for line in str(err).splitlines() if line.strip()), type(err).__name__)
-        return {"record": {**base, "error": first_line}, "log": None}
+        return {"record": {**base, "error": first_line(err)}, "log": None}
     S = res.log.truth_states
     att, pos = pose_error_series(S, np.array([b.mean[b.map_index] for b in res.beliefs]))
     record = {
