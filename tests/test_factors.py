@@ -198,19 +198,19 @@ _BREAK = {
         "projection_error_and_jacobians",
         "lambda *a: (lambda e, Hp, Hx: (e, Hp[:, :5], Hx))(*real(*a))",
         "f.projection_custom_factor([320.0, 240.0], gtsam.noiseModel.Unit.Create(2), P, X, paper_camera())",
-        "(2, 6)",
+        "((2, 5), (2, 3))",
     ),
     "motion": (
         "paper_motion_error_and_jacobians",
         "lambda *a: (lambda e, H0, H1: (e, H0, H1[:, :5]))(*real(*a))",
         "f.paper_motion_factor(np.zeros(6), gtsam.noiseModel.Unit.Create(6), P, P1)",
-        "(6, 6)",
+        "((6, 6), (6, 5))",
     ),
     "prior": (
         "paper_prior_error_and_jacobians",
         "lambda *a: (lambda e, Hp, Hx: (e, Hp, Hx.T))(*real(*a))",
         "f.paper_prior_factor(np.zeros(9), np.eye(9), P, X)",
-        "(9, 3)",
+        "((9, 6), (3, 9))",
     ),
 }
 
@@ -233,7 +233,7 @@ def test_wrongly_shaped_jacobian_raises_instead_of_crashing(which: str) -> None:
         try:
             fac.linearize(v)
         except RuntimeError as err:
-            print("raised:", "{shape}" in str(err))
+            print("raised:", "have shapes {shape}" in str(err))
         """
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
