@@ -95,7 +95,7 @@ class ISAM2Settings:
         iSAM2's ``findUnusedFactorSlots``: put new factors into the slots that marginalisation
         emptied. Without it the factor list grows by one empty slot per marginalised factor
         (measured: 3800 slots after 1000 steps instead of 19, and a step 13 % slower, with
-        estimates equal to 1e-10; ``tests/test_isam2.py`` checks bounded slots and equal
+        means and log-weights equal to 1e-9; ``tests/test_isam2.py`` checks bounded slots and equal
         estimates, to 1e-8, over 150 steps).
     """
 
