@@ -32,6 +32,7 @@ from fg_motioncomm.jsonio import (
     check_format,
     check_keys,
     check_spd,
+    class_map,
     expect_list,
     expect_object,
     finite_array,
@@ -214,16 +215,8 @@ def _camera_from_dict(value: Any) -> Camera:
 
 def _per_class(value: Any, field: str, codebook: Codebook) -> dict[str, Any]:
     """A ``{class: value}`` object whose keys are exactly the codebook's classes."""
-    d = expect_object(value, field)
-    for c in d:
-        if c not in codebook.class_names:
-            raise InputError(
-                f"{field}: unknown class {c!r} (codebook {codebook.name!r} has {join_list(codebook.class_names)})"
-            )
-    for c in codebook.class_names:
-        if c not in d:
-            raise InputError(f"{field}: missing class {c!r}")
-    return d
+    names = codebook.class_names
+    return class_map(value, field, names, f"codebook {codebook.name!r} has {join_list(names)}")
 
 
 def _prior_from_dict(value: Any, codebook: Codebook) -> GaussianMixtureBelief:

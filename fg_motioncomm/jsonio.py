@@ -392,6 +392,21 @@ def check_keys(obj: Mapping[str, Any], field: str, required: Iterable[str], opti
             raise InputError(f"{field}: unknown key {key!r} (expected {join_list(allowed)})")
 
 
+def class_map(value: Any, field: str, names: Sequence[str], listing: str) -> dict[str, Any]:
+    """A ``{class: value}`` object whose keys are exactly ``names``.
+
+    ``listing`` ends the unknown-class message, e.g. ``"classes are a, b"``.
+    """
+    d = expect_object(value, field)
+    for c in d:
+        if c not in names:
+            raise InputError(f"{field}: unknown class {c!r} ({listing})")
+    for c in names:
+        if c not in d:
+            raise InputError(f"{field}: missing class {c!r}")
+    return d
+
+
 def check_format(obj: Mapping[str, Any], field: str, tag: str) -> None:
     """The ``format`` tag must be exactly ``tag`` (e.g. ``fgmc-codebook/1``)."""
     if "format" not in obj:

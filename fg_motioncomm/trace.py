@@ -26,6 +26,7 @@ from fg_motioncomm.errors import InputError
 from fg_motioncomm.jsonio import (
     check_format,
     check_keys,
+    class_map,
     expect_list,
     expect_object,
     expect_str,
@@ -115,17 +116,6 @@ def trace_to_dict(
     return {"format": TRACE_FORMAT, "estimator": str(estimator), "classes": names, "steps": steps}
 
 
-def _class_map(value: Any, field: str, names: tuple[str, ...]) -> dict[str, Any]:
-    d = expect_object(value, field)
-    for c in d:
-        if c not in names:
-            raise InputError(f"{field}: unknown class {c!r} (classes are {join_list(names)})")
-    for c in names:
-        if c not in d:
-            raise InputError(f"{field}: missing class {c!r}")
-    return d
-
-
 def trace_from_dict(d: Any, field: str = "trace") -> Trace:
     """Validate a parsed ``fgmc-trace/1`` object and rebuild its beliefs.
 
@@ -152,6 +142,7 @@ def trace_from_dict(d: Any, field: str = "trace") -> Trace:
         if c in raw_names[:i]:
             raise InputError(f"{field}.classes[{i}]: class name {c!r} appears twice")
     names = tuple(raw_names)
+    listing = f"classes are {join_list(names)}"
     steps = expect_list(d["steps"], f"{field}.steps", what="steps")
     if not steps:
         raise InputError(f"{field}.steps: expected at least the step k = 0 (the prior), got []")
@@ -162,7 +153,7 @@ def trace_from_dict(d: Any, field: str = "trace") -> Trace:
         check_keys(step, sf, _STEP_KEYS)
         if not isinstance(step["k"], int) or isinstance(step["k"], bool) or step["k"] != i:
             raise InputError(f"{sf}.k: expected {i} (steps run k = 0, 1, ... in order), got {short_repr(step['k'])}")
-        wmap = _class_map(step["weights"], f"{sf}.weights", names)
+        wmap = class_map(step["weights"], f"{sf}.weights", names, listing)
         w = np.array([finite_number(wmap[c], f"{sf}.weights.{c}") for c in names])
         for c, x in zip(names, w, strict=True):
             if not 0.0 <= x <= 1.0:
@@ -181,8 +172,8 @@ def trace_from_dict(d: Any, field: str = "trace") -> Trace:
         if w[names.index(map_class)] < np.max(w):
             best = names[int(np.argmax(w))]
             raise InputError(f"{sf}.map_class: {map_class!r} is not the most probable class ({best!r})")
-        means = _class_map(step["mean"], f"{sf}.mean", names)
-        covs = _class_map(step["cov"], f"{sf}.cov", names)
+        means = class_map(step["mean"], f"{sf}.mean", names, listing)
+        covs = class_map(step["cov"], f"{sf}.cov", names, listing)
         mean = np.stack([finite_array(means[c], f"{sf}.mean.{c}", (9,)) for c in names])
         cov = np.stack([finite_array(covs[c], f"{sf}.cov.{c}", (9, 9)) for c in names])
         beliefs.append(GaussianMixtureBelief.from_weights(mean, cov, w, k=i))

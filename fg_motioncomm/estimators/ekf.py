@@ -66,6 +66,13 @@ class Prediction:
     S: Array
 
 
+def empty_prediction(M: int) -> Prediction:
+    """Uninitialised :class:`Prediction` arrays for ``M`` hypotheses (output of the compiled kernels)."""
+    return Prediction(
+        np.empty((M, 9)), np.empty((M, 9, 9)), np.empty((M, 2)), np.empty(M), np.empty((M, 2, 9)), np.empty((M, 2, 2))
+    )
+
+
 @dataclass(frozen=True, eq=False)
 class MultiHypothesisEKF:
     """Algorithm 1 for a codebook, camera and noise model.
@@ -149,15 +156,7 @@ class MultiHypothesisEKF:
         return Prediction(mean_bar, cov_bar, z_hat, depth, G, S)
 
     def _predict_numba(self, mean: Array, cov: Array, u: Array, disp: Array) -> Prediction:
-        M = mean.shape[0]
-        out = Prediction(
-            np.empty((M, 9)),
-            np.empty((M, 9, 9)),
-            np.empty((M, 2)),
-            np.empty(M),
-            np.empty((M, 2, 9)),
-            np.empty((M, 2, 2)),
-        )
+        out = empty_prediction(mean.shape[0])
         cam = self.camera
         _k.predict_kernel(
             mean, cov, u, disp, self.Q, cam.K, cam.R_cb, cam.t_cb, self.R,

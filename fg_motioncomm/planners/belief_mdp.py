@@ -25,7 +25,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from fg_motioncomm.belief import ENTROPY_FLOOR, GaussianMixtureBelief
-from fg_motioncomm.estimators.ekf import MultiHypothesisEKF
+from fg_motioncomm.estimators.ekf import MultiHypothesisEKF, empty_prediction
 from fg_motioncomm.geometry import Array
 from fg_motioncomm.planners import _kernels
 from fg_motioncomm.scenario import paper_actions
@@ -120,6 +120,7 @@ class BeliefMDP:
     def new_store(self, capacity: int) -> tuple:
         """Empty belief store with ``capacity`` slots plus scratch (see :func:`._kernels.belief_step`)."""
         M = self.n_hypotheses
+        p = empty_prediction(M)  # scratch of the compiled prediction
         return (
             np.zeros((capacity, M, 9)),
             np.zeros((capacity, M, 9, 9)),
@@ -127,12 +128,12 @@ class BeliefMDP:
             np.zeros(capacity, dtype=np.int64),
             np.zeros(capacity),
             np.zeros(capacity, dtype=np.bool_),
-            np.empty((M, 9)),
-            np.empty((M, 9, 9)),
-            np.empty((M, 2)),
-            np.empty(M),
-            np.empty((M, 2, 9)),
-            np.empty((M, 2, 2)),
+            p.mean,
+            p.cov,
+            p.z_hat,
+            p.depth,
+            p.G,
+            p.S,
             np.empty(2),
         )
 
