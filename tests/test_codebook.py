@@ -10,6 +10,7 @@ import math
 
 import numpy as np
 import pytest
+from edits import assert_refused, delete_at, set_at
 
 from fg_motioncomm.codebook import (
     BUILTINS,
@@ -209,28 +210,6 @@ def valid_dict() -> dict:
 NAN, INF = float("nan"), float("inf")
 
 
-def _set(path, value):
-    def mutate(d):
-        target = d
-        for key in path[:-1]:
-            target = target[key]
-        target[path[-1]] = value
-        return d
-
-    return mutate
-
-
-def _delete(path):
-    def mutate(d):
-        target = d
-        for key in path[:-1]:
-            target = target[key]
-        del target[path[-1]]
-        return d
-
-    return mutate
-
-
 def _call(fn):
     def mutate(d):
         fn(d)
@@ -240,50 +219,43 @@ def _call(fn):
 
 
 BAD_CODEBOOKS = [
-    ("format-wrong", _set(["format"], "fgmc-codebook/2"), ["codebook.format", "fgmc-codebook/2"]),
-    ("format-missing", _delete(["format"]), ["codebook.format", "missing"]),
-    ("name-missing", _delete(["name"]), ["codebook", "'name'"]),
-    ("classes-missing", _delete(["classes"]), ["codebook", "'classes'"]),
-    ("units-missing", _delete(["units"]), ["codebook", "'units'"]),
-    ("unknown-key", _set(["colour"], "red"), ["codebook", "'colour'"]),
-    ("units-cm", _set(["units"], "cm"), ["codebook.units", "'cm'"]),
-    ("name-empty", _set(["name"], ""), ["codebook.name", "''"]),
-    ("name-number", _set(["name"], 3), ["codebook.name", "3"]),
-    ("classes-list", _set(["classes"], [[0, 0, 1]]), ["codebook.classes", "JSON object"]),
+    ("format-wrong", set_at(["format"], "fgmc-codebook/2"), ["codebook.format", "fgmc-codebook/2"]),
+    ("format-missing", delete_at(["format"]), ["codebook.format", "missing"]),
+    ("name-missing", delete_at(["name"]), ["codebook", "'name'"]),
+    ("classes-missing", delete_at(["classes"]), ["codebook", "'classes'"]),
+    ("units-missing", delete_at(["units"]), ["codebook", "'units'"]),
+    ("unknown-key", set_at(["colour"], "red"), ["codebook", "'colour'"]),
+    ("units-cm", set_at(["units"], "cm"), ["codebook.units", "'cm'"]),
+    ("name-empty", set_at(["name"], ""), ["codebook.name", "''"]),
+    ("name-number", set_at(["name"], 3), ["codebook.name", "3"]),
+    ("classes-list", set_at(["classes"], [[0, 0, 1]]), ["codebook.classes", "JSON object"]),
     ("one-class", _call(lambda d: [d["classes"].pop(c) for c in ("narrow", "tilted")]), ["codebook.classes", "2"]),
     ("empty-class-name", _call(lambda d: d["classes"].update({"": d["classes"]["wide"]})), ["codebook.classes", "''"]),
-    ("class-not-list", _set(["classes", "narrow"], "ellipse"), ["codebook.classes.narrow", "'ellipse'"]),
+    ("class-not-list", set_at(["classes", "narrow"], "ellipse"), ["codebook.classes.narrow", "'ellipse'"]),
     ("three-waypoints", _call(lambda d: [v.__delitem__(slice(3, None)) for v in d["classes"].values()]),
      ["codebook.classes.wide", "at least 4", "3"]),
     ("count-differs", _call(lambda d: d["classes"]["tilted"].pop()), ["codebook.classes.tilted", "6", "5"]),
-    ("nan", _set(["classes", "narrow", 3], [0, NAN, 1]),
+    ("nan", set_at(["classes", "narrow", 3], [0, NAN, 1]),
      ["codebook.classes.narrow[3]", "[x, y, z]", "[0, NaN, 1]"]),
-    ("infinity", _set(["classes", "wide", 2], [0.0, INF, 1.0]), ["codebook.classes.wide[2]", "Infinity"]),
-    ("minus-infinity", _set(["classes", "wide", 5], [0.0, 1.0, -INF]), ["codebook.classes.wide[5]", "-Infinity"]),
-    ("string-coordinate", _set(["classes", "tilted", 1], [0, "1", 0]), ["codebook.classes.tilted[1]", "'1'"]),
-    ("bool-coordinate", _set(["classes", "tilted", 4], [0, True, 0]), ["codebook.classes.tilted[4]", "true"]),
-    ("null-coordinate", _set(["classes", "tilted", 4], [0, None, 0]), ["codebook.classes.tilted[4]", "null"]),
-    ("null-waypoint", _set(["classes", "narrow", 2], None), ["codebook.classes.narrow[2]", "null"]),
-    ("two-coordinates", _set(["classes", "narrow", 1], [0.5, 0.6]), ["codebook.classes.narrow[1]", "[0.5, 0.6]"]),
-    ("four-coordinates", _set(["classes", "narrow", 1], [0, 0.5, 0.6, 1]), ["codebook.classes.narrow[1]", "0.6"]),
-    ("first-waypoint-differs", _set(["classes", "tilted", 0], [0.1, 0, 1]),
+    ("infinity", set_at(["classes", "wide", 2], [0.0, INF, 1.0]), ["codebook.classes.wide[2]", "Infinity"]),
+    ("minus-infinity", set_at(["classes", "wide", 5], [0.0, 1.0, -INF]), ["codebook.classes.wide[5]", "-Infinity"]),
+    ("string-coordinate", set_at(["classes", "tilted", 1], [0, "1", 0]), ["codebook.classes.tilted[1]", "'1'"]),
+    ("bool-coordinate", set_at(["classes", "tilted", 4], [0, True, 0]), ["codebook.classes.tilted[4]", "true"]),
+    ("null-coordinate", set_at(["classes", "tilted", 4], [0, None, 0]), ["codebook.classes.tilted[4]", "null"]),
+    ("null-waypoint", set_at(["classes", "narrow", 2], None), ["codebook.classes.narrow[2]", "null"]),
+    ("two-coordinates", set_at(["classes", "narrow", 1], [0.5, 0.6]), ["codebook.classes.narrow[1]", "[0.5, 0.6]"]),
+    ("four-coordinates", set_at(["classes", "narrow", 1], [0, 0.5, 0.6, 1]), ["codebook.classes.narrow[1]", "0.6"]),
+    ("first-waypoint-differs", set_at(["classes", "tilted", 0], [0.1, 0, 1]),
      ["codebook.classes.tilted[0]", "[0.1, 0, 1]", "[0, 0, 1]", "'wide'"]),
-    ("first-waypoint-differs-slightly", _set(["classes", "narrow", 0], [0.0, 1e-6, 1.0]),
+    ("first-waypoint-differs-slightly", set_at(["classes", "narrow", 0], [0.0, 1e-6, 1.0]),
      ["codebook.classes.narrow[0]", "1e-06", "'wide'"]),
-    ("nan-first-waypoint", _set(["classes", "wide", 0], [NAN, 0, 1]), ["codebook.classes.wide[0]", "NaN"]),
+    ("nan-first-waypoint", set_at(["classes", "wide", 0], [NAN, 0, 1]), ["codebook.classes.wide[0]", "NaN"]),
 ]
 
 
 @pytest.mark.parametrize("mutate, fragments", [c[1:] for c in BAD_CODEBOOKS], ids=[c[0] for c in BAD_CODEBOOKS])
 def test_bad_codebook_is_refused_naming_the_field(mutate, fragments):
-    d = mutate(copy.deepcopy(valid_dict()))
-    with pytest.raises(InputError) as err:
-        codebook_from_dict(d)
-    message = str(err.value)
-    assert "\n" not in message
-    assert message.startswith("codebook")
-    for fragment in fragments:
-        assert fragment in message, (fragment, message)
+    assert_refused(codebook_from_dict, mutate(copy.deepcopy(valid_dict())), fragments, prefix="codebook")
 
 
 def test_exact_messages_of_the_spec_examples():

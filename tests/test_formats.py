@@ -9,6 +9,7 @@ import os
 
 import numpy as np
 import pytest
+from edits import assert_refused, delete_at, set_at
 
 from fg_motioncomm.belief import GaussianMixtureBelief
 from fg_motioncomm.codebook import paper_codebook
@@ -314,26 +315,6 @@ def test_episode_built_in_code_is_validated_like_a_file():
 # ----------------------------------------------------------------------------- episodes: refusals
 
 
-def _set(path, value):
-    def mutate(d):
-        target = d
-        for key in path[:-1]:
-            target = target[key]
-        target[path[-1]] = value
-
-    return mutate
-
-
-def _delete(path):
-    def mutate(d):
-        target = d
-        for key in path[:-1]:
-            target = target[key]
-        del target[path[-1]]
-
-    return mutate
-
-
 def _neither(d):
     del d["prior"]
     del d["init_observations"]
@@ -356,93 +337,94 @@ FLIP = [[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]  # det = -1: a refle
 
 BAD_EPISODES = [
     # format tag, keys
-    ("format-wrong", _set(["format"], "fgmc-episode/2"), ["episode.format", "'fgmc-episode/2'", "'fgmc-episode/1'"]),
-    ("format-missing", _delete(["format"]), ["episode.format", "missing"]),
+    ("format-wrong", set_at(["format"], "fgmc-episode/2"), ["episode.format", "'fgmc-episode/2'", "'fgmc-episode/1'"]),
+    ("format-missing", delete_at(["format"]), ["episode.format", "missing"]),
     ("only-format", lambda d: d.clear() or d.update(format="fgmc-episode/1"), ["episode", "missing key 'codebook'"]),
-    ("codebook-missing", _delete(["codebook"]), ["episode", "'codebook'"]),
-    ("camera-missing", _delete(["camera"]), ["episode", "'camera'"]),
-    ("noise-missing", _delete(["noise"]), ["episode", "'noise'"]),
-    ("steps-missing", _delete(["steps"]), ["episode", "'steps'"]),
-    ("unknown-top-key", _set(["priors"], {}), ["episode", "unknown key 'priors'"]),
-    ("prior-null", _set(["prior"], None), ["prior", "null"]),
+    ("codebook-missing", delete_at(["codebook"]), ["episode", "'codebook'"]),
+    ("camera-missing", delete_at(["camera"]), ["episode", "'camera'"]),
+    ("noise-missing", delete_at(["noise"]), ["episode", "'noise'"]),
+    ("steps-missing", delete_at(["steps"]), ["episode", "'steps'"]),
+    ("unknown-top-key", set_at(["priors"], {}), ["episode", "unknown key 'priors'"]),
+    ("prior-null", set_at(["prior"], None), ["prior", "null"]),
     # codebook inside the log
-    ("codebook-nan", _set(["codebook", "classes", "narrow", 3], [0, NAN, 1]), ["codebook.classes.narrow[3]", "NaN"]),
+    ("codebook-nan", set_at(["codebook", "classes", "narrow", 3], [0, NAN, 1]), ["codebook.classes.narrow[3]", "NaN"]),
     # camera
-    ("camera-K-shape", _set(["camera", "K"], [[380.0, 0.0, 320.0], [0.0, 380.0, 240.0]]), ["camera.K"]),
-    ("camera-K-nan", _set(["camera", "K", 0, 0], NAN), ["camera.K[0]", "NaN"]),
-    ("camera-K-skew-row", _set(["camera", "K", 1, 0], 5.0), ["camera.K", "fx, fy > 0"]),
-    ("camera-K-negative-f", _set(["camera", "K", 0, 0], -380.0), ["camera.K", "-380.0"]),
-    ("camera-R-shape", _set(["camera", "R_cb"], [[1.0, 0.0], [0.0, 1.0]]), ["camera.R_cb"]),
-    ("camera-R-not-rotation", _set(["camera", "R_cb"], FLIP), ["camera.R_cb", "not a rotation"]),
-    ("camera-R-inf", _set(["camera", "R_cb", 2, 1], -INF), ["camera.R_cb[2]", "-Infinity"]),
-    ("camera-t-shape", _set(["camera", "t_cb"], [0.0, 0.0]), ["camera.t_cb", "[0.0, 0.0]"]),
-    ("camera-t-nan", _set(["camera", "t_cb"], [0.0, NAN, 0.0]), ["camera.t_cb", "NaN"]),
-    ("camera-width-zero", _set(["camera", "width"], 0), ["camera.width", "positive integer", "0"]),
-    ("camera-height-negative", _set(["camera", "height"], -480), ["camera.height", "-480"]),
-    ("camera-width-float", _set(["camera", "width"], 640.5), ["camera.width", "640.5"]),
-    ("camera-width-string", _set(["camera", "width"], "640"), ["camera.width", "'640'"]),
-    ("camera-width-bool", _set(["camera", "width"], True), ["camera.width", "true"]),
-    ("camera-key-missing", _delete(["camera", "t_cb"]), ["camera", "'t_cb'"]),
-    ("camera-key-unknown", _set(["camera", "fov"], 80), ["camera", "'fov'"]),
+    ("camera-K-shape", set_at(["camera", "K"], [[380.0, 0.0, 320.0], [0.0, 380.0, 240.0]]), ["camera.K"]),
+    ("camera-K-nan", set_at(["camera", "K", 0, 0], NAN), ["camera.K[0]", "NaN"]),
+    ("camera-K-skew-row", set_at(["camera", "K", 1, 0], 5.0), ["camera.K", "fx, fy > 0"]),
+    ("camera-K-negative-f", set_at(["camera", "K", 0, 0], -380.0), ["camera.K", "-380.0"]),
+    ("camera-R-shape", set_at(["camera", "R_cb"], [[1.0, 0.0], [0.0, 1.0]]), ["camera.R_cb"]),
+    ("camera-R-not-rotation", set_at(["camera", "R_cb"], FLIP), ["camera.R_cb", "not a rotation"]),
+    ("camera-R-inf", set_at(["camera", "R_cb", 2, 1], -INF), ["camera.R_cb[2]", "-Infinity"]),
+    ("camera-t-shape", set_at(["camera", "t_cb"], [0.0, 0.0]), ["camera.t_cb", "[0.0, 0.0]"]),
+    ("camera-t-nan", set_at(["camera", "t_cb"], [0.0, NAN, 0.0]), ["camera.t_cb", "NaN"]),
+    ("camera-width-zero", set_at(["camera", "width"], 0), ["camera.width", "positive integer", "0"]),
+    ("camera-height-negative", set_at(["camera", "height"], -480), ["camera.height", "-480"]),
+    ("camera-width-float", set_at(["camera", "width"], 640.5), ["camera.width", "640.5"]),
+    ("camera-width-string", set_at(["camera", "width"], "640"), ["camera.width", "'640'"]),
+    ("camera-width-bool", set_at(["camera", "width"], True), ["camera.width", "true"]),
+    ("camera-key-missing", delete_at(["camera", "t_cb"]), ["camera", "'t_cb'"]),
+    ("camera-key-unknown", set_at(["camera", "fov"], 80), ["camera", "'fov'"]),
     # noise
-    ("noise-Q-shape", _set(["noise", "Q"], diag(Q_DIAG[:8])), ["noise.Q", "9 x 9"]),
-    ("noise-Q-row-nan", _set(["noise", "Q"], NAN_ROW_Q), ["noise.Q[4]", "NaN"]),
-    ("noise-Q-not-pd", _set(["noise", "Q"], NEG_Q), ["noise.Q", "not symmetric positive definite", "-0.3"]),
-    ("noise-Q-asymmetric", _set(["noise", "Q"], ASYM_Q), ["noise.Q", "not symmetric", "0.5"]),
-    ("noise-R-shape", _set(["noise", "R"], [[10.0]]), ["noise.R", "2 x 2"]),
-    ("noise-R-not-pd", _set(["noise", "R"], [[10.0, 0.0], [0.0, 0.0]]), ["noise.R", "positive definite"]),
-    ("noise-R-string", _set(["noise", "R"], "diag(10, 10)"), ["noise.R", "'diag(10, 10)'"]),
-    ("noise-key-missing", _delete(["noise", "R"]), ["noise", "'R'"]),
+    ("noise-Q-shape", set_at(["noise", "Q"], diag(Q_DIAG[:8])), ["noise.Q", "9 x 9"]),
+    ("noise-Q-row-nan", set_at(["noise", "Q"], NAN_ROW_Q), ["noise.Q[4]", "NaN"]),
+    ("noise-Q-not-pd", set_at(["noise", "Q"], NEG_Q), ["noise.Q", "not symmetric positive definite", "-0.3"]),
+    ("noise-Q-asymmetric", set_at(["noise", "Q"], ASYM_Q), ["noise.Q", "not symmetric", "0.5"]),
+    ("noise-R-shape", set_at(["noise", "R"], [[10.0]]), ["noise.R", "2 x 2"]),
+    ("noise-R-not-pd", set_at(["noise", "R"], [[10.0, 0.0], [0.0, 0.0]]), ["noise.R", "positive definite"]),
+    ("noise-R-string", set_at(["noise", "R"], "diag(10, 10)"), ["noise.R", "'diag(10, 10)'"]),
+    ("noise-key-missing", delete_at(["noise", "R"]), ["noise", "'R'"]),
     # prior
-    ("prior-key-missing", _delete(["prior", "cov"]), ["prior", "'cov'"]),
-    ("prior-mean-short", _set(["prior", "mean", "narrow"], [0.0] * 8), ["prior.mean.narrow", "9 finite numbers"]),
-    ("prior-mean-nan", _set(["prior", "mean", "wide", 4], NAN), ["prior.mean.wide", "NaN"]),
-    ("prior-mean-missing-class", _delete(["prior", "mean", "tilted"]), ["prior.mean", "missing class 'tilted'"]),
+    ("prior-key-missing", delete_at(["prior", "cov"]), ["prior", "'cov'"]),
+    ("prior-mean-short", set_at(["prior", "mean", "narrow"], [0.0] * 8), ["prior.mean.narrow", "9 finite numbers"]),
+    ("prior-mean-nan", set_at(["prior", "mean", "wide", 4], NAN), ["prior.mean.wide", "NaN"]),
+    ("prior-mean-missing-class", delete_at(["prior", "mean", "tilted"]), ["prior.mean", "missing class 'tilted'"]),
     ("prior-mean-unknown-class", _rename_prior_class("mean"), ["prior.mean", "unknown class 'square'"]),
-    ("prior-cov-not-spd", _set(["prior", "cov", "tilted"], BAD_COV), ["prior.cov.tilted", "positive definite"]),
-    ("prior-cov-shape", _set(["prior", "cov", "wide"], diag([1.0] * 3)), ["prior.cov.wide", "9 x 9"]),
+    ("prior-cov-not-spd", set_at(["prior", "cov", "tilted"], BAD_COV), ["prior.cov.tilted", "positive definite"]),
+    ("prior-cov-shape", set_at(["prior", "cov", "wide"], diag([1.0] * 3)), ["prior.cov.wide", "9 x 9"]),
     ("prior-cov-unknown-class", _rename_prior_class("cov"), ["prior.cov", "'square'"]),
-    ("prior-weight-negative", _set(["prior", "weights", "narrow"], -0.1), ["prior.weights.narrow", "-0.1"]),
-    ("prior-weight-nan", _set(["prior", "weights", "wide"], NAN), ["prior.weights.wide", "NaN"]),
-    ("prior-weight-inf", _set(["prior", "weights", "wide"], INF), ["prior.weights.wide", "Infinity"]),
-    ("prior-weight-string", _set(["prior", "weights", "wide"], "0.5"), ["prior.weights.wide", "'0.5'"]),
-    ("prior-weights-zero", _set(["prior", "weights"], {"wide": 0, "narrow": 0.0, "tilted": 0}),
+    ("prior-weight-negative", set_at(["prior", "weights", "narrow"], -0.1), ["prior.weights.narrow", "-0.1"]),
+    ("prior-weight-nan", set_at(["prior", "weights", "wide"], NAN), ["prior.weights.wide", "NaN"]),
+    ("prior-weight-inf", set_at(["prior", "weights", "wide"], INF), ["prior.weights.wide", "Infinity"]),
+    ("prior-weight-string", set_at(["prior", "weights", "wide"], "0.5"), ["prior.weights.wide", "'0.5'"]),
+    ("prior-weights-zero", set_at(["prior", "weights"], {"wide": 0, "narrow": 0.0, "tilted": 0}),
      ["prior.weights", "positive sum"]),
-    ("prior-weights-missing-class", _delete(["prior", "weights", "narrow"]), ["prior.weights", "'narrow'"]),
+    ("prior-weights-missing-class", delete_at(["prior", "weights", "narrow"]), ["prior.weights", "'narrow'"]),
     ("prior-weights-unknown-class", _rename_prior_class("weights"), ["prior.weights", "'square'"]),
     # init_observations
     ("neither-prior-nor-init", _neither, ["prior", "init_observations"]),
-    ("init-outside-u", _set(["init_observations", 2], [700.0, 10.0]),
+    ("init-outside-u", set_at(["init_observations", 2], [700.0, 10.0]),
      ["init_observations[2]: [700.0, 10.0] is outside the 640 x 480 image"]),
-    ("init-outside-v-edge", _set(["init_observations", 0], [10.0, 480.0]), ["init_observations[0]", "480.0"]),
-    ("init-negative", _set(["init_observations", 1], [-0.5, 10.0]), ["init_observations[1]", "-0.5"]),
-    ("init-nan", _set(["init_observations", 3], [NAN, 10.0]), ["init_observations[3]", "NaN"]),
-    ("init-three-numbers", _set(["init_observations", 4], [1.0, 2.0, 3.0]), ["init_observations[4]", "3.0"]),
+    ("init-outside-v-edge", set_at(["init_observations", 0], [10.0, 480.0]), ["init_observations[0]", "480.0"]),
+    ("init-negative", set_at(["init_observations", 1], [-0.5, 10.0]), ["init_observations[1]", "-0.5"]),
+    ("init-nan", set_at(["init_observations", 3], [NAN, 10.0]), ["init_observations[3]", "NaN"]),
+    ("init-three-numbers", set_at(["init_observations", 4], [1.0, 2.0, 3.0]), ["init_observations[4]", "3.0"]),
     ("init-too-few", lambda d: d["init_observations"].pop(), ["init_observations", "6", "5"]),
     ("init-too-many", lambda d: d["init_observations"].append(None), ["init_observations", "6", "7"]),
-    ("init-not-list", _set(["init_observations"], {"0": [1, 2]}), ["init_observations", "list"]),
+    ("init-not-list", set_at(["init_observations"], {"0": [1, 2]}), ["init_observations", "list"]),
     # steps
-    ("steps-not-list", _set(["steps"], {"u": [0] * 6}), ["steps", "list"]),
-    ("step-not-object", _set(["steps", 1], [0.0] * 6), ["steps[1]", "JSON object"]),
-    ("step-u-five", _set(["steps", 1, "u"], [0.0] * 5), ["steps[1].u", "6 finite numbers"]),
-    ("step-u-nan", _set(["steps", 0, "u", 2], NAN), ["steps[0].u", "NaN"]),
-    ("step-u-null", _set(["steps", 2, "u"], None), ["steps[2].u", "null"]),
-    ("step-z-outside", _set(["steps", 0, "z"], [700.0, 10.0]), ["steps[0].z: [700.0, 10.0] is outside the 640 x 480"]),
-    ("step-z-edge-u", _set(["steps", 0, "z"], [640.0, 10.0]), ["steps[0].z", "640.0"]),
-    ("step-z-nan", _set(["steps", 2, "z"], [1.0, NAN]), ["steps[2].z", "NaN"]),
-    ("step-z-three", _set(["steps", 2, "z"], [1.0, 2.0, 3.0]), ["steps[2].z", "[1.0, 2.0, 3.0]"]),
-    ("step-z-missing", _delete(["steps", 1, "z"]), ["steps[1]", "missing key 'z'"]),
-    ("step-u-missing", _delete(["steps", 1, "u"]), ["steps[1]", "missing key 'u'"]),
-    ("step-unknown-key", _set(["steps", 1, "t"], 7.0), ["steps[1]", "unknown key 't'"]),
+    ("steps-not-list", set_at(["steps"], {"u": [0] * 6}), ["steps", "list"]),
+    ("step-not-object", set_at(["steps", 1], [0.0] * 6), ["steps[1]", "JSON object"]),
+    ("step-u-five", set_at(["steps", 1, "u"], [0.0] * 5), ["steps[1].u", "6 finite numbers"]),
+    ("step-u-nan", set_at(["steps", 0, "u", 2], NAN), ["steps[0].u", "NaN"]),
+    ("step-u-null", set_at(["steps", 2, "u"], None), ["steps[2].u", "null"]),
+    ("step-z-outside", set_at(["steps", 0, "z"], [700.0, 10.0]),
+     ["steps[0].z: [700.0, 10.0] is outside the 640 x 480"]),
+    ("step-z-edge-u", set_at(["steps", 0, "z"], [640.0, 10.0]), ["steps[0].z", "640.0"]),
+    ("step-z-nan", set_at(["steps", 2, "z"], [1.0, NAN]), ["steps[2].z", "NaN"]),
+    ("step-z-three", set_at(["steps", 2, "z"], [1.0, 2.0, 3.0]), ["steps[2].z", "[1.0, 2.0, 3.0]"]),
+    ("step-z-missing", delete_at(["steps", 1, "z"]), ["steps[1]", "missing key 'z'"]),
+    ("step-u-missing", delete_at(["steps", 1, "u"]), ["steps[1]", "missing key 'u'"]),
+    ("step-unknown-key", set_at(["steps", 1, "t"], 7.0), ["steps[1]", "unknown key 't'"]),
     # truth
-    ("truth-class-unknown", _set(["truth", "class"], "square"),
+    ("truth-class-unknown", set_at(["truth", "class"], "square"),
      ["truth.class: 'square' is not a class of codebook 'paper-ellipses' (wide, narrow, tilted)"]),
-    ("truth-class-number", _set(["truth", "class"], 1), ["truth.class", "1"]),
-    ("truth-class-missing", _delete(["truth", "class"]), ["truth", "'class'"]),
+    ("truth-class-number", set_at(["truth", "class"], 1), ["truth.class", "1"]),
+    ("truth-class-missing", delete_at(["truth", "class"]), ["truth", "'class'"]),
     ("truth-states-k-rows", lambda d: d["truth"]["states"].pop(), ["truth.states", "4 rows", "3"]),
-    ("truth-states-short-row", _set(["truth", "states", 2], [0.0] * 8), ["truth.states[2]", "9 finite numbers"]),
-    ("truth-states-nan", _set(["truth", "states", 3, 8], NAN), ["truth.states[3]", "NaN"]),
-    ("truth-unknown-key", _set(["truth", "seed"], 3), ["truth", "unknown key 'seed'"]),
+    ("truth-states-short-row", set_at(["truth", "states", 2], [0.0] * 8), ["truth.states[2]", "9 finite numbers"]),
+    ("truth-states-nan", set_at(["truth", "states", 3, 8], NAN), ["truth.states[3]", "NaN"]),
+    ("truth-unknown-key", set_at(["truth", "seed"], 3), ["truth", "unknown key 'seed'"]),
 ]
 
 
@@ -450,12 +432,7 @@ BAD_EPISODES = [
 def test_bad_episode_is_refused_naming_the_field(mutate, fragments):
     d = valid_episode()
     mutate(d)
-    with pytest.raises(InputError) as err:
-        episode_from_dict(d)
-    message = str(err.value)
-    assert "\n" not in message
-    for fragment in fragments:
-        assert fragment in message, (fragment, message)
+    assert_refused(episode_from_dict, d, fragments)
 
 
 def test_episode_exact_messages():
@@ -577,7 +554,7 @@ def test_trace_to_dict_refuses_beliefs_out_of_order():
 
 
 def _step_set(k, key, value):
-    return _set(["steps", k, key], value)
+    return set_at(["steps", k, key], value)
 
 
 def _step_weights(k, weights):
@@ -588,15 +565,15 @@ def _step_weights(k, weights):
 
 
 BAD_TRACES = [
-    ("format-wrong", _set(["format"], "fgmc-trace/0"), ["trace.format", "'fgmc-trace/0'"]),
-    ("format-missing", _delete(["format"]), ["trace.format", "missing"]),
-    ("estimator-missing", _delete(["estimator"]), ["trace", "'estimator'"]),
-    ("estimator-empty", _set(["estimator"], ""), ["trace.estimator"]),
-    ("classes-empty", _set(["classes"], []), ["trace.classes"]),
-    ("classes-duplicate", _set(["classes"], ["wide", "wide", "tilted"]), ["trace.classes[1]", "'wide'"]),
-    ("classes-not-strings", _set(["classes"], ["wide", 2, "tilted"]), ["trace.classes[1]", "2"]),
-    ("steps-empty", _set(["steps"], []), ["trace.steps", "k = 0"]),
-    ("step-key-missing", _delete(["steps", 1, "entropy"]), ["trace.steps[1]", "'entropy'"]),
+    ("format-wrong", set_at(["format"], "fgmc-trace/0"), ["trace.format", "'fgmc-trace/0'"]),
+    ("format-missing", delete_at(["format"]), ["trace.format", "missing"]),
+    ("estimator-missing", delete_at(["estimator"]), ["trace", "'estimator'"]),
+    ("estimator-empty", set_at(["estimator"], ""), ["trace.estimator"]),
+    ("classes-empty", set_at(["classes"], []), ["trace.classes"]),
+    ("classes-duplicate", set_at(["classes"], ["wide", "wide", "tilted"]), ["trace.classes[1]", "'wide'"]),
+    ("classes-not-strings", set_at(["classes"], ["wide", 2, "tilted"]), ["trace.classes[1]", "2"]),
+    ("steps-empty", set_at(["steps"], []), ["trace.steps", "k = 0"]),
+    ("step-key-missing", delete_at(["steps", 1, "entropy"]), ["trace.steps[1]", "'entropy'"]),
     ("step-key-unknown", _step_set(1, "time", 0.1), ["trace.steps[1]", "'time'"]),
     ("k-out-of-order", _step_set(2, "k", 3), ["trace.steps[2].k", "expected 2", "3"]),
     ("k-not-int", _step_set(0, "k", 0.0), ["trace.steps[0].k", "0.0"]),
@@ -605,15 +582,15 @@ BAD_TRACES = [
     ("weights-nan", _step_weights(1, [NAN, 0.5, 0.5]), ["trace.steps[1].weights.wide", "NaN"]),
     ("weights-unknown-class", lambda d: d["steps"][0]["weights"].update(square=0.0),
      ["trace.steps[0].weights", "'square'"]),
-    ("weights-missing-class", _delete(["steps", 0, "weights", "narrow"]), ["trace.steps[0].weights", "'narrow'"]),
+    ("weights-missing-class", delete_at(["steps", 0, "weights", "narrow"]), ["trace.steps[0].weights", "'narrow'"]),
     ("entropy-mismatch", _step_set(1, "entropy", 0.1), ["trace.steps[1].entropy", "0.1"]),
     ("entropy-nan", _step_set(1, "entropy", NAN), ["trace.steps[1].entropy", "NaN"]),
     ("map-class-wrong", _step_set(3, "map_class", "wide"), ["trace.steps[3].map_class", "'wide'", "'tilted'"]),
     ("map-class-unknown", _step_set(3, "map_class", "square"), ["trace.steps[3].map_class", "'square'"]),
-    ("mean-short", _set(["steps", 2, "mean", "narrow"], [0.0] * 8), ["trace.steps[2].mean.narrow", "9"]),
-    ("mean-missing-class", _delete(["steps", 2, "mean", "narrow"]), ["trace.steps[2].mean", "'narrow'"]),
-    ("cov-shape", _set(["steps", 2, "cov", "wide"], diag([1.0] * 8)), ["trace.steps[2].cov.wide", "9 x 9"]),
-    ("cov-nan", _set(["steps", 2, "cov", "wide", 3, 3], NAN), ["trace.steps[2].cov.wide[3]", "NaN"]),
+    ("mean-short", set_at(["steps", 2, "mean", "narrow"], [0.0] * 8), ["trace.steps[2].mean.narrow", "9"]),
+    ("mean-missing-class", delete_at(["steps", 2, "mean", "narrow"]), ["trace.steps[2].mean", "'narrow'"]),
+    ("cov-shape", set_at(["steps", 2, "cov", "wide"], diag([1.0] * 8)), ["trace.steps[2].cov.wide", "9 x 9"]),
+    ("cov-nan", set_at(["steps", 2, "cov", "wide", 3, 3], NAN), ["trace.steps[2].cov.wide[3]", "NaN"]),
 ]
 
 
@@ -621,12 +598,7 @@ BAD_TRACES = [
 def test_bad_trace_is_refused_naming_the_field(mutate, fragments):
     d = valid_trace()
     mutate(d)
-    with pytest.raises(InputError) as err:
-        trace_from_dict(d)
-    message = str(err.value)
-    assert "\n" not in message
-    for fragment in fragments:
-        assert fragment in message, (fragment, message)
+    assert_refused(trace_from_dict, d, fragments)
 
 
 def test_trace_map_class_tie_is_accepted():
