@@ -9,9 +9,10 @@ import argparse
 
 import numpy as np
 
-from fg_motioncomm.codebook import load_codebook
-from fg_motioncomm.experiment.compare import compare_log, comparison_table
-from fg_motioncomm.experiment.simulate import simulate_episode
+from fg_motioncomm.formats.codebook import load_codebook
+from fg_motioncomm.reporting.tables import comparison_table
+from fg_motioncomm.running.compare import compare_log
+from fg_motioncomm.running.simulate import simulate_episode
 
 
 def main() -> None:

@@ -1,7 +1,7 @@
 """Paired comparison of the planners on the paper scenario (Sec. VI-B, Fig. 6).
 
 Every episode is run once per policy with the same true class, true start and noise (the
-episode's seed streams, see ``fg_motioncomm.experiment.closed_loop``): the differences between
+episode's seed streams, see ``fg_motioncomm.running.closed_loop``): the differences between
 policies are paired. Episode ``e`` uses ``SeedSequence(seed).spawn_key + (e,)`` and the class
 ``classes[e % M]`` (10 episodes per class for 30 episodes and the paper's 3 classes).
 
@@ -34,12 +34,12 @@ POLICIES = ("mcts", "greedy", "random", "stay")
 def run_episode(job: tuple[int, int, int, str, tuple[str, ...], str, dict]) -> dict:
     """All policies on episode ``e``; returns per-policy curves and figures (or the error)."""
     e, seed, steps, codebook_spec, policies, estimator, dpw = job
-    from fg_motioncomm.codebook import load_codebook
     from fg_motioncomm.errors import InputError
     from fg_motioncomm.estimators.ekf import MultiHypothesisEKF
-    from fg_motioncomm.experiment.closed_loop import run_closed_loop, seed_sequence
-    from fg_motioncomm.experiment.world import ModelWorld
+    from fg_motioncomm.formats.codebook import load_codebook
     from fg_motioncomm.planners import BeliefMDP, DPWParams, make_policy
+    from fg_motioncomm.running.closed_loop import run_closed_loop, seed_sequence
+    from fg_motioncomm.running.model_world import ModelWorld
 
     cb = load_codebook(codebook_spec)
     W = np.asarray(cb.waypoints)

@@ -8,13 +8,8 @@ from __future__ import annotations
 
 import argparse
 
-import numpy as np
-
-from fg_motioncomm.codebook import load_codebook
-from fg_motioncomm.estimators.ekf import MultiHypothesisEKF
-from fg_motioncomm.experiment.closed_loop import run_closed_loop
-from fg_motioncomm.experiment.worlds import make_world
-from fg_motioncomm.planners import BeliefMDP, make_policy
+from fg_motioncomm.formats.codebook import load_codebook
+from fg_motioncomm.running.closed_loop import run_episode
 
 
 def main() -> None:
@@ -25,13 +20,10 @@ def main() -> None:
     args = ap.parse_args()
 
     codebook = load_codebook("paper")
-    world = make_world(args.world, codebook, codebook.index(args.true_class))
     # The planner simulates beliefs with the batched EKF, whatever estimator runs the episode.
-    mdp = BeliefMDP(MultiHypothesisEKF(np.asarray(codebook.waypoints), camera=world.camera, Q=world.Q, R=world.R))
-    result = run_closed_loop(
-        codebook, world, make_policy("mcts", mdp), steps=30, estimator="isam2", seed=args.seed,
-        Q=world.Q, R=world.R, true_class=args.true_class,
-    )  # fmt: skip
+    result = run_episode(
+        codebook, args.true_class, world=args.world, policy="mcts", estimator="isam2", steps=30, seed=args.seed
+    )
     for k, b in enumerate(result.beliefs):
         probs = "  ".join(f"{n} {p:.2f}" for n, p in zip(codebook.class_names, b.weights, strict=True))
         print(f"k={k:2d}  {probs}  H={b.entropy:.3f}")

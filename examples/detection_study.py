@@ -38,10 +38,10 @@ import time
 
 import numpy as np
 
-from fg_motioncomm.codebook import load_codebook
-from fg_motioncomm.experiment.simulate import simulate_episode
+from fg_motioncomm.formats.codebook import load_codebook
 from fg_motioncomm.geometry import so3_exp, so3_log
 from fg_motioncomm.models import paper_camera
+from fg_motioncomm.running.simulate import simulate_episode
 from sim.camera import Background, FrameRenderer
 from sim.detect import detect_blob
 from sim.world import PhysicsWorld

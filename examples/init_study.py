@@ -44,9 +44,9 @@ from fg_motioncomm.estimators.init import (
     inflate_covariance,
     initialise_belief,
 )
-from fg_motioncomm.experiment.world import ModelWorld
 from fg_motioncomm.geometry import rotation_angle_between
 from fg_motioncomm.models import paper_camera
+from fg_motioncomm.running.model_world import ModelWorld
 from fg_motioncomm.scenario import INIT_SIGMA, paper_Q, paper_R
 
 #: chi2 quantiles with 6 degrees of freedom: median and 95 %.
@@ -60,7 +60,7 @@ AMBIGUOUS_MAX_WEIGHT = 0.8
 
 
 def _fallback_waypoints() -> tuple[np.ndarray, tuple[str, ...]]:
-    """The paper codebook from the spec, if ``fg_motioncomm.codebook`` is not available."""
+    """The paper codebook from the spec, if ``fg_motioncomm.formats.codebook`` is not available."""
     ph = np.radians(60.0 * np.arange(6))
 
     def ellipse(a_y: float, a_z: float) -> np.ndarray:
@@ -76,12 +76,12 @@ def _fallback_waypoints() -> tuple[np.ndarray, tuple[str, ...]]:
 def paper_waypoints() -> tuple[np.ndarray, tuple[str, ...], str]:
     """Waypoints (M, n + 1, 3), class names and where they came from."""
     try:
-        from fg_motioncomm.codebook import paper_codebook
+        from fg_motioncomm.formats.codebook import paper_codebook
     except ImportError:
         w, names = _fallback_waypoints()
         return w, names, "spec fallback"
     cb = paper_codebook()
-    return np.asarray(cb.waypoints, dtype=float), tuple(cb.class_names), "fg_motioncomm.codebook.paper_codebook()"
+    return np.asarray(cb.waypoints, dtype=float), tuple(cb.class_names), "paper_codebook()"
 
 
 def _nees(err: np.ndarray, cov: np.ndarray) -> np.ndarray:

@@ -14,10 +14,10 @@ import argparse
 
 import numpy as np
 
-from fg_motioncomm.codebook import Codebook, load_codebook, save_codebook
-from fg_motioncomm.experiment.replay import initial_belief, replay
-from fg_motioncomm.experiment.simulate import simulate_episode
-from fg_motioncomm.plots import plot_codebook
+from fg_motioncomm.formats.codebook import Codebook, load_codebook, save_codebook
+from fg_motioncomm.reporting.plots import plot_codebook
+from fg_motioncomm.running.replay import initial_belief, replay
+from fg_motioncomm.running.simulate import simulate_episode
 
 
 def my_codebook() -> Codebook:

@@ -15,12 +15,12 @@ import time
 import numba
 import numpy as np
 
-from fg_motioncomm.codebook import paper_codebook
 from fg_motioncomm.estimators._ekf_kernels import predict_kernel, update_kernel, wrap_kernel
 from fg_motioncomm.estimators.ekf import MultiHypothesisEKF
-from fg_motioncomm.experiment.replay import initial_belief
-from fg_motioncomm.experiment.simulate import simulate_episode
+from fg_motioncomm.formats.codebook import paper_codebook
 from fg_motioncomm.planners import BeliefMDP, GreedyPlanner, MCTSDPWPlanner
+from fg_motioncomm.running.replay import initial_belief
+from fg_motioncomm.running.simulate import simulate_episode
 
 
 @numba.njit

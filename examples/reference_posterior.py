@@ -32,14 +32,14 @@ from pathlib import Path
 import numpy as np
 
 from fg_motioncomm.belief import GaussianMixtureBelief
-from fg_motioncomm.episode import EpisodeLog, load_episode
 from fg_motioncomm.errors import InputError, first_line
 from fg_motioncomm.estimators.isam2 import ISAM2Settings
-from fg_motioncomm.experiment.compare import expand_log_paths
-from fg_motioncomm.experiment.replay import initial_belief, replay
+from fg_motioncomm.formats.episode import EpisodeLog, load_episode
 from fg_motioncomm.models.camera import Camera
 from fg_motioncomm.models.joint import observe, observe_jacobian, transition
 from fg_motioncomm.models.sender import sender_displacement
+from fg_motioncomm.running.compare import expand_log_paths
+from fg_motioncomm.running.replay import initial_belief, replay
 
 #: (label, estimator, iSAM2 settings) of the replayed estimators.
 ESTIMATORS = (

@@ -9,8 +9,8 @@ from __future__ import annotations
 import sys
 
 import fg_motioncomm
-from fg_motioncomm.episode import load_episode
-from fg_motioncomm.trace import save_trace, trace_from_dict
+from fg_motioncomm.formats.episode import load_episode
+from fg_motioncomm.formats.trace import save_trace, trace_from_dict
 
 
 def main(path: str) -> None:

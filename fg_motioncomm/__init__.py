@@ -13,7 +13,7 @@ __all__ = ["replay"]
 def __getattr__(name: str):
     """Lazy top-level API: ``fg_motioncomm.replay(log, estimator="ekf")``."""
     if name == "replay":
-        from fg_motioncomm.experiment.replay import replay
+        from fg_motioncomm.running.replay import replay
 
         return replay
     raise AttributeError(f"module 'fg_motioncomm' has no attribute {name!r}")

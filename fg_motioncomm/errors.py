@@ -6,8 +6,22 @@ from __future__ import annotations
 class InputError(ValueError):
     """Bad user input. ``str(err)`` is one line that names the field and the value.
 
-    The CLI turns it into ``fgmc: error: <message>`` and exit code 2.
+    The library names its own parameters (``steps: must be at least 1, got 0``); the CLI turns
+    the message into ``fgmc <command>: error: --steps: must be at least 1, got 0`` and exit
+    code 2.
+
+    Parameters
+    ----------
+    message : str
+        One line, starting with the field or parameter at fault.
+    mentions : tuple of str
+        Other parameter names the message refers to (``("seed",)`` in ``out_dir: runs/x holds a
+        run with seed 1, not 0``), so that the CLI can name their flags too.
     """
+
+    def __init__(self, message: str, *, mentions: tuple[str, ...] = ()) -> None:
+        super().__init__(message)
+        self.mentions = tuple(mentions)
 
 
 class EstimatorError(RuntimeError):

@@ -1,6 +1,6 @@
 """The physics world (``--world physics``): pymunk robots, a rendered camera, OpenCV detection.
 
-Implements the :class:`fg_motioncomm.experiment.world.World` protocol with a world that is
+Implements the :class:`fg_motioncomm.running.world.World` protocol with a world that is
 *not* the filter's model, so that estimators and planners face real model mismatch:
 
 * the sender (:mod:`sim.sender`) is a planar quadrotor flying the true class's waypoints, one
@@ -106,7 +106,7 @@ class PhysicsWorld:
     Examples
     --------
     >>> import numpy as np
-    >>> from fg_motioncomm.codebook import load_codebook
+    >>> from fg_motioncomm.formats.codebook import load_codebook
     >>> cb = load_codebook("paper")
     >>> world = PhysicsWorld(cb.waypoints, cb.index("wide"))
     >>> rng = np.random.default_rng(0)

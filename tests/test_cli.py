@@ -10,8 +10,8 @@ from pathlib import Path
 import pytest
 
 from fg_motioncomm.cli.main import main
-from fg_motioncomm.episode import load_episode
-from fg_motioncomm.trace import trace_from_dict
+from fg_motioncomm.formats.episode import load_episode
+from fg_motioncomm.formats.trace import trace_from_dict
 
 
 @pytest.fixture(scope="module")

@@ -9,14 +9,14 @@ import numpy as np
 import pytest
 
 from fg_motioncomm.cli.main import main
-from fg_motioncomm.codebook import paper_codebook
-from fg_motioncomm.episode import episode_to_dict, load_episode, save_episode
 from fg_motioncomm.estimators.ekf import MultiHypothesisEKF
-from fg_motioncomm.experiment.closed_loop import run_closed_loop, seed_sequence
-from fg_motioncomm.experiment.replay import replay
-from fg_motioncomm.experiment.world import ModelWorld
+from fg_motioncomm.formats.codebook import paper_codebook
+from fg_motioncomm.formats.episode import episode_to_dict, load_episode, save_episode
 from fg_motioncomm.models import sender_displacement, transition
 from fg_motioncomm.planners import POLICIES, BeliefMDP, DPWParams, make_policy
+from fg_motioncomm.running.closed_loop import run_closed_loop, seed_sequence
+from fg_motioncomm.running.model_world import ModelWorld
+from fg_motioncomm.running.replay import replay
 
 CB = paper_codebook()
 W = np.asarray(CB.waypoints)
@@ -105,7 +105,7 @@ def test_callbacks_and_bad_steps(mdp: BeliefMDP) -> None:
     assert seen == [0, 1, 2]
     from fg_motioncomm.errors import InputError
 
-    with pytest.raises(InputError, match="--steps"):
+    with pytest.raises(InputError, match="steps: must be at least 1"):
         run_closed_loop(CB, ModelWorld(W, 0), make_policy("stay", mdp), steps=0)
 
 

@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 from edits import assert_refused, delete_at, set_at
 
-from fg_motioncomm.codebook import (
+from fg_motioncomm.errors import InputError
+from fg_motioncomm.formats.codebook import (
     BUILTINS,
     CODEBOOK_FORMAT,
     DATA_DIR,
@@ -24,10 +25,9 @@ from fg_motioncomm.codebook import (
     save_codebook,
     separable_codebook,
 )
-from fg_motioncomm.errors import InputError
-from fg_motioncomm.jsonio import dumps_json
+from fg_motioncomm.formats.jsonio import dumps_json
 from fg_motioncomm.models.camera import paper_camera
-from fg_motioncomm.plots import plane_axes, plot_codebook
+from fg_motioncomm.reporting.plots import plane_axes, plot_codebook
 from fg_motioncomm.scenario import nominal_start
 
 
@@ -146,7 +146,7 @@ def test_shipped_file_equals_the_generated_codebook(name):
     generated = BUILTINS[name]()
     assert json.loads(path.read_text()) == generated.to_dict()
     assert path.read_text() == dumps_json(generated.to_dict()) + "\n", (
-        "regenerate with: python -c 'from fg_motioncomm.codebook import write_builtin_codebooks as w; w()'"
+        "regenerate with: python -c 'from fg_motioncomm.formats.codebook import write_builtin_codebooks as w; w()'"
     )
     assert load_codebook(path) == generated
 

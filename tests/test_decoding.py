@@ -7,10 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fg_motioncomm.codebook import separable_codebook
-from fg_motioncomm.episode import load_episode, save_episode
-from fg_motioncomm.experiment.replay import replay
-from fg_motioncomm.experiment.simulate import simulate_episode
+from fg_motioncomm.formats.codebook import separable_codebook
+from fg_motioncomm.formats.episode import load_episode, save_episode
+from fg_motioncomm.running.replay import replay
+from fg_motioncomm.running.simulate import simulate_episode
 
 
 @pytest.mark.parametrize("seed", range(20))

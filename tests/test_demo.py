@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 
 from fg_motioncomm.cli.main import main
-from fg_motioncomm.episode import episode_from_dict
-from fg_motioncomm.trace import trace_from_dict
+from fg_motioncomm.formats.episode import episode_from_dict
+from fg_motioncomm.formats.trace import trace_from_dict
 
 
 def test_demo_writes_log_trace_and_pictures(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

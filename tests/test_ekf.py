@@ -175,7 +175,7 @@ def test_beliefs_are_immutable() -> None:
 
 def test_thousand_steps_stay_finite_and_spd() -> None:
     """1000 steps of the model world with a yaw-tracking policy: no NaN, SPD covariances."""
-    from fg_motioncomm.experiment.world import ModelWorld
+    from fg_motioncomm.running.model_world import ModelWorld
 
     rng = np.random.default_rng(11)
     world = ModelWorld(ELLIPSES, true_class=0)

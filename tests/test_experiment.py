@@ -16,26 +16,25 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from fg_motioncomm import metrics
 from fg_motioncomm.belief import GaussianMixtureBelief
 from fg_motioncomm.cli.main import main
-from fg_motioncomm.codebook import paper_codebook
-from fg_motioncomm.episode import load_episode
 from fg_motioncomm.errors import InputError
-from fg_motioncomm.experiment import metrics
-from fg_motioncomm.experiment.replay import pose_errors, replay
-from fg_motioncomm.experiment.results import (
+from fg_motioncomm.formats.codebook import paper_codebook
+from fg_motioncomm.formats.episode import load_episode
+from fg_motioncomm.formats.results import (
     RESULTS_FILE,
     TIMING_FIELDS,
     ResultsWriter,
-    build_summary,
     load_summary,
     read_config,
     read_results,
     result_key,
-    summarise_run,
     validate_summary,
 )
-from fg_motioncomm.experiment.runner import ExperimentConfig, run_arm_episode, run_experiment
+from fg_motioncomm.reporting.summary import build_summary, summarise_run
+from fg_motioncomm.running.experiment import ExperimentConfig, run_arm_episode, run_experiment
+from fg_motioncomm.running.replay import pose_errors, replay
 
 CB = paper_codebook()
 CONFIG = ExperimentConfig(
@@ -148,7 +147,7 @@ def test_writer_appends_whole_lines(tmp_path: Path) -> None:
 
 def test_a_second_run_into_the_same_folder_is_refused(tmp_path: Path) -> None:
     with ResultsWriter(tmp_path / RESULTS_FILE):
-        with pytest.raises(InputError, match="--out: .* another fgmc experiment"):
+        with pytest.raises(InputError, match="out_dir: .* another fgmc experiment"):
             ResultsWriter(tmp_path / RESULTS_FILE)
         with pytest.raises(InputError, match="another fgmc experiment"):
             run_experiment(CONFIG, tmp_path, workers=1)
@@ -172,7 +171,7 @@ def test_interrupt_leaves_complete_lines_and_a_summary(tmp_path: Path) -> None:
 
 
 def test_cli_ctrl_c_exits_130_with_summary(tmp_path: Path, monkeypatch, capsys: pytest.CaptureFixture[str]) -> None:
-    import fg_motioncomm.experiment.runner as runner
+    import fg_motioncomm.running.experiment as runner
 
     calls = {"n": 0}
     real = runner.run_arm_episode
@@ -456,9 +455,9 @@ def test_cli_refuses_a_file_as_out_and_a_foreign_run(run_dir: Path, tmp_path: Pa
 
 def test_cli_names_match_the_library() -> None:
     from fg_motioncomm.cli import experiment_cmd
-    from fg_motioncomm.experiment.replay import ESTIMATORS
-    from fg_motioncomm.experiment.worlds import WORLDS
     from fg_motioncomm.planners import POLICIES
+    from fg_motioncomm.running.replay import ESTIMATORS
+    from fg_motioncomm.running.world import WORLDS
 
     assert experiment_cmd.POLICIES == POLICIES and experiment_cmd.ESTIMATORS == ESTIMATORS
     assert experiment_cmd.WORLDS == WORLDS
@@ -506,7 +505,7 @@ def test_dask_local_cluster_gives_the_same_records(run_dir: Path, tmp_path: Path
 
 def test_cli_scheduler_without_a_cluster_is_one_line(tmp_path: Path, capsys, monkeypatch) -> None:
     pytest.importorskip("dask.distributed")
-    import fg_motioncomm.experiment.runner as runner
+    import fg_motioncomm.running.experiment as runner
 
     monkeypatch.setattr(runner, "DASK_CONNECT_TIMEOUT_S", 1.0)
     out = tmp_path / "run"

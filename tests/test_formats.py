@@ -12,8 +12,9 @@ import pytest
 from edits import assert_refused, delete_at, set_at
 
 from fg_motioncomm.belief import GaussianMixtureBelief
-from fg_motioncomm.codebook import paper_codebook
-from fg_motioncomm.episode import (
+from fg_motioncomm.errors import InputError
+from fg_motioncomm.formats.codebook import paper_codebook
+from fg_motioncomm.formats.episode import (
     EPISODE_FORMAT,
     EpisodeLog,
     episode_from_dict,
@@ -21,8 +22,7 @@ from fg_motioncomm.episode import (
     load_episode,
     save_episode,
 )
-from fg_motioncomm.errors import InputError
-from fg_motioncomm.jsonio import (
+from fg_motioncomm.formats.jsonio import (
     check_spd,
     dumps_json,
     finite_array,
@@ -31,8 +31,8 @@ from fg_motioncomm.jsonio import (
     short_repr,
     write_json_atomic,
 )
+from fg_motioncomm.formats.trace import TRACE_FORMAT, Trace, load_trace, save_trace, trace_from_dict, trace_to_dict
 from fg_motioncomm.models.camera import paper_camera
-from fg_motioncomm.trace import TRACE_FORMAT, Trace, load_trace, save_trace, trace_from_dict, trace_to_dict
 
 NAN, INF = float("nan"), float("inf")
 CLASSES = ("wide", "narrow", "tilted")

@@ -8,7 +8,6 @@ import cv2
 import numpy as np
 import pytest
 
-from fg_motioncomm.codebook import paper_codebook
 from fg_motioncomm.errors import InputError
 from fg_motioncomm.estimators import init as init_mod
 from fg_motioncomm.estimators.init import (
@@ -20,10 +19,11 @@ from fg_motioncomm.estimators.init import (
     inflate_covariance,
     initialise_belief,
 )
-from fg_motioncomm.experiment.world import ModelWorld
+from fg_motioncomm.formats.codebook import paper_codebook
 from fg_motioncomm.geometry import rotation_angle_between, so3_exp, so3_log
 from fg_motioncomm.models import Camera, observe, paper_camera
 from fg_motioncomm.models.camera import R_CB_FORWARD
+from fg_motioncomm.running.model_world import ModelWorld
 from fg_motioncomm.scenario import INIT_SIGMA, paper_Q, paper_R, perturbed_start
 
 PAPER = np.asarray(paper_codebook().waypoints, dtype=float)

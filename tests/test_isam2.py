@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 
 from fg_motioncomm.belief import GaussianMixtureBelief, normalize_log_weights
-from fg_motioncomm.codebook import paper_codebook, separable_codebook
 from fg_motioncomm.estimators.ekf import MultiHypothesisEKF, kalman_update
 from fg_motioncomm.estimators.isam2 import (
     HypothesisSmoother,
@@ -18,8 +17,9 @@ from fg_motioncomm.estimators.isam2 import (
     pose_key,
     sender_key,
 )
-from fg_motioncomm.experiment.replay import initial_belief
-from fg_motioncomm.experiment.simulate import simulate_episode
+from fg_motioncomm.formats.codebook import paper_codebook, separable_codebook
+from fg_motioncomm.running.replay import initial_belief
+from fg_motioncomm.running.simulate import simulate_episode
 from fg_motioncomm.scenario import paper_Q, paper_R
 
 
@@ -172,7 +172,7 @@ def test_difference_to_ekf_shrinks_with_the_noise() -> None:
 
 def _simulate_like_cli(codebook, seed: int):
     """The episode of ``fgmc simulate --codebook NAME --seed SEED`` (model world, 30 steps)."""
-    from fg_motioncomm.experiment.worlds import make_world
+    from fg_motioncomm.running.world import make_world
 
     rng = np.random.default_rng(seed)
     true_class = codebook.class_names[int(rng.integers(codebook.M))]
@@ -181,7 +181,7 @@ def _simulate_like_cli(codebook, seed: int):
 
 
 def _nominal_comparison(codebook, seeds):
-    from fg_motioncomm.experiment.metrics import pose_error_series
+    from fg_motioncomm.metrics import pose_error_series
 
     same = total = 0
     err = {"ekf": [], "isam2": []}
@@ -325,7 +325,7 @@ def test_ill_conditioned_window_falls_back_instead_of_failing(
     first-estimate linearisation); in episode 22 iSAM2's own update throws (hypothesis 0 at step
     25), and that graph is restarted.
     """
-    from fg_motioncomm.experiment.runner import ArmJob, run_arm_episode
+    from fg_motioncomm.running.experiment import ArmJob, run_arm_episode
 
     made: list[ISAM2Estimator] = []
     real_init = ISAM2Estimator.__init__

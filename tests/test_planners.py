@@ -13,10 +13,8 @@ import numpy as np
 import pytest
 
 from fg_motioncomm.belief import ENTROPY_FLOOR, GaussianMixtureBelief
-from fg_motioncomm.codebook import paper_codebook
 from fg_motioncomm.estimators.ekf import MultiHypothesisEKF, kalman_update
-from fg_motioncomm.experiment.replay import initial_belief
-from fg_motioncomm.experiment.simulate import simulate_episode
+from fg_motioncomm.formats.codebook import paper_codebook
 from fg_motioncomm.planners import (
     POLICIES,
     BeliefMDP,
@@ -32,6 +30,8 @@ from fg_motioncomm.planners import (
 from fg_motioncomm.planners.base import argmax_random_ties
 from fg_motioncomm.planners.mcts_dpw import CHUNK, choose_action, grow_tree
 from fg_motioncomm.planners.reward import entropy_reward, log_entropy_reward
+from fg_motioncomm.running.replay import initial_belief
+from fg_motioncomm.running.simulate import simulate_episode
 from fg_motioncomm.scenario import paper_actions
 
 CB = paper_codebook()

@@ -14,14 +14,14 @@ import numpy as np
 import pytest
 
 from fg_motioncomm.cli.main import main
-from fg_motioncomm.codebook import Codebook, load_codebook
-from fg_motioncomm.episode import load_episode
 from fg_motioncomm.errors import InputError
-from fg_motioncomm.experiment.simulate import simulate_episode
-from fg_motioncomm.experiment.world import ModelWorld
-from fg_motioncomm.experiment.worlds import WORLDS, default_R, make_world
+from fg_motioncomm.formats.codebook import Codebook, load_codebook
+from fg_motioncomm.formats.episode import load_episode
 from fg_motioncomm.geometry import so3_exp, so3_log
 from fg_motioncomm.models import observe, paper_camera, waypoint_index
+from fg_motioncomm.running.model_world import ModelWorld
+from fg_motioncomm.running.simulate import simulate_episode
+from fg_motioncomm.running.world import WORLDS, default_R, make_world
 from fg_motioncomm.scenario import paper_actions
 from sim.camera import Background, FrameRenderer, RenderParams, classify
 from sim.detect import detect, detect_blob, fit_circle

@@ -10,9 +10,9 @@ from pathlib import Path
 import pytest
 
 from fg_motioncomm.cli.main import COMMANDS, main
-from fg_motioncomm.episode import episode_from_dict
-from fg_motioncomm.experiment.results import read_results, validate_summary
-from fg_motioncomm.trace import trace_from_dict
+from fg_motioncomm.formats.episode import episode_from_dict
+from fg_motioncomm.formats.results import read_results, validate_summary
+from fg_motioncomm.formats.trace import trace_from_dict
 
 PNG = b"\x89PNG\r\n\x1a\n"
 

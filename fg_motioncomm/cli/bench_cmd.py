@@ -20,7 +20,7 @@ def run(args: argparse.Namespace) -> int:
     import json
 
     from fg_motioncomm.errors import InputError
-    from fg_motioncomm.experiment.bench import run_benchmarks
+    from fg_motioncomm.running.bench import run_benchmarks
 
     if args.repeats < 1:
         raise InputError(f"--repeats: must be at least 1, got {args.repeats}")

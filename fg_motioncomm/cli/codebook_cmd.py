@@ -15,8 +15,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Print the waypoint table and write the drawing."""
-    from fg_motioncomm.codebook import load_codebook
-    from fg_motioncomm.plots import plot_codebook
+    from fg_motioncomm.formats.codebook import load_codebook
+    from fg_motioncomm.reporting.plots import plot_codebook
 
     cb = load_codebook(args.codebook)
     print(f"codebook {cb.name}: {cb.M} classes, {cb.n + 1} waypoints each (n = {cb.n}), units {cb.units}")

@@ -20,15 +20,12 @@ def run(args: argparse.Namespace) -> int:
     """Compare and print one row per log plus a summary."""
 
     from fg_motioncomm.errors import InputError
-    from fg_motioncomm.experiment.compare import (
-        compare_log,
-        comparison_summary,
-        comparison_table,
-        expand_log_paths,
-        plot_paired_differences,
-    )
-    from fg_motioncomm.experiment.replay import ESTIMATORS
-    from fg_motioncomm.jsonio import write_json_atomic
+    from fg_motioncomm.formats.jsonio import write_json_atomic
+    from fg_motioncomm.reporting.figures import plot_paired_differences
+    from fg_motioncomm.reporting.summary import comparison_summary
+    from fg_motioncomm.reporting.tables import comparison_table
+    from fg_motioncomm.running.compare import compare_log, expand_log_paths
+    from fg_motioncomm.running.replay import ESTIMATORS
 
     names = [e.strip() for e in args.estimators.split(",") if e.strip()]
     unknown = [e for e in names if e not in ESTIMATORS]
@@ -36,7 +33,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(
             f"--estimators: expected two or more distinct names from {', '.join(ESTIMATORS)}, got {args.estimators!r}"
         )
-    from fg_motioncomm.episode import load_episode
+    from fg_motioncomm.formats.episode import load_episode
 
     paths = expand_log_paths(args.logs)
     settings = isam2_settings_from(args, "isam2" in names)

@@ -26,37 +26,29 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the episode (through ``fgmc run``), then write the trace and the pictures."""
+    """Run the episode live (the step table as ``fgmc run`` prints it), then write the files and pictures."""
     from fg_motioncomm.cli.options import check_seed
 
     check_seed(args.seed)
     import time
     from pathlib import Path
 
-    from fg_motioncomm.cli import run_cmd
-    from fg_motioncomm.episode import load_episode
+    from fg_motioncomm.cli.live import pick_class, run_live
     from fg_motioncomm.errors import InputError
-    from fg_motioncomm.experiment.demo import plot_probabilities
-    from fg_motioncomm.experiment.replay import replay
-    from fg_motioncomm.jsonio import write_json_atomic
+    from fg_motioncomm.formats.codebook import load_codebook
+    from fg_motioncomm.reporting.demo import write_demo
+    from fg_motioncomm.reporting.tables import closed_loop_summary
 
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise InputError(f"--out: {str(out)!r} exists and is not a folder")
+    if args.steps < 1:
+        raise InputError(f"--steps: must be at least 1, got {args.steps}")
     t0 = time.perf_counter()
-    run_args = argparse.Namespace(
-        policy=args.policy, estimator=args.estimator, world=args.world, codebook=args.codebook,
-        true_class=args.true_class, steps=args.steps, seed=args.seed, iterations=None, max_time=None,
-        out=str(out / "episode.json"), quiet=False,
-    )  # fmt: skip
-    run_cmd.run(run_args)
-    log = load_episode(out / "episode.json")
-    result = replay(log, estimator=args.estimator)  # reproduces the live beliefs exactly
-    write_json_atomic(out / "trace.json", result.to_trace())
-    title = f"{args.policy} + {args.estimator}, {args.world} world, true class {log.truth_class}"
-    probs = plot_probabilities(result.beliefs, result.class_names, log.truth_class, out / "probabilities.png", title)
-    from sim.pictures import render_episode
-
-    gif, topdown = render_episode(log, out / "camera.gif", plot=out / "topdown.png", estimator=args.estimator)
-    print(f"wrote {out / 'trace.json'}, {probs}, {gif}, {topdown} ({time.perf_counter() - t0:.0f} s in all)")
+    codebook = load_codebook(args.codebook)
+    true_class = pick_class(codebook, args.true_class, args.seed)
+    result = run_live(args, codebook, true_class)
+    print(closed_loop_summary(result, time.perf_counter() - t0))
+    paths = write_demo(result, out, world=args.world)
+    print(f"wrote {', '.join(str(p) for p in paths)} ({time.perf_counter() - t0:.0f} s in all)")
     return 0

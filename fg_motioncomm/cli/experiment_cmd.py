@@ -151,13 +151,14 @@ def run(args: argparse.Namespace) -> int:
     policies = _names(args.policies, "--policies", POLICIES)
     estimators = _names(args.estimators, "--estimators", ESTIMATORS)
     worlds = _names(args.world, "--world", WORLDS)
-    from fg_motioncomm.codebook import load_codebook
-    from fg_motioncomm.experiment.results import format_table, headline_rows, summarise_run
-    from fg_motioncomm.experiment.runner import ExperimentConfig, run_experiment
+    from fg_motioncomm.formats.codebook import load_codebook
+    from fg_motioncomm.reporting.summary import summarise_run
+    from fg_motioncomm.reporting.tables import format_table, headline_rows
+    from fg_motioncomm.running.experiment import ExperimentConfig, run_experiment
 
     codebook = load_codebook(args.codebook)
     if "physics" in worlds:  # refuse a codebook the physics world cannot fly before any work
-        from fg_motioncomm.experiment.worlds import make_world
+        from fg_motioncomm.running.world import make_world
 
         for m in range(codebook.M):
             make_world("physics", codebook, m)
@@ -193,7 +194,7 @@ def run(args: argparse.Namespace) -> int:
         )
     except KeyboardInterrupt:
         progress.close()
-        from fg_motioncomm.experiment.results import CONFIG_FILE
+        from fg_motioncomm.formats.results import CONFIG_FILE
 
         if not os.path.exists(os.path.join(args.out, CONFIG_FILE)):  # stopped before anything was written
             print("fgmc experiment: interrupted before the first arm episode", file=err)
@@ -218,7 +219,7 @@ def run(args: argparse.Namespace) -> int:
         f"wrote {args.out}/summary.json"
     )
     if not args.no_figures:
-        from fg_motioncomm.experiment.figures import draw_all
+        from fg_motioncomm.reporting.figures import draw_all
 
         paths = draw_all(args.out)
         print(f"wrote {', '.join(str(p) for p in paths)}")

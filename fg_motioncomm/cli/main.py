@@ -1,7 +1,9 @@
 """Entry point of ``fgmc``: one argparse parser, one lazily imported module per command.
 
 Known user errors (:class:`~fg_motioncomm.errors.InputError`) become one line on stderr and
-exit code 2; Ctrl-C exits with 130.
+exit code 2; Ctrl-C exits with 130. The library names its own parameters in its messages
+(``steps: must be at least 1``); :func:`with_flag` puts the command's flag in their place
+(``--steps: must be at least 1``).
 """
 
 from __future__ import annotations
@@ -26,6 +28,42 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+#: Library parameter names whose flag is not ``--`` + the argparse destination.
+PARAMETER_FLAGS: dict[str, str] = {
+    "path": "--out",
+    "out_dir": "--out",
+    "lag": "--isam2-lag",
+    "chart": "--isam2-chart",
+}
+
+
+def with_flag(err: Exception, parser: argparse.ArgumentParser) -> str:
+    """An error's library message with its parameter names replaced by the command's flags.
+
+    ``"steps: must be at least 1, got 0"`` becomes ``"--steps: must be at least 1, got 0"`` when
+    the command has an option whose destination is ``steps`` (or a :data:`PARAMETER_FLAGS`
+    entry names it); the names in ``err.mentions`` (:class:`~fg_motioncomm.errors.InputError`)
+    are replaced inside the message too. Any other message (a file's field, an already flagged
+    one) is unchanged.
+    """
+    import re
+
+    flags = {a.dest: max(a.option_strings, key=len) for a in parser._actions if a.option_strings}
+
+    def flag_of(name: str) -> str | None:
+        alias = PARAMETER_FLAGS.get(name)
+        return flags.get(name) or (alias if alias in flags.values() else None)
+
+    message = str(err)
+    field, sep, rest = message.partition(": ")
+    if sep and field.isidentifier() and flag_of(field):
+        message = f"{flag_of(field)}: {rest}"
+    for name in getattr(err, "mentions", ()):
+        if flag_of(name):
+            message = re.sub(rf"(?<= ){re.escape(name)}\b(?![/.])", flag_of(name), message)
+    return message
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The full parser (imports every command module; used for --help and by tests)."""
     parser = argparse.ArgumentParser(prog="fgmc", description="Active motion-based communication toolkit.")
@@ -34,6 +72,14 @@ def build_parser() -> argparse.ArgumentParser:
     for name, (module, help_text) in COMMANDS.items():
         mod = importlib.import_module(f"fg_motioncomm.cli.{module}")
         mod.add_arguments(sub.add_parser(name, help=help_text, description=help_text))
+    return parser
+
+
+def _command_parser(parser: argparse.ArgumentParser, command: str) -> argparse.ArgumentParser:
+    """The sub-parser of ``command`` (its options name the flags of :func:`with_flag`)."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            return action.choices[command]
     return parser
 
 
@@ -66,7 +112,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return int(mod.run(args) or 0)
     except InputError as err:
-        print(f"fgmc {args.command}: error: {err}", file=sys.stderr)
+        message = with_flag(err, _command_parser(parser, args.command))
+        print(f"fgmc {args.command}: error: {message}", file=sys.stderr)
         return 2
     except EstimatorError as err:
         print(f"fgmc {args.command}: error: {err}", file=sys.stderr)

@@ -25,7 +25,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"{d / 'summary.json'}: no such file (rerun the fgmc experiment command to write it)")
     if args.out is not None and Path(args.out).exists() and not Path(args.out).is_dir():
         raise InputError(f"--out: {args.out!r} exists and is not a folder")
-    from fg_motioncomm.experiment.figures import draw_all
+    from fg_motioncomm.reporting.figures import draw_all
 
     paths = draw_all(d, args.out)
     print(f"wrote {', '.join(str(p) for p in paths)}")

@@ -20,10 +20,13 @@ def run(args: argparse.Namespace) -> int:
     from fg_motioncomm.cli.options import check_seed
 
     check_seed(args.seed)
-    from fg_motioncomm.episode import load_episode
-    from sim.pictures import render_episode
+    from fg_motioncomm.formats.episode import load_episode
+    from fg_motioncomm.reporting.pictures import check_render_outputs, render_episode
+    from fg_motioncomm.running.replay import replay
 
     log = load_episode(args.log)
-    anim, plot = render_episode(log, args.out, plot=args.plot, estimator=args.estimator, seed=args.seed, fps=args.fps)
+    check_render_outputs(log, args.out, args.plot, args.fps)  # before the replay
+    result = replay(log, estimator=args.estimator)
+    anim, plot = render_episode(log, result.beliefs, args.out, plot=args.plot, seed=args.seed, fps=args.fps)
     print(f"wrote {anim} ({log.K + 1} frames, steps 0..{log.K}) and {plot}")
     return 0

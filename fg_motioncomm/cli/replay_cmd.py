@@ -19,10 +19,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Replay; the table goes to stdout with --out, to stderr when the trace goes to stdout."""
-    from fg_motioncomm.episode import load_episode
-    from fg_motioncomm.experiment.replay import replay
-    from fg_motioncomm.experiment.report import replay_table
-    from fg_motioncomm.jsonio import dumps_json, write_json_atomic
+    from fg_motioncomm.formats.episode import load_episode
+    from fg_motioncomm.formats.jsonio import dumps_json, write_json_atomic
+    from fg_motioncomm.reporting.tables import replay_table
+    from fg_motioncomm.running.replay import replay
 
     settings = isam2_settings_from(args, args.estimator == "isam2")
     log = load_episode(args.log)

@@ -29,11 +29,11 @@ def run(args: argparse.Namespace) -> int:
     check_seed(args.seed)
     import numpy as np
 
-    from fg_motioncomm.codebook import load_codebook
-    from fg_motioncomm.episode import save_episode
     from fg_motioncomm.errors import InputError
-    from fg_motioncomm.experiment.simulate import simulate_episode
-    from fg_motioncomm.experiment.worlds import make_world
+    from fg_motioncomm.formats.codebook import load_codebook
+    from fg_motioncomm.formats.episode import save_episode
+    from fg_motioncomm.running.simulate import simulate_episode
+    from fg_motioncomm.running.world import make_world
 
     codebook = load_codebook(args.codebook)
     if args.steps < 1:

@@ -5,7 +5,7 @@ unit of work, of result records and of resuming. Every arm runs the same episode
 ``e`` has the seed ``seed_sequence(seed, e)`` and the true class ``classes[e % M]`` (balanced:
 10 per class for 30 episodes of the paper's 3 classes), so the true class, the true start and
 the world's noise streams are the same in every arm
-(:mod:`~fg_motioncomm.experiment.closed_loop` derives one stream per world step from the
+(:mod:`~fg_motioncomm.running.closed_loop` derives one stream per world step from the
 episode seed); arm differences are paired. This is the design of
 ``examples/compare_policies.py``, whose numbers the model-world EKF arms reproduce.
 
@@ -30,9 +30,10 @@ from typing import Any
 
 import numpy as np
 
-from fg_motioncomm.codebook import BUILTINS, Codebook, codebook_from_dict
 from fg_motioncomm.errors import InputError, first_line
-from fg_motioncomm.experiment.results import (
+from fg_motioncomm.formats.codebook import BUILTINS, Codebook, codebook_from_dict
+from fg_motioncomm.formats.jsonio import write_json_atomic
+from fg_motioncomm.formats.results import (
     RESULT_FORMAT,
     RESULTS_FILE,
     ResultKey,
@@ -43,7 +44,6 @@ from fg_motioncomm.experiment.results import (
     result_key,
     write_config,
 )
-from fg_motioncomm.jsonio import write_json_atomic
 
 #: Seconds to wait for a Dask scheduler to answer.
 DASK_CONNECT_TIMEOUT_S = 20.0
@@ -151,8 +151,7 @@ class ArmJob:
 def run_arm_episode(job: ArmJob) -> dict[str, Any]:
     """Run one arm episode; return its result record and episode log.
 
-    The policy plans on a :class:`~fg_motioncomm.estimators.ekf.MultiHypothesisEKF` with the
-    world's camera, ``Q`` and ``R`` (as ``fgmc run`` does); the estimator is the job's.
+    Assembled by :func:`~fg_motioncomm.running.closed_loop.run_episode` (as ``fgmc run`` is).
 
     Parameters
     ----------
@@ -168,12 +167,10 @@ def run_arm_episode(job: ArmJob) -> dict[str, Any]:
         ``episode_s`` (wall clock). An initialisation that cannot be done gives a record with
         ``error`` and no log.
     """
-    from fg_motioncomm.episode import episode_to_dict
-    from fg_motioncomm.estimators.ekf import MultiHypothesisEKF
-    from fg_motioncomm.experiment.closed_loop import run_closed_loop, seed_sequence
-    from fg_motioncomm.experiment.metrics import pose_error_series
-    from fg_motioncomm.experiment.worlds import make_world
-    from fg_motioncomm.planners import BeliefMDP, DPWParams, make_policy
+    from fg_motioncomm.formats.episode import episode_to_dict
+    from fg_motioncomm.metrics import pose_error_series
+    from fg_motioncomm.planners import DPWParams
+    from fg_motioncomm.running.closed_loop import run_episode, seed_sequence
 
     cb = job.codebook
     m = job.class_index
@@ -189,14 +186,11 @@ def run_arm_episode(job: ArmJob) -> dict[str, Any]:
         "class": cb.class_names[m],
     }
     t0 = time.perf_counter()
-    world = make_world(job.world, cb, m)
     params = DPWParams() if job.iterations is None else dataclasses.replace(DPWParams(), iterations=job.iterations)
-    mdp = BeliefMDP(MultiHypothesisEKF(np.asarray(cb.waypoints), camera=world.camera, Q=world.Q, R=world.R))
-    policy = make_policy(job.policy, mdp, params=params)
     try:
-        res = run_closed_loop(
-            cb, world, policy, steps=job.steps, estimator=job.estimator, seed=seed_sequence(job.seed, job.episode),
-            Q=world.Q, R=world.R, true_class=cb.class_names[m],
+        res = run_episode(
+            cb, cb.class_names[m], world=job.world, policy=job.policy, estimator=job.estimator, steps=job.steps,
+            seed=seed_sequence(job.seed, job.episode), params=params,
         )  # fmt: skip
     except (InputError, RuntimeError, np.linalg.LinAlgError) as err:
         # A failed initialisation, or a numerical failure of an estimator: recorded (and counted
@@ -282,7 +276,7 @@ class _Dask(_Executor):
         try:
             from dask.distributed import Client
         except ImportError:
-            raise InputError("--scheduler: needs dask.distributed (pip install 'fg-motioncomm[dask]')") from None
+            raise InputError("scheduler: needs dask.distributed (pip install 'fg-motioncomm[dask]')") from None
         if isinstance(scheduler, Client):
             self.client, self.own = scheduler, False
         else:
@@ -290,7 +284,7 @@ class _Dask(_Executor):
                 self.client, self.own = Client(scheduler, timeout=DASK_CONNECT_TIMEOUT_S), True
             except Exception as err:  # noqa: BLE001 - any failure to connect is the user's address
                 reason = str(err).splitlines()[0] if str(err) else type(err).__name__
-                raise InputError(f"--scheduler: cannot connect to {scheduler}: {reason}") from None
+                raise InputError(f"scheduler: cannot connect to {scheduler}: {reason}") from None
         self.futures: list[Any] = []
 
     def results(self, jobs: list[ArmJob]) -> Iterator[tuple[ArmJob, dict[str, Any]]]:
@@ -393,11 +387,11 @@ def run_experiment(
     """
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
-        raise InputError(f"--out: {os.fspath(out_dir)!r} exists and is not a folder")
+        raise InputError(f"out_dir: {os.fspath(out_dir)!r} exists and is not a folder")
     settings = config.to_dict()
     check_resumable(out, settings)
     todo, done_before = pending_jobs(config, out)
-    # connect (or start workers) before writing anything: a bad --scheduler leaves no folder behind
+    # connect (or start workers) before writing anything: a bad scheduler leaves no folder behind
     executor = make_executor(workers or os.cpu_count() or 1, scheduler, len(todo)) if todo else None
     outcome = RunOutcome(total=done_before + len(todo), done_before=done_before)
     t0 = time.perf_counter()

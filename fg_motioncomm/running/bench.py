@@ -11,10 +11,10 @@ import time
 
 import numpy as np
 
-from fg_motioncomm.codebook import paper_codebook
 from fg_motioncomm.estimators.ekf import MultiHypothesisEKF
-from fg_motioncomm.experiment.replay import initial_belief
-from fg_motioncomm.experiment.simulate import simulate_episode
+from fg_motioncomm.formats.codebook import paper_codebook
+from fg_motioncomm.running.replay import initial_belief
+from fg_motioncomm.running.simulate import simulate_episode
 
 
 def cpu_name() -> str:

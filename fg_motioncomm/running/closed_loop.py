@@ -3,8 +3,8 @@
 One episode (Sec. VI-A):
 
 1. ``world.reset`` gives the ``n + 1`` observations of the stationary first execution; the prior
-   comes from them exactly as a replay computes it (:func:`~fg_motioncomm.experiment.replay.initial_belief`,
-   i.e. Sec. IV's initialisation), and the estimator is :func:`~fg_motioncomm.experiment.replay.make_estimator`'s.
+   comes from them exactly as a replay computes it (:func:`~fg_motioncomm.running.replay.initial_belief`,
+   i.e. Sec. IV's initialisation), and the estimator is :func:`~fg_motioncomm.running.replay.make_estimator`'s.
 2. Each step the policy plans on the estimator's current belief (a Gaussian mixture; for a
    graph estimator its exported joint marginals), the world applies the control and returns
    ``z`` or ``None``, the estimator takes ``(u, z)``.
@@ -27,18 +27,22 @@ import dataclasses
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from fg_motioncomm.belief import GaussianMixtureBelief
-from fg_motioncomm.codebook import Codebook
-from fg_motioncomm.episode import EpisodeLog
 from fg_motioncomm.errors import InputError
-from fg_motioncomm.experiment.replay import initial_belief, make_estimator
-from fg_motioncomm.experiment.world import World
+from fg_motioncomm.formats.codebook import Codebook
+from fg_motioncomm.formats.episode import EpisodeLog
 from fg_motioncomm.geometry import Array
 from fg_motioncomm.planners.base import PlanInfo, Policy
-from fg_motioncomm.scenario import paper_Q, paper_R
+from fg_motioncomm.running.replay import initial_belief, make_estimator
+from fg_motioncomm.running.world import World, make_world
+
+if TYPE_CHECKING:
+    from fg_motioncomm.estimators.isam2 import ISAM2Settings
+    from fg_motioncomm.planners import DPWParams
 
 
 def seed_sequence(seed: int | np.random.SeedSequence, *keys: int) -> np.random.SeedSequence:
@@ -118,6 +122,7 @@ def run_closed_loop(
     true_class: str | None = None,
     on_init: Callable[[GaussianMixtureBelief], None] | None = None,
     on_step: Callable[[StepRecord], None] | None = None,
+    isam2_settings: ISAM2Settings | None = None,
 ) -> ClosedLoopResult:
     """Run one closed-loop episode and record it.
 
@@ -133,17 +138,20 @@ def run_closed_loop(
     steps : int
         Steps after initialisation (30 = 6 executions for n = 5).
     estimator : str
-        Any name :func:`~fg_motioncomm.experiment.replay.make_estimator` accepts.
+        Any name :func:`~fg_motioncomm.running.replay.make_estimator` accepts.
     seed : int or SeedSequence
         Episode seed; see the module docstring for the streams derived from it.
     Q, R : ndarray, optional
-        The estimator's noise model (default: the paper's); written into the log.
+        The estimator's noise model (default: the world's declared ``world.Q``, ``world.R``);
+        written into the log.
     true_class : str, optional
         The class the world's sender flies, recorded as ``truth.class``.
     on_init : callable, optional
         Called with the initialised belief (k = 0) before the first step (progress output).
     on_step : callable, optional
         Called with each :class:`StepRecord` as soon as the step is done (progress output).
+    isam2_settings : ISAM2Settings, optional
+        Settings of the ``"isam2"`` estimator (default ``ISAM2Settings()``).
 
     Returns
     -------
@@ -155,9 +163,9 @@ def run_closed_loop(
         ``steps < 1``, an unknown estimator, or an initialisation that cannot be done.
     """
     if steps < 1:
-        raise InputError(f"--steps: must be at least 1, got {steps}")
-    Q = paper_Q() if Q is None else np.asarray(Q, dtype=float)
-    R = paper_R() if R is None else np.asarray(R, dtype=float)
+        raise InputError(f"steps: must be at least 1, got {steps}")
+    Q = np.asarray(world.Q if Q is None else Q, dtype=float)
+    R = np.asarray(world.R if R is None else R, dtype=float)
     init_obs = world.reset(np.random.default_rng(seed_sequence(seed, 0, 0)))
     header = EpisodeLog(
         codebook=codebook,
@@ -170,7 +178,7 @@ def run_closed_loop(
         observations=(),
     )
     prior = initial_belief(header)
-    est = make_estimator(estimator, header, prior)
+    est = make_estimator(estimator, header, prior, isam2_settings)
     plan_rng = np.random.default_rng(seed_sequence(seed, 1))
     beliefs = [est.belief]
     states = [world.true_state()]
@@ -198,3 +206,71 @@ def run_closed_loop(
         truth_states=np.array(states) if true_class is not None else None,
     )
     return ClosedLoopResult(log, policy.name, est.name, beliefs, records)
+
+
+def run_episode(
+    codebook: Codebook,
+    true_class: str,
+    *,
+    world: str = "model",
+    policy: str = "mcts",
+    estimator: str = "ekf",
+    steps: int = 30,
+    seed: int | np.random.SeedSequence = 0,
+    params: DPWParams | None = None,
+    isam2_settings: ISAM2Settings | None = None,
+    on_init: Callable[[GaussianMixtureBelief], None] | None = None,
+    on_step: Callable[[StepRecord], None] | None = None,
+) -> ClosedLoopResult:
+    """One closed-loop episode, assembled from names: world, policy, estimator (the one wiring).
+
+    The world is :func:`~fg_motioncomm.running.world.make_world`'s; the policy plans on a
+    belief MDP over a :class:`~fg_motioncomm.estimators.ekf.MultiHypothesisEKF` with the world's
+    camera and declared ``Q``, ``R`` (the planner always simulates beliefs with the batched EKF,
+    whatever estimator runs the episode); the estimator decodes with the same noise model. This
+    is what ``fgmc run``, ``fgmc demo``, ``fgmc experiment`` and ``examples/decode_one_message.py``
+    run.
+
+    Parameters
+    ----------
+    codebook : Codebook
+    true_class : str
+        The class the world's sender flies; must be in the codebook.
+    world : {"model", "physics"}
+    policy : {"mcts", "greedy", "random", "stay"}
+    estimator : {"ekf", "isam2"}
+    steps : int
+        Steps after initialisation (``>= 1``).
+    seed : int or SeedSequence
+        Episode seed (streams as in :func:`run_closed_loop`).
+    params : DPWParams, optional
+        MCTS settings (default ``DPWParams()``, the paper's).
+    isam2_settings : ISAM2Settings, optional
+        Settings of the ``"isam2"`` estimator.
+    on_init, on_step : callable, optional
+        Progress callbacks of :func:`run_closed_loop`.
+
+    Returns
+    -------
+    ClosedLoopResult
+
+    Raises
+    ------
+    InputError
+        An unknown name or class, a codebook the world cannot fly, ``steps < 1``, or an
+        initialisation that cannot be done.
+    """
+    from fg_motioncomm.estimators.ekf import MultiHypothesisEKF
+    from fg_motioncomm.planners import BeliefMDP, make_policy
+
+    m = codebook.index(true_class)
+    w = make_world(world, codebook, m)
+    mdp = BeliefMDP(MultiHypothesisEKF(np.asarray(codebook.waypoints), camera=w.camera, Q=w.Q, R=w.R))
+    try:
+        pol = make_policy(policy, mdp, params=params)
+    except ValueError as err:
+        raise InputError(str(err)) from None
+    return run_closed_loop(
+        codebook, w, pol, steps=steps, estimator=estimator, seed=seed, true_class=true_class,
+        on_init=on_init, on_step=on_step, isam2_settings=isam2_settings,
+    )  # fmt: skip

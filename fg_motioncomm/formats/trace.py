@@ -23,7 +23,7 @@ import numpy as np
 
 from fg_motioncomm.belief import GaussianMixtureBelief, entropy_from_log_weights
 from fg_motioncomm.errors import InputError
-from fg_motioncomm.jsonio import (
+from fg_motioncomm.formats.jsonio import (
     check_format,
     check_keys,
     class_map,

@@ -14,11 +14,11 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from fg_motioncomm.belief import GaussianMixtureBelief
-from fg_motioncomm.episode import EpisodeLog, load_episode
 from fg_motioncomm.errors import InputError
 from fg_motioncomm.estimators.base import EKFEstimator, Estimator
 from fg_motioncomm.estimators.ekf import MultiHypothesisEKF
 from fg_motioncomm.estimators.init import initialise_belief
+from fg_motioncomm.formats.episode import EpisodeLog, load_episode
 from fg_motioncomm.geometry import rotation_angle_between
 
 if TYPE_CHECKING:
@@ -44,7 +44,7 @@ def make_estimator(
         return ISAM2Estimator(
             np.asarray(log.codebook.waypoints), prior, camera=log.camera, Q=log.Q, R=log.R, settings=isam2_settings
         )
-    raise InputError(f"--estimator: unknown estimator {name!r} (choose from {', '.join(ESTIMATORS)})")
+    raise InputError(f"estimator: unknown estimator {name!r} (choose from {', '.join(ESTIMATORS)})")
 
 
 @dataclass(frozen=True)
@@ -68,7 +68,7 @@ class ReplayResult:
 
     def to_trace(self) -> dict:
         """The ``fgmc-trace/1`` object of this replay."""
-        from fg_motioncomm.trace import trace_to_dict
+        from fg_motioncomm.formats.trace import trace_to_dict
 
         return trace_to_dict(self.estimator, self.class_names, self.beliefs)
 
@@ -108,7 +108,7 @@ def replay(
     if not isinstance(log, EpisodeLog):
         log = load_episode(log)
     if estimator not in ESTIMATORS:
-        raise InputError(f"--estimator: unknown estimator {estimator!r} (choose from {', '.join(ESTIMATORS)})")
+        raise InputError(f"estimator: unknown estimator {estimator!r} (choose from {', '.join(ESTIMATORS)})")
     prior = initial_belief(log)
     est = make_estimator(estimator, log, prior, isam2_settings)
     beliefs = [prior]

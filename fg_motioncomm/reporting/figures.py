@@ -18,14 +18,12 @@ from typing import Any
 
 import numpy as np
 
-from fg_motioncomm.experiment.results import (
-    RESULTS_FILE,
-    load_summary,
-    plan_time_rows,
-    read_results,
-    tables_markdown,
-)
-from fg_motioncomm.jsonio import atomic_output
+from fg_motioncomm.formats.jsonio import atomic_output
+from fg_motioncomm.formats.results import RESULTS_FILE, load_summary, read_results
+from fg_motioncomm.metrics import mean_sem
+from fg_motioncomm.reporting.plots import save_figure
+from fg_motioncomm.reporting.tables import plan_time_rows, tables_markdown
+from fg_motioncomm.running.compare import LogComparison
 
 POLICY_COLORS = {"mcts": "C0", "greedy": "C1", "random": "C2", "stay": "C3"}
 ESTIMATOR_STYLES = {"ekf": "-", "isam2": "--"}
@@ -47,8 +45,6 @@ def _figure(**kwargs: Any):
 
 
 def _save(fig, path: str | os.PathLike[str]) -> Path:
-    from fg_motioncomm.plots import save_figure
-
     return save_figure(fig, path)
 
 
@@ -290,12 +286,63 @@ def draw_all(run_dir: str | os.PathLike[str], out_dir: str | os.PathLike[str] | 
     return written
 
 
+def plot_paired_differences(results: Sequence[LogComparison], path: str | os.PathLike[str]) -> Path:
+    """Per-step paired differences (other - reference) over logs, mean +- sem, and time per step.
+
+    Panels: P(true class), attitude error (deg), normalised position error (those present),
+    and the per-step time of each estimator (ms, log scale).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = results[0].estimators
+    ref = names[0]
+    keys = [k for k in ("true_prob", "attitude_error_deg", "position_error") if k in results[0].series[ref]]
+    labels = {
+        "true_prob": "P(true class)",
+        "attitude_error_deg": "attitude error (deg)",
+        "position_error": "position error / d0",
+    }
+    K = min(r.steps for r in results)
+    fig, axes = plt.subplots(1, len(keys) + 1, figsize=(4.2 * (len(keys) + 1), 3.6))
+    k = np.arange(K + 1)
+    for ax, key in zip(axes, keys, strict=False):
+        for e in names[1:]:
+            D = np.array([np.array(r.series[e][key][: K + 1]) - np.array(r.series[ref][key][: K + 1]) for r in results])
+            mean, sem = mean_sem(D)
+            ax.plot(k, mean, label=f"{e} - {ref}")
+            ax.fill_between(k, mean - sem, mean + sem, alpha=0.25)
+        ax.axhline(0.0, color="k", lw=0.8)
+        ax.set_title(f"{labels[key]}: paired difference")
+        ax.set_xlabel("step k")
+        ax.grid(alpha=0.3)
+        ax.legend(frameon=False)
+    ax = axes[-1]
+    for e in names:
+        T = np.array([r.series[e]["step_ms"][:K] for r in results])
+        ax.plot(np.arange(1, K + 1), np.median(T, axis=0), label=e)
+    ax.set_yscale("log")
+    ax.set_title("time per step (median over logs)")
+    ax.set_xlabel("step k")
+    ax.set_ylabel("ms")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(frameon=False)
+    fig.suptitle(f"{len(results)} logs, mean +- standard error")
+    fig.tight_layout()
+    out = save_figure(fig, path, dpi=100)
+    plt.close(fig)
+    return out
+
+
 __all__ = [
     "draw_all",
     "plot_calibration",
     "plot_fig6",
     "plot_fig7",
     "plot_long_episode",
+    "plot_paired_differences",
     "plot_plan_time_table",
     "plot_step_curves",
 ]

@@ -106,7 +106,7 @@ T = TypeVar("T")
 
 
 @contextlib.contextmanager
-def atomic_output(path: str | os.PathLike[str], option: str = "--out") -> Iterator[Path]:
+def atomic_output(path: str | os.PathLike[str], option: str = "path") -> Iterator[Path]:
     """Yield a temporary file next to ``path``; on success it replaces ``path``, on failure it goes.
 
     For writers that need a file name (matplotlib, Pillow, OpenCV). A ``path`` that is a folder,

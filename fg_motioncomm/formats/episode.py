@@ -25,10 +25,9 @@ from typing import Any
 import numpy as np
 
 from fg_motioncomm.belief import GaussianMixtureBelief
-from fg_motioncomm.codebook import Codebook, codebook_from_dict
 from fg_motioncomm.errors import InputError
-from fg_motioncomm.geometry import Array
-from fg_motioncomm.jsonio import (
+from fg_motioncomm.formats.codebook import Codebook, codebook_from_dict
+from fg_motioncomm.formats.jsonio import (
     check_format,
     check_keys,
     check_spd,
@@ -44,6 +43,7 @@ from fg_motioncomm.jsonio import (
     short_repr,
     write_json_atomic,
 )
+from fg_motioncomm.geometry import Array
 from fg_motioncomm.models.camera import Camera
 
 EPISODE_FORMAT = "fgmc-episode/1"

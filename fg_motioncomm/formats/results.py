@@ -19,7 +19,7 @@
     The ``fgmc-episode/1`` log of each arm episode (replayable, ``fgmc compare DIR``); written
     before its result line, so a result line implies its log.
 ``summary.json`` (``fgmc-summary/1``, ``CONVENTIONS.md``)
-    Per arm, the metrics of :func:`~fg_motioncomm.experiment.metrics.arm_metrics`; written
+    Per arm, the metrics of :func:`~fg_motioncomm.metrics.arm_metrics`; written
     atomically from ``results.jsonl`` alone (:func:`build_summary`), also after an interruption.
 
 A failed arm episode (an initialisation that cannot be done) is recorded with an ``error``
@@ -29,17 +29,12 @@ field instead of series, so a rerun does not retry it; the summary lists it unde
 from __future__ import annotations
 
 import json
-import math
 import os
-from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from fg_motioncomm.errors import InputError
-from fg_motioncomm.experiment.metrics import arm_metrics
-from fg_motioncomm.jsonio import (
+from fg_motioncomm.formats.jsonio import (
     check_format,
     expect_list,
     expect_object,
@@ -133,7 +128,7 @@ class ResultsWriter:
                 os.close(self._lock)
                 self._lock = -1
                 raise InputError(
-                    f"--out: {self.path.parent} is being written by another fgmc experiment (wait for it or stop it)"
+                    f"out_dir: {self.path.parent} is being written by another fgmc experiment (wait for it or stop it)"
                 ) from None
             if self.path.exists():
                 keep = _complete_prefix(self.path)
@@ -281,7 +276,7 @@ def check_resumable(out_dir: str | os.PathLike[str], config: dict[str, Any]) -> 
     Raises
     ------
     InputError
-        ``--out: runs/x holds a run with --seed 1, not 0 (use another --out)``.
+        ``out_dir: runs/x holds a run with seed 1, not 0 (use another folder)``.
     """
     stored = read_config(out_dir)
     if stored is None:
@@ -289,8 +284,9 @@ def check_resumable(out_dir: str | os.PathLike[str], config: dict[str, Any]) -> 
         if records and (records[0]["seed"] != config["seed"] or records[0]["steps"] != config["steps"]):
             r = records[0]
             raise InputError(
-                f"--out: {os.fspath(out_dir)} holds results with --seed {r['seed']} --steps {r['steps']}, "
-                f"not {config['seed']} / {config['steps']} (use another --out)"
+                f"out_dir: {os.fspath(out_dir)} holds results with seed {r['seed']} and steps {r['steps']}, "
+                f"not {config['seed']} / {config['steps']} (use another folder)",
+                mentions=("seed", "steps"),
             )
         return
     for key in RESULT_SETTINGS:
@@ -300,108 +296,17 @@ def check_resumable(out_dir: str | os.PathLike[str], config: dict[str, Any]) -> 
                 shown = expect_object(shown, "codebook").get("name", "?")
                 want = config["codebook"].get("name", "?")
                 raise InputError(
-                    f"--out: {os.fspath(out_dir)} holds a run of another codebook ({shown!r}, not {want!r} "
-                    "or different waypoints); use another --out"
+                    f"out_dir: {os.fspath(out_dir)} holds a run of another codebook ({shown!r}, not {want!r} "
+                    "or different waypoints); use another folder"
                 )
             raise InputError(
-                f"--out: {os.fspath(out_dir)} holds a run with --{key} {short_repr(shown)}, not "
-                f"{short_repr(config.get(key))} (use another --out)"
+                f"out_dir: {os.fspath(out_dir)} holds a run with {key} {short_repr(shown)}, not "
+                f"{short_repr(config.get(key))} (use another folder)",
+                mentions=(key,),
             )
 
 
 # ----------------------------------------------------------------------------- summary.json
-
-
-def arm_records(
-    records: Iterable[dict[str, Any]], policy: str, estimator: str, world: str, episodes: int | None = None
-) -> list[dict[str, Any]]:
-    """Successful records of one arm, by episode (only ``episode < episodes`` when given)."""
-    out = [
-        r
-        for r in records
-        if "error" not in r
-        and (r["policy"], r["estimator"], r["world"]) == (policy, estimator, world)
-        and (episodes is None or r["episode"] < episodes)
-    ]
-    return sorted(out, key=lambda r: r["episode"])
-
-
-def summarise_arm(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
-    """The ``fgmc-summary/1`` fields of one arm from its records (all with the same ``steps``)."""
-    r0 = records[0]
-    m = [r["classes"].index(r["class"]) for r in records]
-    metrics = arm_metrics(
-        weights=np.array([r["weights"] for r in records]),
-        true_index=np.array(m),
-        entropy_nats=np.array([r["entropy"] for r in records]),
-        attitude_deg=np.array([r["attitude_error_deg"] for r in records]),
-        position=np.array([r["position_error"] for r in records]),
-        plan_s=np.array([r["plan_time_s"] for r in records]),
-        observed=np.array([r["observed"] for r in records]),
-    )
-    est = np.concatenate([r["estimator_time_s"] for r in records]) if r0["steps"] else np.zeros(0)
-    return {
-        "policy": r0["policy"],
-        "estimator": r0["estimator"],
-        "world": r0["world"],
-        **metrics,
-        "estimator_time_s_median": float(np.median(est)) if est.size else 0.0,
-        "iterations": r0.get("iterations"),
-        "episode_ids": [r["episode"] for r in records],
-    }
-
-
-def build_summary(config: dict[str, Any], records: Sequence[dict[str, Any]]) -> dict[str, Any]:
-    """The ``fgmc-summary/1`` object of a run from its settings and records.
-
-    Parameters
-    ----------
-    config : dict
-        Settings as in ``experiment.json``: ``codebook`` (object), ``codebook_spec``, ``episodes``,
-        ``seed``, ``steps``, ``iterations``, ``policies``, ``estimators``, ``worlds``.
-    records : sequence of dict
-        Records of ``results.jsonl``; those outside the settings (other arms, later episodes)
-        are left out.
-
-    Returns
-    -------
-    dict
-        Arms in the order world, estimator, policy of the settings; arms without a finished
-        episode are left out. Extra keys: ``steps``, ``complete`` (every arm episode of the
-        settings is recorded), ``skipped`` (failed arm episodes with their error).
-    """
-    arms = []
-    expected = len(config["worlds"]) * len(config["estimators"]) * len(config["policies"]) * config["episodes"]
-    inside = [
-        r
-        for r in records
-        if r["episode"] < config["episodes"]
-        and r["policy"] in config["policies"]
-        and r["estimator"] in config["estimators"]
-        and r["world"] in config["worlds"]
-    ]
-    for world in config["worlds"]:
-        for estimator in config["estimators"]:
-            for policy in config["policies"]:
-                recs = arm_records(inside, policy, estimator, world, config["episodes"])
-                if recs:
-                    arms.append(summarise_arm(recs))
-    skipped = [
-        {"episode": r["episode"], "policy": r["policy"], "estimator": r["estimator"], "world": r["world"],
-         "error": r["error"]}
-        for r in inside
-        if "error" in r
-    ]  # fmt: skip
-    return {
-        "format": SUMMARY_FORMAT,
-        "codebook": config.get("codebook_spec") or config["codebook"]["name"],
-        "episodes": config["episodes"],
-        "seed": config["seed"],
-        "steps": config["steps"],
-        "complete": len(inside) == expected,
-        "skipped": skipped,
-        "arms": arms,
-    }
 
 
 def _mean_sem_entry(value: Any, field: str) -> None:
@@ -511,134 +416,3 @@ def load_summary(out_dir: str | os.PathLike[str]) -> dict[str, Any]:
         return validate_summary(obj)
     except InputError as err:
         raise InputError(f"{path}: {err}") from None
-
-
-def summarise_run(out_dir: str | os.PathLike[str]) -> dict[str, Any]:
-    """Build ``summary.json`` of a run folder from its ``experiment.json`` and ``results.jsonl``, write it."""
-    config = read_config(out_dir)
-    if config is None:
-        raise InputError(f"{os.fspath(out_dir)}: no {CONFIG_FILE} (not an fgmc experiment folder)")
-    summary = build_summary(config, read_results(Path(out_dir) / RESULTS_FILE))
-    write_summary(out_dir, summary)
-    return summary
-
-
-# ----------------------------------------------------------------------------- tables
-
-
-def _time(s: float) -> str:
-    """A duration with a sensible unit: ``8.66 ms``, ``11.0 us``, ``1.20 s``, ``0``."""
-    if s <= 0:
-        return "0"
-    if s >= 1.0:
-        return f"{s:.2f} s"
-    if s >= 1e-3:
-        return f"{s * 1e3:.2f} ms"
-    return f"{s * 1e6:.1f} us"
-
-
-def _decision(arm: dict[str, Any]) -> str:
-    """``11 (26/30 decided, 8% wrong)``: median steps to decision, how many decided and were wrong."""
-    med = arm["steps_to_decision_median"]
-    wrong = arm["wrong_decision_share"]
-    med_txt = "never" if med is None else f"{med:g}"
-    n = arm["episodes"]
-    decided = arm.get("decided_share")
-    if decided is None:
-        return med_txt if wrong is None else f"{med_txt} ({wrong:.0%} wrong)"
-    d = int(round(decided * n))
-    return f"{med_txt} ({d}/{n} decided" + ("" if wrong is None else f", {wrong:.0%} wrong") + ")"
-
-
-def headline_rows(summary: dict[str, Any]) -> list[list[str]]:
-    """Header and one row per arm of the headline table (final values at the last step)."""
-    rows = [[
-        "policy", "estimator", "world", "episodes", "final class error", "final entropy (nats)",
-        "decoding accuracy", "steps to decision", "plan time / action", "steps w/o obs.",
-    ]]  # fmt: skip
-    for arm in summary["arms"]:
-        last = arm["steps"][-1]
-        ce, h = last["class_error"], last["entropy"]
-        rows.append([
-            arm["policy"], arm["estimator"], arm["world"], str(arm["episodes"]),
-            f"{ce['mean']:.3f} ± {ce['sem']:.3f}", f"{h['mean']:.3f} ± {h['sem']:.3f}",
-            f"{arm['decoding_accuracy']:.2f}", _decision(arm), _time(arm["plan_time_s_median"]),
-            f"{arm['no_observation_share']:.3f}",
-        ])  # fmt: skip
-    return rows
-
-
-def format_table(rows: list[list[str]], markdown: bool = False) -> str:
-    """Aligned plain-text table (or a markdown table) of a header row and data rows."""
-    if markdown:
-        out = ["| " + " | ".join(rows[0]) + " |", "|" + "---|" * len(rows[0])]
-        out += ["| " + " | ".join(r) + " |" for r in rows[1:]]
-        return "\n".join(out)
-    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
-    lines = ["  ".join(c.ljust(w) if i < 3 else c.rjust(w) for i, (c, w) in enumerate(zip(r, widths, strict=True)))
-             for r in rows]  # fmt: skip
-    lines.insert(1, "-" * len(lines[0]))
-    return "\n".join(line.rstrip() for line in lines)
-
-
-#: The paper's planning times per action (Sec. VI-B; Intel Core i7-6700HQ), for the timing table.
-PAPER_PLAN_TIME_S = {"mcts": 4.0, "greedy": 1.6, "random": 0.0024}
-
-
-def plan_time_rows(summary: dict[str, Any]) -> list[list[str]]:
-    """Header and one row per arm of the planning-time table."""
-    rows = [[
-        "policy", "estimator", "world", "plan time / action (median)", "plan time / action (mean)",
-        "paper (i7-6700HQ)", "estimator step (median)",
-    ]]  # fmt: skip
-    for arm in summary["arms"]:
-        paper = PAPER_PLAN_TIME_S.get(arm["policy"])
-        rows.append([
-            arm["policy"], arm["estimator"], arm["world"], _time(arm["plan_time_s_median"]),
-            _time(arm.get("plan_time_s_mean", math.nan)) if "plan_time_s_mean" in arm else "-",
-            "-" if paper is None else _time(paper),
-            _time(arm["estimator_time_s_median"]) if "estimator_time_s_median" in arm else "-",
-        ])  # fmt: skip
-    return rows
-
-
-def tables_markdown(summary: dict[str, Any]) -> str:
-    """``tables.md`` of a run: the headline table, the planning-time table and the curves at a few steps."""
-    lines = [
-        f"# Experiment summary: codebook {summary['codebook']}, seed {summary['seed']}, "
-        f"{summary['episodes']} episodes" + ("" if summary.get("complete", True) else " (incomplete run)"),
-        "",
-        "Final values (last step) per arm, mean ± standard error over episodes:",
-        "",
-        format_table(headline_rows(summary), markdown=True),
-        "",
-        "Planning time per action (the paper's times from an Intel Core i7-6700HQ):",
-        "",
-        format_table(plan_time_rows(summary), markdown=True),
-    ]
-    if summary["arms"]:
-        K = len(summary["arms"][0]["steps"]) - 1
-        ks = sorted({*range(0, K + 1, max(1, K // 6)), K})
-        for key, label in (
-            ("class_error", "class error"),
-            ("entropy", "entropy (nats)"),
-            ("attitude_error_deg", "attitude error (deg)"),
-            ("position_error", "position error / d0"),
-        ):
-            rows = [["policy", "estimator", "world", *(f"k={k}" for k in ks)]]
-            for arm in summary["arms"]:
-                st = arm["steps"]
-                rows.append(
-                    [
-                        arm["policy"],
-                        arm["estimator"],
-                        arm["world"],
-                        *(f"{st[k][key]['mean']:.3f}" if k < len(st) else "-" for k in ks),
-                    ]
-                )
-            lines += ["", f"Mean {label} after k steps:", "", format_table(rows, markdown=True)]
-    if summary.get("skipped"):
-        lines += ["", "Skipped arm episodes:", ""]
-        lines += [f"- episode {s['episode']} {s['policy']}/{s['estimator']}/{s['world']}: {s['error']}"
-                  for s in summary["skipped"]]  # fmt: skip
-    return "\n".join(lines) + "\n"

@@ -11,12 +11,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from fg_motioncomm.codebook import Codebook
-from fg_motioncomm.episode import EpisodeLog
 from fg_motioncomm.errors import InputError
-from fg_motioncomm.experiment.world import ModelWorld, World
+from fg_motioncomm.formats.codebook import Codebook
+from fg_motioncomm.formats.episode import EpisodeLog
 from fg_motioncomm.geometry import Array
 from fg_motioncomm.models import Camera, paper_camera
+from fg_motioncomm.running.model_world import ModelWorld
+from fg_motioncomm.running.world import World
 from fg_motioncomm.scenario import YAW_STEPS_DEG, paper_Q, paper_R
 
 
@@ -86,7 +87,7 @@ def simulate_episode(
         Without ``prior`` (the estimator initialises from ``init_observations``), with ``truth``.
     """
     if steps < 1:
-        raise InputError(f"--steps: must be at least 1, got {steps}")
+        raise InputError(f"steps: must be at least 1, got {steps}")
     m = codebook.index(true_class)
     camera = paper_camera() if camera is None else camera
     Q = paper_Q() if Q is None else np.asarray(Q, dtype=float)

@@ -1,16 +1,15 @@
-"""Worlds an episode runs in, behind one small protocol, and the model world.
+"""The model world: the filter's own equations as a :class:`~fg_motioncomm.running.world.World`.
 
 The model world samples from the filter's own equations (Sec. II): the receiver's transition
 (eqs. 2, 5) plus ``Q_r, Q_t`` noise added to ``(omega, t)``, the sender's waypoint transition
 plus ``Q_x`` noise, and pixel observations (eqs. 6-10) plus ``R`` noise; a sender behind the
-camera or outside the image gives ``None``. Physical worlds live in ``sim/`` and implement
+camera or outside the image gives ``None``. The physics world lives in ``sim/`` and implements
 the same protocol.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -18,21 +17,6 @@ from numpy.typing import ArrayLike
 from fg_motioncomm.geometry import Array, wrap_rotvec
 from fg_motioncomm.models import Camera, observe, paper_camera, sender_displacement, transition
 from fg_motioncomm.scenario import paper_Q, paper_R, perturbed_start
-
-
-class World(Protocol):
-    """What the experiment wiring needs of a world."""
-
-    camera: Camera
-
-    def reset(self, rng: np.random.Generator) -> list[Array | None]:
-        """Start an episode; return the ``n + 1`` observations of the stationary first execution."""
-
-    def step(self, u: ArrayLike, rng: np.random.Generator) -> Array | None:
-        """Apply control ``u`` (6,) for one step; return the observation taken after it."""
-
-    def true_state(self) -> Array:
-        """The current true joint state ``(omega, t, x)``, shape (9,)."""
 
 
 def sample_observation(s: ArrayLike, camera: Camera, R: ArrayLike, rng: np.random.Generator) -> Array | None:

@@ -1,10 +1,11 @@
 """Pictures of an episode log: the camera view per step (GIF/MP4) and a top-down plot (PNG).
 
-``fgmc render LOG --out episode.gif`` calls :func:`render_episode`. For every step ``k = 0..K``
+``fgmc render LOG --out episode.gif`` replays the log and calls :func:`render_episode` with the
+beliefs; ``fgmc demo`` passes those of its closed-loop run. For every step ``k = 0..K``
 of the log:
 
 * the frame is re-rendered (:mod:`sim.camera`) from the log's true state ``truth.states[k]``
-  with a background drawn from ``--seed``; for a physics-world log the geometry is the one the
+  with a background drawn from ``seed``; for a physics-world log the geometry is the one the
   detector saw, the background and pixel noise are new;
 * the log's observation ``z_k`` (``steps[k-1].z``, the detection for a physics-world log) is a
   white cross-hair, or "no detection";
@@ -30,11 +31,11 @@ import cv2
 import numpy as np
 
 from fg_motioncomm.belief import GaussianMixtureBelief
-from fg_motioncomm.episode import EpisodeLog
 from fg_motioncomm.errors import InputError
 from fg_motioncomm.estimators.ekf import MultiHypothesisEKF
+from fg_motioncomm.formats.episode import EpisodeLog
+from fg_motioncomm.formats.jsonio import atomic_output
 from fg_motioncomm.geometry import Array, so3_exp
-from fg_motioncomm.jsonio import atomic_output
 from fg_motioncomm.models import observe
 from sim.camera import Background, FrameRenderer
 from sim.sender import TrajectoryPlane
@@ -200,7 +201,7 @@ def write_animation(frames: list[np.ndarray], path: str | os.PathLike[str], fps:
     out = Path(path)
     suffix = out.suffix.lower()
     if suffix not in (".gif", ".mp4"):
-        raise InputError(f"--out: expected a .gif or .mp4 file name, got {str(out)!r}")
+        raise InputError(f"out: expected a .gif or .mp4 file name, got {str(out)!r}")
     with atomic_output(out) as tmp:
         if suffix == ".gif":
             from PIL import Image
@@ -215,7 +216,7 @@ def write_animation(frames: list[np.ndarray], path: str | os.PathLike[str], fps:
             h, w = frames[0].shape[:2]
             writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), float(fps), (w, h))
             if not writer.isOpened():
-                raise InputError(f"--out: OpenCV cannot write MP4 here ({out}); use a .gif")
+                raise InputError(f"out: OpenCV cannot write MP4 here ({out}); use a .gif")
             for f in frames:
                 writer.write(f)
             writer.release()
@@ -289,31 +290,57 @@ def plot_topdown(log: EpisodeLog, beliefs: list[GaussianMixtureBelief], path: st
         ax2.set_xlabel("horizontal in-plane axis (m)")
         ax2.set_ylabel("z (m)")
         ax2.legend(loc="center", fontsize=8)
-    from fg_motioncomm.plots import save_figure
+    from fg_motioncomm.reporting.plots import save_figure
 
-    return save_figure(fig, path)
+    return save_figure(fig, path, option="plot")  # the render_episode parameter it comes from
+
+
+def check_render_outputs(
+    log: EpisodeLog, out: str | os.PathLike[str], plot: str | os.PathLike[str] | None, fps: float
+) -> tuple[Path, Path]:
+    """Check what :func:`render_episode` needs before any work; returns the animation and plot paths.
+
+    Raises
+    ------
+    InputError
+        The log has no true states, ``out`` is not ``.gif``/``.mp4``, ``plot`` is not ``.png``, or
+        ``fps`` is not a positive number.
+    """
+    if log.truth_states is None or log.truth_class is None:
+        raise InputError("truth.states: the log has no true states to render the camera view and the paths from")
+    if not fps > 0 or not math.isfinite(fps):
+        raise InputError(f"fps: must be a positive number, got {fps}")
+    out = Path(out)
+    if out.suffix.lower() not in (".gif", ".mp4"):
+        raise InputError(f"out: expected a .gif or .mp4 file name, got {str(out)!r}")
+    plot = out.with_name(out.stem + "_topdown.png") if plot is None else Path(plot)
+    if plot.suffix.lower() != ".png":
+        raise InputError(f"plot: expected a .png file name, got {str(plot)!r}")
+    return out, plot
 
 
 def render_episode(
     log: EpisodeLog,
+    beliefs: list[GaussianMixtureBelief],
     out: str | os.PathLike[str],
     plot: str | os.PathLike[str] | None = None,
-    estimator: str = "ekf",
     seed: int = 0,
     fps: float = 2.0,
 ) -> tuple[Path, Path]:
-    """Replay ``log`` through ``estimator`` and write the animation and the top-down plot.
+    """Write the animation and the top-down plot of ``log`` with an estimator's ``beliefs``.
 
     Parameters
     ----------
     log : EpisodeLog
         Needs ``truth`` with ``states`` (the frames are rendered from them).
+    beliefs : list of GaussianMixtureBelief
+        The estimator's beliefs after 0, 1, ..., K steps of ``log`` (a replay's
+        :attr:`~fg_motioncomm.running.replay.ReplayResult.beliefs`, or those of the closed-loop run
+        that recorded the log).
     out : path
         ``.gif`` or ``.mp4``.
     plot : path, optional
         PNG of the top-down plot; ``<out stem>_topdown.png`` next to ``out`` by default.
-    estimator : str
-        Estimator of :func:`fg_motioncomm.experiment.replay.replay`.
     seed : int
         Seed of the re-rendered background and pixel noise.
     fps : float
@@ -326,26 +353,17 @@ def render_episode(
     Raises
     ------
     InputError
-        The log has no true states, or a bad output name or frame rate.
+        The log has no true states, ``beliefs`` does not have ``K + 1`` entries, or a bad output
+        name or frame rate.
     """
-    from fg_motioncomm.experiment.replay import replay
-
-    if log.truth_states is None or log.truth_class is None:
-        raise InputError("truth.states: the log has no true states to render the camera view and the paths from")
-    if not fps > 0 or not math.isfinite(fps):
-        raise InputError(f"--fps: must be a positive number, got {fps}")
-    out = Path(out)
-    if out.suffix.lower() not in (".gif", ".mp4"):
-        raise InputError(f"--out: expected a .gif or .mp4 file name, got {str(out)!r}")
-    plot = out.with_name(out.stem + "_topdown.png") if plot is None else Path(plot)
-    if plot.suffix.lower() != ".png":
-        raise InputError(f"--plot: expected a .png file name, got {str(plot)!r}")
-    result = replay(log, estimator=estimator)
-    preds = predictions(log, result.beliefs)
+    out, plot = check_render_outputs(log, out, plot, fps)
+    if len(beliefs) != log.K + 1:
+        raise InputError(f"beliefs: expected {log.K + 1} beliefs (steps 0..{log.K} of the log), got {len(beliefs)}")
+    preds = predictions(log, beliefs)
     rng = np.random.default_rng(seed)
     renderer = FrameRenderer(log.camera, Background.generate(rng))
     frames = []
     for k in range(log.K + 1):
         frame = renderer.render(log.truth_states[k], rng)
-        frames.append(annotate_frame(frame.image, k, log, preds[k], result.beliefs[k]))
-    return write_animation(frames, out, fps), plot_topdown(log, result.beliefs, plot)
+        frames.append(annotate_frame(frame.image, k, log, preds[k], beliefs[k]))
+    return write_animation(frames, out, fps), plot_topdown(log, beliefs, plot)

@@ -6,7 +6,7 @@ execution starts, not where it goes). The file format is ``fgmc-codebook/1`` of
 ``CONVENTIONS.md``; :func:`codebook_from_dict` refuses anything else with one line that names
 the class and the waypoint at fault.
 
-Built-in codebooks (also shipped as ``fg_motioncomm/data/<name>.json``, generated from this code
+Built-in codebooks (also shipped as ``fg_motioncomm/formats/data/<name>.json``, generated from this code
 by :func:`write_builtin_codebooks`):
 
 ``paper`` (name ``paper-ellipses``)
@@ -53,8 +53,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from fg_motioncomm.errors import InputError
-from fg_motioncomm.geometry import Array
-from fg_motioncomm.jsonio import (
+from fg_motioncomm.formats.jsonio import (
     check_format,
     check_keys,
     expect_list,
@@ -67,6 +66,7 @@ from fg_motioncomm.jsonio import (
     short_repr,
     write_json_atomic,
 )
+from fg_motioncomm.geometry import Array
 
 CODEBOOK_FORMAT = "fgmc-codebook/1"
 #: Two classes' first waypoints are "the same" when they differ by less than this (m).
@@ -341,7 +341,7 @@ def save_codebook(codebook: Codebook, path: str | os.PathLike[str]) -> None:
 def write_builtin_codebooks(directory: str | os.PathLike[str] = DATA_DIR) -> list[Path]:
     """(Re)generate the shipped ``<name>.json`` files of the built-in codebooks.
 
-    Run ``python -c "from fg_motioncomm.codebook import write_builtin_codebooks as w; w()"``
+    Run ``python -c "from fg_motioncomm.formats.codebook import write_builtin_codebooks as w; w()"``
     after changing a built-in; a test checks that the shipped files match the code.
 
     Returns

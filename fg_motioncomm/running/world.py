@@ -1,6 +1,6 @@
-"""The one place where world names (``--world model|physics``) are resolved.
+"""Worlds an episode runs in: the :class:`World` protocol, and the one place where world names are resolved.
 
-``model`` is :class:`~fg_motioncomm.experiment.world.ModelWorld` (the filter's own equations);
+``model`` is :class:`~fg_motioncomm.running.model_world.ModelWorld` (the filter's own equations);
 ``physics`` is :class:`sim.world.PhysicsWorld` (pymunk robots, a rendered camera and OpenCV
 detection, ``docs/sim.md``). ``sim`` is imported only when the physics world is asked for, so
 the library's models, estimators and planners never import it and the CLI starts fast.
@@ -8,17 +8,48 @@ the library's models, estimators and planners never import it and the CLI starts
 
 from __future__ import annotations
 
+from typing import Protocol
+
 import numpy as np
 from numpy.typing import ArrayLike
 
-from fg_motioncomm.codebook import Codebook
 from fg_motioncomm.errors import InputError
-from fg_motioncomm.experiment.world import ModelWorld, World
+from fg_motioncomm.formats.codebook import Codebook
 from fg_motioncomm.geometry import Array
 from fg_motioncomm.models import Camera, paper_camera
+from fg_motioncomm.running.model_world import ModelWorld
 from fg_motioncomm.scenario import paper_Q, paper_R
 
-#: World names accepted by :func:`make_world` (and ``--world``).
+
+class World(Protocol):
+    """What an episode needs of a world (the model world here, the physics world in ``sim/``).
+
+    Attributes
+    ----------
+    camera : Camera
+        The receiver's camera (intrinsics, image size, mount).
+    Q : ndarray, shape (9, 9)
+        Process noise the world declares for ``s = (omega, t, x)`` (rad^2, m^2): what an
+        estimator of this world should assume, and what its logs record.
+    R : ndarray, shape (2, 2)
+        Observation noise the world declares (px^2).
+    """
+
+    camera: Camera
+    Q: Array
+    R: Array
+
+    def reset(self, rng: np.random.Generator) -> list[Array | None]:
+        """Start an episode; return the ``n + 1`` observations of the stationary first execution."""
+
+    def step(self, u: ArrayLike, rng: np.random.Generator) -> Array | None:
+        """Apply control ``u`` (6,) for one step; return the observation taken after it."""
+
+    def true_state(self) -> Array:
+        """The current true joint state ``(omega, t, x)``, shape (9,)."""
+
+
+#: World names accepted by :func:`make_world`.
 WORLDS = ("model", "physics")
 
 
@@ -34,7 +65,7 @@ def default_R(name: str) -> Array:
         from sim.world import PHYSICS_R
 
         return PHYSICS_R.copy()
-    raise InputError(f"--world: unknown world {name!r} (choose from {', '.join(WORLDS)})")
+    raise InputError(f"world: unknown world {name!r} (choose from {', '.join(WORLDS)})")
 
 
 def make_world(
@@ -74,7 +105,7 @@ def make_world(
         waypoints are not in one vertical plane).
     """
     if name not in WORLDS:
-        raise InputError(f"--world: unknown world {name!r} (choose from {', '.join(WORLDS)})")
+        raise InputError(f"world: unknown world {name!r} (choose from {', '.join(WORLDS)})")
     if not 0 <= int(true_class_index) < codebook.M:
         raise InputError(f"class index {true_class_index} is not in 0..{codebook.M - 1} of codebook {codebook.name!r}")
     camera = paper_camera() if camera is None else camera
@@ -89,4 +120,4 @@ def make_world(
         return PhysicsWorld(waypoints, int(true_class_index), camera=camera, Q=Q, R=R)
     except ValueError as err:
         cls = codebook.class_names[int(true_class_index)]
-        raise InputError(f"--world physics: codebook {codebook.name!r}, class {cls!r}: {err}") from None
+        raise InputError(f"world: physics: codebook {codebook.name!r}, class {cls!r}: {err}") from None

@@ -1,0 +1,82 @@
+"""The live closed-loop episode shared by ``fgmc run`` and ``fgmc demo``: options in, step table out.
+
+The episode itself is the library's :func:`~fg_motioncomm.running.closed_loop.run_episode`;
+this module only turns options into its parameters and prints :class:`~fg_motioncomm.reporting.tables.StepTable`
+rows as the steps come.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import TYPE_CHECKING, TextIO
+
+if TYPE_CHECKING:
+    from fg_motioncomm.formats.codebook import Codebook
+    from fg_motioncomm.planners import DPWParams
+    from fg_motioncomm.running.closed_loop import ClosedLoopResult
+
+
+def params_from(args: argparse.Namespace) -> DPWParams:
+    """The ``DPWParams`` of ``--iterations`` and ``--max-time`` (the paper's otherwise)."""
+    import dataclasses
+
+    from fg_motioncomm.planners import DPWParams
+
+    params = DPWParams()
+    if getattr(args, "iterations", None) is not None:
+        params = dataclasses.replace(params, iterations=args.iterations)
+    if getattr(args, "max_time", None) is not None:
+        params = dataclasses.replace(params, max_time_s=args.max_time)
+    return params
+
+
+def pick_class(codebook: Codebook, given: str | None, seed: int) -> str:
+    """``--class``, checked, or a class drawn from child 2 of the seed."""
+    import numpy as np
+
+    from fg_motioncomm.errors import InputError
+    from fg_motioncomm.running.closed_loop import seed_sequence
+
+    if given is None:
+        rng = np.random.default_rng(seed_sequence(seed, 2))
+        return codebook.class_names[int(rng.integers(codebook.M))]
+    try:
+        codebook.index(given)
+    except InputError as err:
+        raise InputError(f"--class: {err}") from None
+    return given
+
+
+def run_live(
+    args: argparse.Namespace, codebook: Codebook, true_class: str, out: TextIO | None = None
+) -> ClosedLoopResult:
+    """Run the episode of ``args`` (policy, estimator, world, steps, seed), printing the step table."""
+    from fg_motioncomm.reporting.tables import StepTable
+    from fg_motioncomm.running.closed_loop import run_episode
+
+    out = sys.stdout if out is None else out
+    table = StepTable(codebook.class_names, codebook.index(true_class))
+    quiet = getattr(args, "quiet", False)
+    if not quiet:
+        print(
+            f"policy {args.policy}, estimator {args.estimator}, world {args.world}, codebook {codebook.name}, "
+            f"true class {true_class}, seed {args.seed}",
+            file=out,
+        )
+        head = table.header()
+        print(head, file=out)
+        print("-" * len(head), file=out, flush=True)
+
+    def on_init(b) -> None:
+        if not quiet:
+            print(table.row(0, None, None, b, None), file=out, flush=True)
+
+    def on_step(rec) -> None:
+        if not quiet:
+            print(table.row(rec.k, rec.u, rec.z, rec.belief, rec.plan.search_time_s), file=out, flush=True)
+
+    return run_episode(
+        codebook, true_class, world=args.world, policy=args.policy, estimator=args.estimator, steps=args.steps,
+        seed=args.seed, params=params_from(args), on_init=on_init, on_step=on_step,
+    )  # fmt: skip

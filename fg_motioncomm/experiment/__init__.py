@@ -1,1 +1,0 @@
-"""Experiment wiring: worlds, episodes, replay."""

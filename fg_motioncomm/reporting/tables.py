@@ -1,0 +1,293 @@
+"""Tables for the terminal and for ``tables.md``: a replay, an experiment summary, an estimator comparison."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from fg_motioncomm.formats.episode import EpisodeLog
+from fg_motioncomm.metrics import pose_error_series
+from fg_motioncomm.reporting.summary import comparison_summary
+from fg_motioncomm.running.closed_loop import ClosedLoopResult
+from fg_motioncomm.running.compare import LogComparison
+from fg_motioncomm.running.replay import ReplayResult
+
+
+def replay_table(log: EpisodeLog, result: ReplayResult) -> str:
+    """Per-step table: control, observation, class probabilities, entropy, MAP, pose errors.
+
+    Parameters
+    ----------
+    log : EpisodeLog
+    result : ReplayResult
+        ``result.beliefs[k]`` is the belief after ``k`` steps of ``log``.
+    """
+    names = result.class_names
+    width = max(8, *(len(n) + 2 for n in names))
+    has_truth = log.truth_states is not None
+    head = f"{'k':>3}  {'lat m':>5} {'yaw':>4}  {'z (px)':>13}  " + "".join(
+        f"{'P(' + n + ')':>{width + 3}}" for n in names
+    )
+    head += f"  {'H nats':>6}  {'MAP':<{width}}"
+    if has_truth:
+        head += f"  {'att deg':>7}  {'pos':>5}"
+    lines = [
+        f"estimator {result.estimator}, codebook {log.codebook.name}"
+        + (f", true class {log.truth_class}" if log.truth_class else ""),
+        head,
+        "-" * len(head),
+    ]
+    errors = None
+    if has_truth:  # attitude (deg) and position / d0 errors of the MAP hypothesis, per step
+        errors = pose_error_series(log.truth_states, np.array([b.mean[b.map_index] for b in result.beliefs]))
+    for k, b in enumerate(result.beliefs):
+        if k == 0:
+            ctrl, obs = f"{'':>5} {'':>4}", f"{'prior':>13}"
+        else:
+            u = log.controls[k - 1]
+            z = log.observations[k - 1]
+            ctrl = f"{u[4]:>+5.1f} {math.degrees(u[2]):>+4.0f}"
+            obs = f"{'-':>13}" if z is None else f"{z[0]:>6.1f},{z[1]:>6.1f}"
+        w = b.weights
+        row = f"{k:>3}  {ctrl}  {obs}  " + "".join(f"{p:>{width + 3}.3f}" for p in w)
+        mark = "" if log.truth_class is None else ("*" if names[b.map_index] == log.truth_class else " ")
+        row += f"  {b.entropy:>6.3f}  {names[b.map_index] + mark:<{width}}"
+        if has_truth:
+            row += f"  {errors[0][k]:>7.2f}  {errors[1][k]:>5.3f}"
+        lines.append(row)
+    final = result.beliefs[-1]
+    summary = f"final: P({names[final.map_index]}) = {final.weights[final.map_index]:.3f}, H = {final.entropy:.3f} nats"
+    if log.truth_class is not None:
+        ok = names[final.map_index] == log.truth_class
+        summary += f", true class {log.truth_class}: {'decoded' if ok else 'NOT decoded'}"
+    summary += f"; {1e3 * np.median(result.step_seconds):.3f} ms per step (median)"
+    lines.append(summary)
+    if log.truth_class is not None:
+        lines.append("(* = MAP class is the true class; att/pos: errors of the MAP hypothesis, pos / initial distance)")
+    return "\n".join(lines)
+
+
+def _time(s: float) -> str:
+    """A duration with a sensible unit: ``8.66 ms``, ``11.0 us``, ``1.20 s``, ``0``."""
+    if s <= 0:
+        return "0"
+    if s >= 1.0:
+        return f"{s:.2f} s"
+    if s >= 1e-3:
+        return f"{s * 1e3:.2f} ms"
+    return f"{s * 1e6:.1f} us"
+
+
+def _decision(arm: dict[str, Any]) -> str:
+    """``11 (26/30 decided, 8% wrong)``: median steps to decision, how many decided and were wrong."""
+    med = arm["steps_to_decision_median"]
+    wrong = arm["wrong_decision_share"]
+    med_txt = "never" if med is None else f"{med:g}"
+    n = arm["episodes"]
+    decided = arm.get("decided_share")
+    if decided is None:
+        return med_txt if wrong is None else f"{med_txt} ({wrong:.0%} wrong)"
+    d = int(round(decided * n))
+    return f"{med_txt} ({d}/{n} decided" + ("" if wrong is None else f", {wrong:.0%} wrong") + ")"
+
+
+def headline_rows(summary: dict[str, Any]) -> list[list[str]]:
+    """Header and one row per arm of the headline table (final values at the last step)."""
+    rows = [[
+        "policy", "estimator", "world", "episodes", "final class error", "final entropy (nats)",
+        "decoding accuracy", "steps to decision", "plan time / action", "steps w/o obs.",
+    ]]  # fmt: skip
+    for arm in summary["arms"]:
+        last = arm["steps"][-1]
+        ce, h = last["class_error"], last["entropy"]
+        rows.append([
+            arm["policy"], arm["estimator"], arm["world"], str(arm["episodes"]),
+            f"{ce['mean']:.3f} ± {ce['sem']:.3f}", f"{h['mean']:.3f} ± {h['sem']:.3f}",
+            f"{arm['decoding_accuracy']:.2f}", _decision(arm), _time(arm["plan_time_s_median"]),
+            f"{arm['no_observation_share']:.3f}",
+        ])  # fmt: skip
+    return rows
+
+
+def format_table(rows: list[list[str]], markdown: bool = False) -> str:
+    """Aligned plain-text table (or a markdown table) of a header row and data rows."""
+    if markdown:
+        out = ["| " + " | ".join(rows[0]) + " |", "|" + "---|" * len(rows[0])]
+        out += ["| " + " | ".join(r) + " |" for r in rows[1:]]
+        return "\n".join(out)
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    lines = ["  ".join(c.ljust(w) if i < 3 else c.rjust(w) for i, (c, w) in enumerate(zip(r, widths, strict=True)))
+             for r in rows]  # fmt: skip
+    lines.insert(1, "-" * len(lines[0]))
+    return "\n".join(line.rstrip() for line in lines)
+
+
+#: The paper's planning times per action (Sec. VI-B; Intel Core i7-6700HQ), for the timing table.
+PAPER_PLAN_TIME_S = {"mcts": 4.0, "greedy": 1.6, "random": 0.0024}
+
+
+def plan_time_rows(summary: dict[str, Any]) -> list[list[str]]:
+    """Header and one row per arm of the planning-time table."""
+    rows = [[
+        "policy", "estimator", "world", "plan time / action (median)", "plan time / action (mean)",
+        "paper (i7-6700HQ)", "estimator step (median)",
+    ]]  # fmt: skip
+    for arm in summary["arms"]:
+        paper = PAPER_PLAN_TIME_S.get(arm["policy"])
+        rows.append([
+            arm["policy"], arm["estimator"], arm["world"], _time(arm["plan_time_s_median"]),
+            _time(arm.get("plan_time_s_mean", math.nan)) if "plan_time_s_mean" in arm else "-",
+            "-" if paper is None else _time(paper),
+            _time(arm["estimator_time_s_median"]) if "estimator_time_s_median" in arm else "-",
+        ])  # fmt: skip
+    return rows
+
+
+def tables_markdown(summary: dict[str, Any]) -> str:
+    """``tables.md`` of a run: the headline table, the planning-time table and the curves at a few steps."""
+    lines = [
+        f"# Experiment summary: codebook {summary['codebook']}, seed {summary['seed']}, "
+        f"{summary['episodes']} episodes" + ("" if summary.get("complete", True) else " (incomplete run)"),
+        "",
+        "Final values (last step) per arm, mean ± standard error over episodes:",
+        "",
+        format_table(headline_rows(summary), markdown=True),
+        "",
+        "Planning time per action (the paper's times from an Intel Core i7-6700HQ):",
+        "",
+        format_table(plan_time_rows(summary), markdown=True),
+    ]
+    if summary["arms"]:
+        K = len(summary["arms"][0]["steps"]) - 1
+        ks = sorted({*range(0, K + 1, max(1, K // 6)), K})
+        for key, label in (
+            ("class_error", "class error"),
+            ("entropy", "entropy (nats)"),
+            ("attitude_error_deg", "attitude error (deg)"),
+            ("position_error", "position error / d0"),
+        ):
+            rows = [["policy", "estimator", "world", *(f"k={k}" for k in ks)]]
+            for arm in summary["arms"]:
+                st = arm["steps"]
+                rows.append(
+                    [
+                        arm["policy"],
+                        arm["estimator"],
+                        arm["world"],
+                        *(f"{st[k][key]['mean']:.3f}" if k < len(st) else "-" for k in ks),
+                    ]
+                )
+            lines += ["", f"Mean {label} after k steps:", "", format_table(rows, markdown=True)]
+    if summary.get("skipped"):
+        lines += ["", "Skipped arm episodes:", ""]
+        lines += [f"- episode {s['episode']} {s['policy']}/{s['estimator']}/{s['world']}: {s['error']}"
+                  for s in summary["skipped"]]  # fmt: skip
+    return "\n".join(lines) + "\n"
+
+
+def comparison_table(results: Sequence[LogComparison]) -> str:
+    """Terminal table: one row per log and a summary block."""
+    names = results[0].estimators
+    ref = names[0]
+    has_truth = results[0].final_attitude_error_deg[ref] is not None
+    head = f"{'log':<28} {'K':>3}"
+    for e in names[1:]:
+        head += f"  {'max|dw| ' + e:>14}  {'MAP differs':>11}"
+    for e in names:
+        if has_truth:
+            head += f"  {'att ' + e:>10}  {'pos ' + e:>9}  {'P(true) ' + e:>13}"
+        head += f"  {'ms ' + e:>9}"
+    lines = [head, "-" * len(head)]
+    for r in results:
+        label = r.log if len(r.log) <= 28 else "..." + r.log[-25:]
+        row = f"{label:<28} {r.steps:>3}"
+        for e in names[1:]:
+            row += f"  {r.max_weight_diff[e]:>14.3f}  {len(r.map_differs_at[e]):>5} steps"
+        for e in names:
+            if has_truth:
+                row += f"  {r.final_attitude_error_deg[e]:>10.2f}  {r.final_position_error[e]:>9.3f}"
+                row += f"  {r.final_true_prob[e]:>13.3f}"
+            row += f"  {r.step_ms_median[e]:>9.3f}"
+        lines.append(row)
+    s = comparison_summary(results)
+    lines.append("")
+    lines.append(f"summary over {s['logs']} logs (reference: {ref})")
+    for e in names[1:]:
+        lines.append(
+            f"  {e}: same MAP class as {ref} on {100 * s['same_map_share'][e]:.1f}% of steps, "
+            f"largest weight difference {s['max_weight_diff'][e]:.3f}"
+        )
+    for key, unit in (("final_attitude_error_deg", "deg"), ("final_position_error", "/ d0"), ("final_true_prob", "")):
+        if key not in s:
+            continue
+        vals = ", ".join(f"{e} {s[key][e]['mean']:.3f} +- {s[key][e]['sem']:.3f}" for e in names)
+        diff = s["paired_minus_reference"]
+        pairs = ", ".join(f"{e} - {ref} = {diff[e][key]['mean']:+.3f} +- {diff[e][key]['sem']:.3f}" for e in names[1:])
+        lines.append(f"  {key} {unit}: {vals}; paired {pairs}")
+    lines.append("  median ms per step: " + ", ".join(f"{e} {s['step_ms_median'][e]:.3f}" for e in names))
+    return "\n".join(lines)
+
+
+class StepTable:
+    """The per-step table that ``fgmc run`` and ``fgmc demo`` print while an episode runs.
+
+    One row per belief: step, control (lateral m, yaw deg), observation (px) or ``-``, class
+    probabilities, entropy (nats), MAP class (``*`` when it is the true class) and planning
+    time (ms).
+
+    Parameters
+    ----------
+    class_names : tuple of str
+    true_index : int
+        Index of the true class (for the ``*`` mark).
+    """
+
+    def __init__(self, class_names: Sequence[str], true_index: int) -> None:
+        self.names = tuple(class_names)
+        self.true_index = int(true_index)
+        self.width = max(8, *(len(n) + 5 for n in self.names))
+
+    def header(self) -> str:
+        """The column titles."""
+        w = self.width
+        return (
+            f"{'k':>3}  {'lat m':>5} {'yaw':>4}  {'z (px)':>13}  "
+            + "".join(f"{'P(' + n + ')':>{w}}" for n in self.names)
+            + f"  {'H nats':>6}  {'MAP':<{w - 3}}  {'plan ms':>8}"
+        )
+
+    def row(self, k: int, u: Any, z: Any, belief: Any, plan_s: float | None) -> str:
+        """Row of the belief after ``k`` steps; ``u`` is ``None`` at ``k = 0`` (the initialisation)."""
+        w = self.width
+        ctrl = f"{'':>5} {'':>4}" if u is None else f"{u[4]:>+5.1f} {math.degrees(u[2]):>+4.0f}"
+        if k == 0:
+            obs = f"{'init':>13}"
+        else:
+            obs = f"{'-':>13}" if z is None else f"{z[0]:>6.1f},{z[1]:>6.1f}"
+        mark = "*" if belief.map_index == self.true_index else " "
+        plan = f"{'':>8}" if plan_s is None else f"{plan_s * 1e3:>8.2f}"
+        return (
+            f"{k:>3}  {ctrl}  {obs}  "
+            + "".join(f"{p:>{w}.3f}" for p in belief.weights)
+            + f"  {belief.entropy:>6.3f}  {self.names[belief.map_index] + mark:<{w - 3}}  {plan}"
+        )
+
+
+def closed_loop_summary(result: ClosedLoopResult, elapsed_s: float) -> str:
+    """The final line of ``fgmc run`` and ``fgmc demo``: the decoded class and where the time went."""
+    log = result.log
+    names = log.codebook.class_names
+    m = log.codebook.index(log.truth_class)
+    final = result.beliefs[-1]
+    K = len(result.steps)
+    missing = sum(s.z is None for s in result.steps)
+    ok = final.map_index == m
+    return (
+        f"final: P(true class {log.truth_class}) = {final.weights[m]:.3f}, MAP {names[final.map_index]} "
+        f"({'decoded' if ok else 'NOT decoded'}), H = {final.entropy:.3f} nats; {missing}/{K} steps without "
+        f"observation; planning {1e3 * float(np.median(result.plan_seconds)):.2f} ms per step (median), "
+        f"episode {elapsed_s:.1f} s"
+    )
