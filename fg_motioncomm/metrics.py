@@ -3,7 +3,7 @@
 Per episode and step ``k = 0 .. K`` (``k = 0``: the belief right after initialisation):
 
 - classification error ``1 - P(m_true)`` (Fig. 6, left) and the entropy of the class
-  distribution in nats (eq. 26; Fig. 6, right);
+  distribution in nats (eq. 26, :func:`fg_motioncomm.belief.entropy_from_log_weights`; Fig. 6, right);
 - attitude error: the angle of ``R_true^T R_est`` in degrees, and position error: the distance
   between true and estimated receiver position divided by the initial distance of the robots
   (Fig. 7). The estimate is the mean of the most probable hypothesis (``CONVENTIONS.md``).
@@ -64,24 +64,6 @@ def class_error(weights: ArrayLike, true_index: int) -> Array:
     """
     w = np.asarray(weights, dtype=float)
     return 1.0 - w[:, int(true_index)]
-
-
-def entropy(weights: ArrayLike) -> Array:
-    """Entropy of each row's class distribution (nats, eq. 26), with ``0 log 0 = 0``.
-
-    Parameters
-    ----------
-    weights : array-like, shape (..., M)
-        Normalised class probabilities.
-
-    Returns
-    -------
-    ndarray, shape (...)
-    """
-    w = np.asarray(weights, dtype=float)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        terms = np.where(w > 0.0, -w * np.log(np.where(w > 0.0, w, 1.0)), 0.0)
-    return np.maximum(terms.sum(axis=-1), 0.0)
 
 
 def pose_error_series(true_states: ArrayLike, map_means: ArrayLike) -> tuple[Array, Array]:

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from fg_motioncomm import metrics
-from fg_motioncomm.belief import GaussianMixtureBelief
+from fg_motioncomm.belief import entropy_from_log_weights
 from fg_motioncomm.cli.main import main
 from fg_motioncomm.errors import InputError
 from fg_motioncomm.formats.codebook import paper_codebook
@@ -34,7 +34,7 @@ from fg_motioncomm.formats.results import (
 )
 from fg_motioncomm.reporting.summary import build_summary, summarise_run
 from fg_motioncomm.running.experiment import ExperimentConfig, run_arm_episode, run_experiment
-from fg_motioncomm.running.replay import pose_errors, replay
+from fg_motioncomm.running.replay import replay
 
 CB = paper_codebook()
 CONFIG = ExperimentConfig(
@@ -89,10 +89,11 @@ def test_records_are_what_the_saved_logs_replay_to(run_dir: Path) -> None:
         log = load_episode(run_dir / rec["log"])
         res = replay(log, rec["estimator"])
         np.testing.assert_allclose([b.weights for b in res.beliefs], rec["weights"], rtol=0, atol=1e-12)
-        d0 = rec["initial_distance_m"]
-        errs = np.array([pose_errors(b, s, d0) for b, s in zip(res.beliefs, log.truth_states, strict=True)])
-        np.testing.assert_allclose(errs[:, 0], rec["attitude_error_deg"], atol=1e-9)
-        np.testing.assert_allclose(errs[:, 1], rec["position_error"], atol=1e-12)
+        att, pos = metrics.pose_error_series(log.truth_states, [b.mean[b.map_index] for b in res.beliefs])
+        np.testing.assert_allclose(att, rec["attitude_error_deg"], atol=1e-9)
+        np.testing.assert_allclose(pos, rec["position_error"], atol=1e-12)
+        d0 = np.linalg.norm(log.truth_states[0, 6:9] - log.truth_states[0, 3:6])
+        assert rec["initial_distance_m"] == pytest.approx(d0, abs=1e-12)
         assert rec["observed"] == [z is not None for z in log.observations]
 
 
@@ -283,26 +284,21 @@ def test_mean_sem() -> None:
     assert metrics.mean_sem([[3.0, 1.0]])[1].tolist() == [0.0, 0.0]
 
 
-def test_entropy_and_class_error_match_the_belief() -> None:
-    rng = np.random.default_rng(0)
-    for w in ([1 / 3] * 3, [1.0, 0.0, 0.0], rng.dirichlet([1, 1, 1]), [0.5, 0.5 - 1e-300, 1e-300]):
-        w = np.asarray(w) / np.sum(w)
-        b = GaussianMixtureBelief.from_weights(np.zeros((3, 9)), np.tile(np.eye(9), (3, 1, 1)), w)
-        assert metrics.entropy(b.weights) == pytest.approx(b.entropy, abs=1e-12)
-    assert metrics.entropy([1 / 3] * 3) == pytest.approx(math.log(3))
+def test_class_error_and_the_one_entropy() -> None:
+    assert entropy_from_log_weights(np.log([1 / 3] * 3)) == pytest.approx(math.log(3))
+    assert entropy_from_log_weights(np.log([0.5, 0.5, 0.0])) == pytest.approx(math.log(2))
     np.testing.assert_allclose(metrics.class_error([[0.2, 0.8], [0.9, 0.1]], 1), [0.2, 0.9])
 
 
-def test_pose_error_series_matches_pose_errors() -> None:
-    rng = np.random.default_rng(1)
-    S = rng.normal(size=(5, 9))
-    mu = S + 0.1 * rng.normal(size=(5, 9))
+def test_pose_error_series_on_hand_made_states() -> None:
+    S = np.zeros((2, 9))
+    S[:, 6:9] = [4.0, 0.0, 0.0]  # sender 4 m ahead: d0 = 4
+    mu = S.copy()
+    mu[1, 0:3] = [0.0, 0.0, 0.3]  # 0.3 rad about z
+    mu[1, 3:6] = [0.0, 3.0, 4.0]  # 5 m off
     att, pos = metrics.pose_error_series(S, mu)
-    d0 = float(np.linalg.norm(S[0, 6:9] - S[0, 3:6]))
-    for k in range(5):
-        b = GaussianMixtureBelief.from_weights(mu[k : k + 1], np.eye(9)[None], [1.0])
-        a, p = pose_errors(b, S[k], d0)
-        assert att[k] == pytest.approx(a, abs=1e-9) and pos[k] == pytest.approx(p, abs=1e-12)
+    np.testing.assert_allclose(att, [0.0, math.degrees(0.3)], atol=1e-9)
+    np.testing.assert_allclose(pos, [0.0, 5.0 / 4.0], atol=1e-12)
 
 
 def test_arm_metrics_on_a_hand_made_arm() -> None:
@@ -311,7 +307,7 @@ def test_arm_metrics_on_a_hand_made_arm() -> None:
         [[0.5, 0.5], [0.7, 0.3], [0.97, 0.03]],
         [[0.5, 0.5], [0.96, 0.04], [0.4, 0.6]],
     ])  # fmt: skip
-    H = metrics.entropy(W)
+    H = -(W * np.log(W)).sum(axis=2)  # no zero weights here
     out = metrics.arm_metrics(
         W, [0, 1], H, np.zeros((2, 3)), np.ones((2, 3)), plan_s=[[1.0, 3.0], [2.0, 10.0]],
         observed=[[True, False], [True, True]],

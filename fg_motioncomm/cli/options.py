@@ -46,9 +46,6 @@ def isam2_settings_from(args: argparse.Namespace, isam2_used: bool) -> ISAM2Sett
     ``isam2_used`` says whether the command runs the isam2 estimator at all; if not, any
     ``--isam2-*`` option is refused rather than ignored.
     """
-    import dataclasses
-    import math
-
     from fg_motioncomm.errors import InputError
     from fg_motioncomm.estimators.isam2 import ISAM2Settings
 
@@ -61,7 +58,4 @@ def isam2_settings_from(args: argparse.Namespace, isam2_used: bool) -> ISAM2Sett
     if given and not isam2_used:
         option = "--isam2-" + next(iter(given)).replace("_", "-")
         raise InputError(f"{option}: applies to the isam2 estimator, which this command does not run")
-    lag = given.get("lag")
-    if lag is not None and (not math.isfinite(lag) or lag < 1):
-        raise InputError(f"--isam2-lag: must be a number of steps >= 1, got {lag}")
-    return dataclasses.replace(ISAM2Settings(), **given)
+    return ISAM2Settings(**given)  # checked by its __post_init__; the CLI names the flag

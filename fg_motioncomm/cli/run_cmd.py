@@ -50,14 +50,12 @@ def run(args: argparse.Namespace) -> int:
     _check(args)
     import time
 
-    from fg_motioncomm.errors import InputError
     from fg_motioncomm.formats.codebook import load_codebook
     from fg_motioncomm.formats.episode import save_episode
     from fg_motioncomm.reporting.tables import closed_loop_summary
-    from fg_motioncomm.running.replay import ESTIMATORS
+    from fg_motioncomm.running.replay import check_estimator
 
-    if args.estimator not in ESTIMATORS:
-        raise InputError(f"--estimator: unknown estimator {args.estimator!r} (choose from {', '.join(ESTIMATORS)})")
+    check_estimator(args.estimator)
     codebook = load_codebook(args.codebook)
     true_class = pick_class(codebook, args.true_class, args.seed)
     out = sys.stdout

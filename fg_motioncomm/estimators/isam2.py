@@ -107,6 +107,19 @@ class ISAM2Settings:
     projection: str = "builtin"
     reuse_factor_slots: bool = True
 
+    def __post_init__(self) -> None:
+        """Refuse impossible settings (one line naming the field, as ``DPWParams`` does)."""
+        if not (isinstance(self.lag, int | float) and math.isfinite(self.lag) and self.lag >= 1):
+            raise InputError(f"lag: must be a number of steps >= 1, got {self.lag}")
+        if self.chart not in ("paper", "pose3"):
+            raise InputError(f"chart: expected 'paper' or 'pose3', got {self.chart!r}")
+        if self.projection not in ("builtin", "custom"):
+            raise InputError(f"projection: expected 'builtin' or 'custom', got {self.projection!r}")
+        if not (math.isfinite(self.relinearize_threshold) and self.relinearize_threshold > 0):
+            raise InputError(f"relinearize_threshold: must be a positive number, got {self.relinearize_threshold}")
+        if not (isinstance(self.relinearize_skip, int) and self.relinearize_skip >= 1):
+            raise InputError(f"relinearize_skip: must be an integer >= 1, got {self.relinearize_skip!r}")
+
     def isam2_params(self) -> gtsam.ISAM2Params:
         """The ``gtsam.ISAM2Params`` for these settings."""
         p = gtsam.ISAM2Params()
@@ -323,12 +336,6 @@ class ISAM2Estimator:
         self.Q = paper_Q() if Q is None else np.asarray(Q, dtype=float)
         self.R = paper_R() if R is None else np.asarray(R, dtype=float)
         self.settings = ISAM2Settings() if settings is None else settings
-        if self.settings.projection not in ("builtin", "custom"):
-            raise InputError(f"projection: expected 'builtin' or 'custom', got {self.settings.projection!r}")
-        if self.settings.chart not in ("paper", "pose3"):
-            raise InputError(f"chart: expected 'paper' or 'pose3', got {self.settings.chart!r}")
-        if self.settings.lag < 1:
-            raise InputError(f"lag: must be at least 1 step, got {self.settings.lag}")
         if np.any(self.Q[0:6, 6:9] != 0.0):
             raise InputError("noise.Q: the isam2 estimator needs zero receiver-sender cross-covariance in Q")
         if self.waypoints.shape[0] != prior.n_hypotheses:

@@ -19,12 +19,19 @@ from fg_motioncomm.estimators.base import EKFEstimator, Estimator
 from fg_motioncomm.estimators.ekf import MultiHypothesisEKF
 from fg_motioncomm.estimators.init import initialise_belief
 from fg_motioncomm.formats.episode import EpisodeLog, load_episode
-from fg_motioncomm.geometry import rotation_angle_between
 
 if TYPE_CHECKING:
     from fg_motioncomm.estimators.isam2 import ISAM2Settings
 
+#: Estimator names accepted by :func:`make_estimator`.
 ESTIMATORS = ("ekf", "isam2")
+
+
+def check_estimator(name: str) -> str:
+    """``name`` if it is one of :data:`ESTIMATORS`; else an ``InputError`` (``estimator: unknown ...``)."""
+    if name not in ESTIMATORS:
+        raise InputError(f"estimator: unknown estimator {name!r} (choose from {', '.join(ESTIMATORS)})")
+    return name
 
 
 def make_estimator(
@@ -35,16 +42,14 @@ def make_estimator(
     ``isam2_settings`` (lag, chart, relinearisation) applies to ``"isam2"``; default
     ``ISAM2Settings()``.
     """
-    if name == "ekf":
+    if check_estimator(name) == "ekf":
         ekf = MultiHypothesisEKF(np.asarray(log.codebook.waypoints), camera=log.camera, Q=log.Q, R=log.R)
         return EKFEstimator(ekf, prior)
-    if name == "isam2":
-        from fg_motioncomm.estimators.isam2 import ISAM2Estimator
+    from fg_motioncomm.estimators.isam2 import ISAM2Estimator
 
-        return ISAM2Estimator(
-            np.asarray(log.codebook.waypoints), prior, camera=log.camera, Q=log.Q, R=log.R, settings=isam2_settings
-        )
-    raise InputError(f"estimator: unknown estimator {name!r} (choose from {', '.join(ESTIMATORS)})")
+    return ISAM2Estimator(
+        np.asarray(log.codebook.waypoints), prior, camera=log.camera, Q=log.Q, R=log.R, settings=isam2_settings
+    )
 
 
 @dataclass(frozen=True)
@@ -107,8 +112,7 @@ def replay(
     """
     if not isinstance(log, EpisodeLog):
         log = load_episode(log)
-    if estimator not in ESTIMATORS:
-        raise InputError(f"estimator: unknown estimator {estimator!r} (choose from {', '.join(ESTIMATORS)})")
+    check_estimator(estimator)
     prior = initial_belief(log)
     est = make_estimator(estimator, log, prior, isam2_settings)
     beliefs = [prior]
@@ -118,19 +122,3 @@ def replay(
         beliefs.append(est.step(u, z))
         times.append(time.perf_counter() - t0)
     return ReplayResult(estimator, tuple(log.codebook.class_names), beliefs, np.array(times))
-
-
-def pose_errors(belief: GaussianMixtureBelief, true_state: np.ndarray, initial_distance: float) -> tuple[float, float]:
-    """Attitude error (deg) and normalised position error of the MAP hypothesis (Sec. VI-B).
-
-    Parameters
-    ----------
-    belief : GaussianMixtureBelief
-    true_state : ndarray, shape (9,)
-    initial_distance : float
-        Distance between the robots at the start (m), the normaliser of the position error.
-    """
-    mu = belief.mean[belief.map_index]
-    att = float(np.degrees(rotation_angle_between(true_state[0:3], mu[0:3])))
-    pos = float(np.linalg.norm(true_state[3:6] - mu[3:6]) / initial_distance)
-    return att, pos
