@@ -99,24 +99,18 @@ def test_read_json_directory(tmp_path):
         read_json(tmp_path)
 
 
-def test_read_json_not_utf8(tmp_path):
-    path = tmp_path / "latin1.json"
-    path.write_bytes(b'{"name": "\xe9"}')
-    with pytest.raises(InputError, match="latin1.json: not valid JSON.*UTF-8"):
-        read_json(path)
+BAD_JSON_FILES = [
+    ("not-utf8", "latin1.json", b'{"name": "\xe9"}', "latin1.json: not valid JSON.*UTF-8"),
+    ("duplicate-key", "dup.json", b'{"a": 1, "b": {"c": 1, "c": 2}}', "dup.json: duplicate key 'c'"),
+    ("empty", "empty.json", b"", r"empty.json: not valid JSON \(line 1, column 1"),
+]
 
 
-def test_read_json_duplicate_key(tmp_path):
-    path = tmp_path / "dup.json"
-    path.write_text('{"a": 1, "b": {"c": 1, "c": 2}}')
-    with pytest.raises(InputError, match="dup.json: duplicate key 'c'"):
-        read_json(path)
-
-
-def test_read_json_empty_file(tmp_path):
-    path = tmp_path / "empty.json"
-    path.write_text("")
-    with pytest.raises(InputError, match=r"empty.json: not valid JSON \(line 1, column 1"):
+@pytest.mark.parametrize("name, content, match", [c[1:] for c in BAD_JSON_FILES], ids=[c[0] for c in BAD_JSON_FILES])
+def test_read_json_refuses_a_bad_file(tmp_path, name, content, match):
+    path = tmp_path / name
+    path.write_bytes(content)
+    with pytest.raises(InputError, match=match):
         read_json(path)
 
 
@@ -294,8 +288,14 @@ def test_episode_built_in_code_is_validated_like_a_file():
     log = episode_from_dict(valid_episode())
     with pytest.raises(InputError, match=r"^steps\[1\]\.z: \[700\.0, 10\.0\] is outside the 640 x 480 image$"):
         EpisodeLog(
-            codebook=log.codebook, camera=log.camera, Q=log.Q, R=log.R, prior=log.prior, init_observations=None,
-            controls=np.zeros((2, 6)), observations=(None, np.array([700.0, 10.0])),
+            codebook=log.codebook,
+            camera=log.camera,
+            Q=log.Q,
+            R=log.R,
+            prior=log.prior,
+            init_observations=None,
+            controls=np.zeros((2, 6)),
+            observations=(None, np.array([700.0, 10.0])),
         )
     bad_prior = GaussianMixtureBelief.from_weights(log.prior.mean, log.prior.cov, [1.0, 1.0, 1.0], k=2)
     with pytest.raises(InputError, match="^prior: expected the belief at k = 0"):
@@ -308,8 +308,9 @@ def test_episode_built_in_code_is_validated_like_a_file():
     with pytest.raises(InputError, match="^steps: expected one observation per control"):
         EpisodeLog(log.codebook, log.camera, log.Q, log.R, log.prior, None, np.zeros((2, 6)), (None,))
     with pytest.raises(InputError, match="^truth: states given without a class"):
-        EpisodeLog(log.codebook, log.camera, log.Q, log.R, log.prior, None, np.zeros((0, 6)), (),
-                   truth_states=np.zeros((1, 9)))
+        EpisodeLog(
+            log.codebook, log.camera, log.Q, log.R, log.prior, None, np.zeros((0, 6)), (), truth_states=np.zeros((1, 9))
+        )
 
 
 # ----------------------------------------------------------------------------- episodes: refusals
@@ -387,14 +388,20 @@ BAD_EPISODES = [
     ("prior-weight-nan", set_at(["prior", "weights", "wide"], NAN), ["prior.weights.wide", "NaN"]),
     ("prior-weight-inf", set_at(["prior", "weights", "wide"], INF), ["prior.weights.wide", "Infinity"]),
     ("prior-weight-string", set_at(["prior", "weights", "wide"], "0.5"), ["prior.weights.wide", "'0.5'"]),
-    ("prior-weights-zero", set_at(["prior", "weights"], {"wide": 0, "narrow": 0.0, "tilted": 0}),
-     ["prior.weights", "positive sum"]),
+    (
+        "prior-weights-zero",
+        set_at(["prior", "weights"], {"wide": 0, "narrow": 0.0, "tilted": 0}),
+        ["prior.weights", "positive sum"],
+    ),
     ("prior-weights-missing-class", delete_at(["prior", "weights", "narrow"]), ["prior.weights", "'narrow'"]),
     ("prior-weights-unknown-class", _rename_prior_class("weights"), ["prior.weights", "'square'"]),
     # init_observations
     ("neither-prior-nor-init", _neither, ["prior", "init_observations"]),
-    ("init-outside-u", set_at(["init_observations", 2], [700.0, 10.0]),
-     ["init_observations[2]: [700.0, 10.0] is outside the 640 x 480 image"]),
+    (
+        "init-outside-u",
+        set_at(["init_observations", 2], [700.0, 10.0]),
+        ["init_observations[2]: [700.0, 10.0] is outside the 640 x 480 image"],
+    ),
     ("init-outside-v-edge", set_at(["init_observations", 0], [10.0, 480.0]), ["init_observations[0]", "480.0"]),
     ("init-negative", set_at(["init_observations", 1], [-0.5, 10.0]), ["init_observations[1]", "-0.5"]),
     ("init-nan", set_at(["init_observations", 3], [NAN, 10.0]), ["init_observations[3]", "NaN"]),
@@ -408,8 +415,11 @@ BAD_EPISODES = [
     ("step-u-five", set_at(["steps", 1, "u"], [0.0] * 5), ["steps[1].u", "6 finite numbers"]),
     ("step-u-nan", set_at(["steps", 0, "u", 2], NAN), ["steps[0].u", "NaN"]),
     ("step-u-null", set_at(["steps", 2, "u"], None), ["steps[2].u", "null"]),
-    ("step-z-outside", set_at(["steps", 0, "z"], [700.0, 10.0]),
-     ["steps[0].z: [700.0, 10.0] is outside the 640 x 480"]),
+    (
+        "step-z-outside",
+        set_at(["steps", 0, "z"], [700.0, 10.0]),
+        ["steps[0].z: [700.0, 10.0] is outside the 640 x 480"],
+    ),
     ("step-z-edge-u", set_at(["steps", 0, "z"], [640.0, 10.0]), ["steps[0].z", "640.0"]),
     ("step-z-nan", set_at(["steps", 2, "z"], [1.0, NAN]), ["steps[2].z", "NaN"]),
     ("step-z-three", set_at(["steps", 2, "z"], [1.0, 2.0, 3.0]), ["steps[2].z", "[1.0, 2.0, 3.0]"]),
@@ -417,8 +427,11 @@ BAD_EPISODES = [
     ("step-u-missing", delete_at(["steps", 1, "u"]), ["steps[1]", "missing key 'u'"]),
     ("step-unknown-key", set_at(["steps", 1, "t"], 7.0), ["steps[1]", "unknown key 't'"]),
     # truth
-    ("truth-class-unknown", set_at(["truth", "class"], "square"),
-     ["truth.class: 'square' is not a class of codebook 'paper-ellipses' (wide, narrow, tilted)"]),
+    (
+        "truth-class-unknown",
+        set_at(["truth", "class"], "square"),
+        ["truth.class: 'square' is not a class of codebook 'paper-ellipses' (wide, narrow, tilted)"],
+    ),
     ("truth-class-number", set_at(["truth", "class"], 1), ["truth.class", "1"]),
     ("truth-class-missing", delete_at(["truth", "class"]), ["truth", "'class'"]),
     ("truth-states-k-rows", lambda d: d["truth"]["states"].pop(), ["truth.states", "4 rows", "3"]),
@@ -426,13 +439,6 @@ BAD_EPISODES = [
     ("truth-states-nan", set_at(["truth", "states", 3, 8], NAN), ["truth.states[3]", "NaN"]),
     ("truth-unknown-key", set_at(["truth", "seed"], 3), ["truth", "unknown key 'seed'"]),
 ]
-
-
-@pytest.mark.parametrize("mutate, fragments", [c[1:] for c in BAD_EPISODES], ids=[c[0] for c in BAD_EPISODES])
-def test_bad_episode_is_refused_naming_the_field(mutate, fragments):
-    d = valid_episode()
-    mutate(d)
-    assert_refused(episode_from_dict, d, fragments)
 
 
 def test_episode_exact_messages():
@@ -480,18 +486,24 @@ def test_load_episode_prefixes_the_file(tmp_path):
     assert str(err.value) == f"{path}: steps[2].z: [700.0, 10.0] is outside the 640 x 480 image"
 
 
-def test_load_episode_nan_token_in_file(tmp_path):
-    d = valid_episode()
+@pytest.mark.parametrize(
+    "text, match",
+    [
+        (
+            json.dumps(valid_episode()).replace('"R": [[10.0, 0.0]', '"R": [[NaN, 0.0]'),
+            r"log\.json: noise\.R\[0\]: expected 2 finite numbers, got \[NaN, 0\.0\]",
+        ),
+        (
+            '{"format": "fgmc-episode/1",\n "steps": [1 2]}',
+            r"log\.json: not valid JSON \(line 2, column 14: Expecting ',' delimiter\)",
+        ),
+    ],
+    ids=["nan-token", "invalid-json"],
+)
+def test_load_episode_refuses_a_bad_file(tmp_path, text, match):
     path = tmp_path / "log.json"
-    path.write_text(json.dumps(d).replace('"R": [[10.0, 0.0]', '"R": [[NaN, 0.0]'))
-    with pytest.raises(InputError, match=r"log\.json: noise\.R\[0\]: expected 2 finite numbers, got \[NaN, 0\.0\]"):
-        load_episode(path)
-
-
-def test_load_episode_invalid_json(tmp_path):
-    path = tmp_path / "log.json"
-    path.write_text('{"format": "fgmc-episode/1",\n "steps": [1 2]}')
-    with pytest.raises(InputError, match=r"log\.json: not valid JSON \(line 2, column 14: Expecting ',' delimiter\)"):
+    path.write_text(text)
+    with pytest.raises(InputError, match=match):
         load_episode(path)
 
 
@@ -580,8 +592,11 @@ BAD_TRACES = [
     ("weights-sum", _step_weights(1, [0.5, 0.3, 0.1]), ["trace.steps[1].weights", "sum", "0.9"]),
     ("weights-negative", _step_weights(1, [-0.1, 0.6, 0.5]), ["trace.steps[1].weights.wide", "-0.1"]),
     ("weights-nan", _step_weights(1, [NAN, 0.5, 0.5]), ["trace.steps[1].weights.wide", "NaN"]),
-    ("weights-unknown-class", lambda d: d["steps"][0]["weights"].update(square=0.0),
-     ["trace.steps[0].weights", "'square'"]),
+    (
+        "weights-unknown-class",
+        lambda d: d["steps"][0]["weights"].update(square=0.0),
+        ["trace.steps[0].weights", "'square'"],
+    ),
     ("weights-missing-class", delete_at(["steps", 0, "weights", "narrow"]), ["trace.steps[0].weights", "'narrow'"]),
     ("entropy-mismatch", _step_set(1, "entropy", 0.1), ["trace.steps[1].entropy", "0.1"]),
     ("entropy-nan", _step_set(1, "entropy", NAN), ["trace.steps[1].entropy", "NaN"]),
@@ -592,13 +607,6 @@ BAD_TRACES = [
     ("cov-shape", set_at(["steps", 2, "cov", "wide"], diag([1.0] * 8)), ["trace.steps[2].cov.wide", "9 x 9"]),
     ("cov-nan", set_at(["steps", 2, "cov", "wide", 3, 3], NAN), ["trace.steps[2].cov.wide[3]", "NaN"]),
 ]
-
-
-@pytest.mark.parametrize("mutate, fragments", [c[1:] for c in BAD_TRACES], ids=[c[0] for c in BAD_TRACES])
-def test_bad_trace_is_refused_naming_the_field(mutate, fragments):
-    d = valid_trace()
-    mutate(d)
-    assert_refused(trace_from_dict, d, fragments)
 
 
 def test_trace_map_class_tie_is_accepted():
@@ -616,3 +624,18 @@ def test_load_trace_prefixes_the_file(tmp_path):
     write_json_atomic(path, d)
     with pytest.raises(InputError, match=r"trace\.json: trace\.steps\[1\]\.k: expected 1"):
         load_trace(path)
+
+
+#: (id, valid object factory, validator, mutation, fragments of the one-line refusal)
+BAD_FILES = [(f"episode-{c[0]}", valid_episode, episode_from_dict, *c[1:]) for c in BAD_EPISODES] + [
+    (f"trace-{c[0]}", valid_trace, trace_from_dict, *c[1:]) for c in BAD_TRACES
+]
+
+
+@pytest.mark.parametrize(
+    "valid, validate, mutate, fragments", [c[1:] for c in BAD_FILES], ids=[c[0] for c in BAD_FILES]
+)
+def test_bad_episode_or_trace_is_refused_naming_the_field(valid, validate, mutate, fragments):
+    d = valid()
+    mutate(d)
+    assert_refused(validate, d, fragments)

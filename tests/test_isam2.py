@@ -200,15 +200,23 @@ def _nominal_comparison(codebook, seeds):
             means = np.stack([prior.mean[prior.map_index], final.mean[final.map_index]])
             att, pos = pose_error_series(log.truth_states[[0, -1]], means)
             err[name].append((att[1], pos[1]))
-    return same / total, {name: np.mean(v, axis=0) for name, v in err.items()}
+    return same / total, {name: np.array(v) for name, v in err.items()}
 
 
 def test_nominal_noise_paper_codebook_same_map_and_pose_no_worse() -> None:
-    """20 seeded episodes at the paper's noise: same MAP class on >= 95 % of steps, final pose no worse."""
-    share, err = _nominal_comparison(paper_codebook(), range(20))
+    """40 seeded episodes at the paper's noise: same MAP class on >= 95 % of steps, final pose no worse.
+
+    "No worse" is a paired test, not a sign on hand-picked seeds: the mean paired difference
+    (isam2 - ekf) of the MAP hypothesis' final attitude and position errors must not exceed
+    three standard errors above zero. A smoother worse by a degree on average fails it.
+    """
+    from fg_motioncomm.metrics import mean_sem
+
+    share, err = _nominal_comparison(paper_codebook(), range(40))
     assert share >= 0.95
-    assert err["isam2"][0] <= err["ekf"][0]  # mean attitude error of the MAP hypothesis (deg)
-    assert err["isam2"][1] <= err["ekf"][1]  # mean position error / initial distance
+    mean, sem = mean_sem(err["isam2"] - err["ekf"])  # columns: attitude (deg), position / d0
+    assert np.all(mean <= 3.0 * sem), (mean, sem)
+    assert sem[0] < 0.5 and sem[1] < 0.02  # the bound is tight enough to mean something
 
 
 def test_nominal_noise_separable_codebook_same_map() -> None:
@@ -315,16 +323,8 @@ def test_settings_are_checked() -> None:
         ISAM2Estimator(cb.waypoints, initial_belief(log), Q=Q)
 
 
-@pytest.mark.parametrize(("episode", "restarts"), [(19, 0), (22, 1)])
-def test_ill_conditioned_window_falls_back_instead_of_failing(
-    episode: int, restarts: int, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    """Regression: wrong hypotheses far outside their camera's view made a window indeterminate.
-
-    Episode 19 (random policy) once made the window singular at the estimate (no longer with
-    first-estimate linearisation); in episode 22 iSAM2's own update throws (hypothesis 0 at step
-    25), and that graph is restarted.
-    """
+def _arm_episode_estimator(episode: int, monkeypatch: pytest.MonkeyPatch) -> tuple[dict, list[ISAM2Estimator]]:
+    """Run the experiment's random-policy isam2 arm episode ``episode``; return its record and estimator."""
     from fg_motioncomm.running.experiment import ArmJob, run_arm_episode
 
     made: list[ISAM2Estimator] = []
@@ -336,11 +336,32 @@ def test_ill_conditioned_window_falls_back_instead_of_failing(
 
     monkeypatch.setattr(ISAM2Estimator, "__init__", init)
     out = run_arm_episode(ArmJob(paper_codebook(), episode, "random", "isam2", "model", 30, 0))
-    assert "error" not in out["record"]
-    assert len(out["record"]["entropy"]) == 31
-    assert len(made) == 1 and len(made[0].restarts) == restarts
-    if restarts:
-        assert made[0].restarts[0][:2] == (25, 0) and "ndetermin" in made[0].restarts[0][2]
+    assert len(made) == 1
+    return out["record"], made
+
+
+def test_an_indeterminate_window_restarts_its_graph_instead_of_failing(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Regression: a wrong hypothesis far outside its camera's view made iSAM2's update throw.
+
+    In experiment episode 22 (random policy) hypothesis 0's update is indeterminate at step 25;
+    its graph is restarted from its belief and the episode completes.
+    """
+    record, made = _arm_episode_estimator(22, monkeypatch)
+    assert "error" not in record and len(record["entropy"]) == 31
+    assert len(made[0].restarts) == 1
+    assert made[0].restarts[0][:2] == (25, 0) and "ndetermin" in made[0].restarts[0][2]
+
+
+def test_a_restart_that_fails_too_is_an_estimator_error(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Regression: in experiment episode 75 the restarted graph of hypothesis 2 is indeterminate too.
+
+    That used to escape as GTSAM's bare ``RuntimeError`` from the restart (a traceback from
+    ``fgmc run``); it is an :class:`~fg_motioncomm.errors.EstimatorError` naming the hypothesis
+    and the step, which the experiment records as a skipped arm episode.
+    """
+    record, made = _arm_episode_estimator(75, monkeypatch)
+    assert record["error"].startswith("isam2: hypothesis 2 failed at step 18 even after restarting its graph")
+    assert [r[:2] for r in made[0].restarts] == [(17, 2)]
 
 
 def test_marginal_falls_back_to_the_bayes_tree(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -260,11 +260,14 @@ def test_physics_world_writes_a_log_with_truth_and_its_R(physics_log: tuple) -> 
     # every observation is the detection of the frame rendered from the logged truth
     frames = world.frames[CB.n + 1 :]
     assert len(frames) == log.K
+    in_view = 0
     for k, (frame, z) in enumerate(zip(frames, log.observations, strict=True), start=1):
         z_true, depth = observe(log.truth_states[k], CAM)
         np.testing.assert_allclose(frame.z_true, z_true)
         if CAM.inside(z_true, depth):
+            in_view += 1
             assert z is not None and np.linalg.norm(z - z_true) < 1.5
+    assert in_view == log.K  # the sender stays in view here: the check above ran on every frame
     # the sender is at its scheduled waypoint, the receiver did what it was told
     w = CB.waypoints[CB.index("tilted")]
     for k in range(log.K + 1):

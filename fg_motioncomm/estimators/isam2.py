@@ -401,8 +401,8 @@ class ISAM2Estimator:
                 if not _is_indeterminate(err):
                     raise
                 self.restarts.append((self._k, m, first_line(err)))
-                self._start_hypothesis(m, self._belief.mean[m], self._belief.cov[m], k_graph)
                 try:
+                    self._start_hypothesis(m, self._belief.mean[m], self._belief.cov[m], k_graph)
                     loglik[m] = self._advance(m, u, delta, disp[m], z, mean[m], cov[m])
                 except RuntimeError as again:
                     raise EstimatorError(

@@ -376,20 +376,39 @@ def expect_list(value: Any, field: str, length: int | None = None, what: str = "
     return list(value)
 
 
-def check_keys(obj: Mapping[str, Any], field: str, required: Iterable[str], optional: Iterable[str] = ()) -> None:
+def check_keys(
+    obj: Mapping[str, Any],
+    field: str,
+    required: Iterable[str],
+    optional: Iterable[str] = (),
+    noun: str = "key",
+    listing: str | None = None,
+) -> None:
     """Refuse a missing required key or a key that is neither required nor optional.
 
     Unknown keys are refused rather than ignored: a misspelt optional key (``"prios"``) would
-    otherwise silently change what a file means.
+    otherwise silently change what a file means. An unknown key is reported before a missing
+    one, since a misspelt key is usually both.
+
+    Parameters
+    ----------
+    obj : mapping
+    field : str
+        Where ``obj`` is (the start of every message).
+    required, optional : iterable of str
+    noun : str
+        What a key is called in the messages (``"key"``, ``"class"``).
+    listing : str, optional
+        Ends the unknown-key message (default ``"expected <the allowed keys>"``).
     """
     required = tuple(required)
     allowed = required + tuple(optional)
-    for key in required:
-        if key not in obj:
-            raise InputError(f"{field}: missing key {key!r}")
     for key in obj:
         if key not in allowed:
-            raise InputError(f"{field}: unknown key {key!r} (expected {join_list(allowed)})")
+            raise InputError(f"{field}: unknown {noun} {key!r} ({listing or 'expected ' + join_list(allowed)})")
+    for key in required:
+        if key not in obj:
+            raise InputError(f"{field}: missing {noun} {key!r}")
 
 
 def class_map(value: Any, field: str, names: Sequence[str], listing: str) -> dict[str, Any]:
@@ -398,12 +417,7 @@ def class_map(value: Any, field: str, names: Sequence[str], listing: str) -> dic
     ``listing`` ends the unknown-class message, e.g. ``"classes are a, b"``.
     """
     d = expect_object(value, field)
-    for c in d:
-        if c not in names:
-            raise InputError(f"{field}: unknown class {c!r} ({listing})")
-    for c in names:
-        if c not in d:
-            raise InputError(f"{field}: missing class {c!r}")
+    check_keys(d, field, names, noun="class", listing=listing)
     return d
 
 

@@ -51,6 +51,38 @@ def seed_sequence(seed: int | np.random.SeedSequence, *keys: int) -> np.random.S
     return np.random.SeedSequence(entropy=ss.entropy, spawn_key=tuple(ss.spawn_key) + tuple(int(k) for k in keys))
 
 
+def episode_header(
+    codebook: Codebook, world: World, Q: Array, R: Array, init_observations: list[Array | None]
+) -> EpisodeLog:
+    """The log of an episode before its first step: no prior, the stationary execution's views.
+
+    Parameters
+    ----------
+    codebook : Codebook
+    world : World
+        Gives the camera.
+    Q, R : ndarray, shapes (9, 9) and (2, 2)
+        The noise model the log declares.
+    init_observations : list of (ndarray, shape (2,), or None)
+        ``world.reset``'s ``n + 1`` observations (px).
+
+    Returns
+    -------
+    EpisodeLog
+        With no steps; ``dataclasses.replace`` adds them and the truth.
+    """
+    return EpisodeLog(
+        codebook=codebook,
+        camera=world.camera,
+        Q=np.asarray(Q, dtype=float),
+        R=np.asarray(R, dtype=float),
+        prior=None,
+        init_observations=tuple(init_observations),
+        controls=np.zeros((0, 6)),
+        observations=(),
+    )
+
+
 @dataclass(frozen=True)
 class StepRecord:
     """One closed-loop step.
@@ -167,16 +199,7 @@ def run_closed_loop(
     Q = np.asarray(world.Q if Q is None else Q, dtype=float)
     R = np.asarray(world.R if R is None else R, dtype=float)
     init_obs = world.reset(np.random.default_rng(seed_sequence(seed, 0, 0)))
-    header = EpisodeLog(
-        codebook=codebook,
-        camera=world.camera,
-        Q=Q,
-        R=R,
-        prior=None,
-        init_observations=tuple(init_obs),
-        controls=np.zeros((0, 6)),
-        observations=(),
-    )
+    header = episode_header(codebook, world, Q, R, init_obs)
     prior = initial_belief(header)
     est = make_estimator(estimator, header, prior, isam2_settings)
     plan_rng = np.random.default_rng(seed_sequence(seed, 1))
@@ -245,14 +268,8 @@ def run_episode(
         Episode seed (streams as in :func:`run_closed_loop`).
     params : DPWParams, optional
         MCTS settings (default ``DPWParams()``, the paper's).
-    isam2_settings : ISAM2Settings, optional
-        Settings of the ``"isam2"`` estimator.
-    on_init, on_step : callable, optional
-        Progress callbacks of :func:`run_closed_loop`.
-
-    Returns
-    -------
-    ClosedLoopResult
+    isam2_settings, on_init, on_step
+        As for :func:`run_closed_loop`, which runs the episode and whose result is returned.
 
     Raises
     ------

@@ -6,6 +6,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -16,6 +17,7 @@ from fg_motioncomm.formats.codebook import Codebook
 from fg_motioncomm.formats.episode import EpisodeLog
 from fg_motioncomm.geometry import Array
 from fg_motioncomm.models import Camera, paper_camera
+from fg_motioncomm.running.closed_loop import episode_header
 from fg_motioncomm.running.model_world import ModelWorld
 from fg_motioncomm.running.world import World
 from fg_motioncomm.scenario import YAW_STEPS_DEG, paper_Q, paper_R
@@ -110,13 +112,8 @@ def simulate_episode(
         states.append(world.true_state())
         last_yaw = float(u[2])
         last_z = z
-    return EpisodeLog(
-        codebook=codebook,
-        camera=world.camera,
-        Q=Q,
-        R=R,
-        prior=None,
-        init_observations=tuple(init_obs),
+    return dataclasses.replace(
+        episode_header(codebook, world, Q, R, init_obs),
         controls=np.array(controls),
         observations=tuple(observations),
         truth_class=true_class,
