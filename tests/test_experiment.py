@@ -286,7 +286,7 @@ def test_mean_sem() -> None:
 
 def test_class_error_and_the_one_entropy() -> None:
     assert entropy_from_log_weights(np.log([1 / 3] * 3)) == pytest.approx(math.log(3))
-    assert entropy_from_log_weights(np.log([0.5, 0.5, 0.0])) == pytest.approx(math.log(2))
+    assert entropy_from_log_weights([math.log(0.5), math.log(0.5), -math.inf]) == pytest.approx(math.log(2))
     np.testing.assert_allclose(metrics.class_error([[0.2, 0.8], [0.9, 0.1]], 1), [0.2, 0.9])
 
 
