@@ -506,3 +506,38 @@ def test_compiled_kernels_equal_their_numpy_definitions() -> None:
     assert abs(ll - ll_ref) < 1e-12
     np.testing.assert_allclose(delta, K @ b, atol=1e-12)
     np.testing.assert_allclose(post, Sigma - K @ S @ K.T, atol=1e-12)  # the Joseph form's value
+
+
+@pytest.mark.parametrize("chart", ["paper", "pose3"])
+def test_custom_projection_factor_inside_the_estimator_equals_the_builtin(chart: str) -> None:
+    """The design's own CustomFactor projection path, run in the estimator, gives the built-in's beliefs.
+
+    Both graphs hold the same factors but for the projection: GTSAM's
+    ``GenericProjectionFactorCal3_S2`` against our ``CustomFactor`` with analytic Jacobians.
+    """
+    cb = paper_codebook()
+    log = simulate_episode(cb, "narrow", 15, np.random.default_rng(21))
+    prior = initial_belief(log)
+    ests = {
+        p: ISAM2Estimator(
+            cb.waypoints, prior, log.camera, log.Q, log.R, settings=ISAM2Settings(chart=chart, projection=p)
+        )
+        for p in ("builtin", "custom")
+    }
+    observed = 0
+    for u, z in zip(log.controls, log.observations, strict=True):
+        a, b = ests["builtin"].step(u, z), ests["custom"].step(u, z)
+        np.testing.assert_allclose(b.mean, a.mean, atol=1e-9)
+        np.testing.assert_allclose(b.cov, a.cov, atol=1e-9)
+        np.testing.assert_allclose(b.log_weights, a.log_weights, atol=1e-9)
+        observed += z is not None
+    assert observed >= 10
+    kinds = {
+        type(f).__name__
+        for f in (
+            ests["custom"].graphs[0].smoother.getFactors().at(i)
+            for i in range(ests["custom"].graphs[0].smoother.getFactors().size())
+        )
+        if f is not None
+    }
+    assert "CustomFactor" in kinds and "GenericProjectionFactorCal3_S2" not in kinds
