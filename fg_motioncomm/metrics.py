@@ -11,7 +11,9 @@ Per episode and step ``k = 0 .. K`` (``k = 0``: the belief right after initialis
 Per arm (one policy x estimator x world over ``N`` paired episodes), :func:`arm_metrics` gives
 the fields of an arm of ``fgmc-summary/1``: per-step mean and standard error of the four series,
 the median planning time per action, the share of steps without an observation, the decoding
-accuracy, the steps to a decision and how often it was wrong, and a calibration table.
+accuracy, the steps to a decision and how often it was wrong, and a calibration table; and the
+scores of the class probabilities as forecasts (per-step log loss and Brier score, the expected
+calibration error, wrong-decision shares at several thresholds).
 
 Definitions where the spec leaves a choice (tested in ``tests/test_experiment.py``):
 
@@ -26,13 +28,24 @@ Definitions where the spec leaves a choice (tested in ``tests/test_experiment.py
 - calibration: the MAP probability of every belief ``k = 0 .. K`` of every episode, in
   :data:`CALIBRATION_BINS` equal bins on ``[0, 1]`` (the last bin includes 1); per non-empty bin
   the count, the mean predicted probability and the observed frequency of the MAP class being
-  the true one.
+  the true one;
+- log loss: ``-ln P(m_true)`` per step (nats), with ``P(m_true)`` clipped to
+  ``[LOG_LOSS_FLOOR, 1]`` so that a zero probability gives a finite, large loss
+  (``-ln 1e-12 = 27.6``); a uniform belief over ``M`` classes scores ``ln M`` (1.10 for 3);
+- Brier score: ``sum_m (P(m) - [m = m_true])^2`` per step, the multi-class form summed over
+  classes (not divided by ``M``): 0 for certainty in the true class, 2 for certainty in a wrong
+  one, ``1 - 1/M`` for a uniform belief;
+- expected calibration error (ECE): over the bins of the calibration table,
+  ``sum_b (count_b / total) |predicted_b - observed_b|``, so that it is read off the same
+  reliability table (all beliefs ``k = 0 .. K``);
+- the decisions above at each of :data:`DECISION_THRESHOLDS`: the share of episodes that decide
+  and the wrong-decision share among those.
 """
 
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -43,6 +56,10 @@ from fg_motioncomm.geometry import Array, rotation_angle_between
 DECISION_THRESHOLD = 0.95
 #: Number of equal-width bins of the calibration table on [0, 1].
 CALIBRATION_BINS = 10
+#: Decision thresholds of the wrong-decision shares in a summary (keys ``"0.9"``, ``"0.95"``, ``"0.99"``).
+DECISION_THRESHOLDS = (0.9, 0.95, 0.99)
+#: Smallest probability of the true class that the log loss uses (a loss of at most 27.6 nats).
+LOG_LOSS_FLOOR = 1e-12
 
 
 # ----------------------------------------------------------------------------- per episode
@@ -64,6 +81,55 @@ def class_error(weights: ArrayLike, true_index: int) -> Array:
     """
     w = np.asarray(weights, dtype=float)
     return 1.0 - w[:, int(true_index)]
+
+
+def log_loss(weights: ArrayLike, true_index: int, floor: float = LOG_LOSS_FLOOR) -> Array:
+    """Log loss ``-ln P(m_true)`` per step (nats), the probability clipped to ``[floor, 1]``.
+
+    The floor keeps a zero probability of the true class finite (``-ln 1e-12 = 27.6`` nats);
+    the clip at 1 only removes round-off, so the loss is never negative. A uniform belief over
+    ``M`` classes scores ``ln M``.
+
+    Parameters
+    ----------
+    weights : array-like, shape (K + 1, M)
+        Class probabilities after each step.
+    true_index : int
+        Index of the true class.
+    floor : float
+        Smallest probability used (default :data:`LOG_LOSS_FLOOR`).
+
+    Returns
+    -------
+    ndarray, shape (K + 1,)
+        In ``[0, -ln floor]``.
+    """
+    w = np.asarray(weights, dtype=float)
+    return -np.log(np.clip(w[:, int(true_index)], floor, 1.0))
+
+
+def brier_score(weights: ArrayLike, true_index: int) -> Array:
+    """Multi-class Brier score ``sum_m (P(m) - [m = m_true])^2`` per step.
+
+    Summed over the classes, not divided by ``M``: 0 for certainty in the true class, 2 for
+    certainty in a wrong one, ``1 - 1/M`` for a uniform belief.
+
+    Parameters
+    ----------
+    weights : array-like, shape (K + 1, M)
+        Class probabilities after each step.
+    true_index : int
+        Index of the true class.
+
+    Returns
+    -------
+    ndarray, shape (K + 1,)
+        In ``[0, 2]`` (up to round-off).
+    """
+    w = np.asarray(weights, dtype=float)
+    onehot = np.zeros(w.shape[1])
+    onehot[int(true_index)] = 1.0
+    return np.sum((w - onehot) ** 2, axis=1)
 
 
 def pose_error_series(true_states: ArrayLike, map_means: ArrayLike) -> tuple[Array, Array]:
@@ -110,6 +176,46 @@ def decision_step(weights: ArrayLike, threshold: float = DECISION_THRESHOLD) -> 
 
 
 # ----------------------------------------------------------------------------- over episodes
+
+
+class DecisionShares(NamedTuple):
+    """How the episodes of an arm decide at one threshold."""
+
+    #: Share of the episodes with a decision (:func:`decision_step` not ``None``).
+    decided: float
+    #: Among those, the share whose MAP class at the decision step is not the true class;
+    #: ``None`` when no episode decided.
+    wrong: float | None
+
+
+def threshold_key(threshold: float) -> str:
+    """The summary's key of a decision threshold: ``0.95 -> "0.95"``."""
+    return f"{threshold:g}"
+
+
+def decision_shares(weights: ArrayLike, true_index: ArrayLike, threshold: float = DECISION_THRESHOLD) -> DecisionShares:
+    """Decided and wrong-decision shares of an arm at one threshold (module docstring).
+
+    Parameters
+    ----------
+    weights : array-like, shape (N, K + 1, M)
+        Class probabilities per episode and step.
+    true_index : array-like of int, shape (N,)
+        True class of each episode.
+    threshold : float
+        A decision is the first step whose MAP probability is strictly above it.
+
+    Returns
+    -------
+    DecisionShares
+        ``decided`` in [0, 1]; ``wrong`` in [0, 1] or ``None``.
+    """
+    W = np.asarray(weights, dtype=float)
+    m = np.asarray(true_index, dtype=int)
+    decisions = [decision_step(W[i], threshold) for i in range(W.shape[0])]
+    decided = [i for i, d in enumerate(decisions) if d is not None]
+    wrong = [int(W[i, decisions[i]].argmax()) != m[i] for i in decided]
+    return DecisionShares(len(decided) / W.shape[0], float(np.mean(wrong)) if wrong else None)
 
 
 def mean_sem(x: ArrayLike) -> tuple[Array, Array]:
@@ -199,6 +305,53 @@ def calibration_table(p_map: ArrayLike, correct: ArrayLike, bins: int = CALIBRAT
     return out
 
 
+def calibration_error_from_table(table: list[dict[str, Any]]) -> float:
+    """Expected calibration error read off a reliability table.
+
+    Parameters
+    ----------
+    table : list of dict
+        Bins as :func:`calibration_table` gives them (``count``, ``predicted``, ``observed``);
+        empty bins are left out.
+
+    Returns
+    -------
+    float
+        ``sum_b (count_b / total) |predicted_b - observed_b|``, in [0, 1].
+
+    Raises
+    ------
+    ValueError
+        No belief in the table.
+    """
+    full = [b for b in table if b["count"] > 0]
+    total = sum(b["count"] for b in full)
+    if total == 0:
+        raise ValueError("calibration_error_from_table: no beliefs")
+    return float(sum(b["count"] / total * abs(b["predicted"] - b["observed"]) for b in full))
+
+
+def expected_calibration_error(p_map: ArrayLike, correct: ArrayLike, bins: int = CALIBRATION_BINS) -> float:
+    """Expected calibration error of the MAP probability, in the bins of :func:`calibration_table`.
+
+    Parameters
+    ----------
+    p_map : array-like, shape (P,)
+        MAP probability of each belief, in [0, 1].
+    correct : array-like of bool, shape (P,)
+        Whether that belief's MAP class is the true class.
+    bins : int
+        Equal-width bins on [0, 1], as the reliability table.
+
+    Returns
+    -------
+    float
+        ``sum_b (count_b / P) |mean p_map in b - share correct in b|``, in [0, 1]: 0 when every
+        bin's mean predicted probability equals its observed frequency.
+    """
+    return calibration_error_from_table(calibration_table(p_map, correct, bins))
+
+
 def arm_metrics(
     weights: ArrayLike,
     true_index: ArrayLike,
@@ -208,6 +361,7 @@ def arm_metrics(
     plan_s: ArrayLike,
     observed: ArrayLike,
     threshold: float = DECISION_THRESHOLD,
+    thresholds: tuple[float, ...] = DECISION_THRESHOLDS,
 ) -> dict[str, Any]:
     """The metrics of one arm over its ``N`` episodes (the fields of an ``fgmc-summary/1`` arm).
 
@@ -227,14 +381,20 @@ def arm_metrics(
         Whether the observation after each action was taken.
     threshold : float
         Decision threshold on the MAP probability.
+    thresholds : tuple of float
+        Thresholds of ``decided_shares`` and ``wrong_decision_shares``.
 
     Returns
     -------
     dict
-        ``episodes``, ``steps`` (``[{k, class_error, entropy, attitude_error_deg, position_error}]``,
-        each ``{mean, sem}``), ``plan_time_s_median``, ``no_observation_share``,
-        ``decoding_accuracy``, ``steps_to_decision_median``, ``wrong_decision_share``,
-        ``calibration``, plus ``decided_share`` and ``plan_time_s_mean``.
+        ``episodes``, ``steps`` (``[{k, class_error, entropy, attitude_error_deg, position_error,
+        log_loss, brier}]``, each ``{mean, sem}``), ``plan_time_s_median``,
+        ``no_observation_share``, ``decoding_accuracy``, ``steps_to_decision_median``,
+        ``wrong_decision_share``, ``calibration``, plus ``decided_share``, ``plan_time_s_mean``,
+        ``ece`` (:func:`calibration_error_from_table` of ``calibration``), ``log_loss_final``
+        (``{mean, sem}`` at ``k = K``), and ``decided_shares`` / ``wrong_decision_shares``
+        (``{threshold_key(t): share}`` for ``t`` in ``thresholds``; a wrong share is ``None``
+        when no episode decided).
     """
     W = np.asarray(weights, dtype=float)
     m = np.asarray(true_index, dtype=int)
@@ -244,6 +404,8 @@ def arm_metrics(
         "entropy": np.asarray(entropy_nats, dtype=float),
         "attitude_error_deg": np.asarray(attitude_deg, dtype=float),
         "position_error": np.asarray(position, dtype=float),
+        "log_loss": np.array([log_loss(W[i], m[i]) for i in range(N)]).reshape(N, K1),
+        "brier": np.array([brier_score(W[i], m[i]) for i in range(N)]).reshape(N, K1),
     }
     stats = {name: mean_sem(x) for name, x in series.items()}
     steps = [
@@ -253,10 +415,11 @@ def arm_metrics(
     map_idx = W.argmax(axis=2)  # (N, K + 1)
     correct = map_idx == m[:, None]
     decisions = [decision_step(W[i], threshold) for i in range(N)]
-    decided = [i for i, d in enumerate(decisions) if d is not None]
-    wrong = [not correct[i, decisions[i]] for i in decided]
+    at = {threshold_key(t): decision_shares(W, m, t) for t in thresholds}
+    main = decision_shares(W, m, threshold)
     plan = np.asarray(plan_s, dtype=float)
     obs = np.asarray(observed, dtype=bool)
+    calibration = calibration_table(W.max(axis=2), correct)
     return {
         "episodes": int(N),
         "steps": steps,
@@ -265,7 +428,11 @@ def arm_metrics(
         "no_observation_share": float(1.0 - obs.mean()) if obs.size else 0.0,
         "decoding_accuracy": float(correct[:, -1].mean()),
         "steps_to_decision_median": median_steps_to_decision(decisions),
-        "decided_share": len(decided) / N,
-        "wrong_decision_share": float(np.mean(wrong)) if wrong else None,
-        "calibration": calibration_table(W.max(axis=2), correct),
+        "decided_share": main.decided,
+        "wrong_decision_share": main.wrong,
+        "calibration": calibration,
+        "ece": calibration_error_from_table(calibration),
+        "log_loss_final": dict(steps[-1]["log_loss"]),
+        "decided_shares": {key: d.decided for key, d in at.items()},
+        "wrong_decision_shares": {key: d.wrong for key, d in at.items()},
     }

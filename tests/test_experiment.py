@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from edits import assert_refused, delete_at, set_at
 
 from fg_motioncomm import metrics
 from fg_motioncomm.belief import entropy_from_log_weights
@@ -518,3 +519,171 @@ def test_nothing_left_running(run_dir: Path) -> None:
     import multiprocessing
 
     assert multiprocessing.active_children() == []
+
+
+# ----------------------------------------------------------------------------- probability scores, known answers
+
+def test_log_loss_and_brier_on_hand_made_beliefs() -> None:
+    W = np.array([[1 / 3, 1 / 3, 1 / 3], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.5, 0.5, 0.0], [1 + 2e-16, 0.0, 0.0]])
+    ll = metrics.log_loss(W, 0)
+    np.testing.assert_allclose(ll[:4], [math.log(3), 0.0, -math.log(metrics.LOG_LOSS_FLOOR), math.log(2)], atol=1e-12)
+    assert ll[2] == pytest.approx(27.631, abs=1e-3)  # a zero probability: large, finite
+    assert ll[4] == 0.0  # round-off above 1 is clipped: never negative
+    np.testing.assert_allclose(metrics.brier_score(W, 0)[:4], [2 / 3, 0.0, 2.0, 0.5], atol=1e-12)
+    # the uniform belief over M classes: ln M and 1 - 1/M
+    for M in (2, 3, 7):
+        assert metrics.log_loss(np.full((1, M), 1 / M), M - 1)[0] == pytest.approx(math.log(M))
+        assert metrics.brier_score(np.full((1, M), 1 / M), 0)[0] == pytest.approx(1 - 1 / M)
+
+
+def test_ece_of_a_calibrated_set_is_zero_and_of_an_overconfident_one_is_the_gap() -> None:
+    # exactly calibrated: in each bin the share right equals the probability
+    p = [0.55] * 20 + [0.85] * 20 + [1.0] * 5
+    ok = [True] * 11 + [False] * 9 + [True] * 17 + [False] * 3 + [True] * 5
+    assert metrics.expected_calibration_error(p, ok) == pytest.approx(0.0, abs=1e-12)
+    # over-confident: predicts 0.9, right 60 % of the time
+    assert metrics.expected_calibration_error([0.9] * 10, [True] * 6 + [False] * 4) == pytest.approx(0.3)
+    # sampled from its own probabilities: ECE ~ 0; per-bin sampling error ~ 0.004 at 200000 beliefs,
+    # so 0.01 is a loose bound, while the same outcomes against probabilities shifted by 0.1 give ~ 0.1
+    rng = np.random.default_rng(0)
+    q = rng.uniform(0.34, 1.0, 200_000)
+    hit = rng.uniform(size=q.size) < q
+    assert metrics.expected_calibration_error(q, hit) < 0.01
+    assert metrics.expected_calibration_error(np.clip(q - 0.1, 0, 1), hit) == pytest.approx(0.1, abs=0.01)
+
+
+def test_ece_is_read_off_the_reliability_table() -> None:
+    """Two routes: a direct numpy sum over 10 bins and the reliability table give the same ECE."""
+    rng = np.random.default_rng(1)
+    p = np.concatenate([rng.uniform(0, 1, 500), [0.0, 1.0, 0.3, 0.1 * 9]])  # bin edges included
+    ok = rng.uniform(size=p.size) < p**2
+    idx = np.minimum((p * 10).astype(int), 9)
+    direct = sum(
+        (idx == b).mean() * abs(p[idx == b].mean() - ok[idx == b].mean()) for b in range(10) if (idx == b).any()
+    )
+    table = metrics.calibration_table(p, ok)
+    assert metrics.expected_calibration_error(p, ok) == pytest.approx(direct, abs=1e-12)
+    assert metrics.calibration_error_from_table(table) == pytest.approx(direct, abs=1e-12)
+    with pytest.raises(ValueError):
+        metrics.expected_calibration_error([], [])
+
+
+# 4 episodes, 2 classes; MAP probability per step and the MAP class (hand-counted below)
+#   e0 true 0: 0.5, 0.92 (0), 0.97 (0), 0.995 (0)  -> P>0.9: k=1 right, P>0.95: k=2 right, P>0.99: k=3 right
+#   e1 true 1: 0.5, 0.93 (0), 0.6 (1), 0.96 (1)    -> P>0.9: k=1 wrong, P>0.95: k=3 right, P>0.99: never
+#   e2 true 0: 0.5, 0.8 (1), 0.991 (1), 0.999 (1)  -> wrong at k=2 for all three thresholds
+#   e3 true 1: 0.5, 0.6 (1), 0.7 (1), 0.9 (1)      -> never (0.9 is not strictly above 0.9)
+DECIDING = np.array([
+    [[0.5, 0.5], [0.92, 0.08], [0.97, 0.03], [0.995, 0.005]],
+    [[0.5, 0.5], [0.93, 0.07], [0.4, 0.6], [0.04, 0.96]],
+    [[0.5, 0.5], [0.2, 0.8], [0.009, 0.991], [0.001, 0.999]],
+    [[0.5, 0.5], [0.4, 0.6], [0.3, 0.7], [0.1, 0.9]],
+])  # fmt: skip
+DECIDING_TRUE = [0, 1, 0, 1]
+
+
+def _arm(W, m) -> dict:
+    W = np.asarray(W, dtype=float)
+    N, K1, _ = W.shape
+    H = -(W * np.log(np.where(W > 0, W, 1.0))).sum(axis=2)
+    return metrics.arm_metrics(W, m, H, np.zeros((N, K1)), np.zeros((N, K1)), np.zeros((N, K1 - 1)),
+                               np.ones((N, K1 - 1), dtype=bool))  # fmt: skip
+
+
+def test_decision_shares_at_three_thresholds_are_the_hand_counted_ones() -> None:
+    expected = {0.9: (3 / 4, 2 / 3), 0.95: (3 / 4, 1 / 3), 0.99: (2 / 4, 1 / 2), 0.9999: (0.0, None)}
+    for t, (decided, wrong) in expected.items():
+        got = metrics.decision_shares(DECIDING, DECIDING_TRUE, t)
+        assert got.decided == decided and (got.wrong == pytest.approx(wrong) if wrong else got.wrong is None), t
+    out = _arm(DECIDING, DECIDING_TRUE)
+    assert out["decided_shares"] == {"0.9": 0.75, "0.95": 0.75, "0.99": 0.5}
+    assert out["wrong_decision_shares"] == pytest.approx({"0.9": 2 / 3, "0.95": 1 / 3, "0.99": 0.5})
+    # the spec's single share is the one at 0.95
+    assert out["wrong_decision_share"] == out["wrong_decision_shares"]["0.95"]
+    assert out["decided_share"] == out["decided_shares"]["0.95"]
+    # per-step scores against the per-episode functions; the final log loss is the last step's
+    final = [-math.log(0.995), -math.log(0.96), -math.log(0.001), -math.log(0.9)]
+    assert out["log_loss_final"]["mean"] == pytest.approx(np.mean(final), abs=1e-12)
+    assert out["log_loss_final"] == out["steps"][-1]["log_loss"]
+    assert out["steps"][0]["log_loss"] == {"mean": pytest.approx(math.log(2)), "sem": 0.0}
+    brier_1 = [2 * 0.08**2, 2 * 0.93**2, 2 * 0.8**2, 2 * 0.4**2]
+    assert out["steps"][1]["brier"]["mean"] == pytest.approx(np.mean(brier_1), abs=1e-12)
+    assert out["ece"] == pytest.approx(
+        metrics.expected_calibration_error(DECIDING.max(axis=2), DECIDING.argmax(axis=2) == np.c_[DECIDING_TRUE])
+    )
+
+
+def test_a_confidently_wrong_arm_scores_badly() -> None:
+    W = np.array([[[1 / 3, 1 / 3, 1 / 3], [0.0, 1.0, 0.0]], [[1 / 3, 1 / 3, 1 / 3], [0.0, 0.0, 1.0]]])
+    out = _arm(W, [0, 0])
+    assert out["log_loss_final"] == {"mean": pytest.approx(-math.log(metrics.LOG_LOSS_FLOOR)), "sem": 0.0}
+    assert out["steps"][-1]["brier"] == {"mean": 2.0, "sem": 0.0}
+    assert out["steps"][0]["log_loss"]["mean"] == pytest.approx(math.log(3))  # uniform: 1.10 for 3 classes
+    # k = 0: P(MAP) = 1/3 and right (a tie: argmax takes class 0, the true one) -> off by 2/3;
+    # k = 1: P(MAP) = 1 and wrong -> off by 1; half the beliefs each
+    assert out["ece"] == pytest.approx(0.5 * 1.0 + 0.5 * (1.0 - 1 / 3))
+    assert out["wrong_decision_shares"] == {"0.9": 1.0, "0.95": 1.0, "0.99": 1.0}
+
+
+def test_a_perfect_arm_scores_zero() -> None:
+    W = np.array([[[0.5, 0.5], [1.0, 0.0]], [[0.5, 0.5], [0.0, 1.0]]])
+    out = _arm(W, [0, 1])
+    assert out["log_loss_final"] == {"mean": 0.0, "sem": 0.0} and out["steps"][-1]["brier"]["mean"] == 0.0
+    assert out["wrong_decision_shares"] == {"0.9": 0.0, "0.95": 0.0, "0.99": 0.0}
+
+
+# ----------------------------------------------------------------------------- probability scores, summary format
+
+SCORED_EXAMPLE = json.loads(json.dumps(SPEC_EXAMPLE))
+SCORED_EXAMPLE["classes"] = ["wide", "narrow", "tilted"]
+SCORED_EXAMPLE["arms"][0]["steps"][0] |= {"log_loss": {"mean": 1.1, "sem": 0.0}, "brier": {"mean": 0.67, "sem": 0.0}}
+SCORED_EXAMPLE["arms"][0] |= {
+    "ece": 0.05, "log_loss_final": {"mean": 1.1, "sem": 0.0},
+    "decided_shares": {"0.9": 0.5, "0.95": 0.2, "0.99": 0.0},
+    "wrong_decision_shares": {"0.9": 0.1, "0.95": 0.0, "0.99": None},
+}  # fmt: skip
+
+
+def test_summaries_with_and_without_the_scores_validate() -> None:
+    validate_summary(SCORED_EXAMPLE)
+    validate_summary(SPEC_EXAMPLE)  # an older summary
+    root = Path(__file__).resolve().parents[1] / "docs" / "results"
+    for run in ("paper-model", "paper-physics"):  # files written before the scores existed
+        if (root / run / "summary.json").exists():
+            assert "ece" not in load_summary(root / run)["arms"][0]
+
+
+@pytest.mark.parametrize(
+    ("path", "value", "fragments"),
+    [
+        (["arms", 0, "steps", 0, "log_loss", "mean"], -0.1, ["arms[0].steps[0].log_loss.mean", "[0, inf]"]),
+        (["arms", 0, "steps", 0, "log_loss", "sem"], -1.0, ["arms[0].steps[0].log_loss.sem"]),
+        (["arms", 0, "steps", 0, "log_loss"], 1.1, ["arms[0].steps[0].log_loss", "JSON object"]),
+        (["arms", 0, "steps", 0, "brier", "mean"], 2.5, ["arms[0].steps[0].brier.mean", "[0, 2]"]),
+        (["arms", 0, "steps", 0, "brier", "mean"], float("nan"), ["arms[0].steps[0].brier.mean", "finite"]),
+        (["arms", 0, "ece"], 1.5, ["arms[0].ece", "[0, 1]"]),
+        (["arms", 0, "ece"], -0.01, ["arms[0].ece"]),
+        (["arms", 0, "ece"], None, ["arms[0].ece", "finite number"]),
+        (["arms", 0, "log_loss_final", "mean"], -1.0, ["arms[0].log_loss_final.mean"]),
+        (["arms", 0, "log_loss_final"], {"mean": 1.0}, ["arms[0].log_loss_final", "sem"]),
+        (["arms", 0, "wrong_decision_shares", "0.95"], 1.2, ['arms[0].wrong_decision_shares["0.95"]', "[0, 1]"]),
+        (["arms", 0, "wrong_decision_shares", "0.9"], None, ['arms[0].wrong_decision_shares["0.9"]', "null"]),
+        (["arms", 0, "wrong_decision_shares", "0.99"], 0.0, ['arms[0].wrong_decision_shares["0.99"]', "null"]),
+        (["arms", 0, "wrong_decision_shares", "high"], 0.1, ["arms[0].wrong_decision_shares", "'high'"]),
+        (["arms", 0, "wrong_decision_shares", "1.5"], 0.1, ["arms[0].wrong_decision_shares", "thresholds"]),
+        (["arms", 0, "wrong_decision_shares"], [0.1], ["arms[0].wrong_decision_shares", "JSON object"]),
+        (["arms", 0, "decided_shares", "0.99"], None, ['arms[0].decided_shares["0.99"]', "finite number"]),
+        (["arms", 0, "decided_shares", "0.9"], -0.5, ['arms[0].decided_shares["0.9"]', "[0, 1]"]),
+        (["arms", 0, "decided_shares", "0.5"], 0.9, ["arms[0].wrong_decision_shares", "thresholds of decided"]),
+        (["classes"], ["wide"], ["summary.classes", "at least 2"]),
+        (["classes", 1], 3, ["summary.classes[1]"]),
+    ],
+)
+def test_summary_validator_refuses_bad_scores(path: list, value, fragments: list[str]) -> None:
+    d = json.loads(json.dumps(SCORED_EXAMPLE))
+    assert_refused(validate_summary, set_at(path, value)(d), fragments, prefix="summary.")
+
+
+def test_the_scores_are_optional_one_by_one() -> None:
+    for path in (["arms", 0, "ece"], ["arms", 0, "decided_shares"], ["arms", 0, "steps", 0, "brier"], ["classes"]):
+        validate_summary(delete_at(path)(json.loads(json.dumps(SCORED_EXAMPLE))))

@@ -29,6 +29,7 @@ field instead of series, so a rerun does not retry it; the summary lists it unde
 from __future__ import annotations
 
 import json
+import math
 import os
 from pathlib import Path
 from typing import Any
@@ -57,6 +58,11 @@ TIMING_FIELDS = ("plan_time_s", "estimator_time_s", "episode_s")
 RESULT_SETTINGS = ("codebook", "seed", "steps", "iterations")
 #: Per-step series of a summary arm.
 STEP_SERIES = ("class_error", "entropy", "attitude_error_deg", "position_error")
+#: Optional per-step scores of a summary arm (added after the first summaries) and the range of
+#: their means: log loss in nats, multi-class Brier score (``fg_motioncomm.metrics``).
+STEP_SCORES = {"log_loss": (0.0, math.inf), "brier": (0.0, 2.0)}
+#: Round-off allowed at the bounds of a computed score (Brier <= 2, ECE <= 1).
+SCORE_SLACK = 1e-9
 
 ResultKey = tuple[int, str, str, str]
 
@@ -327,12 +333,75 @@ def _share(value: Any, field: str, nullable: bool = False) -> None:
         raise InputError(f"{field}: expected a share in [0, 1], got {short_repr(value)}")
 
 
+def _score(value: Any, field: str, lo: float, hi: float) -> None:
+    """A computed score in ``[lo, hi]`` (up to :data:`SCORE_SLACK`)."""
+    x = finite_number(value, field)
+    if not lo - SCORE_SLACK <= x <= hi + SCORE_SLACK:
+        raise InputError(f"{field}: expected a number in [{lo:g}, {hi:g}], got {short_repr(value)}")
+
+
+def _scored_entry(value: Any, field: str, lo: float, hi: float) -> None:
+    """``{mean, sem}`` with the mean in ``[lo, hi]``."""
+    _mean_sem_entry(value, field)
+    _score(value["mean"], f"{field}.mean", lo, hi)
+
+
+def _threshold_shares(value: Any, field: str, nullable: bool) -> dict[str, Any]:
+    """``{"0.95": share, ...}``: keys are decision thresholds in (0, 1), values shares (or null)."""
+    d = expect_object(value, field)
+    for key, share in d.items():
+        try:
+            t = float(key)
+        except ValueError:
+            t = math.nan
+        if not 0.0 < t < 1.0:
+            raise InputError(f"{field}: expected decision thresholds in (0, 1) as keys, got {short_repr(key)}")
+        _share(share, f'{field}["{key}"]', nullable=nullable)
+    return d
+
+
+def _validate_scores(arm: dict[str, Any], af: str) -> None:
+    """The optional keys of the probability scores of an arm, when present (older summaries lack them)."""
+    for k, st in enumerate(arm["steps"]):
+        for key, (lo, hi) in STEP_SCORES.items():
+            if key in st:
+                _scored_entry(st[key], f"{af}.steps[{k}].{key}", lo, hi)
+    if "ece" in arm:
+        _score(arm["ece"], f"{af}.ece", 0.0, 1.0)
+    if "log_loss_final" in arm:
+        _scored_entry(arm["log_loss_final"], f"{af}.log_loss_final", *STEP_SCORES["log_loss"])
+    decided = None
+    if "decided_shares" in arm:
+        decided = _threshold_shares(arm["decided_shares"], f"{af}.decided_shares", nullable=False)
+    if "wrong_decision_shares" in arm:
+        wf = f"{af}.wrong_decision_shares"
+        wrong = _threshold_shares(arm["wrong_decision_shares"], wf, nullable=True)
+        if decided is not None:
+            if set(wrong) != set(decided):
+                raise InputError(
+                    f"{wf}: expected the thresholds of decided_shares {sorted(decided)}, got {sorted(wrong)}"
+                )
+            for key, share in wrong.items():
+                if (share is None) != (decided[key] == 0):
+                    raise InputError(
+                        f'{wf}["{key}"]: expected null exactly when no episode decided (decided share '
+                        f"{decided[key]:g}), got {short_repr(share)}"
+                    )
+
+
 def validate_summary(obj: Any, field: str = "summary") -> dict[str, Any]:
     """Check an ``fgmc-summary/1`` object against ``CONVENTIONS.md`` and return it.
 
     Every key of the spec must be present with its meaning's type and range (extra keys are
     allowed): per arm, ``steps`` is ``k = 0, 1, ...`` in order, each series ``{mean, sem}`` with
     ``sem >= 0``; shares in [0, 1]; calibration bins inside [0, 1] with a count.
+
+    The keys added with the probability scores are checked when present, so that older
+    summaries still validate: ``classes`` (class names, at least 2), per step ``log_loss``
+    (mean >= 0) and ``brier`` (mean in [0, 2]), per arm ``ece`` in [0, 1], ``log_loss_final``
+    (mean >= 0), ``decided_shares`` and ``wrong_decision_shares`` (thresholds in (0, 1) as keys,
+    shares in [0, 1]; a wrong share is null exactly when the decided share is 0). Computed
+    bounds allow a round-off of :data:`SCORE_SLACK`.
 
     Raises
     ------
@@ -348,6 +417,12 @@ def validate_summary(obj: Any, field: str = "summary") -> dict[str, Any]:
     for key in ("episodes", "seed"):
         if not isinstance(d[key], int) or isinstance(d[key], bool) or d[key] < 0:
             raise InputError(f"{field}.{key}: expected a non-negative integer, got {short_repr(d[key])}")
+    if "classes" in d:
+        classes = expect_list(d["classes"], f"{field}.classes", None, "class names")
+        if len(classes) < 2:
+            raise InputError(f"{field}.classes: expected at least 2 class names, got {short_repr(classes)}")
+        for i, name in enumerate(classes):
+            expect_str(name, f"{field}.classes[{i}]")
     arms = expect_list(d["arms"], f"{field}.arms", None, "arms")
     required = (
         "policy", "estimator", "world", "episodes", "steps", "plan_time_s_median", "no_observation_share",
@@ -397,6 +472,7 @@ def validate_summary(obj: Any, field: str = "summary") -> dict[str, Any]:
             if not isinstance(c, int) or isinstance(c, bool) or c < 0:
                 raise InputError(f"{bf}.count: expected a non-negative integer, got {short_repr(c)}")
             _share(binn["observed"], f"{bf}.observed", nullable=c == 0)
+        _validate_scores(arm, af)
     return d
 
 

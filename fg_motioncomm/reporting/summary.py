@@ -83,7 +83,9 @@ def build_summary(config: dict[str, Any], records: Sequence[dict[str, Any]]) -> 
     dict
         Arms in the order world, estimator, policy of the settings; arms without a finished
         episode are left out. Extra keys: ``steps``, ``complete`` (every arm episode of the
-        settings is recorded), ``skipped`` (failed arm episodes with their error).
+        settings is recorded), ``skipped`` (failed arm episodes with their error), ``classes``
+        (the codebook's class names, in the records' order: ``M`` for the uniform log loss
+        ``ln M`` of the figures).
     """
     arms = []
     expected = len(config["worlds"]) * len(config["estimators"]) * len(config["policies"]) * config["episodes"]
@@ -115,6 +117,7 @@ def build_summary(config: dict[str, Any], records: Sequence[dict[str, Any]]) -> 
         "steps": config["steps"],
         "complete": len(inside) == expected,
         "skipped": skipped,
+        "classes": list(config["codebook"]["classes"]),
         "arms": arms,
     }
 
