@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from fg_motioncomm.formats.episode import EpisodeLog
-from fg_motioncomm.metrics import pose_error_series
+from fg_motioncomm.metrics import calibration_error_from_table, pose_error_series
 from fg_motioncomm.reporting.summary import comparison_summary
 from fg_motioncomm.running.closed_loop import ClosedLoopResult
 from fg_motioncomm.running.compare import LogComparison
@@ -82,32 +82,93 @@ def _time(s: float) -> str:
 
 
 def _decision(arm: dict[str, Any]) -> str:
-    """``11 (26/30 decided, 8% wrong)``: median steps to decision, how many decided and were wrong."""
+    """``11 (26/30 decided)``: median steps to a decision (P > 0.95) and how many decided."""
     med = arm["steps_to_decision_median"]
-    wrong = arm["wrong_decision_share"]
     med_txt = "never" if med is None else f"{med:g}"
     n = arm["episodes"]
     decided = arm.get("decided_share")
     if decided is None:
-        return med_txt if wrong is None else f"{med_txt} ({wrong:.0%} wrong)"
+        return med_txt
+    return f"{med_txt} ({int(round(decided * n))}/{n} decided)"
+
+
+def _wrong(wrong: float | None, decided: float | None, n: int) -> str:
+    """``8% (2/26)``: a wrong-decision share with its counts (``-`` when no episode decided)."""
+    if wrong is None:
+        return "-"
+    if decided is None:
+        return f"{wrong:.0%}"
     d = int(round(decided * n))
-    return f"{med_txt} ({d}/{n} decided" + ("" if wrong is None else f", {wrong:.0%} wrong") + ")"
+    return f"{wrong:.0%} ({int(round(wrong * d))}/{d})"
+
+
+def _mean_sem(entry: dict[str, float] | None) -> str:
+    """``0.412 ± 0.130`` of a ``{mean, sem}`` entry, ``-`` when missing."""
+    return "-" if entry is None else f"{entry['mean']:.3f} ± {entry['sem']:.3f}"
+
+
+def arm_ece(arm: dict[str, Any]) -> float | None:
+    """An arm's expected calibration error: its ``ece``, else read off its calibration table.
+
+    Summaries written before ``ece`` was added have the same table (with each bin's
+    ``predicted``), so the same number is read off it; ``None`` when the table lacks it.
+    """
+    if "ece" in arm:
+        return float(arm["ece"])
+    bins = [b for b in arm["calibration"] if b["count"] > 0]
+    if not bins or not all("predicted" in b for b in bins):
+        return None
+    return calibration_error_from_table(bins)
+
+
+def has_scores(summary: dict[str, Any]) -> bool:
+    """Whether every arm has the per-step log loss and Brier score (summaries since they were added)."""
+    arms = summary["arms"]
+    return bool(arms) and all("log_loss" in s and "brier" in s for a in arms for s in a["steps"])
 
 
 def headline_rows(summary: dict[str, Any]) -> list[list[str]]:
-    """Header and one row per arm of the headline table (final values at the last step)."""
+    """Header and one row per arm of the headline table (final values at the last step).
+
+    Besides the paper's metrics: the final log loss ``-ln P(m_true)`` (nats), the expected
+    calibration error over all steps, and the share of the decisions at P > 0.95 that were
+    wrong (``-`` where a summary predates them or no episode decided).
+    """
     rows = [[
         "policy", "estimator", "world", "episodes", "final class error", "final entropy (nats)",
-        "decoding accuracy", "steps to decision", "plan time / action", "steps w/o obs.",
+        "final log loss (nats)", "ECE", "decoding accuracy", "steps to decision", "wrong decisions",
+        "plan time / action", "steps w/o obs.",
     ]]  # fmt: skip
     for arm in summary["arms"]:
         last = arm["steps"][-1]
-        ce, h = last["class_error"], last["entropy"]
+        ece = arm_ece(arm)
         rows.append([
             arm["policy"], arm["estimator"], arm["world"], str(arm["episodes"]),
-            f"{ce['mean']:.3f} ± {ce['sem']:.3f}", f"{h['mean']:.3f} ± {h['sem']:.3f}",
-            f"{arm['decoding_accuracy']:.2f}", _decision(arm), _time(arm["plan_time_s_median"]),
-            f"{arm['no_observation_share']:.3f}",
+            _mean_sem(last["class_error"]), _mean_sem(last["entropy"]), _mean_sem(arm.get("log_loss_final")),
+            "-" if ece is None else f"{ece:.3f}", f"{arm['decoding_accuracy']:.2f}", _decision(arm),
+            _wrong(arm["wrong_decision_share"], arm.get("decided_share"), arm["episodes"]),
+            _time(arm["plan_time_s_median"]), f"{arm['no_observation_share']:.3f}",
+        ])  # fmt: skip
+    return rows
+
+
+def decision_rows(summary: dict[str, Any]) -> list[list[str]] | None:
+    """Header and one row per arm: decided and wrong at each threshold of ``decided_shares``.
+
+    ``None`` when an arm lacks ``decided_shares`` / ``wrong_decision_shares`` (older summaries).
+    """
+    arms = summary["arms"]
+    if not arms or not all("decided_shares" in a and "wrong_decision_shares" in a for a in arms):
+        return None
+    keys = sorted({k for a in arms for k in a["decided_shares"]}, key=float)
+    rows = [["policy", "estimator", "world", *(f"P > {k}: decided" for k in keys), *(f"P > {k}: wrong" for k in keys)]]
+    for a in arms:
+        n = a["episodes"]
+        decided = [a["decided_shares"].get(k) for k in keys]
+        rows.append([
+            a["policy"], a["estimator"], a["world"],
+            *("-" if d is None else f"{int(round(d * n))}/{n}" for d in decided),
+            *(_wrong(a["wrong_decision_shares"].get(k), d, n) for k, d in zip(keys, decided, strict=True)),
         ])  # fmt: skip
     return rows
 
@@ -152,10 +213,25 @@ def tables_markdown(summary: dict[str, Any]) -> str:
         f"# Experiment summary: codebook {summary['codebook']}, seed {summary['seed']}, "
         f"{summary['episodes']} episodes" + ("" if summary.get("complete", True) else " (incomplete run)"),
         "",
-        "Final values (last step) per arm, mean ± standard error over episodes:",
+        "Final values (last step) per arm, mean ± standard error over episodes. Log loss: -ln P(true class) "
+        "(nats; a uniform belief scores ln M, 1.10 for 3 classes). ECE: expected calibration error of "
+        "P(MAP) over all steps, in the 10 bins of the reliability diagram. A decision is the first step "
+        "with P(MAP) > 0.95; wrong decisions: the share (count) of those whose MAP class was not the "
+        "true class.",
         "",
         format_table(headline_rows(summary), markdown=True),
         "",
+    ]
+    decisions = decision_rows(summary)
+    if decisions is not None:
+        lines += [
+            "Decisions at several thresholds (first step with P(MAP) above it): episodes that decide, "
+            "and the share (count) of those decisions that were wrong:",
+            "",
+            format_table(decisions, markdown=True),
+            "",
+        ]
+    lines += [
         "Planning time per action (the paper's times from an Intel Core i7-6700HQ):",
         "",
         format_table(plan_time_rows(summary), markdown=True),
@@ -163,9 +239,11 @@ def tables_markdown(summary: dict[str, Any]) -> str:
     if summary["arms"]:
         K = len(summary["arms"][0]["steps"]) - 1
         ks = sorted({*range(0, K + 1, max(1, K // 6)), K})
+        scores = (("log_loss", "log loss (nats)"), ("brier", "Brier score")) if has_scores(summary) else ()
         for key, label in (
             ("class_error", "class error"),
             ("entropy", "entropy (nats)"),
+            *scores,
             ("attitude_error_deg", "attitude error (deg)"),
             ("position_error", "position error / d0"),
         ):
