@@ -523,6 +523,7 @@ def test_nothing_left_running(run_dir: Path) -> None:
 
 # ----------------------------------------------------------------------------- probability scores, known answers
 
+
 def test_log_loss_and_brier_on_hand_made_beliefs() -> None:
     W = np.array([[1 / 3, 1 / 3, 1 / 3], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.5, 0.5, 0.0], [1 + 2e-16, 0.0, 0.0]])
     ll = metrics.log_loss(W, 0)
@@ -687,3 +688,58 @@ def test_summary_validator_refuses_bad_scores(path: list, value, fragments: list
 def test_the_scores_are_optional_one_by_one() -> None:
     for path in (["arms", 0, "ece"], ["arms", 0, "decided_shares"], ["arms", 0, "steps", 0, "brier"], ["classes"]):
         validate_summary(delete_at(path)(json.loads(json.dumps(SCORED_EXAMPLE))))
+
+
+# ----------------------------------------------------------------------------- probability scores, end to end
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+def test_cli_experiment_writes_the_scores_the_log_loss_figure_and_tables(
+    run_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "run"
+    shutil.copytree(run_dir, out)
+    argv = ["experiment", "--episodes", "3", "--policies", "mcts,random,stay", "--estimators", "ekf,isam2",
+            "--steps", "4", "--seed", "5", "--iterations", "16", "--workers", "1", "--quiet",
+            "--out", str(out)]  # fmt: skip
+    assert main(argv) == 0  # nothing left to run: summarises and draws
+    printed = capsys.readouterr().out
+    assert "final log loss" in printed and "ECE" in printed and "wrong decisions" in printed
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["classes"] == list(CB.class_names)
+    records = read_results(out / RESULTS_FILE)
+    for arm in summary["arms"]:
+        recs = sorted(
+            (r for r in records if (r["policy"], r["estimator"]) == (arm["policy"], arm["estimator"])),
+            key=lambda r: r["episode"],
+        )
+        W = np.array([r["weights"] for r in recs])
+        m = np.array([r["classes"].index(r["class"]) for r in recs])
+        p_true = W[np.arange(len(recs)), -1, m]
+        assert arm["log_loss_final"]["mean"] == pytest.approx(np.mean(-np.log(np.maximum(p_true, 1e-12))), abs=1e-12)
+        assert arm["steps"][-1]["brier"]["mean"] == pytest.approx(
+            np.mean([((w - np.eye(3)[c]) ** 2).sum() for w, c in zip(W[:, -1], m, strict=True)]), abs=1e-12
+        )
+        assert all("log_loss" in s and "brier" in s for s in arm["steps"])
+        correct = W.argmax(axis=2) == m[:, None]
+        assert arm["ece"] == pytest.approx(metrics.expected_calibration_error(W.max(axis=2), correct), abs=1e-15)
+        assert set(arm["decided_shares"]) == set(arm["wrong_decision_shares"]) == {"0.9", "0.95", "0.99"}
+        assert arm["wrong_decision_shares"]["0.95"] == arm["wrong_decision_share"]
+    for name in ("log_loss.png", "calibration.png"):
+        assert (out / name).read_bytes()[:8] == PNG_MAGIC
+    tables = (out / "tables.md").read_text()
+    assert "final log loss (nats)" in tables and "P > 0.99: wrong" in tables and "Mean log loss (nats)" in tables
+
+
+def test_an_older_summary_still_draws_without_the_scores(tmp_path: Path) -> None:
+    from fg_motioncomm.formats.jsonio import write_json_atomic
+    from fg_motioncomm.reporting.figures import draw_all
+
+    write_json_atomic(tmp_path / "summary.json", SPEC_EXAMPLE)
+    names = {p.name for p in draw_all(tmp_path)}
+    assert "calibration.png" in names and "log_loss.png" not in names
+    tables = (tmp_path / "tables.md").read_text()
+    row = next(line for line in tables.splitlines() if line.startswith("| mcts"))
+    assert "| - | - |" in row  # no final log loss, no ECE (no "predicted" in its calibration bins)
+    assert "P > 0.9: decided" not in tables

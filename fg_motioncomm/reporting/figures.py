@@ -1,7 +1,8 @@
 """Figures of an experiment run, drawn from its saved files only (``fgmc plot DIR``).
 
 From ``summary.json``: Fig. 6 (classification error and entropy vs step), Fig. 7 (attitude and
-normalised position error vs step), the reliability diagram of the class probabilities and the
+normalised position error vs step), the reliability diagram of the class probabilities (with
+each arm's expected calibration error), the log loss and Brier score vs step, and the
 planning-time table; from ``results.jsonl`` of a single-episode run: the Fig. 8 style plot
 (pose errors of one long episode, one panel column per estimator). Every curve of Fig. 6/7 is an
 arm's mean over episodes with a band of +- one standard error. Colour = policy, line style =
@@ -12,7 +13,7 @@ place, so a reader never sees half a PNG.
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -22,7 +23,7 @@ from fg_motioncomm.formats.jsonio import atomic_output
 from fg_motioncomm.formats.results import RESULTS_FILE, load_summary, read_results
 from fg_motioncomm.metrics import mean_sem
 from fg_motioncomm.reporting.plots import save_figure
-from fg_motioncomm.reporting.tables import plan_time_rows, tables_markdown
+from fg_motioncomm.reporting.tables import arm_ece, has_scores, plan_time_rows, tables_markdown
 from fg_motioncomm.running.compare import LogComparison
 
 POLICY_COLORS = {"mcts": "C0", "greedy": "C1", "random": "C2", "stay": "C3"}
@@ -30,6 +31,7 @@ ESTIMATOR_STYLES = {"ekf": "-", "isam2": "--"}
 FIG6_FILE = "fig6_classification.png"
 FIG7_FILE = "fig7_pose.png"
 CALIBRATION_FILE = "calibration.png"
+LOG_LOSS_FILE = "log_loss.png"
 PLAN_TIME_FILE = "plan_time_table.png"
 FIG8_FILE = "fig8_long_episode.png"
 TABLES_FILE = "tables.md"
@@ -69,6 +71,7 @@ def plot_step_curves(
     path: str | os.PathLike[str],
     series: Sequence[tuple[str, str]],
     title: str,
+    references: Mapping[str, tuple[float, str]] | None = None,
 ) -> Path:
     """Mean +- sem vs step of some per-step series, one line per arm, one row of panels per world.
 
@@ -82,6 +85,8 @@ def plot_step_curves(
         Keys of ``arms[i].steps[k]`` to draw, one panel each.
     title : str
         Figure title (the world and episode count are added per row).
+    references : mapping of key to (value, label), optional
+        A dotted horizontal line in the panels of those keys (e.g. the uniform belief's score).
     """
     from matplotlib.ticker import MaxNLocator
 
@@ -92,6 +97,9 @@ def plot_step_curves(
         arms = [a for a in summary["arms"] if a["world"] == world]
         for col, (key, ylabel) in enumerate(series):
             ax = axes[row, col]
+            if references and key in references:
+                value, ref_label = references[key]
+                ax.axhline(value, color="k", lw=1.0, ls=":", label=ref_label)
             for i, arm in enumerate(arms):
                 k = np.array([s["k"] for s in arm["steps"]])
                 mean = np.array([s[key]["mean"] for s in arm["steps"]])
@@ -105,7 +113,7 @@ def plot_step_curves(
             ax.set_ylim(bottom=0.0)
             ax.grid(True, alpha=0.3)
             ax.set_title(f"{world} world", fontsize=10)
-            if col == len(series) - 1:
+            if col == len(series) - 1 or (references and key in references):
                 ax.legend(fontsize=8, frameon=False)
     fig.suptitle(f"{title}: mean ± standard error over episodes (codebook {summary['codebook']}, seed "
                  f"{summary['seed']})", fontsize=11)  # fmt: skip
@@ -129,12 +137,38 @@ def plot_fig7(summary: dict[str, Any], path: str | os.PathLike[str]) -> Path:
     )
 
 
+def plot_log_loss(summary: dict[str, Any], path: str | os.PathLike[str]) -> Path:
+    """Log loss ``-ln P(m_true)`` (nats, left) and Brier score (right) vs step, one row per world.
+
+    Mean +- standard error over episodes per arm (``fg_motioncomm.metrics``: the true class's
+    probability floored at 1e-12, the Brier score summed over classes). The dotted lines are a
+    uniform belief's scores over the summary's ``M`` classes, ``ln M`` and ``1 - 1/M`` (left out
+    for a summary without ``classes``). Both are 0 for certainty in the true class; a belief
+    below the line is better than knowing nothing.
+    """
+    refs: dict[str, tuple[float, str]] = {}
+    if "classes" in summary:
+        M = len(summary["classes"])
+        refs = {
+            "log_loss": (float(np.log(M)), f"uniform belief: ln {M} = {np.log(M):.2f}"),
+            "brier": (1.0 - 1.0 / M, f"uniform belief: 1 - 1/{M} = {1 - 1 / M:.2f}"),
+        }
+    return plot_step_curves(
+        summary,
+        path,
+        [("log_loss", "log loss -ln P(m_true) (nats)"), ("brier", "Brier score sum_m (P(m) - [m = m_true])²")],
+        "Log loss and Brier score",
+        references=refs,
+    )
+
+
 def plot_calibration(summary: dict[str, Any], path: str | os.PathLike[str]) -> Path:
     """Reliability diagram: observed frequency of the MAP class being right vs its predicted probability.
 
     One column per world. Top: one line per arm through its non-empty bins (at the bins' mean
-    predicted probability, marker area ~ count); the diagonal is perfect calibration. Bottom:
-    beliefs per bin.
+    predicted probability, marker area ~ count); the diagonal is perfect calibration; the legend
+    gives each arm's expected calibration error (ECE: the count-weighted mean distance of the
+    bins from the diagonal). Bottom: beliefs per bin.
     """
     worlds = _worlds(summary) or ["model"]
     fig = _figure(figsize=(6.0 * len(worlds), 6.4))
@@ -152,7 +186,9 @@ def plot_calibration(summary: dict[str, Any], path: str | os.PathLike[str]) -> P
             y = np.array([b["observed"] for b in bins])
             c = np.array([b["count"] for b in bins], dtype=float)
             st = _style(arm, i)
-            top.plot(x, y, lw=1.4, label=f"{_label(arm, summary)} (N={arm['episodes']})", **st)
+            ece = arm_ece(arm)
+            score = "" if ece is None else f", ECE {ece:.3f}"
+            top.plot(x, y, lw=1.4, label=f"{_label(arm, summary)} (N={arm['episodes']}{score})", **st)
             top.scatter(x, y, s=15 + 185 * c / c.max(), color=st["color"], alpha=0.7, zorder=3)
             lows = np.array([b["p_low"] for b in bins])
             bottom.bar(lows + width * (i + 0.5), c, width=width, color=st["color"], alpha=0.8, align="edge")
@@ -166,7 +202,9 @@ def plot_calibration(summary: dict[str, Any], path: str | os.PathLike[str]) -> P
         bottom.set_ylabel("beliefs")
         bottom.grid(True, alpha=0.3)
     fig.suptitle(
-        f"Calibration of the class probabilities: all steps of all episodes (seed {summary['seed']})", fontsize=11
+        f"Calibration of the class probabilities: all steps of all episodes (seed {summary['seed']})\n"
+        "ECE in the legend: sum over the bins of (count / total) |predicted - observed|",
+        fontsize=11,
     )
     return _save(fig, path)
 
@@ -252,8 +290,9 @@ def draw_all(run_dir: str | os.PathLike[str], out_dir: str | os.PathLike[str] | 
     Returns
     -------
     list of Path
-        ``fig6_classification.png``, ``fig7_pose.png``, ``calibration.png``,
-        ``plan_time_table.png``, ``tables.md`` and, for a run of one episode,
+        ``fig6_classification.png``, ``fig7_pose.png``, ``calibration.png``, ``log_loss.png``
+        (summaries with the per-step scores), ``plan_time_table.png``, ``tables.md`` and, for a
+        run of one episode,
         ``fig8_long_episode.png`` (from the records of the summary's arms).
 
     Raises
@@ -269,6 +308,8 @@ def draw_all(run_dir: str | os.PathLike[str], out_dir: str | os.PathLike[str] | 
         written.append(plot_fig6(summary, dst / FIG6_FILE))
         written.append(plot_fig7(summary, dst / FIG7_FILE))
         written.append(plot_calibration(summary, dst / CALIBRATION_FILE))
+        if has_scores(summary):
+            written.append(plot_log_loss(summary, dst / LOG_LOSS_FILE))
         written.append(plot_plan_time_table(summary, dst / PLAN_TIME_FILE))
     tables = dst / TABLES_FILE
     with atomic_output(tables) as tmp:
@@ -341,6 +382,7 @@ __all__ = [
     "plot_calibration",
     "plot_fig6",
     "plot_fig7",
+    "plot_log_loss",
     "plot_long_episode",
     "plot_paired_differences",
     "plot_plan_time_table",
