@@ -6,24 +6,23 @@ few microseconds instead of a millisecond of numpy call overhead. The planner ru
 1200 of them per action (Algorithm 2), which is why this exists. The numpy path stays the
 readable reference; ``tests/test_ekf.py`` holds the two to 1e-10.
 
-Compilation is cached on disk (``cache=True``), so only the first import after an install
-pays for it.
+Compiled with :func:`fg_motioncomm._jit.kernel`: cached on disk, so only the first run after an
+install or an edit of a kernel module pays for the compilation.
 """
 
 from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
+
+from fg_motioncomm._jit import kernel
 
 _SMALL = 1e-4
 _LOG_2PI = math.log(2.0 * math.pi)
 
-jit = numba.njit(cache=True, fastmath=False, nogil=True)
 
-
-@jit
+@kernel
 def _coeffs(w0: float, w1: float, w2: float) -> tuple[float, float, float, float]:
     th2 = w0 * w0 + w1 * w1 + w2 * w2
     th = math.sqrt(th2)
@@ -33,7 +32,7 @@ def _coeffs(w0: float, w1: float, w2: float) -> tuple[float, float, float, float
     return th, s / th, (1.0 - math.cos(th)) / th2, (th - s) / (th2 * th)
 
 
-@jit
+@kernel
 def _skew(w: np.ndarray, out: np.ndarray) -> None:
     out[0, 0] = 0.0
     out[0, 1] = -w[2]
@@ -46,7 +45,7 @@ def _skew(w: np.ndarray, out: np.ndarray) -> None:
     out[2, 2] = 0.0
 
 
-@jit
+@kernel
 def _poly(W: np.ndarray, c1: float, c2: float, out: np.ndarray) -> None:
     """out = I + c1 W + c2 W^2 for a skew matrix W."""
     for i in range(3):
@@ -55,21 +54,21 @@ def _poly(W: np.ndarray, c1: float, c2: float, out: np.ndarray) -> None:
             out[i, j] = (1.0 if i == j else 0.0) + c1 * W[i, j] + c2 * ww
 
 
-@jit
+@kernel
 def _exp(w: np.ndarray, W: np.ndarray, out: np.ndarray) -> None:
     _, a, b, _ = _coeffs(w[0], w[1], w[2])
     _skew(w, W)
     _poly(W, a, b, out)
 
 
-@jit
+@kernel
 def _jr(w: np.ndarray, W: np.ndarray, out: np.ndarray) -> None:
     _, _, b, c = _coeffs(w[0], w[1], w[2])
     _skew(w, W)
     _poly(W, -b, c, out)
 
 
-@jit
+@kernel
 def _jr_inv(w: np.ndarray, W: np.ndarray, out: np.ndarray) -> None:
     th, a, b, _ = _coeffs(w[0], w[1], w[2])
     if th < _SMALL:
@@ -80,7 +79,7 @@ def _jr_inv(w: np.ndarray, W: np.ndarray, out: np.ndarray) -> None:
     _poly(W, 0.5, d, out)
 
 
-@jit
+@kernel
 def _quat(w: np.ndarray, q: np.ndarray) -> None:
     th = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
     if th < _SMALL:
@@ -93,7 +92,7 @@ def _quat(w: np.ndarray, q: np.ndarray) -> None:
     q[3] = s * w[2]
 
 
-@jit
+@kernel
 def _compose(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
     """out = Log(Exp(a) Exp(b)), norm <= pi (eq. 5)."""
     p = np.empty(4)
@@ -116,7 +115,7 @@ def _compose(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
     out[2] = scale * rz
 
 
-@jit
+@kernel
 def _mm(A: np.ndarray, B: np.ndarray, out: np.ndarray) -> None:
     n, k = A.shape
     m = B.shape[1]
@@ -128,7 +127,7 @@ def _mm(A: np.ndarray, B: np.ndarray, out: np.ndarray) -> None:
             out[i, j] = acc
 
 
-@jit
+@kernel
 def _mmt(A: np.ndarray, B: np.ndarray, out: np.ndarray) -> None:
     """out = A @ B.T"""
     n, k = A.shape
@@ -141,7 +140,7 @@ def _mmt(A: np.ndarray, B: np.ndarray, out: np.ndarray) -> None:
             out[i, j] = acc
 
 
-@jit
+@kernel
 def predict_kernel(mean, cov, u, disp, Q, Kcam, R_cb, t_cb, Rz, mean_bar, cov_bar, z_hat, depth, G, S):
     """Lines 2-6 of Algorithm 1 for every hypothesis, written into the output arrays.
 
@@ -255,7 +254,7 @@ def predict_kernel(mean, cov, u, disp, Q, Kcam, R_cb, t_cb, Rz, mean_bar, cov_ba
                 S[m, i, j] += Rz[i, j]
 
 
-@jit
+@kernel
 def update_kernel(pmean, pcov, z_hat, depth, G, S, logw, z, Rz, min_depth, clutter, mean, cov, logw_out):
     """Lines 7-12 of Algorithm 1 (Joseph form, log weights) into ``mean, cov, logw_out``.
 
@@ -327,7 +326,7 @@ def update_kernel(pmean, pcov, z_hat, depth, G, S, logw, z, Rz, min_depth, clutt
         logw_out[m] -= lse
 
 
-@jit
+@kernel
 def wrap_kernel(mean, cov):
     """Wrap attitudes with norm > pi in place, carrying the covariance (see geometry.wrap_rotvec)."""
     M = mean.shape[0]

@@ -8,7 +8,7 @@ time. The same equations as the readable numpy definitions they replace
 :func:`~fg_motioncomm.estimators.factors.params_from_tangent`, the Kalman conditioning of
 ``HypothesisSmoother.condition``); ``tests/test_isam2.py`` holds each to 1e-12 against them.
 
-Compilation is cached on disk (``cache=True``).
+Compiled and cached with :func:`fg_motioncomm._jit.kernel`, like the EKF kernels they call.
 """
 
 from __future__ import annotations
@@ -17,12 +17,13 @@ import math
 
 import numpy as np
 
-from fg_motioncomm.estimators._ekf_kernels import _exp, _jr, _jr_inv, _mm, _mmt, _skew, jit
+from fg_motioncomm._jit import kernel
+from fg_motioncomm.estimators._ekf_kernels import _exp, _jr, _jr_inv, _mm, _mmt, _skew
 
 _LOG_2PI = math.log(2.0 * math.pi)
 
 
-@jit
+@kernel
 def _sandwich(T: np.ndarray, S: np.ndarray, out: np.ndarray) -> None:
     """out = T S T^T, symmetrised."""
     n = T.shape[0]
@@ -36,7 +37,7 @@ def _sandwich(T: np.ndarray, S: np.ndarray, out: np.ndarray) -> None:
             out[j, i] = s
 
 
-@jit
+@kernel
 def motion_noise_kernel(Q6: np.ndarray, omega: np.ndarray, out: np.ndarray) -> None:
     """``out = T Q6 T^T`` with ``T = blockdiag(J_r(omega), Exp(omega)^T)`` (6 x 6)."""
     W = np.empty((3, 3))
@@ -52,7 +53,7 @@ def motion_noise_kernel(Q6: np.ndarray, omega: np.ndarray, out: np.ndarray) -> N
     _sandwich(T, Q6, out)
 
 
-@jit
+@kernel
 def _params_matrix(omega: np.ndarray, B: np.ndarray) -> None:
     """``B = blockdiag(J_r(omega)^-1, Exp(omega), I_3)`` (9 x 9): tangent to ``(omega, t, x)``."""
     W = np.empty((3, 3))
@@ -68,7 +69,7 @@ def _params_matrix(omega: np.ndarray, B: np.ndarray) -> None:
         B[6 + i, 6 + i] = 1.0
 
 
-@jit
+@kernel
 def params_cov_kernel(omega: np.ndarray, tangent_cov: np.ndarray, out: np.ndarray) -> None:
     """``out = B C B^T`` with ``B = blockdiag(J_r(omega)^-1, Exp(omega), I_3)`` (9 x 9)."""
     B = np.empty((9, 9))
@@ -76,7 +77,7 @@ def params_cov_kernel(omega: np.ndarray, tangent_cov: np.ndarray, out: np.ndarra
     _sandwich(B, tangent_cov, out)
 
 
-@jit
+@kernel
 def trailing_marginal_kernel(H: np.ndarray, d: int, out: np.ndarray) -> bool:
     """Covariance of the last ``d`` coordinates of a Gaussian with information matrix ``H``.
 
@@ -132,7 +133,7 @@ def trailing_marginal_kernel(H: np.ndarray, d: int, out: np.ndarray) -> bool:
     return True
 
 
-@jit
+@kernel
 def condition_kernel(
     A: np.ndarray, b: np.ndarray, Sigma: np.ndarray, logdet_R: float, delta: np.ndarray, cov: np.ndarray
 ) -> float:
@@ -169,7 +170,7 @@ def condition_kernel(
     return -0.5 * (maha + math.log(det) + logdet_R + 2.0 * _LOG_2PI)
 
 
-@jit
+@kernel
 def paper_update_kernel(
     omega: np.ndarray,
     t: np.ndarray,
@@ -199,7 +200,7 @@ def paper_update_kernel(
     _sandwich(B, tangent_cov, cov)
 
 
-@jit
+@kernel
 def _near(w: np.ndarray, ref: np.ndarray, out: np.ndarray) -> None:
     """out = the rotation vector of the rotation ``w`` that is closest to ``ref``."""
     th = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
@@ -217,7 +218,7 @@ def _near(w: np.ndarray, ref: np.ndarray, out: np.ndarray) -> None:
         out[i] = f * w[i]
 
 
-@jit
+@kernel
 def paper_motion_kernel(
     w_pred: np.ndarray,
     w1: np.ndarray,

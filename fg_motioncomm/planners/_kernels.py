@@ -21,28 +21,25 @@ Random numbers are never drawn here: the caller draws uniforms and standard norm
 
 :func:`dpw_search` is generic in the generative model (``step`` is a jitted function passed as
 an argument, which numba cannot cache); :func:`dpw_search_belief` binds it to
-:func:`belief_step` and is cached on disk, so the CLI does not recompile it.
-
-Caveat of numba's cache: it is invalidated by edits to *this* file only. After editing
-``estimators/_ekf_kernels.py``, delete ``fg_motioncomm/planners/__pycache__/_kernels.*.nb*``.
+:func:`belief_step` and is cached on disk, so the CLI does not recompile it. The cache is the one
+of :func:`fg_motioncomm._jit.kernel`: an edit of any kernel module (``estimators/_ekf_kernels.py``
+included) recompiles these kernels.
 """
 
 from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 
+from fg_motioncomm._jit import kernel
 from fg_motioncomm.estimators._ekf_kernels import predict_kernel, update_kernel, wrap_kernel
-
-jit = numba.njit(cache=True, fastmath=False, nogil=True)
 
 # Indices into the float parameter vector of dpw_search.
 P_KUCB, P_C, P_ALPHA, P_CU, P_ALPHAU = 0, 1, 2, 3, 4
 
 
-@jit
+@kernel
 def entropy_kernel(logw: np.ndarray) -> float:
     """Entropy (nats) of normalised log-weights ``(M,)``, eq. 26 (as ``belief.entropy_from_log_weights``)."""
     acc = 0.0
@@ -53,7 +50,7 @@ def entropy_kernel(logw: np.ndarray) -> float:
     return max(acc, 0.0)
 
 
-@jit
+@kernel
 def reward_kernel(h: float, h_next: float, floor: float) -> float:
     """Eq. 27 with ``l = log``: ``log max(h, floor) - log max(h_next, floor)``.
 
@@ -65,7 +62,7 @@ def reward_kernel(h: float, h_next: float, floor: float) -> float:
     return math.log1p((a - b) / b)
 
 
-@jit
+@kernel
 def belief_step(model, store, parent: int, a: int, child: int, u_hyp: float, n0: float, n1: float) -> float:
     """Algorithm 2: sample ``b'`` from ``b = store[parent]`` under action ``a``; write it to ``store[child]``.
 
@@ -140,7 +137,7 @@ def belief_step(model, store, parent: int, a: int, child: int, u_hyp: float, n0:
     return reward_kernel(H[parent], H[child], floor)
 
 
-@jit
+@kernel
 def sample_rewards(model, store, parent: int, child: int, action_idx, u_hyp, normals, out) -> int:
     """Run Algorithm 2 ``N`` times for each listed action (the greedy policy's Monte Carlo).
 
@@ -167,7 +164,7 @@ def sample_rewards(model, store, parent: int, child: int, action_idx, u_hyp, nor
     return seen
 
 
-@jit
+@kernel
 def init_node(tree, c: int, parent: int, slot: int, u_perm) -> None:
     """Reset state node ``c`` (child of ``parent`` via widening slot ``slot``; -1 for the root).
 
@@ -199,7 +196,7 @@ def init_node(tree, c: int, parent: int, slot: int, u_perm) -> None:
     parent_slot[c] = slot
 
 
-@numba.njit(nogil=True, inline="always")
+@kernel(inline="always", cache=False)
 def dpw_search(step, model, store, tree, par, depth_max: int, U, Z, P) -> int:
     """Run ``U.shape[0]`` MCTS-DPW iterations from node 0 (Sec. V-B), growing ``tree`` in place.
 
@@ -298,7 +295,7 @@ def dpw_search(step, model, store, tree, par, depth_max: int, U, Z, P) -> int:
     return calls
 
 
-@jit
+@kernel
 def dpw_search_belief(model, store, tree, par, depth_max: int, U, Z, P) -> int:
     """:func:`dpw_search` with Algorithm 2 (:func:`belief_step`) as the generative model (cached)."""
     return dpw_search(belief_step, model, store, tree, par, depth_max, U, Z, P)
