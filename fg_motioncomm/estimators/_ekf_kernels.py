@@ -18,8 +18,9 @@ import numpy as np
 
 from fg_motioncomm._jit import kernel
 
-_SMALL = 1e-4
-_LOG_2PI = math.log(2.0 * math.pi)
+_SMALL = 1e-4  # |omega| below which the series expansions of the SO(3) coefficients are used
+#: log(2 pi), of the Gaussian log-densities (eq. 15); shared by the kernel modules.
+LOG_2PI = math.log(2.0 * math.pi)
 
 
 @kernel
@@ -141,6 +142,17 @@ def _mmt(A: np.ndarray, B: np.ndarray, out: np.ndarray) -> None:
 
 
 @kernel
+def symmetrise(A: np.ndarray) -> None:
+    """``A = (A + A^T) / 2`` in place, for a square ``A`` (n, n): each pair set to its mean."""
+    n = A.shape[0]
+    for i in range(n):
+        for j in range(i + 1, n):
+            v = 0.5 * (A[i, j] + A[j, i])
+            A[i, j] = v
+            A[j, i] = v
+
+
+@kernel
 def predict_kernel(mean, cov, u, disp, Q, Kcam, R_cb, t_cb, Rz, mean_bar, cov_bar, z_hat, depth, G, S):
     """Lines 2-6 of Algorithm 1 for every hypothesis, written into the output arrays.
 
@@ -211,11 +223,7 @@ def predict_kernel(mean, cov, u, disp, Q, Kcam, R_cb, t_cb, Rz, mean_bar, cov_ba
         for i in range(9):
             for j in range(9):
                 cov_bar[m, i, j] += Q[i, j]
-        for i in range(9):
-            for j in range(i + 1, 9):
-                v = 0.5 * (cov_bar[m, i, j] + cov_bar[m, j, i])
-                cov_bar[m, i, j] = v
-                cov_bar[m, j, i] = v
+        symmetrise(cov_bar[m])
         # observation at mean_bar (eqs. 6-9, 17)
         _exp(mb[0:3], W, Rw)
         _jr(mb[0:3], W, Jr)
@@ -305,13 +313,9 @@ def update_kernel(pmean, pcov, z_hat, depth, G, S, logw, z, Rz, min_depth, clutt
         for i in range(9):
             for j in range(9):
                 cov[m, i, j] += KR[i, 0] * Kg[j, 0] + KR[i, 1] * Kg[j, 1]
-        for i in range(9):
-            for j in range(i + 1, 9):
-                v = 0.5 * (cov[m, i, j] + cov[m, j, i])
-                cov[m, i, j] = v
-                cov[m, j, i] = v
+        symmetrise(cov[m])
         maha = n0 * (i00 * n0 + i01 * n1) + n1 * (i10 * n0 + i11 * n1)
-        ll[m] = -0.5 * (maha + math.log(det)) - _LOG_2PI
+        ll[m] = -0.5 * (maha + math.log(det)) - LOG_2PI
     top = -np.inf
     for m in range(M):
         v = logw[m] + ll[m]
@@ -348,8 +352,4 @@ def wrap_kernel(mean, cov):
             mean[m, i] *= f
         _mm(J, cov[m], JS)
         _mmt(JS, J, cov[m])
-        for i in range(9):
-            for j in range(i + 1, 9):
-                v = 0.5 * (cov[m, i, j] + cov[m, j, i])
-                cov[m, i, j] = v
-                cov[m, j, i] = v
+        symmetrise(cov[m])

@@ -18,23 +18,16 @@ import math
 import numpy as np
 
 from fg_motioncomm._jit import kernel
-from fg_motioncomm.estimators._ekf_kernels import _exp, _jr, _jr_inv, _mm, _mmt, _skew
-
-_LOG_2PI = math.log(2.0 * math.pi)
+from fg_motioncomm.estimators._ekf_kernels import LOG_2PI, _exp, _jr, _jr_inv, _mm, _mmt, _skew, symmetrise
 
 
 @kernel
 def _sandwich(T: np.ndarray, S: np.ndarray, out: np.ndarray) -> None:
     """out = T S T^T, symmetrised."""
-    n = T.shape[0]
-    tmp = np.empty((n, S.shape[1]))
+    tmp = np.empty((T.shape[0], S.shape[1]))
     _mm(T, S, tmp)
     _mmt(tmp, T, out)
-    for i in range(n):
-        for j in range(i + 1, n):
-            s = 0.5 * (out[i, j] + out[j, i])
-            out[i, j] = s
-            out[j, i] = s
+    symmetrise(out)
 
 
 @kernel
@@ -167,7 +160,7 @@ def condition_kernel(
     for i in range(n):
         for j in range(n):
             cov[i, j] += K[i, 0] * K[j, 0] + K[i, 1] * K[j, 1]
-    return -0.5 * (maha + math.log(det) + logdet_R + 2.0 * _LOG_2PI)
+    return -0.5 * (maha + math.log(det) + logdet_R + 2.0 * LOG_2PI)
 
 
 @kernel
