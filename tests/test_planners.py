@@ -354,8 +354,8 @@ def test_same_seed_same_tree(mdp: BeliefMDP, beliefs, planned) -> None:
     assert other.tree.n_nodes == n
     for f in dataclasses.fields(DPWTree):
         np.testing.assert_array_equal(getattr(other.tree, f.name)[:n], getattr(planner.tree, f.name)[:n])
-    for a1, a2 in zip(other.store[:6], planner.store[:6], strict=True):
-        np.testing.assert_array_equal(a1[:n], a2[:n])
+    for name in ("mean", "cov", "log_weights", "k", "entropy", "observed"):
+        np.testing.assert_array_equal(getattr(other.store, name)[:n], getattr(planner.store, name)[:n])
     np.testing.assert_array_equal(u, u2)
     assert info.value == info2.value
     _, info3 = other.plan(beliefs[2], np.random.default_rng(12))
@@ -414,6 +414,34 @@ def test_greedy_takes_the_best_mean_of_ten_samples(mdp: BeliefMDP, beliefs) -> N
     for a in (0, 17, 34):
         for i in (0, 9):
             assert rewards[a, i] == mdp.transition(b, a, U[a, i], Z[a, i]).reward
+
+
+def test_ucb_and_widening_helpers_are_the_rules_of_sec_v_b() -> None:
+    """The inlined helpers of dpw_search against the formulas: eq. 28 and both widening rules."""
+    rng = np.random.default_rng(2)
+    for _ in range(200):
+        total, k = float(rng.normal()), float(rng.uniform(0, 20))
+        n, t = int(rng.integers(0, 50)), int(rng.integers(1, 500))
+        expected = total / (n + 1) + k * math.sqrt(math.log(t) / (n + 1))
+        assert _kernels.ucb_score(total, n, math.log(t), k) == pytest.approx(expected, rel=1e-14, abs=1e-14)
+        C, alpha = float(rng.uniform(0.5, 10)), float(rng.uniform(0.05, 0.95))
+        assert _kernels.actions_available(t, C, alpha, 35) == min(35, math.ceil(C * t**alpha))
+        c = int(rng.integers(0, 10))
+        assert _kernels.may_add_child(c, n, C, alpha) == (c <= math.ceil(C * n**alpha))
+    assert _kernels.actions_available(1, 10.0, 0.3, 35) == 10 and _kernels.actions_available(10**6, 10.0, 0.3, 35) == 35
+    assert _kernels.may_add_child(0, 0, 3.0, 0.1)  # the first application of an action samples a child
+    assert not _kernels.may_add_child(1, 0, 3.0, 0.1)
+
+
+def test_kernel_named_tuples_match_their_python_owners(mdp: BeliefMDP) -> None:
+    """The tree's named tuple has the dataclass's fields; store and model are the MDP's named tuples."""
+    assert _kernels.TreeArrays._fields == tuple(f.name for f in dataclasses.fields(DPWTree))
+    tree = DPWTree.empty(4, 3).as_tuple()
+    assert isinstance(tree, _kernels.TreeArrays) and tree.counters.shape == (1,)
+    store = mdp.new_store(3)
+    assert isinstance(store, _kernels.BeliefStore) and store.mean.shape == (3, 3, 9) and store.z.shape == (2,)
+    model = mdp.model_tuple()
+    assert isinstance(model, _kernels.BeliefModel) and model.actions is mdp.actions and model.n == W.shape[1] - 1
 
 
 def test_random_and_stay(mdp: BeliefMDP, beliefs) -> None:

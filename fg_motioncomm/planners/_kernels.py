@@ -1,20 +1,24 @@
 """Compiled (numba) kernels of the planners: Algorithm 2 and the MCTS-DPW search loop (Sec. V).
 
-Everything a search touches lives in plain arrays so that one numba call runs many iterations
-without returning to Python:
+Everything a search touches lives in plain arrays, grouped in named tuples, so that one numba
+call runs many iterations without returning to Python:
 
-* the **model** tuple holds the constants of the belief MDP (action table, waypoint
-  displacements, camera, noise, entropy floor), see :meth:`BeliefMDP.model_tuple
-  <fg_motioncomm.planners.belief_mdp.BeliefMDP.model_tuple>`;
-* the **store** tuple holds beliefs indexed by a slot (the tree's state-node id): means
-  ``(S, M, 9)``, covariances ``(S, M, 9, 9)``, log-weights ``(S, M)``, step counts ``(S,)``,
-  entropies ``(S,)``, plus scratch arrays for the prediction;
-* the **tree** tuple holds the DPW tree as parallel arrays (see :func:`dpw_search`).
+* :class:`BeliefModel` holds the constants of the belief MDP (action table, waypoint
+  displacements, camera, noise, entropy floor), built by :class:`BeliefMDP
+  <fg_motioncomm.planners.belief_mdp.BeliefMDP>`;
+* :class:`BeliefStore` holds beliefs indexed by a slot (the tree's state-node id), plus scratch
+  arrays for the prediction;
+* :class:`TreeArrays` holds the DPW tree as parallel arrays (those of :class:`DPWTree
+  <fg_motioncomm.planners.mcts_dpw.DPWTree>`).
 
 Algorithm 2 (:func:`belief_step`) reuses the jitted Algorithm-1 kernels of
 :mod:`fg_motioncomm.estimators._ekf_kernels` (prediction, Joseph update, attitude wrap) so the
 planner's belief transition is the estimator's, number for number; ``tests/test_planners.py``
 holds it to the numpy EKF to 1e-10.
+
+The search (:func:`dpw_search`) is written with small inlined helpers, one per rule of Sec. V-B:
+:func:`ucb_score` (eq. 28), :func:`actions_available` (action progressive widening) and
+:func:`may_add_child` (state progressive widening).
 
 Random numbers are never drawn here: the caller draws uniforms and standard normals with a
 ``numpy.random.Generator`` and passes them in, so a seed reproduces a search bit for bit.
@@ -29,6 +33,7 @@ included) recompiles these kernels.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 
@@ -37,6 +42,60 @@ from fg_motioncomm.estimators._ekf_kernels import predict_kernel, update_kernel,
 
 # Indices into the float parameter vector of dpw_search.
 P_KUCB, P_C, P_ALPHA, P_CU, P_ALPHAU = 0, 1, 2, 3, 4
+
+
+class BeliefModel(NamedTuple):
+    """Constants of the belief MDP handed to :func:`belief_step` (M hypotheses, A actions)."""
+
+    actions: np.ndarray  #: (A, 6) control table ``u = (u_rot, u_trans)`` (rad, m)
+    disp: np.ndarray  #: (n + 1, M, 3) sender displacement per schedule position ``j(k)`` (m)
+    Q: np.ndarray  #: (9, 9) process noise
+    K: np.ndarray  #: (3, 3) camera intrinsics (px)
+    R_cb: np.ndarray  #: (3, 3) camera-to-body rotation
+    t_cb: np.ndarray  #: (3,) camera position in the body frame (m)
+    R: np.ndarray  #: (2, 2) pixel noise (px^2)
+    min_depth: float  #: camera depth at or below which a sender is behind the camera (m)
+    clutter_loglik: float  #: log-density of a detection under a hypothesis behind its camera
+    width: float  #: image width (px)
+    height: float  #: image height (px)
+    entropy_floor: float  #: floor (nats) on both entropies of eq. 27
+    n: int  #: waypoints per period of the sender schedule
+
+
+class BeliefStore(NamedTuple):
+    """Beliefs indexed by a slot ``s`` (S slots, M hypotheses), and the scratch of :func:`belief_step`."""
+
+    mean: np.ndarray  #: (S, M, 9)
+    cov: np.ndarray  #: (S, M, 9, 9)
+    log_weights: np.ndarray  #: (S, M), normalised
+    k: np.ndarray  #: (S,) int, steps applied
+    entropy: np.ndarray  #: (S,) class entropy (nats), eq. 26
+    observed: np.ndarray  #: (S,) bool, whether the observation into the slot was seen
+    pred_mean: np.ndarray  #: (M, 9) scratch: predicted means
+    pred_cov: np.ndarray  #: (M, 9, 9) scratch: predicted covariances
+    z_hat: np.ndarray  #: (M, 2) scratch: predicted pixels
+    depth: np.ndarray  #: (M,) scratch: predicted camera depths (m)
+    G: np.ndarray  #: (M, 2, 9) scratch: observation Jacobians
+    S: np.ndarray  #: (M, 2, 2) scratch: innovation covariances
+    z: np.ndarray  #: (2,) the last sampled observation (px)
+
+
+class TreeArrays(NamedTuple):
+    """The DPW tree as parallel arrays (S state nodes, A actions); see :class:`~.mcts_dpw.DPWTree`."""
+
+    visits: np.ndarray  #: (S,) t(b)
+    widened: np.ndarray  #: (S,) number of actions made available
+    order: np.ndarray  #: (S, A) the node's widening order (a random permutation, :func:`init_node`)
+    n_sa: np.ndarray  #: (S, A) n(b, u) per widening slot
+    total_sa: np.ndarray  #: (S, A) totalReward(b, u)
+    first_child: np.ndarray  #: (S, A) first child of the edge (-1: none)
+    n_children: np.ndarray  #: (S, A) children of the edge
+    n_trans: np.ndarray  #: (S,) n(b, u, b') of the transition into each node
+    reward_in: np.ndarray  #: (S,) its reward
+    next_sibling: np.ndarray  #: (S,) next child of the same edge (-1: none)
+    parent: np.ndarray  #: (S,) parent node (-1: root)
+    parent_slot: np.ndarray  #: (S,) widening slot of the edge from the parent
+    counters: np.ndarray  #: (1,) [number of nodes]
 
 
 @kernel
@@ -77,13 +136,8 @@ def belief_step(model, store, parent: int, a: int, child: int, u_hyp: float, n0:
 
     Parameters
     ----------
-    model : tuple
-        ``(actions (A, 6), disp (n + 1, M, 3), Q (9, 9), K (3, 3), R_cb (3, 3), t_cb (3,),
-        R (2, 2), min_depth, clutter_loglik, width, height, entropy_floor, n)``.
-    store : tuple
-        ``(mean (S, M, 9), cov (S, M, 9, 9), logw (S, M), k (S,), H (S,), observed (S,),
-        pmean (M, 9), pcov (M, 9, 9), z_hat (M, 2), depth (M,), G (M, 2, 9), Sz (M, 2, 2),
-        z (2,))``; the last seven are scratch.
+    model : BeliefModel
+    store : BeliefStore
     parent, child : int
         Store slots of ``b`` and ``b'`` (distinct).
     a : int
@@ -96,15 +150,16 @@ def belief_step(model, store, parent: int, a: int, child: int, u_hyp: float, n0:
     Returns
     -------
     float
-        The reward; ``store[5][child]`` records whether ``z`` was observed.
+        The reward; ``store.observed[child]`` records whether ``z`` was observed.
     """
-    actions, disp, Q, Kc, R_cb, t_cb, Rz, min_depth, clutter, width, height, floor, n = model
-    mean, cov, logw, ks, H, observed, pmean, pcov, z_hat, depth, G, Sz, z = store
-    k = ks[parent]
-    j = 0 if k == 0 else (k - 1) % n + 1
+    mean, cov, logw, H, z = store.mean, store.cov, store.log_weights, store.entropy, store.z
+    pmean, pcov, z_hat, depth, Sz = store.pred_mean, store.pred_cov, store.z_hat, store.depth, store.S
+    k = store.k[parent]
+    j = 0 if k == 0 else (k - 1) % model.n + 1
     predict_kernel(
-        mean[parent], cov[parent], actions[a], disp[j], Q, Kc, R_cb, t_cb, Rz, pmean, pcov, z_hat, depth, G, Sz
-    )
+        mean[parent], cov[parent], model.actions[a], model.disp[j], model.Q, model.K, model.R_cb, model.t_cb,
+        model.R, pmean, pcov, z_hat, depth, store.G, Sz,
+    )  # fmt: skip
     M = pmean.shape[0]
     lw = logw[parent]
     m_pick = M - 1
@@ -115,26 +170,27 @@ def belief_step(model, store, parent: int, a: int, child: int, u_hyp: float, n0:
             m_pick = m
             break
     seen = False
-    if depth[m_pick] > min_depth:
+    if depth[m_pick] > model.min_depth:
         l00 = math.sqrt(Sz[m_pick, 0, 0])
         l10 = Sz[m_pick, 1, 0] / l00
         l11 = math.sqrt(Sz[m_pick, 1, 1] - l10 * l10)
         z[0] = z_hat[m_pick, 0] + l00 * n0
         z[1] = z_hat[m_pick, 1] + l10 * n0 + l11 * n1
-        seen = 0.0 <= z[0] < width and 0.0 <= z[1] < height
+        seen = 0.0 <= z[0] < model.width and 0.0 <= z[1] < model.height
     if seen:
         update_kernel(
-            pmean, pcov, z_hat, depth, G, Sz, lw, z, Rz, min_depth, clutter, mean[child], cov[child], logw[child]
-        )
+            pmean, pcov, z_hat, depth, store.G, Sz, lw, z, model.R, model.min_depth, model.clutter_loglik,
+            mean[child], cov[child], logw[child],
+        )  # fmt: skip
     else:
         mean[child, :, :] = pmean
         cov[child, :, :, :] = pcov
         logw[child, :] = lw
     wrap_kernel(mean[child], cov[child])
-    ks[child] = k + 1
-    observed[child] = seen
+    store.k[child] = k + 1
+    store.observed[child] = seen
     H[child] = entropy_kernel(logw[child]) if seen else H[parent]
-    return reward_kernel(H[parent], H[child], floor)
+    return reward_kernel(H[parent], H[child], model.entropy_floor)
 
 
 @kernel
@@ -143,6 +199,10 @@ def sample_rewards(model, store, parent: int, child: int, action_idx, u_hyp, nor
 
     Parameters
     ----------
+    model : BeliefModel
+    store : BeliefStore
+    parent, child : int
+        Store slots of ``b`` and of the (overwritten) samples ``b'``.
     action_idx : ndarray of int, shape (B,)
     u_hyp : ndarray, shape (B, N)
     normals : ndarray, shape (B, N, 2)
@@ -160,7 +220,7 @@ def sample_rewards(model, store, parent: int, child: int, action_idx, u_hyp, nor
             out[b, i] = belief_step(
                 model, store, parent, action_idx[b], child, u_hyp[b, i], normals[b, i, 0], normals[b, i, 1]
             )
-            seen += store[5][child]
+            seen += store.observed[child]
     return seen
 
 
@@ -169,19 +229,19 @@ def init_node(tree, c: int, parent: int, slot: int, u_perm) -> None:
     """Reset state node ``c`` (child of ``parent`` via widening slot ``slot``; -1 for the root).
 
     Its widening order is the Fisher-Yates permutation of ``0 .. A-1`` driven by the uniforms
-    ``u_perm (A,)``: position ``w`` swaps with ``w + floor(u_perm[w] (A - w))``.
+    ``u_perm (A,)``: position ``w`` swaps with ``w + floor(u_perm[w] (A - w))``. ``tree`` is a
+    :class:`TreeArrays`.
     """
-    (visits, widened, order, n_sa, total_sa, first_child, n_children, n_trans, reward_in, next_sibling,
-     parent_node, parent_slot, counters) = tree  # fmt: skip
+    order = tree.order
     A = order.shape[1]
-    visits[c] = 0
-    widened[c] = 0
+    tree.visits[c] = 0
+    tree.widened[c] = 0
     for q in range(A):
         order[c, q] = q
-        n_sa[c, q] = 0
-        total_sa[c, q] = 0.0
-        first_child[c, q] = -1
-        n_children[c, q] = 0
+        tree.n_sa[c, q] = 0
+        tree.total_sa[c, q] = 0.0
+        tree.first_child[c, q] = -1
+        tree.n_children[c, q] = 0
     for w in range(A - 1):
         jj = w + int(u_perm[w] * (A - w))
         if jj >= A:
@@ -189,11 +249,50 @@ def init_node(tree, c: int, parent: int, slot: int, u_perm) -> None:
         tmp = order[c, w]
         order[c, w] = order[c, jj]
         order[c, jj] = tmp
-    n_trans[c] = 0
-    reward_in[c] = 0.0
-    next_sibling[c] = -1
-    parent_node[c] = parent
-    parent_slot[c] = slot
+    tree.n_trans[c] = 0
+    tree.reward_in[c] = 0.0
+    tree.next_sibling[c] = -1
+    tree.parent[c] = parent
+    tree.parent_slot[c] = slot
+
+
+@kernel(inline="always")
+def ucb_score(total_reward: float, n: int, log_t: float, k_ucb: float) -> float:
+    """UCB1 score of an edge, eq. 28: ``totalReward / (n + 1) + k_ucb sqrt(log t / (n + 1))``.
+
+    Parameters
+    ----------
+    total_reward : float
+        ``totalReward_t(b, u)``, the sum of the returns backed up through the edge.
+    n : int
+        ``n_t(b, u)``, the applications of ``u`` at ``b`` so far.
+    log_t : float
+        ``log t`` with ``t`` the visits of ``b``, the current one included (``t >= 1``).
+    k_ucb : float
+        Exploration constant (Table I: 10).
+    """
+    n1 = n + 1.0
+    return total_reward / n1 + k_ucb * math.sqrt(log_t / n1)
+
+
+@kernel(inline="always")
+def actions_available(t: int, C_u: float, alpha_u: float, n_actions: int) -> int:
+    """Action progressive widening (Sec. V-B-2): ``min(A, ceil(C_u t^alpha_u))`` actions at visit ``t``.
+
+    The k-th action of the node's widening order becomes available once ``k <= ceil(C_u t^alpha_u)``;
+    ``t`` counts the visits of the node, the current one included.
+    """
+    return min(n_actions, int(math.ceil(C_u * t**alpha_u)))
+
+
+@kernel(inline="always")
+def may_add_child(n_children: int, n: int, C: float, alpha: float) -> bool:
+    """State progressive widening (Sec. V-B-2): a new child ``b'`` while ``#children <= ceil(C n^alpha)``.
+
+    ``n = n_t(b, u)`` counts the applications of the edge *before* this one, so the first always
+    samples a child; otherwise an existing child is taken with probability ``n(b, u, b') / n(b, u)``.
+    """
+    return n_children <= int(math.ceil(C * n**alpha))
 
 
 @kernel(inline="always", cache=False)
@@ -206,14 +305,9 @@ def dpw_search(step, model, store, tree, par, depth_max: int, U, Z, P) -> int:
         Generative model ``step(model, store, parent, a, child, u, n0, n1) -> reward`` that
         writes the sampled successor of state slot ``parent`` into slot ``child``.
     model, store : tuple
-        Passed through to ``step``.
-    tree : tuple of arrays (capacity S state nodes, A actions)
-        ``visits (S,)`` t(b); ``widened (S,)`` number of actions made available;
-        ``order (S, A)`` the node's widening order (a random permutation, :func:`init_node`);
-        ``n_sa (S, A)`` n(b, u) per widening slot; ``total_sa (S, A)`` totalReward(b, u);
-        ``first_child (S, A)``, ``n_children (S, A)``; ``n_trans (S,)`` n(b, u, b') of the
-        transition into each node; ``reward_in (S,)`` its reward; ``next_sibling (S,)``;
-        ``parent (S,)`` parent node; ``parent_slot (S,)``; ``counters (1,)`` = [number of nodes].
+        Passed through to ``step`` (for Algorithm 2: :class:`BeliefModel`, :class:`BeliefStore`).
+    tree : TreeArrays
+        Capacity S state nodes, A actions.
     par : ndarray, shape (5,)
         ``k_ucb, C, alpha, C_u, alpha_u``.
     depth_max : int
@@ -230,8 +324,8 @@ def dpw_search(step, model, store, tree, par, depth_max: int, U, Z, P) -> int:
     int
         Number of generative-model calls made.
     """
-    (visits, widened, order, n_sa, total_sa, first_child, n_children, n_trans, reward_in, next_sibling,
-     parent_node, parent_slot, counters) = tree  # fmt: skip
+    visits, widened, order, n_sa, total_sa = tree.visits, tree.widened, tree.order, tree.n_sa, tree.total_sa
+    first_child, n_children, n_trans, next_sibling = tree.first_child, tree.n_children, tree.n_trans, tree.next_sibling
     A = order.shape[1]
     k_ucb = par[P_KUCB]
     C = par[P_C]
@@ -247,31 +341,26 @@ def dpw_search(step, model, store, tree, par, depth_max: int, U, Z, P) -> int:
         for d in range(depth_max):
             visits[s] += 1
             t = visits[s]
-            # Action progressive widening: the k-th action is available once k <= ceil(C_u t^alpha_u).
-            allowed = min(A, int(math.ceil(C_u * t**alpha_u)))
-            widened[s] = allowed
-            # UCB1, eq. 28.
+            widened[s] = actions_available(t, C_u, alpha_u, A)
             lt = math.log(t)
             best = -np.inf
             kb = 0
-            for kk in range(widened[s]):
-                n1p = n_sa[s, kk] + 1.0
-                score = total_sa[s, kk] / n1p + k_ucb * math.sqrt(lt / n1p)
+            for kk in range(widened[s]):  # the best UCB1 score; the first in widening order on a tie
+                score = ucb_score(total_sa[s, kk], n_sa[s, kk], lt, k_ucb)
                 if score > best:
                     best = score
                     kb = kk
-            # State progressive widening: a new child while #children <= ceil(C n(b,u)^alpha).
             nsa = n_sa[s, kb]
-            if n_children[s, kb] <= int(math.ceil(C * nsa**alpha)):
-                c = counters[0]
-                counters[0] = c + 1
+            if may_add_child(n_children[s, kb], nsa, C, alpha):
+                c = tree.counters[0]
+                tree.counters[0] = c + 1
                 init_node(tree, c, s, kb, P[it, d])
                 next_sibling[c] = first_child[s, kb]
                 first_child[s, kb] = c
                 n_children[s, kb] += 1
                 n_trans[c] = 1
                 r = step(model, store, s, order[s, kb], c, U[it, d, 1], Z[it, d, 0], Z[it, d, 1])
-                reward_in[c] = r
+                tree.reward_in[c] = r
                 calls += 1
             else:
                 # An existing child with probability n(b,u,b') / n(b,u).
@@ -282,7 +371,7 @@ def dpw_search(step, model, store, tree, par, depth_max: int, U, Z, P) -> int:
                     c = next_sibling[c]
                     acc += n_trans[c]
                 n_trans[c] += 1
-                r = reward_in[c]
+                r = tree.reward_in[c]
             path_s[d] = s
             path_k[d] = kb
             path_r[d] = r

@@ -14,7 +14,8 @@ A state is a Gaussian-mixture belief (eq. 23), an action a row of the control ta
 The updater is the estimator's own (:class:`~fg_motioncomm.estimators.ekf.MultiHypothesisEKF`):
 its camera, noise, clutter model and waypoint schedule, through the compiled kernels of
 :mod:`fg_motioncomm.estimators._ekf_kernels`. The planners never look inside a belief; they
-hand slots of a belief *store* (arrays indexed by tree node) to :func:`._kernels.belief_step`.
+hand slots of a belief *store* (:class:`._kernels.BeliefStore`, arrays indexed by tree node)
+to :func:`._kernels.belief_step`.
 """
 
 from __future__ import annotations
@@ -71,7 +72,7 @@ class BeliefMDP:
     ekf: MultiHypothesisEKF
     actions: Array = field(default_factory=paper_actions)
     entropy_floor: float = ENTROPY_FLOOR
-    _model: tuple = field(init=False, repr=False)
+    _model: _kernels.BeliefModel = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         acts = np.array(self.actions, dtype=float)
@@ -86,20 +87,20 @@ class BeliefMDP:
         n = ekf.waypoints.shape[1] - 1
         disp = np.ascontiguousarray(np.stack([ekf.displacement(j) for j in range(n + 1)]))  # row j(k)
         cam = ekf.camera
-        model = (
-            acts,
-            disp,
-            np.ascontiguousarray(ekf.Q),
-            np.ascontiguousarray(cam.K),
-            np.ascontiguousarray(cam.R_cb),
-            np.ascontiguousarray(cam.t_cb),
-            np.ascontiguousarray(ekf.R),
-            float(cam.min_depth),
-            float(ekf.clutter_loglik),
-            float(cam.width),
-            float(cam.height),
-            float(self.entropy_floor),
-            int(n),
+        model = _kernels.BeliefModel(
+            actions=acts,
+            disp=disp,
+            Q=np.ascontiguousarray(ekf.Q),
+            K=np.ascontiguousarray(cam.K),
+            R_cb=np.ascontiguousarray(cam.R_cb),
+            t_cb=np.ascontiguousarray(cam.t_cb),
+            R=np.ascontiguousarray(ekf.R),
+            min_depth=float(cam.min_depth),
+            clutter_loglik=float(ekf.clutter_loglik),
+            width=float(cam.width),
+            height=float(cam.height),
+            entropy_floor=float(self.entropy_floor),
+            n=int(n),
         )
         object.__setattr__(self, "_model", model)
 
@@ -113,46 +114,46 @@ class BeliefMDP:
         """Number of hypotheses ``M``."""
         return self.ekf.n_hypotheses
 
-    def model_tuple(self) -> tuple:
+    def model_tuple(self) -> _kernels.BeliefModel:
         """The constants handed to the kernels (see :func:`._kernels.belief_step`)."""
         return self._model
 
-    def new_store(self, capacity: int) -> tuple:
+    def new_store(self, capacity: int) -> _kernels.BeliefStore:
         """Empty belief store with ``capacity`` slots plus scratch (see :func:`._kernels.belief_step`)."""
         M = self.n_hypotheses
         p = empty_prediction(M)  # scratch of the compiled prediction
-        return (
-            np.zeros((capacity, M, 9)),
-            np.zeros((capacity, M, 9, 9)),
-            np.zeros((capacity, M)),
-            np.zeros(capacity, dtype=np.int64),
-            np.zeros(capacity),
-            np.zeros(capacity, dtype=np.bool_),
-            p.mean,
-            p.cov,
-            p.z_hat,
-            p.depth,
-            p.G,
-            p.S,
-            np.empty(2),
+        return _kernels.BeliefStore(
+            mean=np.zeros((capacity, M, 9)),
+            cov=np.zeros((capacity, M, 9, 9)),
+            log_weights=np.zeros((capacity, M)),
+            k=np.zeros(capacity, dtype=np.int64),
+            entropy=np.zeros(capacity),
+            observed=np.zeros(capacity, dtype=np.bool_),
+            pred_mean=p.mean,
+            pred_cov=p.cov,
+            z_hat=p.z_hat,
+            depth=p.depth,
+            G=p.G,
+            S=p.S,
+            z=np.empty(2),
         )
 
-    def load(self, store: tuple, slot: int, belief: GaussianMixtureBelief) -> None:
-        """Copy ``belief`` into ``store[slot]`` (with its entropy)."""
+    def load(self, store: _kernels.BeliefStore, slot: int, belief: GaussianMixtureBelief) -> None:
+        """Copy ``belief`` into slot ``slot`` of ``store`` (with its entropy)."""
         if belief.n_hypotheses != self.n_hypotheses:
             raise ValueError(f"belief: expected {self.n_hypotheses} hypotheses, got {belief.n_hypotheses}")
-        store[0][slot] = belief.mean
-        store[1][slot] = belief.cov
-        store[2][slot] = belief.log_weights
-        store[3][slot] = belief.k
-        store[4][slot] = belief.entropy
-        store[5][slot] = True
+        store.mean[slot] = belief.mean
+        store.cov[slot] = belief.cov
+        store.log_weights[slot] = belief.log_weights
+        store.k[slot] = belief.k
+        store.entropy[slot] = belief.entropy
+        store.observed[slot] = True
 
     @staticmethod
-    def belief_at(store: tuple, slot: int) -> GaussianMixtureBelief:
-        """A copy of the belief in ``store[slot]``."""
+    def belief_at(store: _kernels.BeliefStore, slot: int) -> GaussianMixtureBelief:
+        """A copy of the belief in slot ``slot`` of ``store``."""
         return GaussianMixtureBelief.trusted(
-            store[0][slot].copy(), store[1][slot].copy(), store[2][slot].copy(), int(store[3][slot])
+            store.mean[slot].copy(), store.cov[slot].copy(), store.log_weights[slot].copy(), int(store.k[slot])
         )
 
     def transition(self, belief: GaussianMixtureBelief, action: int, u_hyp: float, normals: ArrayLike) -> Transition:
@@ -176,8 +177,8 @@ class BeliefMDP:
         store = self.new_store(2)
         self.load(store, 0, belief)
         r = _kernels.belief_step(self._model, store, 0, a, 1, float(u_hyp), n0, n1)
-        observed = bool(store[5][1])
-        return Transition(self.belief_at(store, 1), float(r), observed, store[12].copy() if observed else None)
+        observed = bool(store.observed[1])
+        return Transition(self.belief_at(store, 1), float(r), observed, store.z.copy() if observed else None)
 
     def generate(self, belief: GaussianMixtureBelief, action: int, rng: np.random.Generator) -> Transition:
         """Algorithm 2: sample ``(b', r)`` for ``action`` at ``belief`` with random numbers from ``rng``."""

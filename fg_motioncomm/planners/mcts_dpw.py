@@ -32,6 +32,7 @@ tree bit for bit (and a time budget only truncates it at a chunk boundary).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Callable
@@ -190,12 +191,9 @@ class DPWTree:
         """State nodes in use."""
         return int(self.counters[0])
 
-    def as_tuple(self) -> tuple:
-        """The arrays in the order the kernel expects."""
-        return (
-            self.visits, self.widened, self.order, self.n_sa, self.total_sa, self.first_child, self.n_children,
-            self.n_trans, self.reward_in, self.next_sibling, self.parent, self.parent_slot, self.counters,
-        )  # fmt: skip
+    def as_tuple(self) -> _kernels.TreeArrays:
+        """The arrays as the kernels take them (a named tuple with the same field names)."""
+        return _kernels.TreeArrays(**{f.name: getattr(self, f.name) for f in dataclasses.fields(self)})
 
     def reset(self, u_perm: Array) -> None:
         """Clear the tree to a root node whose widening order is driven by ``u_perm`` (A,)."""
@@ -237,7 +235,7 @@ class MCTSDPWPlanner:
     ----------
     tree : DPWTree
         The tree of the last :meth:`plan` call (reused buffers: it is overwritten by the next).
-    store : tuple
+    store : BeliefStore
         Beliefs of the tree's nodes (slot = node id), see :meth:`BeliefMDP.new_store`.
     """
 
