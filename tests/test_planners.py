@@ -29,7 +29,7 @@ from fg_motioncomm.planners import (
     _kernels,
     make_policy,
 )
-from fg_motioncomm.planners.base import argmax_random_ties
+from fg_motioncomm.planners.base import action_table, argmax_random_ties
 from fg_motioncomm.planners.mcts_dpw import CHUNK, choose_action, grow_tree
 from fg_motioncomm.planners.reward import entropy_reward, log_entropy_reward
 from fg_motioncomm.scenario import paper_actions
@@ -442,6 +442,15 @@ def test_kernel_named_tuples_match_their_python_owners(mdp: BeliefMDP) -> None:
     assert isinstance(store, _kernels.BeliefStore) and store.mean.shape == (3, 3, 9) and store.z.shape == (2,)
     model = mdp.model_tuple()
     assert isinstance(model, _kernels.BeliefModel) and model.actions is mdp.actions and model.n == W.shape[1] - 1
+
+
+def test_action_table_is_checked_once_for_every_policy(ekf: MultiHypothesisEKF) -> None:
+    np.testing.assert_array_equal(action_table(), paper_actions())
+    assert not action_table().flags.writeable and action_table(paper_actions()[:, ::-1]).flags.c_contiguous
+    for bad in (np.zeros((0, 6)), np.zeros((3, 5)), np.full((2, 6), np.nan), np.zeros(6)):
+        for make in (action_table, RandomPolicy, StayPolicy, lambda a: BeliefMDP(ekf, actions=a)):
+            with pytest.raises(ValueError, match=r"actions: expected a finite array of shape \(A >= 1, 6\)"):
+                make(bad)
 
 
 def test_random_and_stay(mdp: BeliefMDP, beliefs) -> None:

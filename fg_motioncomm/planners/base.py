@@ -11,9 +11,11 @@ from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from fg_motioncomm.belief import GaussianMixtureBelief
 from fg_motioncomm.geometry import Array
+from fg_motioncomm.scenario import paper_actions
 
 
 @dataclass(frozen=True)
@@ -73,3 +75,30 @@ def argmax_random_ties(values: Array, rng: np.random.Generator) -> int:
     v = np.where(np.isnan(values), -np.inf, values)
     best = np.flatnonzero(v == v.max())
     return int(best[0]) if best.size == 1 else int(best[rng.integers(best.size)])
+
+
+def action_table(actions: ArrayLike | None = None) -> Array:
+    """A validated, read-only copy of a control table (the policies' action set).
+
+    Parameters
+    ----------
+    actions : array-like, shape (A, 6), optional
+        Rows ``u = (u_rot, u_trans)`` (rad, m), ``A >= 1``, finite; default
+        :func:`~fg_motioncomm.scenario.paper_actions` (the paper's 35 actions).
+
+    Returns
+    -------
+    ndarray, shape (A, 6)
+        C-contiguous, not writeable.
+
+    Raises
+    ------
+    ValueError
+        Wrong shape or a non-finite entry.
+    """
+    acts = paper_actions() if actions is None else np.array(actions, dtype=float)
+    if acts.ndim != 2 or acts.shape[1] != 6 or acts.shape[0] < 1 or not np.all(np.isfinite(acts)):
+        raise ValueError(f"actions: expected a finite array of shape (A >= 1, 6), got shape {acts.shape}")
+    acts = np.ascontiguousarray(acts)
+    acts.setflags(write=False)
+    return acts

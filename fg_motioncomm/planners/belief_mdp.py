@@ -29,6 +29,7 @@ from fg_motioncomm.belief import ENTROPY_FLOOR, GaussianMixtureBelief
 from fg_motioncomm.estimators.ekf import MultiHypothesisEKF, empty_prediction
 from fg_motioncomm.geometry import Array
 from fg_motioncomm.planners import _kernels
+from fg_motioncomm.planners.base import action_table
 from fg_motioncomm.scenario import paper_actions
 
 
@@ -75,11 +76,7 @@ class BeliefMDP:
     _model: _kernels.BeliefModel = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        acts = np.array(self.actions, dtype=float)
-        if acts.ndim != 2 or acts.shape[1] != 6 or acts.shape[0] < 1 or not np.all(np.isfinite(acts)):
-            raise ValueError(f"actions: expected a finite array of shape (A >= 1, 6), got shape {acts.shape}")
-        acts = np.ascontiguousarray(acts)
-        acts.setflags(write=False)
+        acts = action_table(self.actions)
         object.__setattr__(self, "actions", acts)
         if not float(self.entropy_floor) > 0.0:
             raise ValueError(f"entropy_floor: must be positive, got {self.entropy_floor!r}")

@@ -13,16 +13,7 @@ from numpy.typing import ArrayLike
 
 from fg_motioncomm.belief import GaussianMixtureBelief
 from fg_motioncomm.geometry import Array
-from fg_motioncomm.planners.base import PlanInfo
-from fg_motioncomm.scenario import paper_actions
-
-
-def _table(actions: ArrayLike | None) -> Array:
-    acts = paper_actions() if actions is None else np.array(actions, dtype=float)
-    if acts.ndim != 2 or acts.shape[1] != 6 or acts.shape[0] < 1 or not np.all(np.isfinite(acts)):
-        raise ValueError(f"actions: expected a finite array of shape (A >= 1, 6), got shape {acts.shape}")
-    acts.setflags(write=False)
-    return acts
+from fg_motioncomm.planners.base import PlanInfo, action_table
 
 
 class RandomPolicy:
@@ -37,7 +28,7 @@ class RandomPolicy:
     name = "random"
 
     def __init__(self, actions: ArrayLike | None = None) -> None:
-        self.actions = _table(actions)
+        self.actions = action_table(actions)
 
     def plan(self, belief: GaussianMixtureBelief, rng: np.random.Generator) -> tuple[Array, PlanInfo]:
         """Draw one action with ``rng.integers``."""
@@ -58,7 +49,7 @@ class StayPolicy:
     name = "stay"
 
     def __init__(self, actions: ArrayLike | None = None) -> None:
-        acts = _table(actions)
+        acts = action_table(actions)
         rows = np.flatnonzero(np.all(acts == 0.0, axis=1))
         self.action_index = int(rows[0]) if rows.size else -1
 
