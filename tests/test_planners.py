@@ -1,5 +1,5 @@
-"""Planners (Sec. V): Algorithm 2 vs the numpy EKF, reward sign, MCTS-DPW vs exhaustive expectimax,
-widening bounds at every node, reproducibility, greedy / random / stay, speed bookkeeping."""
+"""Planners (Sec. V): compiled Algorithm 2 vs its numpy twin, reward sign, MCTS-DPW vs exhaustive
+expectimax, widening bounds at every node, reproducibility, greedy / random / stay, speed bookkeeping."""
 
 from __future__ import annotations
 
@@ -30,6 +30,7 @@ from fg_motioncomm.planners import (
     make_policy,
 )
 from fg_motioncomm.planners.base import action_table, argmax_random_ties
+from fg_motioncomm.planners.belief_mdp import sample_transition
 from fg_motioncomm.planners.mcts_dpw import CHUNK, choose_action, grow_tree
 from fg_motioncomm.planners.reward import entropy_reward, log_entropy_reward
 from fg_motioncomm.scenario import paper_actions
@@ -75,26 +76,14 @@ def odd_beliefs(base: GaussianMixtureBelief) -> list[GaussianMixtureBelief]:
     return out
 
 
-def reference_transition(ekf_np: MultiHypothesisEKF, mdp: BeliefMDP, b, a: int, u: float, n: np.ndarray):
-    """Algorithm 2 written with the numpy EKF: (belief', reward, observed)."""
-    pred = ekf_np.predict(b, mdp.actions[a])
-    cum = np.cumsum(b.weights)
-    m = min(int(np.searchsorted(cum, u, side="right")), b.n_hypotheses - 1)
-    z = None
-    if pred.depth[m] > ekf_np.camera.min_depth:
-        zz = pred.z_hat[m] + np.linalg.cholesky(pred.S[m]) @ n
-        if 0.0 <= zz[0] < ekf_np.camera.width and 0.0 <= zz[1] < ekf_np.camera.height:
-            z = zz
-    b2 = ekf_np.update(b, pred, z)
-    return b2, log_entropy_reward(b.entropy, b2.entropy), z is not None
-
-
 # ------------------------------------------------------------------------------ Algorithm 2
 
 
-def test_belief_step_matches_numpy_ekf(mdp: BeliefMDP, beliefs) -> None:
-    """The fused kernel equals predict -> sample (eq. 25) -> update of the numpy EKF to 1e-10,
-    on realistic and corner-case beliefs, observed and missing samples alike."""
+def test_belief_step_matches_numpy_twin(mdp: BeliefMDP, beliefs) -> None:
+    """The fused kernel equals Algorithm 2 written with the numpy EKF (``backend="numpy"``: predict ->
+    sample, eq. 25 -> update -> reward, eq. 27) to 1e-10, on realistic and corner-case beliefs,
+    observed and missing samples alike."""
+    mdp_np = dataclasses.replace(mdp, backend="numpy")
     ekf_np = dataclasses.replace(mdp.ekf, backend="numpy")
     rng = np.random.default_rng(0)
     cases = beliefs + 4 * odd_beliefs(beliefs[0]) + odd_beliefs(beliefs[-1])
@@ -104,14 +93,21 @@ def test_belief_step_matches_numpy_ekf(mdp: BeliefMDP, beliefs) -> None:
         for _ in range(25):
             a, u, n = int(rng.integers(mdp.n_actions)), float(rng.random()), rng.standard_normal(2) * 3.0
             tr = mdp.transition(b, a, u, n)
-            ref, r, observed = reference_transition(ekf_np, mdp, b, a, u, n)
+            ref = mdp_np.transition(b, a, u, n)
+            observed = ref.observed
             assert tr.observed == observed
             seen[observed] += 1
-            assert tr.belief.k == ref.k == b.k + 1
-            np.testing.assert_allclose(tr.belief.mean, ref.mean, rtol=0, atol=1e-10)
-            np.testing.assert_allclose(tr.belief.cov, ref.cov, rtol=0, atol=1e-10)
-            np.testing.assert_allclose(tr.belief.log_weights, ref.log_weights, rtol=0, atol=1e-10)
-            assert tr.reward == pytest.approx(r, abs=1e-10)
+            assert tr.belief.k == ref.belief.k == b.k + 1
+            np.testing.assert_allclose(tr.belief.mean, ref.belief.mean, rtol=0, atol=1e-10)
+            np.testing.assert_allclose(tr.belief.cov, ref.belief.cov, rtol=0, atol=1e-10)
+            np.testing.assert_allclose(tr.belief.log_weights, ref.belief.log_weights, rtol=0, atol=1e-10)
+            assert tr.reward == pytest.approx(ref.reward, abs=1e-10)
+            assert ref.reward == log_entropy_reward(b.entropy, ref.belief.entropy)  # eq. 27 of the numpy twin
+            if observed:
+                np.testing.assert_allclose(tr.z, ref.z, rtol=0, atol=1e-10)
+            else:
+                assert ref.z is None and ref.reward == 0.0
+                np.testing.assert_array_equal(ref.belief.log_weights, b.log_weights)
             if observed:  # did the update leave |omega| <= pi, so that the kernel had to wrap?
                 pred = ekf_np.predict(b, mdp.actions[a])
                 raw = kalman_update(pred.mean, pred.cov, pred.z_hat, pred.G, pred.S, ekf_np.R, tr.z)[0]
@@ -120,6 +116,28 @@ def test_belief_step_matches_numpy_ekf(mdp: BeliefMDP, beliefs) -> None:
                 assert tr.z is None and tr.reward == 0.0
                 np.testing.assert_array_equal(tr.belief.log_weights, b.log_weights)
     assert seen[True] > 50 and seen[False] > 20 and wrapped > 0
+
+
+def test_numpy_twin_reads_like_algorithm_2(mdp: BeliefMDP, beliefs) -> None:
+    """The numpy backend is :func:`sample_transition` on the MDP's numpy EKF; the generate() of both
+    backends draws the same random numbers; the searches refuse the numpy backend."""
+    mdp_np = dataclasses.replace(mdp, backend="numpy")
+    ekf_np = dataclasses.replace(mdp.ekf, backend="numpy")
+    b = beliefs[3]
+    tr = mdp_np.transition(b, 5, 0.3, [0.2, -0.4])
+    ref = sample_transition(ekf_np, b, mdp.actions[5], 0.3, np.array([0.2, -0.4]))
+    np.testing.assert_array_equal(tr.belief.cov, ref.belief.cov)
+    assert tr.reward == ref.reward and tr.observed == ref.observed
+    g_np, g = mdp_np.generate(b, 7, np.random.default_rng(3)), mdp.generate(b, 7, np.random.default_rng(3))
+    np.testing.assert_allclose(g_np.belief.mean, g.belief.mean, rtol=0, atol=1e-10)
+    assert g_np.reward == pytest.approx(g.reward, abs=1e-10)
+    for make in (MCTSDPWPlanner, GreedyPlanner):
+        with pytest.raises(ValueError, match="backend='numba'"):
+            make(mdp_np)
+    with pytest.raises(ValueError, match="backend"):
+        BeliefMDP(mdp.ekf, backend="torch")
+    with pytest.raises(ValueError, match="hypotheses"):
+        mdp_np.transition(GaussianMixtureBelief(b.mean[:2], b.cov[:2], np.log([0.5, 0.5]), b.k), 0, 0.5, [0.0, 0.0])
 
 
 def test_missing_when_sampled_hypothesis_is_behind_its_camera(mdp: BeliefMDP, beliefs) -> None:

@@ -2,7 +2,8 @@
 
 Every policy answers ``plan(belief, rng) -> (u, PlanInfo)`` (:mod:`.base`). MCTS and greedy
 search the belief MDP of :mod:`.belief_mdp` (Algorithm 2 around the estimator's EKF, reward
-eq. 27 from :mod:`.reward`); the search loops are compiled (:mod:`._kernels`).
+eq. 27 from :mod:`.reward`); the search loops and Algorithm 2 run compiled (:mod:`._kernels`),
+and Algorithm 2 has a numpy twin (``BeliefMDP(..., backend="numpy")``).
 """
 
 from __future__ import annotations

@@ -13,8 +13,12 @@ call runs many iterations without returning to Python:
 
 Algorithm 2 (:func:`belief_step`) reuses the jitted Algorithm-1 kernels of
 :mod:`fg_motioncomm.estimators._ekf_kernels` (prediction, Joseph update, attitude wrap) so the
-planner's belief transition is the estimator's, number for number; ``tests/test_planners.py``
-holds it to the numpy EKF to 1e-10.
+planner's belief transition is the estimator's, number for number. Its numpy twin is
+:func:`fg_motioncomm.planners.belief_mdp.sample_transition` (``BeliefMDP(..., backend="numpy")``),
+and those of :func:`entropy_kernel` and :func:`reward_kernel` are
+:func:`fg_motioncomm.belief.entropy_from_log_weights` and
+:func:`fg_motioncomm.planners.reward.log_entropy_reward`; ``tests/test_planners.py`` holds each
+pair together.
 
 The search (:func:`dpw_search`) is written with small inlined helpers, one per rule of Sec. V-B:
 :func:`ucb_score` (eq. 28), :func:`actions_available` (action progressive widening) and

@@ -12,14 +12,18 @@ A state is a Gaussian-mixture belief (eq. 23), an action a row of the control ta
 4. ``r = log max(H(b), floor) - log max(H(b'), floor)`` (eq. 27, :mod:`.reward`).
 
 The updater is the estimator's own (:class:`~fg_motioncomm.estimators.ekf.MultiHypothesisEKF`):
-its camera, noise, clutter model and waypoint schedule, through the compiled kernels of
-:mod:`fg_motioncomm.estimators._ekf_kernels`. The planners never look inside a belief; they
-hand slots of a belief *store* (:class:`._kernels.BeliefStore`, arrays indexed by tree node)
-to :func:`._kernels.belief_step`.
+its camera, noise, clutter model and waypoint schedule. Two implementations, as for the EKF:
+:func:`sample_transition` is Algorithm 2 written with the numpy EKF, line by line
+(``backend="numpy"``); the default ``backend="numba"`` runs the compiled
+:func:`._kernels.belief_step` on the estimator's compiled kernels, which is what the searches
+call. ``tests/test_planners.py`` holds the two to 1e-10. The planners never look inside a belief;
+they hand slots of a belief *store* (:class:`._kernels.BeliefStore`, arrays indexed by tree node)
+to the compiled kernel.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -30,7 +34,11 @@ from fg_motioncomm.estimators.ekf import MultiHypothesisEKF, empty_prediction
 from fg_motioncomm.geometry import Array
 from fg_motioncomm.planners import _kernels
 from fg_motioncomm.planners.base import action_table
+from fg_motioncomm.planners.reward import log_entropy_reward
 from fg_motioncomm.scenario import paper_actions
+
+#: Implementations of Algorithm 2 accepted by :class:`BeliefMDP`.
+BACKENDS = ("numba", "numpy")
 
 
 @dataclass(frozen=True)
@@ -68,18 +76,27 @@ class BeliefMDP:
         :func:`~fg_motioncomm.scenario.paper_actions` (35 actions).
     entropy_floor : float
         Floor (nats) on both entropies of eq. 27.
+    backend : {"numba", "numpy"}
+        How :meth:`transition` and :meth:`generate` compute Algorithm 2: ``"numba"`` (default)
+        with the compiled :func:`._kernels.belief_step`, the searches' kernel; ``"numpy"`` with
+        :func:`sample_transition`, the readable reference. The searches (MCTS, greedy) only run
+        the compiled kernel and refuse a ``"numpy"`` MDP.
     """
 
     ekf: MultiHypothesisEKF
     actions: Array = field(default_factory=paper_actions)
     entropy_floor: float = ENTROPY_FLOOR
+    backend: str = "numba"
     _model: _kernels.BeliefModel = field(init=False, repr=False)
+    _ekf_numpy: MultiHypothesisEKF | None = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         acts = action_table(self.actions)
         object.__setattr__(self, "actions", acts)
         if not float(self.entropy_floor) > 0.0:
             raise ValueError(f"entropy_floor: must be positive, got {self.entropy_floor!r}")
+        if self.backend not in BACKENDS:
+            raise ValueError(f"backend: expected 'numba' or 'numpy', got {self.backend!r}")
         ekf = self.ekf
         n = ekf.waypoints.shape[1] - 1
         disp = np.ascontiguousarray(np.stack([ekf.displacement(j) for j in range(n + 1)]))  # row j(k)
@@ -100,6 +117,8 @@ class BeliefMDP:
             n=int(n),
         )
         object.__setattr__(self, "_model", model)
+        numpy_ekf = dataclasses.replace(ekf, backend="numpy") if self.backend == "numpy" else None
+        object.__setattr__(self, "_ekf_numpy", numpy_ekf)
 
     @property
     def n_actions(self) -> int:
@@ -170,10 +189,14 @@ class BeliefMDP:
         a = int(action)
         if not 0 <= a < self.n_actions:
             raise ValueError(f"action: expected an index in [0, {self.n_actions}), got {action!r}")
-        n0, n1 = (float(v) for v in np.asarray(normals, dtype=float).reshape(2))
+        n = np.asarray(normals, dtype=float).reshape(2)
+        if self.backend == "numpy":
+            if belief.n_hypotheses != self.n_hypotheses:
+                raise ValueError(f"belief: expected {self.n_hypotheses} hypotheses, got {belief.n_hypotheses}")
+            return sample_transition(self._ekf_numpy, belief, self.actions[a], float(u_hyp), n, self.entropy_floor)
         store = self.new_store(2)
         self.load(store, 0, belief)
-        r = _kernels.belief_step(self._model, store, 0, a, 1, float(u_hyp), n0, n1)
+        r = _kernels.belief_step(self._model, store, 0, a, 1, float(u_hyp), float(n[0]), float(n[1]))
         observed = bool(store.observed[1])
         return Transition(self.belief_at(store, 1), float(r), observed, store.z.copy() if observed else None)
 
@@ -181,3 +204,57 @@ class BeliefMDP:
         """Algorithm 2: sample ``(b', r)`` for ``action`` at ``belief`` with random numbers from ``rng``."""
         u = float(rng.random())
         return self.transition(belief, action, u, rng.standard_normal(2))
+
+
+def require_compiled(mdp: BeliefMDP, policy: str) -> None:
+    """Refuse a ``backend="numpy"`` MDP for a search, which runs the compiled Algorithm 2 only."""
+    if mdp.backend != "numba":
+        raise ValueError(
+            f"mdp: the {policy} policy runs the compiled Algorithm 2 (backend='numba'), got backend={mdp.backend!r}"
+        )
+
+
+def sample_transition(
+    ekf: MultiHypothesisEKF,
+    belief: GaussianMixtureBelief,
+    u: Array,
+    u_hyp: float,
+    normals: Array,
+    entropy_floor: float = ENTROPY_FLOOR,
+) -> Transition:
+    """Algorithm 2 with the numpy EKF: the readable twin of the compiled :func:`._kernels.belief_step`.
+
+    Parameters
+    ----------
+    ekf : MultiHypothesisEKF
+        The updater (its ``backend`` is used as it is; :class:`BeliefMDP` passes a numpy one).
+    belief : GaussianMixtureBelief
+        ``b`` after ``belief.k`` steps.
+    u : ndarray, shape (6,)
+        Control ``(u_rot, u_trans)`` (rad, m).
+    u_hyp : float
+        Uniform in [0, 1): the hypothesis of eq. 25 is the first whose cumulative weight exceeds it.
+    normals : ndarray, shape (2,)
+        Standard normals ``n`` of the pixel noise: ``z = h(mu_bar_m) + L_m n``, ``L_m L_m^T = H_m``.
+    entropy_floor : float
+        Floor (nats) of eq. 27.
+
+    Returns
+    -------
+    Transition
+        ``b'``, the reward, whether ``z`` was observed, and ``z``.
+    """
+    # Line 1: mu_bar^(m) and H^(m) of every hypothesis (Algorithm 1, lines 2-6).
+    pred = ekf.predict(belief, u)
+    # Line 2, eq. 25: z ~ sum_m phi^(m) N(h(mu_bar^(m)), H^(m)), as m ~ phi, then z ~ N(h(mu_bar^(m)), H^(m)).
+    m = min(int(np.searchsorted(np.cumsum(belief.weights), u_hyp, side="right")), belief.n_hypotheses - 1)
+    z = None
+    if pred.depth[m] > ekf.camera.min_depth:  # a sender behind the camera is not seen
+        z_m = pred.z_hat[m] + np.linalg.cholesky(pred.S[m]) @ normals
+        if ekf.camera.inside(z_m, pred.depth[m]):  # nor is a pixel outside the image
+            z = z_m
+    # Line 3: b' from u and z with Algorithm 1 (the prediction, weights unchanged, when z is missing).
+    next_belief = ekf.update(belief, pred, z)
+    # Line 4: the reward, eq. 27 (exactly 0 when z is missing: the entropy is unchanged).
+    reward = log_entropy_reward(belief.entropy, next_belief.entropy, entropy_floor)
+    return Transition(next_belief, reward, z is not None, z)

@@ -16,7 +16,7 @@ from fg_motioncomm.belief import GaussianMixtureBelief
 from fg_motioncomm.geometry import Array
 from fg_motioncomm.planners import _kernels
 from fg_motioncomm.planners.base import PlanInfo, argmax_random_ties
-from fg_motioncomm.planners.belief_mdp import BeliefMDP
+from fg_motioncomm.planners.belief_mdp import BeliefMDP, require_compiled
 
 
 class GreedyPlanner:
@@ -27,11 +27,17 @@ class GreedyPlanner:
     mdp : BeliefMDP
     samples_per_action : int
         Algorithm-2 calls per action (paper: 10).
+
+    Raises
+    ------
+    ValueError
+        ``mdp.backend`` is not ``"numba"`` (the samples run the compiled Algorithm 2).
     """
 
     name = "greedy"
 
     def __init__(self, mdp: BeliefMDP, samples_per_action: int = 10) -> None:
+        require_compiled(mdp, self.name)
         if int(samples_per_action) != samples_per_action or samples_per_action < 1:
             raise ValueError(f"samples_per_action: must be a positive integer, got {samples_per_action!r}")
         self.mdp = mdp

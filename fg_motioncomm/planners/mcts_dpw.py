@@ -44,7 +44,7 @@ from fg_motioncomm.belief import GaussianMixtureBelief
 from fg_motioncomm.geometry import Array
 from fg_motioncomm.planners import _kernels
 from fg_motioncomm.planners.base import PlanInfo, argmax_random_ties
-from fg_motioncomm.planners.belief_mdp import BeliefMDP
+from fg_motioncomm.planners.belief_mdp import BeliefMDP, require_compiled
 
 #: Iterations per compiled call; the wall-clock budget is checked between chunks.
 CHUNK = 64
@@ -237,11 +237,17 @@ class MCTSDPWPlanner:
         The tree of the last :meth:`plan` call (reused buffers: it is overwritten by the next).
     store : BeliefStore
         Beliefs of the tree's nodes (slot = node id), see :meth:`BeliefMDP.new_store`.
+
+    Raises
+    ------
+    ValueError
+        ``mdp.backend`` is not ``"numba"`` (the search runs the compiled Algorithm 2).
     """
 
     name = "mcts"
 
     def __init__(self, mdp: BeliefMDP, params: DPWParams | None = None) -> None:
+        require_compiled(mdp, self.name)
         self.mdp = mdp
         self.params = DPWParams() if params is None else params
         capacity = 1 + self.params.iterations * self.params.depth

@@ -10,7 +10,10 @@ floored at ``floor`` (:data:`~fg_motioncomm.belief.ENTROPY_FLOOR` = 1e-12 nats b
 ``docs/planners.md``): a path's return is then at most ``log(log M / floor)`` (about 27.7 for
 M = 3) and a belief already below the floor earns nothing more.
 
-The compiled planners use :func:`fg_motioncomm.planners._kernels.reward_kernel`, the same formula.
+This is the numpy definition, used by the numpy twin of Algorithm 2
+(:func:`fg_motioncomm.planners.belief_mdp.sample_transition`, ``BeliefMDP(..., backend="numpy")``);
+the compiled planners use :func:`fg_motioncomm.planners._kernels.reward_kernel`, the same formula,
+equal to it bit for bit (``tests/test_planners.py``).
 """
 
 from __future__ import annotations
