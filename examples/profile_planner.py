@@ -25,21 +25,22 @@ from fg_motioncomm.planners import BeliefMDP, GreedyPlanner, MCTSDPWPlanner
 
 @numba.njit
 def _predict_loop(reps, model, store):
-    actions, disp, Q, Kc, R_cb, t_cb, Rz = model[:7]
-    mean, cov, logw, ks, H, observed, pmean, pcov, z_hat, depth, G, Sz, z = store
+    """Algorithm 1, lines 2-6, ``reps`` times (``model``: BeliefModel, ``store``: BeliefStore)."""
+    actions = model.actions
     for i in range(reps):
-        predict_kernel(mean[0], cov[0], actions[i % actions.shape[0]], disp[1], Q, Kc, R_cb, t_cb, Rz,
-                       pmean, pcov, z_hat, depth, G, Sz)  # fmt: skip
+        predict_kernel(store.mean[0], store.cov[0], actions[i % actions.shape[0]], model.disp[1], model.Q, model.K,
+                       model.R_cb, model.t_cb, model.R, store.pred_mean, store.pred_cov, store.z_hat, store.depth,
+                       store.G, store.S)  # fmt: skip
 
 
 @numba.njit
 def _update_loop(reps, model, store):
-    Rz, min_depth, clutter = model[6], model[7], model[8]
-    mean, cov, logw, ks, H, observed, pmean, pcov, z_hat, depth, G, Sz, z = store
+    """Algorithm 1, lines 7-12 and the attitude wrap, ``reps`` times."""
     for _ in range(reps):
-        update_kernel(pmean, pcov, z_hat, depth, G, Sz, logw[0], z_hat[0], Rz, min_depth, clutter,
-                      mean[1], cov[1], logw[1])  # fmt: skip
-        wrap_kernel(mean[1], cov[1])
+        update_kernel(store.pred_mean, store.pred_cov, store.z_hat, store.depth, store.G, store.S,
+                      store.log_weights[0], store.z_hat[0], model.R, model.min_depth, model.clutter_loglik,
+                      store.mean[1], store.cov[1], store.log_weights[1])  # fmt: skip
+        wrap_kernel(store.mean[1], store.cov[1])
 
 
 def _per_call(fn, reps: int, repeats: int) -> float:
