@@ -141,10 +141,13 @@ def _mmt(A: np.ndarray, B: np.ndarray, out: np.ndarray) -> None:
             out[i, j] = acc
 
 
-@kernel
-def symmetrise(A: np.ndarray) -> None:
-    """``A = (A + A^T) / 2`` in place, for a square ``A`` (n, n): each pair set to its mean."""
-    n = A.shape[0]
+@kernel(inline="always")
+def symmetrise(A: np.ndarray, n: int) -> None:
+    """``A = (A + A^T) / 2`` in place for ``A`` of shape (n, n): each off-diagonal pair set to its mean.
+
+    Inlined, so that a literal ``n`` (9 for the state covariances) unrolls as the loops written out
+    at each call site did.
+    """
     for i in range(n):
         for j in range(i + 1, n):
             v = 0.5 * (A[i, j] + A[j, i])
@@ -223,7 +226,7 @@ def predict_kernel(mean, cov, u, disp, Q, Kcam, R_cb, t_cb, Rz, mean_bar, cov_ba
         for i in range(9):
             for j in range(9):
                 cov_bar[m, i, j] += Q[i, j]
-        symmetrise(cov_bar[m])
+        symmetrise(cov_bar[m], 9)
         # observation at mean_bar (eqs. 6-9, 17)
         _exp(mb[0:3], W, Rw)
         _jr(mb[0:3], W, Jr)
@@ -313,7 +316,7 @@ def update_kernel(pmean, pcov, z_hat, depth, G, S, logw, z, Rz, min_depth, clutt
         for i in range(9):
             for j in range(9):
                 cov[m, i, j] += KR[i, 0] * Kg[j, 0] + KR[i, 1] * Kg[j, 1]
-        symmetrise(cov[m])
+        symmetrise(cov[m], 9)
         maha = n0 * (i00 * n0 + i01 * n1) + n1 * (i10 * n0 + i11 * n1)
         ll[m] = -0.5 * (maha + math.log(det)) - LOG_2PI
     top = -np.inf
@@ -352,4 +355,4 @@ def wrap_kernel(mean, cov):
             mean[m, i] *= f
         _mm(J, cov[m], JS)
         _mmt(JS, J, cov[m])
-        symmetrise(cov[m])
+        symmetrise(cov[m], 9)

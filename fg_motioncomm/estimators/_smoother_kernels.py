@@ -24,10 +24,11 @@ from fg_motioncomm.estimators._ekf_kernels import LOG_2PI, _exp, _jr, _jr_inv, _
 @kernel
 def _sandwich(T: np.ndarray, S: np.ndarray, out: np.ndarray) -> None:
     """out = T S T^T, symmetrised."""
-    tmp = np.empty((T.shape[0], S.shape[1]))
+    n = T.shape[0]
+    tmp = np.empty((n, S.shape[1]))
     _mm(T, S, tmp)
     _mmt(tmp, T, out)
-    symmetrise(out)
+    symmetrise(out, n)
 
 
 @kernel

@@ -156,14 +156,17 @@ def belief_step(model, store, parent: int, a: int, child: int, u_hyp: float, n0:
     float
         The reward; ``store.observed[child]`` records whether ``z`` was observed.
     """
-    mean, cov, logw, H, z = store.mean, store.cov, store.log_weights, store.entropy, store.z
-    pmean, pcov, z_hat, depth, Sz = store.pred_mean, store.pred_cov, store.z_hat, store.depth, store.S
-    k = store.k[parent]
+    actions, disp, Q, K, R_cb, t_cb, R = model.actions, model.disp, model.Q, model.K, model.R_cb, model.t_cb, model.R
+    min_depth, clutter, width, height = model.min_depth, model.clutter_loglik, model.width, model.height
+    mean, cov, logw, ks, H, observed = store.mean, store.cov, store.log_weights, store.k, store.entropy, store.observed
+    pmean, pcov, z_hat, depth, G, Sz, z = (
+        store.pred_mean, store.pred_cov, store.z_hat, store.depth, store.G, store.S, store.z
+    )  # fmt: skip
+    k = ks[parent]
     j = 0 if k == 0 else (k - 1) % model.n + 1
     predict_kernel(
-        mean[parent], cov[parent], model.actions[a], model.disp[j], model.Q, model.K, model.R_cb, model.t_cb,
-        model.R, pmean, pcov, z_hat, depth, store.G, Sz,
-    )  # fmt: skip
+        mean[parent], cov[parent], actions[a], disp[j], Q, K, R_cb, t_cb, R, pmean, pcov, z_hat, depth, G, Sz
+    )
     M = pmean.shape[0]
     lw = logw[parent]
     m_pick = M - 1
@@ -174,25 +177,24 @@ def belief_step(model, store, parent: int, a: int, child: int, u_hyp: float, n0:
             m_pick = m
             break
     seen = False
-    if depth[m_pick] > model.min_depth:
+    if depth[m_pick] > min_depth:
         l00 = math.sqrt(Sz[m_pick, 0, 0])
         l10 = Sz[m_pick, 1, 0] / l00
         l11 = math.sqrt(Sz[m_pick, 1, 1] - l10 * l10)
         z[0] = z_hat[m_pick, 0] + l00 * n0
         z[1] = z_hat[m_pick, 1] + l10 * n0 + l11 * n1
-        seen = 0.0 <= z[0] < model.width and 0.0 <= z[1] < model.height
+        seen = 0.0 <= z[0] < width and 0.0 <= z[1] < height
     if seen:
         update_kernel(
-            pmean, pcov, z_hat, depth, store.G, Sz, lw, z, model.R, model.min_depth, model.clutter_loglik,
-            mean[child], cov[child], logw[child],
-        )  # fmt: skip
+            pmean, pcov, z_hat, depth, G, Sz, lw, z, R, min_depth, clutter, mean[child], cov[child], logw[child]
+        )
     else:
         mean[child, :, :] = pmean
         cov[child, :, :, :] = pcov
         logw[child, :] = lw
     wrap_kernel(mean[child], cov[child])
-    store.k[child] = k + 1
-    store.observed[child] = seen
+    ks[child] = k + 1
+    observed[child] = seen
     H[child] = entropy_kernel(logw[child]) if seen else H[parent]
     return reward_kernel(H[parent], H[child], model.entropy_floor)
 
@@ -218,13 +220,14 @@ def sample_rewards(model, store, parent: int, child: int, action_idx, u_hyp, nor
     int
         How many of the ``B N`` samples were observed.
     """
+    observed = store.observed
     seen = 0
     for b in range(action_idx.shape[0]):
         for i in range(u_hyp.shape[1]):
             out[b, i] = belief_step(
                 model, store, parent, action_idx[b], child, u_hyp[b, i], normals[b, i, 0], normals[b, i, 1]
             )
-            seen += store.observed[child]
+            seen += observed[child]
     return seen
 
 
@@ -238,14 +241,15 @@ def init_node(tree, c: int, parent: int, slot: int, u_perm) -> None:
     """
     order = tree.order
     A = order.shape[1]
+    n_sa, total_sa, first_child, n_children = tree.n_sa, tree.total_sa, tree.first_child, tree.n_children
     tree.visits[c] = 0
     tree.widened[c] = 0
     for q in range(A):
         order[c, q] = q
-        tree.n_sa[c, q] = 0
-        tree.total_sa[c, q] = 0.0
-        tree.first_child[c, q] = -1
-        tree.n_children[c, q] = 0
+        n_sa[c, q] = 0
+        total_sa[c, q] = 0.0
+        first_child[c, q] = -1
+        n_children[c, q] = 0
     for w in range(A - 1):
         jj = w + int(u_perm[w] * (A - w))
         if jj >= A:
@@ -330,6 +334,7 @@ def dpw_search(step, model, store, tree, par, depth_max: int, U, Z, P) -> int:
     """
     visits, widened, order, n_sa, total_sa = tree.visits, tree.widened, tree.order, tree.n_sa, tree.total_sa
     first_child, n_children, n_trans, next_sibling = tree.first_child, tree.n_children, tree.n_trans, tree.next_sibling
+    reward_in, counters = tree.reward_in, tree.counters
     A = order.shape[1]
     k_ucb = par[P_KUCB]
     C = par[P_C]
@@ -356,15 +361,15 @@ def dpw_search(step, model, store, tree, par, depth_max: int, U, Z, P) -> int:
                     kb = kk
             nsa = n_sa[s, kb]
             if may_add_child(n_children[s, kb], nsa, C, alpha):
-                c = tree.counters[0]
-                tree.counters[0] = c + 1
+                c = counters[0]
+                counters[0] = c + 1
                 init_node(tree, c, s, kb, P[it, d])
                 next_sibling[c] = first_child[s, kb]
                 first_child[s, kb] = c
                 n_children[s, kb] += 1
                 n_trans[c] = 1
                 r = step(model, store, s, order[s, kb], c, U[it, d, 1], Z[it, d, 0], Z[it, d, 1])
-                tree.reward_in[c] = r
+                reward_in[c] = r
                 calls += 1
             else:
                 # An existing child with probability n(b,u,b') / n(b,u).
@@ -375,7 +380,7 @@ def dpw_search(step, model, store, tree, par, depth_max: int, U, Z, P) -> int:
                     c = next_sibling[c]
                     acc += n_trans[c]
                 n_trans[c] += 1
-                r = tree.reward_in[c]
+                r = reward_in[c]
             path_s[d] = s
             path_k[d] = kb
             path_r[d] = r
