@@ -158,12 +158,13 @@ def belief_step(model, store, parent: int, a: int, child: int, u_hyp: float, n0:
     """
     actions, disp, Q, K, R_cb, t_cb, R = model.actions, model.disp, model.Q, model.K, model.R_cb, model.t_cb, model.R
     min_depth, clutter, width, height = model.min_depth, model.clutter_loglik, model.width, model.height
+    floor, n = model.entropy_floor, model.n
     mean, cov, logw, ks, H, observed = store.mean, store.cov, store.log_weights, store.k, store.entropy, store.observed
     pmean, pcov, z_hat, depth, G, Sz, z = (
         store.pred_mean, store.pred_cov, store.z_hat, store.depth, store.G, store.S, store.z
     )  # fmt: skip
     k = ks[parent]
-    j = 0 if k == 0 else (k - 1) % model.n + 1
+    j = 0 if k == 0 else (k - 1) % n + 1
     predict_kernel(
         mean[parent], cov[parent], actions[a], disp[j], Q, K, R_cb, t_cb, R, pmean, pcov, z_hat, depth, G, Sz
     )
@@ -196,7 +197,7 @@ def belief_step(model, store, parent: int, a: int, child: int, u_hyp: float, n0:
     ks[child] = k + 1
     observed[child] = seen
     H[child] = entropy_kernel(logw[child]) if seen else H[parent]
-    return reward_kernel(H[parent], H[child], model.entropy_floor)
+    return reward_kernel(H[parent], H[child], floor)
 
 
 @kernel
