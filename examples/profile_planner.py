@@ -26,21 +26,26 @@ from fg_motioncomm.planners import BeliefMDP, GreedyPlanner, MCTSDPWPlanner
 @numba.njit
 def _predict_loop(reps, model, store):
     """Algorithm 1, lines 2-6, ``reps`` times (``model``: BeliefModel, ``store``: BeliefStore)."""
-    actions = model.actions
+    actions, disp, Q, K, R_cb, t_cb, R = model.actions, model.disp[1], model.Q, model.K, model.R_cb, model.t_cb, model.R
+    mean, cov, pmean, pcov, z_hat, depth, G, S = (
+        store.mean[0], store.cov[0], store.pred_mean, store.pred_cov, store.z_hat, store.depth, store.G, store.S
+    )  # fmt: skip
     for i in range(reps):
-        predict_kernel(store.mean[0], store.cov[0], actions[i % actions.shape[0]], model.disp[1], model.Q, model.K,
-                       model.R_cb, model.t_cb, model.R, store.pred_mean, store.pred_cov, store.z_hat, store.depth,
-                       store.G, store.S)  # fmt: skip
+        u = actions[i % actions.shape[0]]
+        predict_kernel(mean, cov, u, disp, Q, K, R_cb, t_cb, R, pmean, pcov, z_hat, depth, G, S)
 
 
 @numba.njit
 def _update_loop(reps, model, store):
     """Algorithm 1, lines 7-12 and the attitude wrap, ``reps`` times."""
+    R, min_depth, clutter = model.R, model.min_depth, model.clutter_loglik
+    pmean, pcov, z_hat, depth, G, S = store.pred_mean, store.pred_cov, store.z_hat, store.depth, store.G, store.S
+    mean, cov, logw = store.mean, store.cov, store.log_weights
     for _ in range(reps):
-        update_kernel(store.pred_mean, store.pred_cov, store.z_hat, store.depth, store.G, store.S,
-                      store.log_weights[0], store.z_hat[0], model.R, model.min_depth, model.clutter_loglik,
-                      store.mean[1], store.cov[1], store.log_weights[1])  # fmt: skip
-        wrap_kernel(store.mean[1], store.cov[1])
+        update_kernel(
+            pmean, pcov, z_hat, depth, G, S, logw[0], z_hat[0], R, min_depth, clutter, mean[1], cov[1], logw[1]
+        )
+        wrap_kernel(mean[1], cov[1])
 
 
 def _per_call(fn, reps: int, repeats: int) -> float:
