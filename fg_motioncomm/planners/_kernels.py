@@ -55,7 +55,7 @@ class BeliefModel(NamedTuple):
     disp: np.ndarray  #: (n + 1, M, 3) sender displacement per schedule position ``j(k)`` (m)
     Q: np.ndarray  #: (9, 9) process noise
     K: np.ndarray  #: (3, 3) camera intrinsics (px)
-    R_cb: np.ndarray  #: (3, 3) camera-to-body rotation
+    R_cb: np.ndarray  #: (3, 3) camera orientation in the body frame
     t_cb: np.ndarray  #: (3,) camera position in the body frame (m)
     R: np.ndarray  #: (2, 2) pixel noise (px^2)
     min_depth: float  #: camera depth at or below which a sender is behind the camera (m)
@@ -63,7 +63,7 @@ class BeliefModel(NamedTuple):
     width: float  #: image width (px)
     height: float  #: image height (px)
     entropy_floor: float  #: floor (nats) on both entropies of eq. 27
-    n: int  #: waypoints per period of the sender schedule
+    n: int  #: period of the waypoint schedule ``j(k) = (k - 1) mod n + 1`` (steps)
 
 
 class BeliefStore(NamedTuple):
@@ -127,7 +127,7 @@ def reward_kernel(h: float, h_next: float, floor: float) -> float:
 
 @kernel
 def belief_step(model, store, parent: int, a: int, child: int, u_hyp: float, n0: float, n1: float) -> float:
-    """Algorithm 2: sample ``b'`` from ``b = store[parent]`` under action ``a``; write it to ``store[child]``.
+    """Algorithm 2: sample ``b'`` from ``b`` (store slot ``parent``) under action ``a``, into slot ``child``.
 
     1. Predict every hypothesis (Algorithm 1, lines 2-6).
     2. Sample ``z`` from the predicted mixture (eq. 25): hypothesis ``m`` is the first whose
