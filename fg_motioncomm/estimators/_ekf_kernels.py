@@ -6,24 +6,24 @@ few microseconds instead of a millisecond of numpy call overhead. The planner ru
 1200 of them per action (Algorithm 2), which is why this exists. The numpy path stays the
 readable reference; ``tests/test_ekf.py`` holds the two to 1e-10.
 
-Compilation is cached on disk (``cache=True``), so only the first import after an install
-pays for it.
+Compiled with :func:`fg_motioncomm._jit.kernel`: cached on disk, so only the first run after an
+install or an edit of a kernel module pays for the compilation.
 """
 
 from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 
-_SMALL = 1e-4
-_LOG_2PI = math.log(2.0 * math.pi)
+from fg_motioncomm._jit import kernel
 
-jit = numba.njit(cache=True, fastmath=False, nogil=True)
+_SMALL = 1e-4  # |omega| below which the series expansions of the SO(3) coefficients are used
+#: log(2 pi), of the Gaussian log-densities (eq. 15); shared by the kernel modules.
+LOG_2PI = math.log(2.0 * math.pi)
 
 
-@jit
+@kernel
 def _coeffs(w0: float, w1: float, w2: float) -> tuple[float, float, float, float]:
     th2 = w0 * w0 + w1 * w1 + w2 * w2
     th = math.sqrt(th2)
@@ -33,7 +33,7 @@ def _coeffs(w0: float, w1: float, w2: float) -> tuple[float, float, float, float
     return th, s / th, (1.0 - math.cos(th)) / th2, (th - s) / (th2 * th)
 
 
-@jit
+@kernel
 def _skew(w: np.ndarray, out: np.ndarray) -> None:
     out[0, 0] = 0.0
     out[0, 1] = -w[2]
@@ -46,7 +46,7 @@ def _skew(w: np.ndarray, out: np.ndarray) -> None:
     out[2, 2] = 0.0
 
 
-@jit
+@kernel
 def _poly(W: np.ndarray, c1: float, c2: float, out: np.ndarray) -> None:
     """out = I + c1 W + c2 W^2 for a skew matrix W."""
     for i in range(3):
@@ -55,21 +55,21 @@ def _poly(W: np.ndarray, c1: float, c2: float, out: np.ndarray) -> None:
             out[i, j] = (1.0 if i == j else 0.0) + c1 * W[i, j] + c2 * ww
 
 
-@jit
+@kernel
 def _exp(w: np.ndarray, W: np.ndarray, out: np.ndarray) -> None:
     _, a, b, _ = _coeffs(w[0], w[1], w[2])
     _skew(w, W)
     _poly(W, a, b, out)
 
 
-@jit
+@kernel
 def _jr(w: np.ndarray, W: np.ndarray, out: np.ndarray) -> None:
     _, _, b, c = _coeffs(w[0], w[1], w[2])
     _skew(w, W)
     _poly(W, -b, c, out)
 
 
-@jit
+@kernel
 def _jr_inv(w: np.ndarray, W: np.ndarray, out: np.ndarray) -> None:
     th, a, b, _ = _coeffs(w[0], w[1], w[2])
     if th < _SMALL:
@@ -80,7 +80,7 @@ def _jr_inv(w: np.ndarray, W: np.ndarray, out: np.ndarray) -> None:
     _poly(W, 0.5, d, out)
 
 
-@jit
+@kernel
 def _quat(w: np.ndarray, q: np.ndarray) -> None:
     th = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
     if th < _SMALL:
@@ -93,7 +93,7 @@ def _quat(w: np.ndarray, q: np.ndarray) -> None:
     q[3] = s * w[2]
 
 
-@jit
+@kernel
 def _compose(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
     """out = Log(Exp(a) Exp(b)), norm <= pi (eq. 5)."""
     p = np.empty(4)
@@ -116,7 +116,7 @@ def _compose(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
     out[2] = scale * rz
 
 
-@jit
+@kernel
 def _mm(A: np.ndarray, B: np.ndarray, out: np.ndarray) -> None:
     n, k = A.shape
     m = B.shape[1]
@@ -128,7 +128,7 @@ def _mm(A: np.ndarray, B: np.ndarray, out: np.ndarray) -> None:
             out[i, j] = acc
 
 
-@jit
+@kernel
 def _mmt(A: np.ndarray, B: np.ndarray, out: np.ndarray) -> None:
     """out = A @ B.T"""
     n, k = A.shape
@@ -141,7 +141,21 @@ def _mmt(A: np.ndarray, B: np.ndarray, out: np.ndarray) -> None:
             out[i, j] = acc
 
 
-@jit
+@kernel(inline="always")
+def symmetrise(A: np.ndarray, n: int) -> None:
+    """``A = (A + A^T) / 2`` in place for ``A`` of shape (n, n): each off-diagonal pair set to its mean.
+
+    Inlined, so that a literal ``n`` (9 for the state covariances) unrolls as the loops written out
+    at each call site did.
+    """
+    for i in range(n):
+        for j in range(i + 1, n):
+            v = 0.5 * (A[i, j] + A[j, i])
+            A[i, j] = v
+            A[j, i] = v
+
+
+@kernel
 def predict_kernel(mean, cov, u, disp, Q, Kcam, R_cb, t_cb, Rz, mean_bar, cov_bar, z_hat, depth, G, S):
     """Lines 2-6 of Algorithm 1 for every hypothesis, written into the output arrays.
 
@@ -212,11 +226,7 @@ def predict_kernel(mean, cov, u, disp, Q, Kcam, R_cb, t_cb, Rz, mean_bar, cov_ba
         for i in range(9):
             for j in range(9):
                 cov_bar[m, i, j] += Q[i, j]
-        for i in range(9):
-            for j in range(i + 1, 9):
-                v = 0.5 * (cov_bar[m, i, j] + cov_bar[m, j, i])
-                cov_bar[m, i, j] = v
-                cov_bar[m, j, i] = v
+        symmetrise(cov_bar[m], 9)
         # observation at mean_bar (eqs. 6-9, 17)
         _exp(mb[0:3], W, Rw)
         _jr(mb[0:3], W, Jr)
@@ -255,7 +265,7 @@ def predict_kernel(mean, cov, u, disp, Q, Kcam, R_cb, t_cb, Rz, mean_bar, cov_ba
                 S[m, i, j] += Rz[i, j]
 
 
-@jit
+@kernel
 def update_kernel(pmean, pcov, z_hat, depth, G, S, logw, z, Rz, min_depth, clutter, mean, cov, logw_out):
     """Lines 7-12 of Algorithm 1 (Joseph form, log weights) into ``mean, cov, logw_out``.
 
@@ -306,13 +316,9 @@ def update_kernel(pmean, pcov, z_hat, depth, G, S, logw, z, Rz, min_depth, clutt
         for i in range(9):
             for j in range(9):
                 cov[m, i, j] += KR[i, 0] * Kg[j, 0] + KR[i, 1] * Kg[j, 1]
-        for i in range(9):
-            for j in range(i + 1, 9):
-                v = 0.5 * (cov[m, i, j] + cov[m, j, i])
-                cov[m, i, j] = v
-                cov[m, j, i] = v
+        symmetrise(cov[m], 9)
         maha = n0 * (i00 * n0 + i01 * n1) + n1 * (i10 * n0 + i11 * n1)
-        ll[m] = -0.5 * (maha + math.log(det)) - _LOG_2PI
+        ll[m] = -0.5 * (maha + math.log(det)) - LOG_2PI
     top = -np.inf
     for m in range(M):
         v = logw[m] + ll[m]
@@ -327,7 +333,7 @@ def update_kernel(pmean, pcov, z_hat, depth, G, S, logw, z, Rz, min_depth, clutt
         logw_out[m] -= lse
 
 
-@jit
+@kernel
 def wrap_kernel(mean, cov):
     """Wrap attitudes with norm > pi in place, carrying the covariance (see geometry.wrap_rotvec)."""
     M = mean.shape[0]
@@ -349,8 +355,4 @@ def wrap_kernel(mean, cov):
             mean[m, i] *= f
         _mm(J, cov[m], JS)
         _mmt(JS, J, cov[m])
-        for i in range(9):
-            for j in range(i + 1, 9):
-                v = 0.5 * (cov[m, i, j] + cov[m, j, i])
-                cov[m, i, j] = v
-                cov[m, j, i] = v
+        symmetrise(cov[m], 9)

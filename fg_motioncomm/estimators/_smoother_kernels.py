@@ -8,7 +8,7 @@ time. The same equations as the readable numpy definitions they replace
 :func:`~fg_motioncomm.estimators.factors.params_from_tangent`, the Kalman conditioning of
 ``HypothesisSmoother.condition``); ``tests/test_isam2.py`` holds each to 1e-12 against them.
 
-Compilation is cached on disk (``cache=True``).
+Compiled and cached with :func:`fg_motioncomm._jit.kernel`, like the EKF kernels they call.
 """
 
 from __future__ import annotations
@@ -17,26 +17,21 @@ import math
 
 import numpy as np
 
-from fg_motioncomm.estimators._ekf_kernels import _exp, _jr, _jr_inv, _mm, _mmt, _skew, jit
+from fg_motioncomm._jit import kernel
+from fg_motioncomm.estimators._ekf_kernels import LOG_2PI, _exp, _jr, _jr_inv, _mm, _mmt, _skew, symmetrise
 
-_LOG_2PI = math.log(2.0 * math.pi)
 
-
-@jit
+@kernel
 def _sandwich(T: np.ndarray, S: np.ndarray, out: np.ndarray) -> None:
     """out = T S T^T, symmetrised."""
     n = T.shape[0]
     tmp = np.empty((n, S.shape[1]))
     _mm(T, S, tmp)
     _mmt(tmp, T, out)
-    for i in range(n):
-        for j in range(i + 1, n):
-            s = 0.5 * (out[i, j] + out[j, i])
-            out[i, j] = s
-            out[j, i] = s
+    symmetrise(out, n)
 
 
-@jit
+@kernel
 def motion_noise_kernel(Q6: np.ndarray, omega: np.ndarray, out: np.ndarray) -> None:
     """``out = T Q6 T^T`` with ``T = blockdiag(J_r(omega), Exp(omega)^T)`` (6 x 6)."""
     W = np.empty((3, 3))
@@ -52,7 +47,7 @@ def motion_noise_kernel(Q6: np.ndarray, omega: np.ndarray, out: np.ndarray) -> N
     _sandwich(T, Q6, out)
 
 
-@jit
+@kernel
 def _params_matrix(omega: np.ndarray, B: np.ndarray) -> None:
     """``B = blockdiag(J_r(omega)^-1, Exp(omega), I_3)`` (9 x 9): tangent to ``(omega, t, x)``."""
     W = np.empty((3, 3))
@@ -68,7 +63,7 @@ def _params_matrix(omega: np.ndarray, B: np.ndarray) -> None:
         B[6 + i, 6 + i] = 1.0
 
 
-@jit
+@kernel
 def params_cov_kernel(omega: np.ndarray, tangent_cov: np.ndarray, out: np.ndarray) -> None:
     """``out = B C B^T`` with ``B = blockdiag(J_r(omega)^-1, Exp(omega), I_3)`` (9 x 9)."""
     B = np.empty((9, 9))
@@ -76,7 +71,7 @@ def params_cov_kernel(omega: np.ndarray, tangent_cov: np.ndarray, out: np.ndarra
     _sandwich(B, tangent_cov, out)
 
 
-@jit
+@kernel
 def trailing_marginal_kernel(H: np.ndarray, d: int, out: np.ndarray) -> bool:
     """Covariance of the last ``d`` coordinates of a Gaussian with information matrix ``H``.
 
@@ -132,7 +127,7 @@ def trailing_marginal_kernel(H: np.ndarray, d: int, out: np.ndarray) -> bool:
     return True
 
 
-@jit
+@kernel
 def condition_kernel(
     A: np.ndarray, b: np.ndarray, Sigma: np.ndarray, logdet_R: float, delta: np.ndarray, cov: np.ndarray
 ) -> float:
@@ -166,10 +161,10 @@ def condition_kernel(
     for i in range(n):
         for j in range(n):
             cov[i, j] += K[i, 0] * K[j, 0] + K[i, 1] * K[j, 1]
-    return -0.5 * (maha + math.log(det) + logdet_R + 2.0 * _LOG_2PI)
+    return -0.5 * (maha + math.log(det) + logdet_R + 2.0 * LOG_2PI)
 
 
-@jit
+@kernel
 def paper_update_kernel(
     omega: np.ndarray,
     t: np.ndarray,
@@ -199,7 +194,7 @@ def paper_update_kernel(
     _sandwich(B, tangent_cov, cov)
 
 
-@jit
+@kernel
 def _near(w: np.ndarray, ref: np.ndarray, out: np.ndarray) -> None:
     """out = the rotation vector of the rotation ``w`` that is closest to ``ref``."""
     th = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
@@ -217,7 +212,7 @@ def _near(w: np.ndarray, ref: np.ndarray, out: np.ndarray) -> None:
         out[i] = f * w[i]
 
 
-@jit
+@kernel
 def paper_motion_kernel(
     w_pred: np.ndarray,
     w1: np.ndarray,

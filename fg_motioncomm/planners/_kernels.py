@@ -1,48 +1,108 @@
 """Compiled (numba) kernels of the planners: Algorithm 2 and the MCTS-DPW search loop (Sec. V).
 
-Everything a search touches lives in plain arrays so that one numba call runs many iterations
-without returning to Python:
+Everything a search touches lives in plain arrays, grouped in named tuples, so that one numba
+call runs many iterations without returning to Python:
 
-* the **model** tuple holds the constants of the belief MDP (action table, waypoint
-  displacements, camera, noise, entropy floor), see :meth:`BeliefMDP.model_tuple
-  <fg_motioncomm.planners.belief_mdp.BeliefMDP.model_tuple>`;
-* the **store** tuple holds beliefs indexed by a slot (the tree's state-node id): means
-  ``(S, M, 9)``, covariances ``(S, M, 9, 9)``, log-weights ``(S, M)``, step counts ``(S,)``,
-  entropies ``(S,)``, plus scratch arrays for the prediction;
-* the **tree** tuple holds the DPW tree as parallel arrays (see :func:`dpw_search`).
+* :class:`BeliefModel` holds the constants of the belief MDP (action table, waypoint
+  displacements, camera, noise, entropy floor), built by :class:`BeliefMDP
+  <fg_motioncomm.planners.belief_mdp.BeliefMDP>`;
+* :class:`BeliefStore` holds beliefs indexed by a slot (the tree's state-node id), plus scratch
+  arrays for the prediction;
+* :class:`TreeArrays` holds the DPW tree as parallel arrays (those of :class:`DPWTree
+  <fg_motioncomm.planners.mcts_dpw.DPWTree>`).
 
 Algorithm 2 (:func:`belief_step`) reuses the jitted Algorithm-1 kernels of
 :mod:`fg_motioncomm.estimators._ekf_kernels` (prediction, Joseph update, attitude wrap) so the
-planner's belief transition is the estimator's, number for number; ``tests/test_planners.py``
-holds it to the numpy EKF to 1e-10.
+planner's belief transition is the estimator's, number for number. Its numpy twin is
+:func:`fg_motioncomm.planners.belief_mdp.sample_transition` (``BeliefMDP(..., backend="numpy")``),
+and those of :func:`entropy_kernel` and :func:`reward_kernel` are
+:func:`fg_motioncomm.belief.entropy_from_log_weights` and
+:func:`fg_motioncomm.planners.reward.log_entropy_reward`; ``tests/test_planners.py`` holds each
+pair together.
+
+The search (:func:`dpw_search`) is written with small inlined helpers, one per rule of Sec. V-B:
+:func:`ucb_score` (eq. 28), :func:`actions_available` (action progressive widening) and
+:func:`may_add_child` (state progressive widening).
 
 Random numbers are never drawn here: the caller draws uniforms and standard normals with a
 ``numpy.random.Generator`` and passes them in, so a seed reproduces a search bit for bit.
 
 :func:`dpw_search` is generic in the generative model (``step`` is a jitted function passed as
 an argument, which numba cannot cache); :func:`dpw_search_belief` binds it to
-:func:`belief_step` and is cached on disk, so the CLI does not recompile it.
-
-Caveat of numba's cache: it is invalidated by edits to *this* file only. After editing
-``estimators/_ekf_kernels.py``, delete ``fg_motioncomm/planners/__pycache__/_kernels.*.nb*``.
+:func:`belief_step` and is cached on disk, so the CLI does not recompile it. The cache is the one
+of :func:`fg_motioncomm._jit.kernel`: an edit of any kernel module (``estimators/_ekf_kernels.py``
+included) recompiles these kernels.
 """
 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
-import numba
 import numpy as np
 
+from fg_motioncomm._jit import kernel
 from fg_motioncomm.estimators._ekf_kernels import predict_kernel, update_kernel, wrap_kernel
-
-jit = numba.njit(cache=True, fastmath=False, nogil=True)
 
 # Indices into the float parameter vector of dpw_search.
 P_KUCB, P_C, P_ALPHA, P_CU, P_ALPHAU = 0, 1, 2, 3, 4
 
 
-@jit
+class BeliefModel(NamedTuple):
+    """Constants of the belief MDP handed to :func:`belief_step` (M hypotheses, A actions)."""
+
+    actions: np.ndarray  #: (A, 6) control table ``u = (u_rot, u_trans)`` (rad, m)
+    disp: np.ndarray  #: (n + 1, M, 3) sender displacement per schedule position ``j(k)`` (m)
+    Q: np.ndarray  #: (9, 9) process noise
+    K: np.ndarray  #: (3, 3) camera intrinsics (px)
+    R_cb: np.ndarray  #: (3, 3) camera orientation in the body frame
+    t_cb: np.ndarray  #: (3,) camera position in the body frame (m)
+    R: np.ndarray  #: (2, 2) pixel noise (px^2)
+    min_depth: float  #: camera depth at or below which a sender is behind the camera (m)
+    clutter_loglik: float  #: log-density of a detection under a hypothesis behind its camera
+    width: float  #: image width (px)
+    height: float  #: image height (px)
+    entropy_floor: float  #: floor (nats) on both entropies of eq. 27
+    n: int  #: period of the waypoint schedule ``j(k) = (k - 1) mod n + 1`` (steps)
+
+
+class BeliefStore(NamedTuple):
+    """Beliefs indexed by a slot ``s`` (S slots, M hypotheses), and the scratch of :func:`belief_step`."""
+
+    mean: np.ndarray  #: (S, M, 9)
+    cov: np.ndarray  #: (S, M, 9, 9)
+    log_weights: np.ndarray  #: (S, M), normalised
+    k: np.ndarray  #: (S,) int, steps applied
+    entropy: np.ndarray  #: (S,) class entropy (nats), eq. 26
+    observed: np.ndarray  #: (S,) bool, whether the observation into the slot was seen
+    pred_mean: np.ndarray  #: (M, 9) scratch: predicted means
+    pred_cov: np.ndarray  #: (M, 9, 9) scratch: predicted covariances
+    z_hat: np.ndarray  #: (M, 2) scratch: predicted pixels
+    depth: np.ndarray  #: (M,) scratch: predicted camera depths (m)
+    G: np.ndarray  #: (M, 2, 9) scratch: observation Jacobians
+    S: np.ndarray  #: (M, 2, 2) scratch: innovation covariances
+    z: np.ndarray  #: (2,) the last sampled observation (px)
+
+
+class TreeArrays(NamedTuple):
+    """The DPW tree as parallel arrays (S state nodes, A actions); see :class:`~.mcts_dpw.DPWTree`."""
+
+    visits: np.ndarray  #: (S,) t(b)
+    widened: np.ndarray  #: (S,) number of actions made available
+    order: np.ndarray  #: (S, A) the node's widening order (a random permutation, :func:`init_node`)
+    n_sa: np.ndarray  #: (S, A) n(b, u) per widening slot
+    total_sa: np.ndarray  #: (S, A) totalReward(b, u)
+    first_child: np.ndarray  #: (S, A) first child of the edge (-1: none)
+    n_children: np.ndarray  #: (S, A) children of the edge
+    n_trans: np.ndarray  #: (S,) n(b, u, b') of the transition into each node
+    reward_in: np.ndarray  #: (S,) its reward
+    next_sibling: np.ndarray  #: (S,) next child of the same edge (-1: none)
+    parent: np.ndarray  #: (S,) parent node (-1: root)
+    parent_slot: np.ndarray  #: (S,) widening slot of the edge from the parent
+    counters: np.ndarray  #: (1,) [number of nodes]
+
+
+@kernel
 def entropy_kernel(logw: np.ndarray) -> float:
     """Entropy (nats) of normalised log-weights ``(M,)``, eq. 26 (as ``belief.entropy_from_log_weights``)."""
     acc = 0.0
@@ -53,7 +113,7 @@ def entropy_kernel(logw: np.ndarray) -> float:
     return max(acc, 0.0)
 
 
-@jit
+@kernel
 def reward_kernel(h: float, h_next: float, floor: float) -> float:
     """Eq. 27 with ``l = log``: ``log max(h, floor) - log max(h_next, floor)``.
 
@@ -65,9 +125,9 @@ def reward_kernel(h: float, h_next: float, floor: float) -> float:
     return math.log1p((a - b) / b)
 
 
-@jit
+@kernel
 def belief_step(model, store, parent: int, a: int, child: int, u_hyp: float, n0: float, n1: float) -> float:
-    """Algorithm 2: sample ``b'`` from ``b = store[parent]`` under action ``a``; write it to ``store[child]``.
+    """Algorithm 2: sample ``b'`` from ``b`` (store slot ``parent``) under action ``a``, into slot ``child``.
 
     1. Predict every hypothesis (Algorithm 1, lines 2-6).
     2. Sample ``z`` from the predicted mixture (eq. 25): hypothesis ``m`` is the first whose
@@ -80,13 +140,8 @@ def belief_step(model, store, parent: int, a: int, child: int, u_hyp: float, n0:
 
     Parameters
     ----------
-    model : tuple
-        ``(actions (A, 6), disp (n + 1, M, 3), Q (9, 9), K (3, 3), R_cb (3, 3), t_cb (3,),
-        R (2, 2), min_depth, clutter_loglik, width, height, entropy_floor, n)``.
-    store : tuple
-        ``(mean (S, M, 9), cov (S, M, 9, 9), logw (S, M), k (S,), H (S,), observed (S,),
-        pmean (M, 9), pcov (M, 9, 9), z_hat (M, 2), depth (M,), G (M, 2, 9), Sz (M, 2, 2),
-        z (2,))``; the last seven are scratch.
+    model : BeliefModel
+    store : BeliefStore
     parent, child : int
         Store slots of ``b`` and ``b'`` (distinct).
     a : int
@@ -99,14 +154,19 @@ def belief_step(model, store, parent: int, a: int, child: int, u_hyp: float, n0:
     Returns
     -------
     float
-        The reward; ``store[5][child]`` records whether ``z`` was observed.
+        The reward; ``store.observed[child]`` records whether ``z`` was observed.
     """
-    actions, disp, Q, Kc, R_cb, t_cb, Rz, min_depth, clutter, width, height, floor, n = model
-    mean, cov, logw, ks, H, observed, pmean, pcov, z_hat, depth, G, Sz, z = store
+    actions, disp, Q, K, R_cb, t_cb, R = model.actions, model.disp, model.Q, model.K, model.R_cb, model.t_cb, model.R
+    min_depth, clutter, width, height = model.min_depth, model.clutter_loglik, model.width, model.height
+    floor, n = model.entropy_floor, model.n
+    mean, cov, logw, ks, H, observed = store.mean, store.cov, store.log_weights, store.k, store.entropy, store.observed
+    pmean, pcov, z_hat, depth, G, Sz, z = (
+        store.pred_mean, store.pred_cov, store.z_hat, store.depth, store.G, store.S, store.z
+    )  # fmt: skip
     k = ks[parent]
     j = 0 if k == 0 else (k - 1) % n + 1
     predict_kernel(
-        mean[parent], cov[parent], actions[a], disp[j], Q, Kc, R_cb, t_cb, Rz, pmean, pcov, z_hat, depth, G, Sz
+        mean[parent], cov[parent], actions[a], disp[j], Q, K, R_cb, t_cb, R, pmean, pcov, z_hat, depth, G, Sz
     )
     M = pmean.shape[0]
     lw = logw[parent]
@@ -127,7 +187,7 @@ def belief_step(model, store, parent: int, a: int, child: int, u_hyp: float, n0:
         seen = 0.0 <= z[0] < width and 0.0 <= z[1] < height
     if seen:
         update_kernel(
-            pmean, pcov, z_hat, depth, G, Sz, lw, z, Rz, min_depth, clutter, mean[child], cov[child], logw[child]
+            pmean, pcov, z_hat, depth, G, Sz, lw, z, R, min_depth, clutter, mean[child], cov[child], logw[child]
         )
     else:
         mean[child, :, :] = pmean
@@ -140,12 +200,16 @@ def belief_step(model, store, parent: int, a: int, child: int, u_hyp: float, n0:
     return reward_kernel(H[parent], H[child], floor)
 
 
-@jit
+@kernel
 def sample_rewards(model, store, parent: int, child: int, action_idx, u_hyp, normals, out) -> int:
     """Run Algorithm 2 ``N`` times for each listed action (the greedy policy's Monte Carlo).
 
     Parameters
     ----------
+    model : BeliefModel
+    store : BeliefStore
+    parent, child : int
+        Store slots of ``b`` and of the (overwritten) samples ``b'``.
     action_idx : ndarray of int, shape (B,)
     u_hyp : ndarray, shape (B, N)
     normals : ndarray, shape (B, N, 2)
@@ -157,28 +221,30 @@ def sample_rewards(model, store, parent: int, child: int, action_idx, u_hyp, nor
     int
         How many of the ``B N`` samples were observed.
     """
+    observed = store.observed
     seen = 0
     for b in range(action_idx.shape[0]):
         for i in range(u_hyp.shape[1]):
             out[b, i] = belief_step(
                 model, store, parent, action_idx[b], child, u_hyp[b, i], normals[b, i, 0], normals[b, i, 1]
             )
-            seen += store[5][child]
+            seen += observed[child]
     return seen
 
 
-@jit
+@kernel
 def init_node(tree, c: int, parent: int, slot: int, u_perm) -> None:
     """Reset state node ``c`` (child of ``parent`` via widening slot ``slot``; -1 for the root).
 
     Its widening order is the Fisher-Yates permutation of ``0 .. A-1`` driven by the uniforms
-    ``u_perm (A,)``: position ``w`` swaps with ``w + floor(u_perm[w] (A - w))``.
+    ``u_perm (A,)``: position ``w`` swaps with ``w + floor(u_perm[w] (A - w))``. ``tree`` is a
+    :class:`TreeArrays`.
     """
-    (visits, widened, order, n_sa, total_sa, first_child, n_children, n_trans, reward_in, next_sibling,
-     parent_node, parent_slot, counters) = tree  # fmt: skip
+    order = tree.order
     A = order.shape[1]
-    visits[c] = 0
-    widened[c] = 0
+    n_sa, total_sa, first_child, n_children = tree.n_sa, tree.total_sa, tree.first_child, tree.n_children
+    tree.visits[c] = 0
+    tree.widened[c] = 0
     for q in range(A):
         order[c, q] = q
         n_sa[c, q] = 0
@@ -192,14 +258,53 @@ def init_node(tree, c: int, parent: int, slot: int, u_perm) -> None:
         tmp = order[c, w]
         order[c, w] = order[c, jj]
         order[c, jj] = tmp
-    n_trans[c] = 0
-    reward_in[c] = 0.0
-    next_sibling[c] = -1
-    parent_node[c] = parent
-    parent_slot[c] = slot
+    tree.n_trans[c] = 0
+    tree.reward_in[c] = 0.0
+    tree.next_sibling[c] = -1
+    tree.parent[c] = parent
+    tree.parent_slot[c] = slot
 
 
-@numba.njit(nogil=True, inline="always")
+@kernel(inline="always")
+def ucb_score(total_reward: float, n: int, log_t: float, k_ucb: float) -> float:
+    """UCB1 score of an edge, eq. 28: ``totalReward / (n + 1) + k_ucb sqrt(log t / (n + 1))``.
+
+    Parameters
+    ----------
+    total_reward : float
+        ``totalReward_t(b, u)``, the sum of the returns backed up through the edge.
+    n : int
+        ``n_t(b, u)``, the applications of ``u`` at ``b`` so far.
+    log_t : float
+        ``log t`` with ``t`` the visits of ``b``, the current one included (``t >= 1``).
+    k_ucb : float
+        Exploration constant (Table I: 10).
+    """
+    n1 = n + 1.0
+    return total_reward / n1 + k_ucb * math.sqrt(log_t / n1)
+
+
+@kernel(inline="always")
+def actions_available(t: int, C_u: float, alpha_u: float, n_actions: int) -> int:
+    """Action progressive widening (Sec. V-B-2): ``min(A, ceil(C_u t^alpha_u))`` actions at visit ``t``.
+
+    The k-th action of the node's widening order becomes available once ``k <= ceil(C_u t^alpha_u)``;
+    ``t`` counts the visits of the node, the current one included.
+    """
+    return min(n_actions, int(math.ceil(C_u * t**alpha_u)))
+
+
+@kernel(inline="always")
+def may_add_child(n_children: int, n: int, C: float, alpha: float) -> bool:
+    """State progressive widening (Sec. V-B-2): a new child ``b'`` while ``#children <= ceil(C n^alpha)``.
+
+    ``n = n_t(b, u)`` counts the applications of the edge *before* this one, so the first always
+    samples a child; otherwise an existing child is taken with probability ``n(b, u, b') / n(b, u)``.
+    """
+    return n_children <= int(math.ceil(C * n**alpha))
+
+
+@kernel(inline="always", cache=False)
 def dpw_search(step, model, store, tree, par, depth_max: int, U, Z, P) -> int:
     """Run ``U.shape[0]`` MCTS-DPW iterations from node 0 (Sec. V-B), growing ``tree`` in place.
 
@@ -209,14 +314,9 @@ def dpw_search(step, model, store, tree, par, depth_max: int, U, Z, P) -> int:
         Generative model ``step(model, store, parent, a, child, u, n0, n1) -> reward`` that
         writes the sampled successor of state slot ``parent`` into slot ``child``.
     model, store : tuple
-        Passed through to ``step``.
-    tree : tuple of arrays (capacity S state nodes, A actions)
-        ``visits (S,)`` t(b); ``widened (S,)`` number of actions made available;
-        ``order (S, A)`` the node's widening order (a random permutation, :func:`init_node`);
-        ``n_sa (S, A)`` n(b, u) per widening slot; ``total_sa (S, A)`` totalReward(b, u);
-        ``first_child (S, A)``, ``n_children (S, A)``; ``n_trans (S,)`` n(b, u, b') of the
-        transition into each node; ``reward_in (S,)`` its reward; ``next_sibling (S,)``;
-        ``parent (S,)`` parent node; ``parent_slot (S,)``; ``counters (1,)`` = [number of nodes].
+        Passed through to ``step`` (for Algorithm 2: :class:`BeliefModel`, :class:`BeliefStore`).
+    tree : TreeArrays
+        Capacity S state nodes, A actions.
     par : ndarray, shape (5,)
         ``k_ucb, C, alpha, C_u, alpha_u``.
     depth_max : int
@@ -233,8 +333,9 @@ def dpw_search(step, model, store, tree, par, depth_max: int, U, Z, P) -> int:
     int
         Number of generative-model calls made.
     """
-    (visits, widened, order, n_sa, total_sa, first_child, n_children, n_trans, reward_in, next_sibling,
-     parent_node, parent_slot, counters) = tree  # fmt: skip
+    visits, widened, order, n_sa, total_sa = tree.visits, tree.widened, tree.order, tree.n_sa, tree.total_sa
+    first_child, n_children, n_trans, next_sibling = tree.first_child, tree.n_children, tree.n_trans, tree.next_sibling
+    reward_in, counters = tree.reward_in, tree.counters
     A = order.shape[1]
     k_ucb = par[P_KUCB]
     C = par[P_C]
@@ -250,22 +351,17 @@ def dpw_search(step, model, store, tree, par, depth_max: int, U, Z, P) -> int:
         for d in range(depth_max):
             visits[s] += 1
             t = visits[s]
-            # Action progressive widening: the k-th action is available once k <= ceil(C_u t^alpha_u).
-            allowed = min(A, int(math.ceil(C_u * t**alpha_u)))
-            widened[s] = allowed
-            # UCB1, eq. 28.
+            widened[s] = actions_available(t, C_u, alpha_u, A)
             lt = math.log(t)
             best = -np.inf
             kb = 0
-            for kk in range(widened[s]):
-                n1p = n_sa[s, kk] + 1.0
-                score = total_sa[s, kk] / n1p + k_ucb * math.sqrt(lt / n1p)
+            for kk in range(widened[s]):  # the best UCB1 score; the first in widening order on a tie
+                score = ucb_score(total_sa[s, kk], n_sa[s, kk], lt, k_ucb)
                 if score > best:
                     best = score
                     kb = kk
-            # State progressive widening: a new child while #children <= ceil(C n(b,u)^alpha).
             nsa = n_sa[s, kb]
-            if n_children[s, kb] <= int(math.ceil(C * nsa**alpha)):
+            if may_add_child(n_children[s, kb], nsa, C, alpha):
                 c = counters[0]
                 counters[0] = c + 1
                 init_node(tree, c, s, kb, P[it, d])
@@ -298,7 +394,7 @@ def dpw_search(step, model, store, tree, par, depth_max: int, U, Z, P) -> int:
     return calls
 
 
-@jit
+@kernel
 def dpw_search_belief(model, store, tree, par, depth_max: int, U, Z, P) -> int:
     """:func:`dpw_search` with Algorithm 2 (:func:`belief_step`) as the generative model (cached)."""
     return dpw_search(belief_step, model, store, tree, par, depth_max, U, Z, P)

@@ -12,13 +12,18 @@ A state is a Gaussian-mixture belief (eq. 23), an action a row of the control ta
 4. ``r = log max(H(b), floor) - log max(H(b'), floor)`` (eq. 27, :mod:`.reward`).
 
 The updater is the estimator's own (:class:`~fg_motioncomm.estimators.ekf.MultiHypothesisEKF`):
-its camera, noise, clutter model and waypoint schedule, through the compiled kernels of
-:mod:`fg_motioncomm.estimators._ekf_kernels`. The planners never look inside a belief; they
-hand slots of a belief *store* (arrays indexed by tree node) to :func:`._kernels.belief_step`.
+its camera, noise, clutter model and waypoint schedule. Two implementations, as for the EKF:
+:func:`sample_transition` is Algorithm 2 written with the numpy EKF, line by line
+(``backend="numpy"``); the default ``backend="numba"`` runs the compiled
+:func:`._kernels.belief_step` on the estimator's compiled kernels, which is what the searches
+call. ``tests/test_planners.py`` holds the two to 1e-10. The planners never look inside a belief;
+they hand slots of a belief *store* (:class:`._kernels.BeliefStore`, arrays indexed by tree node)
+to the compiled kernel.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -28,7 +33,12 @@ from fg_motioncomm.belief import ENTROPY_FLOOR, GaussianMixtureBelief
 from fg_motioncomm.estimators.ekf import MultiHypothesisEKF, empty_prediction
 from fg_motioncomm.geometry import Array
 from fg_motioncomm.planners import _kernels
+from fg_motioncomm.planners.base import action_table
+from fg_motioncomm.planners.reward import log_entropy_reward
 from fg_motioncomm.scenario import paper_actions
+
+#: Implementations of Algorithm 2 accepted by :class:`BeliefMDP`.
+BACKENDS = ("numba", "numpy")
 
 
 @dataclass(frozen=True)
@@ -66,42 +76,49 @@ class BeliefMDP:
         :func:`~fg_motioncomm.scenario.paper_actions` (35 actions).
     entropy_floor : float
         Floor (nats) on both entropies of eq. 27.
+    backend : {"numba", "numpy"}
+        How :meth:`transition` and :meth:`generate` compute Algorithm 2: ``"numba"`` (default)
+        with the compiled :func:`._kernels.belief_step`, the searches' kernel; ``"numpy"`` with
+        :func:`sample_transition`, the readable reference. The searches (MCTS, greedy) only run
+        the compiled kernel and refuse a ``"numpy"`` MDP.
     """
 
     ekf: MultiHypothesisEKF
     actions: Array = field(default_factory=paper_actions)
     entropy_floor: float = ENTROPY_FLOOR
-    _model: tuple = field(init=False, repr=False)
+    backend: str = "numba"
+    _model: _kernels.BeliefModel = field(init=False, repr=False)
+    _ekf_numpy: MultiHypothesisEKF | None = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        acts = np.array(self.actions, dtype=float)
-        if acts.ndim != 2 or acts.shape[1] != 6 or acts.shape[0] < 1 or not np.all(np.isfinite(acts)):
-            raise ValueError(f"actions: expected a finite array of shape (A >= 1, 6), got shape {acts.shape}")
-        acts = np.ascontiguousarray(acts)
-        acts.setflags(write=False)
+        acts = action_table(self.actions)
         object.__setattr__(self, "actions", acts)
         if not float(self.entropy_floor) > 0.0:
             raise ValueError(f"entropy_floor: must be positive, got {self.entropy_floor!r}")
+        if self.backend not in BACKENDS:
+            raise ValueError(f"backend: expected 'numba' or 'numpy', got {self.backend!r}")
         ekf = self.ekf
         n = ekf.waypoints.shape[1] - 1
         disp = np.ascontiguousarray(np.stack([ekf.displacement(j) for j in range(n + 1)]))  # row j(k)
         cam = ekf.camera
-        model = (
-            acts,
-            disp,
-            np.ascontiguousarray(ekf.Q),
-            np.ascontiguousarray(cam.K),
-            np.ascontiguousarray(cam.R_cb),
-            np.ascontiguousarray(cam.t_cb),
-            np.ascontiguousarray(ekf.R),
-            float(cam.min_depth),
-            float(ekf.clutter_loglik),
-            float(cam.width),
-            float(cam.height),
-            float(self.entropy_floor),
-            int(n),
+        model = _kernels.BeliefModel(
+            actions=acts,
+            disp=disp,
+            Q=np.ascontiguousarray(ekf.Q),
+            K=np.ascontiguousarray(cam.K),
+            R_cb=np.ascontiguousarray(cam.R_cb),
+            t_cb=np.ascontiguousarray(cam.t_cb),
+            R=np.ascontiguousarray(ekf.R),
+            min_depth=float(cam.min_depth),
+            clutter_loglik=float(ekf.clutter_loglik),
+            width=float(cam.width),
+            height=float(cam.height),
+            entropy_floor=float(self.entropy_floor),
+            n=int(n),
         )
         object.__setattr__(self, "_model", model)
+        numpy_ekf = dataclasses.replace(ekf, backend="numpy") if self.backend == "numpy" else None
+        object.__setattr__(self, "_ekf_numpy", numpy_ekf)
 
     @property
     def n_actions(self) -> int:
@@ -113,46 +130,46 @@ class BeliefMDP:
         """Number of hypotheses ``M``."""
         return self.ekf.n_hypotheses
 
-    def model_tuple(self) -> tuple:
+    def model_tuple(self) -> _kernels.BeliefModel:
         """The constants handed to the kernels (see :func:`._kernels.belief_step`)."""
         return self._model
 
-    def new_store(self, capacity: int) -> tuple:
+    def new_store(self, capacity: int) -> _kernels.BeliefStore:
         """Empty belief store with ``capacity`` slots plus scratch (see :func:`._kernels.belief_step`)."""
         M = self.n_hypotheses
         p = empty_prediction(M)  # scratch of the compiled prediction
-        return (
-            np.zeros((capacity, M, 9)),
-            np.zeros((capacity, M, 9, 9)),
-            np.zeros((capacity, M)),
-            np.zeros(capacity, dtype=np.int64),
-            np.zeros(capacity),
-            np.zeros(capacity, dtype=np.bool_),
-            p.mean,
-            p.cov,
-            p.z_hat,
-            p.depth,
-            p.G,
-            p.S,
-            np.empty(2),
+        return _kernels.BeliefStore(
+            mean=np.zeros((capacity, M, 9)),
+            cov=np.zeros((capacity, M, 9, 9)),
+            log_weights=np.zeros((capacity, M)),
+            k=np.zeros(capacity, dtype=np.int64),
+            entropy=np.zeros(capacity),
+            observed=np.zeros(capacity, dtype=np.bool_),
+            pred_mean=p.mean,
+            pred_cov=p.cov,
+            z_hat=p.z_hat,
+            depth=p.depth,
+            G=p.G,
+            S=p.S,
+            z=np.empty(2),
         )
 
-    def load(self, store: tuple, slot: int, belief: GaussianMixtureBelief) -> None:
-        """Copy ``belief`` into ``store[slot]`` (with its entropy)."""
+    def load(self, store: _kernels.BeliefStore, slot: int, belief: GaussianMixtureBelief) -> None:
+        """Copy ``belief`` into slot ``slot`` of ``store`` (with its entropy)."""
         if belief.n_hypotheses != self.n_hypotheses:
             raise ValueError(f"belief: expected {self.n_hypotheses} hypotheses, got {belief.n_hypotheses}")
-        store[0][slot] = belief.mean
-        store[1][slot] = belief.cov
-        store[2][slot] = belief.log_weights
-        store[3][slot] = belief.k
-        store[4][slot] = belief.entropy
-        store[5][slot] = True
+        store.mean[slot] = belief.mean
+        store.cov[slot] = belief.cov
+        store.log_weights[slot] = belief.log_weights
+        store.k[slot] = belief.k
+        store.entropy[slot] = belief.entropy
+        store.observed[slot] = True
 
     @staticmethod
-    def belief_at(store: tuple, slot: int) -> GaussianMixtureBelief:
-        """A copy of the belief in ``store[slot]``."""
+    def belief_at(store: _kernels.BeliefStore, slot: int) -> GaussianMixtureBelief:
+        """A copy of the belief in slot ``slot`` of ``store``."""
         return GaussianMixtureBelief.trusted(
-            store[0][slot].copy(), store[1][slot].copy(), store[2][slot].copy(), int(store[3][slot])
+            store.mean[slot].copy(), store.cov[slot].copy(), store.log_weights[slot].copy(), int(store.k[slot])
         )
 
     def transition(self, belief: GaussianMixtureBelief, action: int, u_hyp: float, normals: ArrayLike) -> Transition:
@@ -172,14 +189,72 @@ class BeliefMDP:
         a = int(action)
         if not 0 <= a < self.n_actions:
             raise ValueError(f"action: expected an index in [0, {self.n_actions}), got {action!r}")
-        n0, n1 = (float(v) for v in np.asarray(normals, dtype=float).reshape(2))
+        n = np.asarray(normals, dtype=float).reshape(2)
+        if self.backend == "numpy":
+            if belief.n_hypotheses != self.n_hypotheses:
+                raise ValueError(f"belief: expected {self.n_hypotheses} hypotheses, got {belief.n_hypotheses}")
+            return sample_transition(self._ekf_numpy, belief, self.actions[a], float(u_hyp), n, self.entropy_floor)
         store = self.new_store(2)
         self.load(store, 0, belief)
-        r = _kernels.belief_step(self._model, store, 0, a, 1, float(u_hyp), n0, n1)
-        observed = bool(store[5][1])
-        return Transition(self.belief_at(store, 1), float(r), observed, store[12].copy() if observed else None)
+        r = _kernels.belief_step(self._model, store, 0, a, 1, float(u_hyp), float(n[0]), float(n[1]))
+        observed = bool(store.observed[1])
+        return Transition(self.belief_at(store, 1), float(r), observed, store.z.copy() if observed else None)
 
     def generate(self, belief: GaussianMixtureBelief, action: int, rng: np.random.Generator) -> Transition:
         """Algorithm 2: sample ``(b', r)`` for ``action`` at ``belief`` with random numbers from ``rng``."""
         u = float(rng.random())
         return self.transition(belief, action, u, rng.standard_normal(2))
+
+
+def require_compiled(mdp: BeliefMDP, policy: str) -> None:
+    """Refuse a ``backend="numpy"`` MDP for a search, which runs the compiled Algorithm 2 only."""
+    if mdp.backend != "numba":
+        raise ValueError(
+            f"mdp: the {policy} policy runs the compiled Algorithm 2 (backend='numba'), got backend={mdp.backend!r}"
+        )
+
+
+def sample_transition(
+    ekf: MultiHypothesisEKF,
+    belief: GaussianMixtureBelief,
+    u: Array,
+    u_hyp: float,
+    normals: Array,
+    entropy_floor: float = ENTROPY_FLOOR,
+) -> Transition:
+    """Algorithm 2 with the numpy EKF: the readable twin of the compiled :func:`._kernels.belief_step`.
+
+    Parameters
+    ----------
+    ekf : MultiHypothesisEKF
+        The updater (its ``backend`` is used as it is; :class:`BeliefMDP` passes a numpy one).
+    belief : GaussianMixtureBelief
+        ``b`` after ``belief.k`` steps.
+    u : ndarray, shape (6,)
+        Control ``(u_rot, u_trans)`` (rad, m).
+    u_hyp : float
+        Uniform in [0, 1): the hypothesis of eq. 25 is the first whose cumulative weight exceeds it.
+    normals : ndarray, shape (2,)
+        Standard normals ``n`` of the pixel noise: ``z = h(mu_bar_m) + L_m n``, ``L_m L_m^T = H_m``.
+    entropy_floor : float
+        Floor (nats) of eq. 27.
+
+    Returns
+    -------
+    Transition
+        ``b'``, the reward, whether ``z`` was observed, and ``z``.
+    """
+    # Line 1: mu_bar^(m) and H^(m) of every hypothesis (Algorithm 1, lines 2-6).
+    pred = ekf.predict(belief, u)
+    # Line 2, eq. 25: z ~ sum_m phi^(m) N(h(mu_bar^(m)), H^(m)), as m ~ phi, then z ~ N(h(mu_bar^(m)), H^(m)).
+    m = min(int(np.searchsorted(np.cumsum(belief.weights), u_hyp, side="right")), belief.n_hypotheses - 1)
+    z = None
+    if pred.depth[m] > ekf.camera.min_depth:  # a sender behind the camera is not seen
+        z_m = pred.z_hat[m] + np.linalg.cholesky(pred.S[m]) @ normals
+        if ekf.camera.inside(z_m, pred.depth[m]):  # nor is a pixel outside the image
+            z = z_m
+    # Line 3: b' from u and z with Algorithm 1 (the prediction, weights unchanged, when z is missing).
+    next_belief = ekf.update(belief, pred, z)
+    # Line 4: the reward, eq. 27 (exactly 0 when z is missing: the entropy is unchanged).
+    reward = log_entropy_reward(belief.entropy, next_belief.entropy, entropy_floor)
+    return Transition(next_belief, reward, z is not None, z)

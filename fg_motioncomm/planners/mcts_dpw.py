@@ -32,6 +32,7 @@ tree bit for bit (and a time budget only truncates it at a chunk boundary).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Callable
@@ -43,7 +44,7 @@ from fg_motioncomm.belief import GaussianMixtureBelief
 from fg_motioncomm.geometry import Array
 from fg_motioncomm.planners import _kernels
 from fg_motioncomm.planners.base import PlanInfo, argmax_random_ties
-from fg_motioncomm.planners.belief_mdp import BeliefMDP
+from fg_motioncomm.planners.belief_mdp import BeliefMDP, require_compiled
 
 #: Iterations per compiled call; the wall-clock budget is checked between chunks.
 CHUNK = 64
@@ -190,12 +191,9 @@ class DPWTree:
         """State nodes in use."""
         return int(self.counters[0])
 
-    def as_tuple(self) -> tuple:
-        """The arrays in the order the kernel expects."""
-        return (
-            self.visits, self.widened, self.order, self.n_sa, self.total_sa, self.first_child, self.n_children,
-            self.n_trans, self.reward_in, self.next_sibling, self.parent, self.parent_slot, self.counters,
-        )  # fmt: skip
+    def as_tuple(self) -> _kernels.TreeArrays:
+        """The arrays as the kernels take them (a named tuple with the same field names)."""
+        return _kernels.TreeArrays(**{f.name: getattr(self, f.name) for f in dataclasses.fields(self)})
 
     def reset(self, u_perm: Array) -> None:
         """Clear the tree to a root node whose widening order is driven by ``u_perm`` (A,)."""
@@ -237,13 +235,19 @@ class MCTSDPWPlanner:
     ----------
     tree : DPWTree
         The tree of the last :meth:`plan` call (reused buffers: it is overwritten by the next).
-    store : tuple
+    store : BeliefStore
         Beliefs of the tree's nodes (slot = node id), see :meth:`BeliefMDP.new_store`.
+
+    Raises
+    ------
+    ValueError
+        ``mdp.backend`` is not ``"numba"`` (the search runs the compiled Algorithm 2).
     """
 
     name = "mcts"
 
     def __init__(self, mdp: BeliefMDP, params: DPWParams | None = None) -> None:
+        require_compiled(mdp, self.name)
         self.mdp = mdp
         self.params = DPWParams() if params is None else params
         capacity = 1 + self.params.iterations * self.params.depth
