@@ -513,11 +513,11 @@ def test_ties_are_broken_at_random() -> None:
 
 
 def test_planners_import_one_way() -> None:
-    """models -> estimators -> planners: no experiment, cli or sim import from the planners."""
+    """models -> estimators -> planners: importing the planners loads no running, reporting, cli or sim module."""
     code = (
         "import sys, fg_motioncomm.planners; "
-        "bad = [m for m in sys.modules if m.split('.')[0] == 'sim' or m.startswith(('fg_motioncomm.experiment', "
-        "'fg_motioncomm.cli'))]; print(bad); sys.exit(1 if bad else 0)"
+        "bad = [m for m in sys.modules if m.split('.')[0] == 'sim' or m.startswith(('fg_motioncomm.running', "
+        "'fg_motioncomm.reporting', 'fg_motioncomm.cli'))]; print(bad); sys.exit(1 if bad else 0)"
     )
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stdout + res.stderr

@@ -18,6 +18,7 @@ ROOT = Path(__file__).resolve().parents[1]
 #: Rank of each part; a module may import parts of its own rank or below, never above.
 RANKS = {
     "fg_motioncomm.errors": 0,
+    "fg_motioncomm._jit": 0,
     "fg_motioncomm.geometry": 0,
     "fg_motioncomm.scenario": 1,
     "fg_motioncomm.belief": 1,
