@@ -92,10 +92,8 @@ def log_loss(weights: ArrayLike, true_index: int, floor: float = LOG_LOSS_FLOOR)
 
     Parameters
     ----------
-    weights : array-like, shape (K + 1, M)
-        Class probabilities after each step.
-    true_index : int
-        Index of the true class.
+    weights, true_index
+        As for :func:`class_error`: ``(K + 1, M)`` class probabilities, the true class's index.
     floor : float
         Smallest probability used (default :data:`LOG_LOSS_FLOOR`).
 
@@ -112,14 +110,8 @@ def brier_score(weights: ArrayLike, true_index: int) -> Array:
     """Multi-class Brier score ``sum_m (P(m) - [m = m_true])^2`` per step.
 
     Summed over the classes, not divided by ``M``: 0 for certainty in the true class, 2 for
-    certainty in a wrong one, ``1 - 1/M`` for a uniform belief.
-
-    Parameters
-    ----------
-    weights : array-like, shape (K + 1, M)
-        Class probabilities after each step.
-    true_index : int
-        Index of the true class.
+    certainty in a wrong one, ``1 - 1/M`` for a uniform belief. ``weights`` (``(K + 1, M)``) and
+    ``true_index`` are as for :func:`class_error`.
 
     Returns
     -------

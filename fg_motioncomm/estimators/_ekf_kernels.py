@@ -118,6 +118,7 @@ def _compose(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
 
 @kernel
 def _mm(A: np.ndarray, B: np.ndarray, out: np.ndarray) -> None:
+    """out = A @ B, summed in index order (no reassociation: results are reproducible)."""
     n, k = A.shape
     m = B.shape[1]
     for i in range(n):
@@ -130,15 +131,8 @@ def _mm(A: np.ndarray, B: np.ndarray, out: np.ndarray) -> None:
 
 @kernel
 def _mmt(A: np.ndarray, B: np.ndarray, out: np.ndarray) -> None:
-    """out = A @ B.T"""
-    n, k = A.shape
-    m = B.shape[0]
-    for i in range(n):
-        for j in range(m):
-            acc = 0.0
-            for r in range(k):
-                acc += A[i, r] * B[j, r]
-            out[i, j] = acc
+    """out = A @ B.T (:func:`_mm` on the transposed view: the same sums in the same order)."""
+    _mm(A, B.T, out)
 
 
 @kernel(inline="always")
