@@ -25,7 +25,7 @@ import os
 import tempfile
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, TextIO, TypeVar
 
 import numpy as np
 
@@ -105,6 +105,99 @@ def read_json(path: str | os.PathLike[str]) -> Any:
 T = TypeVar("T")
 
 
+def new_file_mode() -> int:
+    """Permissions of a new output file: ``0666`` less the process umask (``0644`` under umask 022).
+
+    Every writer (JSON, PNG, GIF, MP4) gives its files this mode, as ``open`` would; the temporary
+    files they are written through start as ``0600``.
+    """
+    try:  # Linux: read the umask without changing it (changing it races with other threads)
+        with open("/proc/self/status", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("Umask:"):
+                    return 0o666 & ~int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
+def _mode_for(target: Path) -> int:
+    """The mode to give ``target``: its own when it exists (a replaced file keeps it), else :func:`new_file_mode`."""
+    try:
+        return target.stat().st_mode & 0o777
+    except OSError:
+        return new_file_mode()
+
+
+def check_output_path(path: str | os.PathLike[str], option: str = "path") -> Path:
+    """Refuse, before any work, an output file name that cannot be written; nothing is created.
+
+    Parameters
+    ----------
+    path : path
+        The file a command will write (its missing parent folders would be created then).
+    option : str
+        The parameter that gave it, named in the message.
+
+    Raises
+    ------
+    InputError
+        ``path`` is a folder, or its nearest existing ancestor is a file or not writable.
+    """
+    target = Path(path)
+    if target.is_dir():
+        raise InputError(f"{option}: {os.fspath(target)!r} is a folder, not a file name")
+    if target.exists() and not os.access(target, os.W_OK):
+        raise InputError(f"{option}: cannot write {os.fspath(target)!r}: permission denied")
+    check_output_folder(target.parent, option, what=os.fspath(target))
+    return target
+
+
+def check_output_folder(path: str | os.PathLike[str], option: str = "path", what: str | None = None) -> Path:
+    """Refuse an output folder that cannot be created or written; nothing is created.
+
+    Raises
+    ------
+    InputError
+        ``path`` (or its nearest existing ancestor) is a file, or is not writable.
+    """
+    folder = Path(path)
+    shown = what if what is not None else os.fspath(folder)
+    ancestor = folder
+    while not ancestor.exists():
+        if ancestor.parent == ancestor:
+            break
+        ancestor = ancestor.parent
+    if ancestor.exists() and not ancestor.is_dir():
+        raise InputError(f"{option}: cannot write {shown!r}: {os.fspath(ancestor)!r} is a file, not a folder")
+    if ancestor.exists() and not os.access(ancestor, os.W_OK | os.X_OK):
+        raise InputError(f"{option}: cannot write {shown!r}: permission denied in {os.fspath(ancestor)!r}")
+    return folder
+
+
+def safe_file_stem(name: str, fallback: str = "unnamed") -> str:
+    """A file name built from a user-given name that stays in the folder it is put in.
+
+    Letters and digits of any script, ``-``, ``_`` and ``.`` are kept; every other run of
+    characters (path separators, spaces, control characters, ``..``) becomes one ``_``; leading
+    dots and underscores go (no hidden files, no ``..``). An empty result is ``fallback``.
+
+    Examples
+    --------
+    >>> safe_file_stem("../../x")
+    'x'
+    >>> safe_file_stem("paper-ellipses")
+    'paper-ellipses'
+    """
+    import re
+
+    stem = re.sub(r"[^\w.-]+", "_", str(name))
+    stem = re.sub(r"\.{2,}", "_", stem).lstrip("._")[:100]
+    return stem or fallback
+
+
 @contextlib.contextmanager
 def atomic_output(path: str | os.PathLike[str], option: str = "path") -> Iterator[Path]:
     """Yield a temporary file next to ``path``; on success it replaces ``path``, on failure it goes.
@@ -128,8 +221,10 @@ def atomic_output(path: str | os.PathLike[str], option: str = "path") -> Iterato
     except OSError as err:
         raise InputError(f"{option}: cannot write {os.fspath(target)!r}: {err.strerror or err}") from None
     tmp = Path(name)
+    mode = _mode_for(target)
     try:
         yield tmp
+        os.chmod(tmp, mode)
         os.replace(tmp, target)
     except OSError as err:
         raise InputError(f"{option}: cannot write {os.fspath(target)!r}: {err.strerror or err}") from None
@@ -175,12 +270,22 @@ def _plain(obj: Any) -> Any:
     return obj
 
 
-def dumps_json(obj: Any) -> str:
+def dumps_json(obj: Any, indent: int = 0, lead: int = 0) -> str:
     """Serialise to JSON text, one value per line only where a line would be too long.
 
     Short containers (a waypoint, a row of a matrix, a step) stay on one line; longer ones are
     broken up with an indent of 2, so the files read well and diff well. NumPy arrays and
     scalars are accepted.
+
+    Parameters
+    ----------
+    obj : object
+        JSON-compatible value.
+    indent : int
+        Indent of the line the value starts on (a value nested in a file written piece by piece,
+        as :class:`~fg_motioncomm.formats.trace.TraceWriter` does).
+    lead : int
+        Characters before the value on its first line (its key).
 
     Raises
     ------
@@ -202,15 +307,15 @@ def dumps_json(obj: Any) -> str:
             return "{\n" + ",\n".join(items) + "\n" + pad + "}"
         return "[\n" + ",\n".join(inner + encode(v, indent + 2) for v in value) + "\n" + pad + "]"
 
-    return encode(_plain(obj), 0)
+    return encode(_plain(obj), indent, lead)
 
 
 def write_json_atomic(path: str | os.PathLike[str], obj: Any) -> None:
     """Write ``obj`` as JSON to ``path`` so that readers see the old file or the new one, whole.
 
-    The text is built first (``NaN``/infinite numbers refused), then written to a temporary file
-    in the same directory, ``fsync``-ed and moved over ``path`` with ``os.replace``. Missing
-    parent directories are created. A new file gets mode 0644; a replaced file keeps its mode.
+    The text is built first (``NaN``/infinite numbers refused), then written through
+    :func:`atomic_text_file`. Missing parent directories are created. A new file gets
+    :func:`new_file_mode` (0644 under umask 022); a replaced file keeps its mode.
 
     Parameters
     ----------
@@ -226,20 +331,37 @@ def write_json_atomic(path: str | os.PathLike[str], obj: Any) -> None:
     InputError
         The file cannot be written (one line naming it).
     """
-    target = Path(path)
     try:
         text = dumps_json(obj) + "\n"
     except (TypeError, ValueError) as err:
         raise ValueError(f"{os.fspath(path)}: cannot write as JSON: {err}") from err
+    with atomic_text_file(path) as fh:
+        fh.write(text)
+
+
+@contextlib.contextmanager
+def atomic_text_file(path: str | os.PathLike[str]) -> Iterator[TextIO]:
+    """A text file to write ``path`` through: a temporary file that replaces ``path`` when the block ends.
+
+    The temporary file is in the target's folder (created if missing); at the end it is
+    ``fsync``-ed, given the mode of :func:`write_json_atomic` and moved over ``path`` with
+    ``os.replace``. If the block raises, the temporary file is removed and ``path`` is untouched.
+
+    Raises
+    ------
+    InputError
+        The file cannot be written (one line naming it).
+    """
+    target = Path(path)
     try:
         target.parent.mkdir(parents=True, exist_ok=True)
-        mode = target.stat().st_mode & 0o777 if target.exists() else 0o644
+        mode = _mode_for(target)
         fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
     except OSError as err:
         raise InputError(f"{os.fspath(path)}: cannot write ({err.strerror or err})") from None
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
+            yield fh
             fh.flush()
             os.fsync(fh.fileno())
         os.chmod(tmp, mode)

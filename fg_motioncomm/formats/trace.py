@@ -13,20 +13,24 @@ order; ``map_class`` may be any class of maximal weight (ties allowed).
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from pathlib import Path
+from typing import Any, TextIO
 
 import numpy as np
 
 from fg_motioncomm.belief import GaussianMixtureBelief, entropy_from_log_weights
 from fg_motioncomm.errors import InputError
 from fg_motioncomm.formats.jsonio import (
+    atomic_text_file,
     check_format,
     check_keys,
     class_map,
+    dumps_json,
     expect_list,
     expect_object,
     expect_str,
@@ -96,24 +100,106 @@ def trace_to_dict(
         A belief with the wrong number of hypotheses or a ``k`` out of sequence (a caller's bug).
     """
     names = [str(c) for c in class_names]
-    steps = []
-    for i, b in enumerate(beliefs):
-        if b.n_hypotheses != len(names):
-            raise ValueError(f"trace: belief {i} has {b.n_hypotheses} hypotheses, expected {len(names)} ({names})")
-        if b.k != i:
-            raise ValueError(f"trace: belief {i} has k = {b.k}; beliefs must be given for k = 0, 1, ... in order")
-        w = b.weights
-        steps.append(
-            {
-                "k": i,
-                "weights": {c: float(w[m]) for m, c in enumerate(names)},
-                "entropy": float(b.entropy),
-                "map_class": names[b.map_index],
-                "mean": {c: b.mean[m].tolist() for m, c in enumerate(names)},
-                "cov": {c: b.cov[m].tolist() for m, c in enumerate(names)},
-            }
-        )
+    steps = [trace_step(i, b, names) for i, b in enumerate(beliefs)]
     return {"format": TRACE_FORMAT, "estimator": str(estimator), "classes": names, "steps": steps}
+
+
+def trace_step(i: int, belief: GaussianMixtureBelief, names: Sequence[str]) -> dict[str, Any]:
+    """``steps[i]`` of a ``fgmc-trace/1`` object: the belief after ``i`` steps (see :func:`trace_to_dict`).
+
+    Raises
+    ------
+    ValueError
+        The belief has the wrong number of hypotheses or ``belief.k != i`` (a caller's bug).
+    """
+    if belief.n_hypotheses != len(names):
+        raise ValueError(f"trace: belief {i} has {belief.n_hypotheses} hypotheses, expected {len(names)} ({names})")
+    if belief.k != i:
+        raise ValueError(f"trace: belief {i} has k = {belief.k}; beliefs must be given for k = 0, 1, ... in order")
+    w = belief.weights
+    return {
+        "k": i,
+        "weights": {c: float(w[m]) for m, c in enumerate(names)},
+        "entropy": float(belief.entropy),
+        "map_class": names[belief.map_index],
+        "mean": {c: belief.mean[m].tolist() for m, c in enumerate(names)},
+        "cov": {c: belief.cov[m].tolist() for m, c in enumerate(names)},
+    }
+
+
+class TraceWriter:
+    """Write a ``fgmc-trace/1`` file one belief at a time, so that memory stays flat on long runs.
+
+    The file is the same, byte for byte, as :func:`save_trace` of the whole run writes, and it
+    appears only when the writer is closed (atomically, like every output; an exception inside
+    the ``with`` block leaves no file).
+
+    Parameters
+    ----------
+    path : path or text stream
+        The trace file, or an open text stream (``sys.stdout``) to write to directly.
+    estimator : str
+    class_names : sequence of str, length M
+
+    Examples
+    --------
+    >>> with TraceWriter("trace.json", "isam2", log.codebook.class_names) as trace:   # doctest: +SKIP
+    ...     replay(log, on_step=trace.write, keep_beliefs=False)
+    """
+
+    def __init__(self, path: str | os.PathLike[str] | TextIO, estimator: str, class_names: Sequence[str]) -> None:
+        self.path = path if hasattr(path, "write") else Path(path)
+        self.estimator = str(estimator)
+        self.names = [str(c) for c in class_names]
+        self.steps = 0
+        self.bytes_written = 0
+        self._stack: contextlib.ExitStack | None = None
+        self._fh: TextIO | None = None
+
+    def __enter__(self) -> TraceWriter:
+        stack = contextlib.ExitStack()
+        self._fh = self.path if hasattr(self.path, "write") else stack.enter_context(atomic_text_file(self.path))
+        self._stack = stack
+        head = '{\n  "format": ' + dumps_json(TRACE_FORMAT, 2, 10) + ',\n  "estimator": '
+        head += dumps_json(self.estimator, 2, 13) + ',\n  "classes": ' + dumps_json(self.names, 2, 11)
+        self._write(head + ',\n  "steps": [\n')
+        return self
+
+    def _write(self, text: str) -> None:
+        assert self._fh is not None, "TraceWriter: use it in a with block"
+        self._fh.write(text)
+        self.bytes_written += len(text.encode("utf-8"))
+
+    def write(self, belief: GaussianMixtureBelief) -> None:
+        """Append the belief after ``self.steps`` steps (``belief.k`` must equal it)."""
+        text = "    " + dumps_json(trace_step(self.steps, belief, self.names), 4)
+        self._write(text if self.steps == 0 else ",\n" + text)
+        self.steps += 1
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: Any) -> bool:
+        stack, self._stack = self._stack, None
+        assert stack is not None
+        if exc is None:
+            if self.steps == 0:
+                exc = ValueError("trace: no belief was written (a trace has at least the prior, k = 0)")
+                stack.__exit__(type(exc), exc, None)
+                raise exc
+            self._write("\n  ]\n}\n")
+        return bool(stack.__exit__(exc_type, exc, tb))
+
+
+def estimated_trace_bytes(belief: GaussianMixtureBelief, class_names: Sequence[str], steps: int) -> int:
+    """About how large (bytes) the ``fgmc-trace/1`` file of ``steps`` steps after ``belief`` will be.
+
+    One step of the trace is rendered from ``belief`` with every number given all its digits (a
+    prior's zeros and round numbers print short, later steps' do not); the header is added.
+    Within a few per cent on the paper's scenario.
+    """
+    offset = math.pi * 1e-7
+    typical = GaussianMixtureBelief.trusted(belief.mean + offset, belief.cov + offset, belief.log_weights.copy(), 0)
+    names = [str(c) for c in class_names]
+    one = len(dumps_json(trace_step(0, typical, names), 4).encode("utf-8")) + 2
+    return 100 + len(dumps_json(names).encode("utf-8")) + one * (steps + 1)
 
 
 def trace_from_dict(d: Any, field: str = "trace") -> Trace:
