@@ -481,6 +481,7 @@ def initialise_belief(
     cov_inflation: float | None = None,
     *,
     attitude_std_floor: float | None = None,
+    class_names: Sequence[str] | None = None,
 ) -> GaussianMixtureBelief:
     """Prior belief of Sec. IV-B from one stationary execution, ``k = 0``.
 
@@ -499,6 +500,8 @@ def initialise_belief(
         The ``sigma`` of eq. 22 (px); the paper uses 100.
     cov_inflation, attitude_std_floor : float, optional
         See :func:`fit_pose`.
+    class_names : sequence of str, optional
+        The classes' names, for messages (``codebook.classes.<name>: ...``; ``waypoints[m]`` without).
 
     Returns
     -------
@@ -509,7 +512,7 @@ def initialise_belief(
     Raises
     ------
     InputError
-        As :func:`fit_pose` (the message names the class index), or bad ``Q`` / ``sigma``.
+        As :func:`fit_pose` (the message names the class once), or bad ``Q`` / ``sigma``.
 
     Notes
     -----
@@ -549,7 +552,8 @@ def initialise_belief(
             # A class whose waypoints no pose can put in front of the camera cannot have produced
             # these observations: its likelihood is zero (weight 0, see below), not a user error.
             if "in front of the camera" not in str(err):
-                raise InputError(f"waypoints[{m}]: {err}") from err
+                where = f"waypoints[{m}]" if class_names is None else f"codebook.classes.{class_names[m]}"
+                raise InputError(f"{where}: {str(err).removeprefix('waypoints: ')}") from err
             failed[m] = str(err)
             continue
         mean[m] = np.concatenate([fit.omega, fit.t, W[m, 0]])
