@@ -32,6 +32,8 @@ Definitions where the spec leaves a choice (tested in ``tests/test_experiment.py
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -107,6 +109,60 @@ def decision_step(weights: ArrayLike, threshold: float = DECISION_THRESHOLD) -> 
     p = np.asarray(weights, dtype=float).max(axis=1)
     hits = np.flatnonzero(p > threshold)
     return int(hits[0]) if hits.size else None
+
+
+@dataclass(frozen=True)
+class Decision:
+    """A decoded message: the class the final belief settled on.
+
+    Attributes
+    ----------
+    class_name : str
+        The decided class (the final belief's most probable class).
+    class_index : int
+        Its index in the codebook's class order.
+    probability : float
+        Its final probability, above the threshold.
+    step : int
+        The step from which the belief named this class with a probability above the threshold
+        at every step to the end (``0 .. K``; 0 = right after initialisation).
+    """
+
+    class_name: str
+    class_index: int
+    probability: float
+    step: int
+
+
+def final_decision(
+    weights: ArrayLike, class_names: Sequence[str], threshold: float = DECISION_THRESHOLD
+) -> Decision | None:
+    """The decision of an episode's final belief, or ``None`` when it is undecided.
+
+    Decided means the final MAP class's probability exceeds ``threshold`` (the predicate of
+    :func:`decision_step`); the verdict comes from the posterior alone, never from the truth.
+
+    Parameters
+    ----------
+    weights : array-like, shape (K + 1, M)
+        Class probabilities after each step.
+    class_names : sequence of str, length M
+    threshold : float
+        Decision threshold on the MAP probability, in ``(0, 1)``.
+
+    Returns
+    -------
+    Decision or None
+    """
+    w = np.asarray(weights, dtype=float)
+    m = int(np.argmax(w[-1]))
+    p = w[:, m]
+    held = (p > threshold) & (w.argmax(axis=1) == m)
+    if not held[-1]:
+        return None
+    broken = np.flatnonzero(~held)
+    step = int(broken[-1]) + 1 if broken.size else 0
+    return Decision(str(class_names[m]), m, float(p[-1]), step)
 
 
 # ----------------------------------------------------------------------------- over episodes

@@ -32,7 +32,9 @@ def mdp() -> BeliefMDP:
 def runs(mdp: BeliefMDP) -> dict:
     """One 10-step episode per policy, all on the same seed (class tilted)."""
     return {
-        name: run_closed_loop(CB, ModelWorld(W, 2), make_policy(name, mdp), steps=STEPS, seed=7, true_class="tilted")
+        name: run_closed_loop(
+            CB, ModelWorld(W, 2), make_policy(name, mdp), steps=STEPS, seed=7, true_class="tilted", estimator="ekf"
+        )
         for name in POLICIES
     }
 
@@ -80,7 +82,9 @@ def test_policies_share_start_class_and_noise(runs: dict) -> None:
 
 
 def test_same_seed_same_episode(mdp: BeliefMDP, runs: dict) -> None:
-    again = run_closed_loop(CB, ModelWorld(W, 2), make_policy("mcts", mdp), steps=STEPS, seed=7, true_class="tilted")
+    again = run_closed_loop(
+        CB, ModelWorld(W, 2), make_policy("mcts", mdp), steps=STEPS, seed=7, true_class="tilted", estimator="ekf"
+    )
     assert episode_to_dict(again.log) == episode_to_dict(runs["mcts"].log)
     assert same_beliefs(again.beliefs, runs["mcts"].beliefs)
     other = run_closed_loop(CB, ModelWorld(W, 2), make_policy("mcts", mdp), steps=3, seed=8)
@@ -123,7 +127,7 @@ def test_cli_run_writes_a_replayable_log(tmp_path: Path, capsys: pytest.CaptureF
     text = capsys.readouterr().out
     rows = [line for line in text.splitlines() if line[:3].strip().isdigit()]
     assert [int(r[:3]) for r in rows] == list(range(5))
-    assert "P(narrow)" in text and "plan ms" in text and "final: P(true class narrow)" in text
+    assert "P(narrow)" in text and "plan ms" in text
     assert f"wrote {out}" in text
     log = load_episode(out)
     assert log.K == 4 and log.truth_class == "narrow"
@@ -133,6 +137,8 @@ def test_cli_run_writes_a_replayable_log(tmp_path: Path, capsys: pytest.CaptureF
         true_class="narrow",
     )  # fmt: skip
     assert episode_to_dict(lib.log) == episode_to_dict(log)
+    assert f"final: {lib.verdict.describe()};" in text  # the library's verdict, word for word
+    assert "sent: narrow" in lib.verdict.describe()
     assert main(["replay", str(out), "--out", str(tmp_path / "trace.json")]) == 0
 
 

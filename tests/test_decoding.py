@@ -25,6 +25,6 @@ def test_separable_codebook_is_decoded(seed: int, tmp_path: Path) -> None:
     assert final.weights[cb.index(true_class)] > 0.95
     assert cb.class_names[final.map_index] == true_class
     # the log on disk replays to the same beliefs as the log in memory
-    direct = replay(log)
+    direct = replay(log, estimator="ekf")
     np.testing.assert_array_equal(direct.beliefs[-1].log_weights, final.log_weights)
     assert load_episode(path).truth_class == true_class

@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from fg_motioncomm.belief import entropy_from_log_weights
 from fg_motioncomm.formats.episode import EpisodeLog
 from fg_motioncomm.metrics import pose_error_series
 from fg_motioncomm.reporting.summary import comparison_summary
@@ -15,15 +16,29 @@ from fg_motioncomm.running.closed_loop import ClosedLoopResult
 from fg_motioncomm.running.compare import LogComparison
 from fg_motioncomm.running.replay import ReplayResult
 
+#: ``fgmc replay`` prints every step of a log up to this many; a longer log gets about this many
+#: evenly spaced rows (and always the first and the last), the trace keeps every step.
+TABLE_MAX_ROWS = 100
 
-def replay_table(log: EpisodeLog, result: ReplayResult) -> str:
-    """Per-step table: control, observation, class probabilities, entropy, MAP, pose errors.
+
+def table_steps(K: int, max_rows: int | None = TABLE_MAX_ROWS) -> list[int]:
+    """The steps ``0 .. K`` a table shows: all of them, or about ``max_rows`` evenly spaced ones with 0 and K."""
+    if max_rows is None or K + 1 <= max_rows:
+        return list(range(K + 1))
+    stride = -(-K // max(max_rows - 1, 1))
+    return sorted({*range(0, K + 1, stride), K})
+
+
+def replay_table(log: EpisodeLog, result: ReplayResult, max_rows: int | None = TABLE_MAX_ROWS) -> str:
+    """Per-step table: control, observation, class probabilities, entropy, MAP, pose errors; then the verdict.
 
     Parameters
     ----------
     log : EpisodeLog
     result : ReplayResult
-        ``result.beliefs[k]`` is the belief after ``k`` steps of ``log``.
+        ``result.log_weights[k]`` is the belief after ``k`` steps of ``log``.
+    max_rows : int, optional
+        A log longer than this shows evenly spaced steps only (:func:`table_steps`); ``None``: all.
     """
     names = result.class_names
     width = max(8, *(len(n) + 2 for n in names))
@@ -42,8 +57,9 @@ def replay_table(log: EpisodeLog, result: ReplayResult) -> str:
     ]
     errors = None
     if has_truth:  # attitude (deg) and position / d0 errors of the MAP hypothesis, per step
-        errors = pose_error_series(log.truth_states, np.array([b.mean[b.map_index] for b in result.beliefs]))
-    for k, b in enumerate(result.beliefs):
+        errors = pose_error_series(log.truth_states, result.map_means)
+    shown = table_steps(log.K, max_rows)
+    for k in shown:
         if k == 0:
             ctrl, obs = f"{'':>5} {'':>4}", f"{'prior':>13}"
         else:
@@ -51,23 +67,29 @@ def replay_table(log: EpisodeLog, result: ReplayResult) -> str:
             z = log.observations[k - 1]
             ctrl = f"{u[4]:>+5.1f} {math.degrees(u[2]):>+4.0f}"
             obs = f"{'-':>13}" if z is None else f"{z[0]:>6.1f},{z[1]:>6.1f}"
-        w = b.weights
-        row = f"{k:>3}  {ctrl}  {obs}  " + "".join(f"{p:>{width + 3}.3f}" for p in w)
-        mark = "" if log.truth_class is None else ("*" if names[b.map_index] == log.truth_class else " ")
-        row += f"  {b.entropy:>6.3f}  {names[b.map_index] + mark:<{width}}"
+        lw = result.log_weights[k]
+        m = int(np.argmax(lw))
+        row = f"{k:>3}  {ctrl}  {obs}  " + "".join(f"{p:>{width + 3}.3f}" for p in np.exp(lw))
+        mark = "" if log.truth_class is None else ("*" if names[m] == log.truth_class else " ")
+        row += f"  {entropy_from_log_weights(lw):>6.3f}  {names[m] + mark:<{width}}"
         if has_truth:
             row += f"  {errors[0][k]:>7.2f}  {errors[1][k]:>5.3f}"
         lines.append(row)
-    final = result.beliefs[-1]
-    summary = f"final: P({names[final.map_index]}) = {final.weights[final.map_index]:.3f}, H = {final.entropy:.3f} nats"
+    lines.append(replay_summary(result))
+    notes = []
+    if len(shown) < log.K + 1:
+        notes.append(f"{len(shown)} of {log.K + 1} steps shown; the trace has every step")
     if log.truth_class is not None:
-        ok = names[final.map_index] == log.truth_class
-        summary += f", true class {log.truth_class}: {'decoded' if ok else 'NOT decoded'}"
-    summary += f"; {1e3 * np.median(result.step_seconds):.3f} ms per step (median)"
-    lines.append(summary)
-    if log.truth_class is not None:
-        lines.append("(* = MAP class is the true class; att/pos: errors of the MAP hypothesis, pos / initial distance)")
+        notes.append("* = MAP class is the true class; att/pos: errors of the MAP hypothesis, pos / initial distance")
+    if notes:
+        lines.append("(" + "; ".join(notes) + ")")
     return "\n".join(lines)
+
+
+def replay_summary(result: ReplayResult) -> str:
+    """The final line of ``fgmc replay``: the verdict, the final entropy and the time per step."""
+    ms = 1e3 * float(np.median(result.step_seconds)) if result.step_seconds.size else 0.0
+    return f"final: {result.verdict.describe()}; H = {result.final.entropy:.3f} nats; {ms:.3f} ms per step (median)"
 
 
 def _time(s: float) -> str:
@@ -277,17 +299,12 @@ class StepTable:
 
 
 def closed_loop_summary(result: ClosedLoopResult, elapsed_s: float) -> str:
-    """The final line of ``fgmc run`` and ``fgmc demo``: the decoded class and where the time went."""
-    log = result.log
-    names = log.codebook.class_names
-    m = log.codebook.index(log.truth_class)
+    """The final line of ``fgmc run`` and ``fgmc demo``: the verdict and where the time went."""
     final = result.beliefs[-1]
     K = len(result.steps)
     missing = sum(s.z is None for s in result.steps)
-    ok = final.map_index == m
     return (
-        f"final: P(true class {log.truth_class}) = {final.weights[m]:.3f}, MAP {names[final.map_index]} "
-        f"({'decoded' if ok else 'NOT decoded'}), H = {final.entropy:.3f} nats; {missing}/{K} steps without "
+        f"final: {result.verdict.describe()}; H = {final.entropy:.3f} nats; {missing}/{K} steps without "
         f"observation; planning {1e3 * float(np.median(result.plan_seconds)):.2f} ms per step (median), "
         f"episode {elapsed_s:.1f} s"
     )

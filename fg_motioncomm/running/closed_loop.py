@@ -36,8 +36,10 @@ from fg_motioncomm.errors import InputError
 from fg_motioncomm.formats.codebook import Codebook
 from fg_motioncomm.formats.episode import EpisodeLog
 from fg_motioncomm.geometry import Array
+from fg_motioncomm.metrics import DECISION_THRESHOLD, Decision
 from fg_motioncomm.planners.base import PlanInfo, Policy
-from fg_motioncomm.running.replay import initial_belief, make_estimator
+from fg_motioncomm.running.replay import DEFAULT_ESTIMATOR, initial_belief, make_estimator
+from fg_motioncomm.running.verdict import Verdict, check_threshold, episode_verdict
 from fg_motioncomm.running.world import World, make_world
 
 if TYPE_CHECKING:
@@ -122,6 +124,10 @@ class ClosedLoopResult:
     beliefs : list of GaussianMixtureBelief
         After 0 (the initialisation), 1, ..., K steps.
     steps : list of StepRecord
+    verdict : Verdict
+        Decoded or undecided, from the final belief (:mod:`~fg_motioncomm.running.verdict`).
+    restarts : tuple of (step, hypothesis, message)
+        Graphs the estimator restarted after a numerical failure (iSAM2 only).
     """
 
     log: EpisodeLog
@@ -129,6 +135,13 @@ class ClosedLoopResult:
     estimator: str
     beliefs: list[GaussianMixtureBelief]
     steps: list[StepRecord]
+    verdict: Verdict
+    restarts: tuple[tuple[int, int, str], ...] = ()
+
+    @property
+    def decision(self) -> Decision | None:
+        """The decoded class, its probability and the step since which it held; ``None``: undecided."""
+        return self.verdict.decision
 
     @property
     def plan_seconds(self) -> Array:
@@ -147,7 +160,7 @@ def run_closed_loop(
     policy: Policy,
     *,
     steps: int = 30,
-    estimator: str = "ekf",
+    estimator: str = DEFAULT_ESTIMATOR,
     seed: int | np.random.SeedSequence = 0,
     Q: Array | None = None,
     R: Array | None = None,
@@ -155,6 +168,7 @@ def run_closed_loop(
     on_init: Callable[[GaussianMixtureBelief], None] | None = None,
     on_step: Callable[[StepRecord], None] | None = None,
     isam2_settings: ISAM2Settings | None = None,
+    threshold: float = DECISION_THRESHOLD,
 ) -> ClosedLoopResult:
     """Run one closed-loop episode and record it.
 
@@ -170,7 +184,8 @@ def run_closed_loop(
     steps : int
         Steps after initialisation (30 = 6 executions for n = 5).
     estimator : str
-        Any name :func:`~fg_motioncomm.running.replay.make_estimator` accepts.
+        Any name :func:`~fg_motioncomm.running.replay.make_estimator` accepts (default
+        :data:`~fg_motioncomm.running.replay.DEFAULT_ESTIMATOR`).
     seed : int or SeedSequence
         Episode seed; see the module docstring for the streams derived from it.
     Q, R : ndarray, optional
@@ -184,6 +199,8 @@ def run_closed_loop(
         Called with each :class:`StepRecord` as soon as the step is done (progress output).
     isam2_settings : ISAM2Settings, optional
         Settings of the ``"isam2"`` estimator (default ``ISAM2Settings()``).
+    threshold : float
+        Decision threshold of the verdict, in ``(0, 1)`` (default 0.95).
 
     Returns
     -------
@@ -192,10 +209,11 @@ def run_closed_loop(
     Raises
     ------
     InputError
-        ``steps < 1``, an unknown estimator, or an initialisation that cannot be done.
+        ``steps < 1``, a bad threshold, an unknown estimator, or an initialisation that cannot be done.
     """
     if steps < 1:
         raise InputError(f"steps: must be at least 1, got {steps}")
+    threshold = check_threshold(threshold)
     Q = np.asarray(world.Q if Q is None else Q, dtype=float)
     R = np.asarray(world.R if R is None else R, dtype=float)
     init_obs = world.reset(np.random.default_rng(seed_sequence(seed, 0, 0)))
@@ -228,7 +246,10 @@ def run_closed_loop(
         truth_class=true_class,
         truth_states=np.array(states) if true_class is not None else None,
     )
-    return ClosedLoopResult(log, policy.name, est.name, beliefs, records)
+    restarts = tuple(getattr(est, "restarts", ()))
+    weights = np.array([b.weights for b in beliefs])
+    verdict = episode_verdict(log, weights, beliefs[0], beliefs[-1], restarts, threshold)
+    return ClosedLoopResult(log, policy.name, est.name, beliefs, records, verdict, restarts)
 
 
 def run_episode(
@@ -237,13 +258,14 @@ def run_episode(
     *,
     world: str = "model",
     policy: str = "mcts",
-    estimator: str = "ekf",
+    estimator: str = DEFAULT_ESTIMATOR,
     steps: int = 30,
     seed: int | np.random.SeedSequence = 0,
     params: DPWParams | None = None,
     isam2_settings: ISAM2Settings | None = None,
     on_init: Callable[[GaussianMixtureBelief], None] | None = None,
     on_step: Callable[[StepRecord], None] | None = None,
+    threshold: float = DECISION_THRESHOLD,
 ) -> ClosedLoopResult:
     """One closed-loop episode, assembled from names: world, policy, estimator (the one wiring).
 
@@ -261,14 +283,15 @@ def run_episode(
         The class the world's sender flies; must be in the codebook.
     world : {"model", "physics"}
     policy : {"mcts", "greedy", "random", "stay"}
-    estimator : {"ekf", "isam2"}
+    estimator : {"isam2", "ekf"}
+        Default :data:`~fg_motioncomm.running.replay.DEFAULT_ESTIMATOR`.
     steps : int
         Steps after initialisation (``>= 1``).
     seed : int or SeedSequence
         Episode seed (streams as in :func:`run_closed_loop`).
     params : DPWParams, optional
         MCTS settings (default ``DPWParams()``, the paper's).
-    isam2_settings, on_init, on_step
+    isam2_settings, on_init, on_step, threshold
         As for :func:`run_closed_loop`, which runs the episode and whose result is returned.
 
     Raises
@@ -289,5 +312,5 @@ def run_episode(
         raise InputError(str(err)) from None
     return run_closed_loop(
         codebook, w, pol, steps=steps, estimator=estimator, seed=seed, true_class=true_class,
-        on_init=on_init, on_step=on_step, isam2_settings=isam2_settings,
+        on_init=on_init, on_step=on_step, isam2_settings=isam2_settings, threshold=threshold,
     )  # fmt: skip

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -15,16 +16,18 @@ import numpy as np
 
 from fg_motioncomm.belief import GaussianMixtureBelief
 from fg_motioncomm.errors import InputError
+from fg_motioncomm.estimators import DEFAULT_ESTIMATOR, ESTIMATORS
 from fg_motioncomm.estimators.base import EKFEstimator, Estimator
 from fg_motioncomm.estimators.ekf import MultiHypothesisEKF
 from fg_motioncomm.estimators.init import initialise_belief
 from fg_motioncomm.formats.episode import EpisodeLog, load_episode
+from fg_motioncomm.metrics import DECISION_THRESHOLD, Decision
+from fg_motioncomm.running.verdict import Verdict, check_threshold, episode_verdict
 
 if TYPE_CHECKING:
     from fg_motioncomm.estimators.isam2 import ISAM2Settings
 
-#: Estimator names accepted by :func:`make_estimator`.
-ESTIMATORS = ("ekf", "isam2")
+__all__ = ["DEFAULT_ESTIMATOR", "ESTIMATORS", "ReplayResult", "check_estimator", "make_estimator", "replay"]
 
 
 def check_estimator(name: str) -> str:
@@ -61,20 +64,49 @@ class ReplayResult:
     estimator : str
     class_names : tuple of str
     beliefs : list of GaussianMixtureBelief
-        Beliefs after 0 (the prior), 1, ..., K steps.
+        Beliefs after 0 (the prior), 1, ..., K steps; empty when the replay was run with
+        ``keep_beliefs=False`` (a long run streamed through ``on_step``).
     step_seconds : ndarray, shape (K,)
         Wall-clock time of each step (s).
+    log_weights : ndarray, shape (K + 1, M)
+        Log class probabilities after each step (always kept).
+    map_means : ndarray, shape (K + 1, 9)
+        Mean of the most probable hypothesis after each step (always kept).
+    prior, final : GaussianMixtureBelief
+        The beliefs after 0 and K steps.
+    verdict : Verdict
+        Decoded or undecided, from the final belief (:mod:`~fg_motioncomm.running.verdict`).
+    restarts : tuple of (step, hypothesis, message)
+        Graphs the estimator restarted after a numerical failure (iSAM2 only).
     """
 
     estimator: str
     class_names: tuple[str, ...]
     beliefs: list[GaussianMixtureBelief]
     step_seconds: np.ndarray
+    log_weights: np.ndarray
+    map_means: np.ndarray
+    prior: GaussianMixtureBelief
+    final: GaussianMixtureBelief
+    verdict: Verdict
+    restarts: tuple[tuple[int, int, str], ...] = ()
+
+    @property
+    def weights(self) -> np.ndarray:
+        """Class probabilities after each step, shape (K + 1, M)."""
+        return np.exp(self.log_weights)
+
+    @property
+    def decision(self) -> Decision | None:
+        """The decoded class, its probability and the step since which it held; ``None``: undecided."""
+        return self.verdict.decision
 
     def to_trace(self) -> dict:
-        """The ``fgmc-trace/1`` object of this replay."""
+        """The ``fgmc-trace/1`` object of this replay (needs the beliefs: ``keep_beliefs=True``)."""
         from fg_motioncomm.formats.trace import trace_to_dict
 
+        if len(self.beliefs) != len(self.log_weights):
+            raise ValueError("to_trace: the beliefs were not kept (keep_beliefs=False); stream them with on_step")
         return trace_to_dict(self.estimator, self.class_names, self.beliefs)
 
 
@@ -84,41 +116,90 @@ def initial_belief(log: EpisodeLog) -> GaussianMixtureBelief:
         return log.prior
     if log.init_observations is None:
         raise InputError("prior: the log has neither a prior nor init_observations")
-    return initialise_belief(np.asarray(log.codebook.waypoints), log.init_observations, log.camera, log.R, log.Q)
+    return initialise_belief(
+        np.asarray(log.codebook.waypoints), log.init_observations, log.camera, log.R, log.Q,
+        class_names=log.codebook.class_names,
+    )  # fmt: skip
 
 
 def replay(
-    log: EpisodeLog | str | os.PathLike[str], estimator: str = "ekf", isam2_settings: ISAM2Settings | None = None
+    log: EpisodeLog | str | os.PathLike[str],
+    estimator: str = DEFAULT_ESTIMATOR,
+    isam2_settings: ISAM2Settings | None = None,
+    *,
+    threshold: float = DECISION_THRESHOLD,
+    on_step: Callable[[GaussianMixtureBelief], None] | None = None,
+    keep_beliefs: bool = True,
 ) -> ReplayResult:
     """Run an estimator over a recorded log.
 
     Parameters
     ----------
     log : EpisodeLog or path
-        A validated log, or the path of a ``fgmc-episode/1`` file.
-    estimator : {"ekf", "isam2"}
-        Which estimator to run.
+        A validated log, or the path of a ``fgmc-episode/1`` file (then a refusal names it).
+    estimator : {"isam2", "ekf"}
+        Which estimator to run (default :data:`DEFAULT_ESTIMATOR`).
     isam2_settings : ISAM2Settings, optional
         Lag, chart and relinearisation of the ``"isam2"`` estimator (default ``ISAM2Settings()``).
+    threshold : float
+        Decision threshold of the verdict, in ``(0, 1)`` (default 0.95).
+    on_step : callable, optional
+        Called with every belief as soon as it is known, ``k = 0`` (the prior) to ``K``: to
+        stream a trace (:class:`~fg_motioncomm.formats.trace.TraceWriter`) or show progress.
+    keep_beliefs : bool
+        Keep every belief in :attr:`ReplayResult.beliefs`; ``False`` keeps only the per-step
+        weights and MAP means, so that memory stays flat on a long log.
 
     Returns
     -------
     ReplayResult
 
+    Raises
+    ------
+    InputError
+        An unknown estimator, a bad threshold, or a log the estimator cannot start from.
+
     Examples
     --------
     >>> result = replay("episode.json")                     # doctest: +SKIP
-    >>> result.beliefs[-1].weights                          # doctest: +SKIP
+    >>> result.verdict.describe()                           # doctest: +SKIP
+    'decoded narrow: P = 0.991 > 0.95 since step 12; right (sent: narrow)'
     """
+    source = None
     if not isinstance(log, EpisodeLog):
+        source = os.fspath(log)
         log = load_episode(log)
     check_estimator(estimator)
-    prior = initial_belief(log)
+    threshold = check_threshold(threshold)
+    try:
+        prior = initial_belief(log)
+    except InputError as err:
+        if source is None:
+            raise
+        raise InputError(f"{source}: {err}") from None
     est = make_estimator(estimator, log, prior, isam2_settings)
-    beliefs = [prior]
-    times = []
-    for u, z in zip(log.controls, log.observations, strict=True):
+    K, M = log.K, prior.n_hypotheses
+    log_w = np.empty((K + 1, M))
+    map_means = np.empty((K + 1, 9))
+    times = np.empty(K)
+    beliefs = [prior] if keep_beliefs else []
+
+    def record(k: int, b: GaussianMixtureBelief) -> None:
+        log_w[k] = b.log_weights
+        map_means[k] = b.mean[b.map_index]
+        if on_step is not None:
+            on_step(b)
+
+    record(0, prior)
+    b = prior
+    for k, (u, z) in enumerate(zip(log.controls, log.observations, strict=True), start=1):
         t0 = time.perf_counter()
-        beliefs.append(est.step(u, z))
-        times.append(time.perf_counter() - t0)
-    return ReplayResult(estimator, tuple(log.codebook.class_names), beliefs, np.array(times))
+        b = est.step(u, z)
+        times[k - 1] = time.perf_counter() - t0
+        if keep_beliefs:
+            beliefs.append(b)
+        record(k, b)
+    restarts = tuple(getattr(est, "restarts", ()))
+    verdict = episode_verdict(log, np.exp(log_w), prior, b, restarts, threshold)
+    names = tuple(log.codebook.class_names)
+    return ReplayResult(estimator, names, beliefs, times, log_w, map_means, prior, b, verdict, restarts)
