@@ -58,10 +58,11 @@ def plan_benchmarks(ekf: MultiHypothesisEKF, beliefs: list, repeats: int, seed: 
     plan_time_s : dict
         ``{"mcts", "greedy", "random"}`` (s).
     breakdown : dict
-        Where an MCTS search spends its time: ``plan_ms``, ``generative_calls`` (mean per search),
-        ``algorithm2_us`` (one Algorithm-2 call, timed inside greedy's batch), ``algorithm2_ms``
-        (= calls x that) and ``tree_and_overhead_ms`` (the rest: tree descent, UCB, widening,
-        random draws, Python).
+        Where an MCTS search spends its time (:func:`mcts_breakdown`): ``plan_ms``,
+        ``generative_calls`` (mean per search), ``algorithm2_us`` (one Algorithm-2 call, timed
+        inside greedy's batch), ``algorithm2_ms`` (= calls x that, capped at the search time),
+        ``tree_and_overhead_ms`` (the rest: tree descent, UCB, widening, random draws, Python),
+        ``algorithm2_share`` and ``capped``.
     """
     from fg_motioncomm.planners import BeliefMDP, GreedyPlanner, MCTSDPWPlanner, RandomPolicy
 
@@ -90,14 +91,44 @@ def plan_benchmarks(ekf: MultiHypothesisEKF, beliefs: list, repeats: int, seed: 
         per_call.append((time.perf_counter() - t0) / (len(beliefs) * mdp.n_actions * greedy.samples_per_action))
     alg2 = float(np.median(per_call))
     n_calls = float(np.mean(calls))
-    breakdown = {
-        "plan_ms": times["mcts"] * 1e3,
-        "generative_calls": n_calls,
-        "algorithm2_us": alg2 * 1e6,
-        "algorithm2_ms": n_calls * alg2 * 1e3,
-        "tree_and_overhead_ms": times["mcts"] * 1e3 - n_calls * alg2 * 1e3,
+    return times, mcts_breakdown(times["mcts"], n_calls, alg2)
+
+
+def mcts_breakdown(plan_s: float, generative_calls: float, algorithm2_s: float) -> dict[str, float | bool]:
+    """Split an MCTS search's time into its Algorithm-2 calls and the rest (tree, UCB, widening, Python).
+
+    One Algorithm-2 call is timed inside greedy's batch, where it runs back to back and may be
+    faster or slower than inside a search; so ``calls x one call`` can exceed the search time. It
+    is capped at the search time (``capped``), so that neither share is negative or above 100 %.
+
+    Parameters
+    ----------
+    plan_s : float
+        Median time of one search (s).
+    generative_calls : float
+        Mean Algorithm-2 calls per search.
+    algorithm2_s : float
+        Time of one call (s).
+
+    Returns
+    -------
+    dict
+        ``plan_ms``, ``generative_calls``, ``algorithm2_us``, ``algorithm2_ms`` (at most
+        ``plan_ms``), ``tree_and_overhead_ms`` (at least 0), ``algorithm2_share`` in [0, 1],
+        ``capped``.
+    """
+    plan_ms = max(float(plan_s), 0.0) * 1e3
+    raw_ms = max(float(generative_calls) * float(algorithm2_s), 0.0) * 1e3
+    alg2_ms = min(raw_ms, plan_ms)
+    return {
+        "plan_ms": plan_ms,
+        "generative_calls": float(generative_calls),
+        "algorithm2_us": float(algorithm2_s) * 1e6,
+        "algorithm2_ms": alg2_ms,
+        "tree_and_overhead_ms": plan_ms - alg2_ms,
+        "algorithm2_share": alg2_ms / plan_ms if plan_ms > 0 else 0.0,
+        "capped": raw_ms > plan_ms,
     }
-    return times, breakdown
 
 
 def isam2_step_benchmark(repeats: int, seed: int, steps: int = 1000) -> dict[str, float]:

@@ -9,13 +9,14 @@ median time per step.
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
+from fg_motioncomm.belief import GaussianMixtureBelief
 from fg_motioncomm.errors import InputError
 from fg_motioncomm.formats.episode import EpisodeLog, load_episode
 from fg_motioncomm.metrics import pose_error_series
@@ -63,6 +64,7 @@ def compare_log(
     estimators: Sequence[str],
     name: str | None = None,
     isam2_settings: ISAM2Settings | None = None,
+    on_step: Callable[[GaussianMixtureBelief], None] | None = None,
 ) -> LogComparison:
     """Replay one log with every estimator and compare them against the first.
 
@@ -75,11 +77,13 @@ def compare_log(
         Label of the log in the result (default: its path).
     isam2_settings : ISAM2Settings, optional
         Settings of the ``"isam2"`` estimator (default ``ISAM2Settings()``).
+    on_step : callable, optional
+        Called with every belief of every replay (progress output), as :func:`~.replay.replay` does.
     """
     label = name if name is not None else (str(log) if not isinstance(log, EpisodeLog) else "log")
     if not isinstance(log, EpisodeLog):
         log = load_episode(log)
-    results: dict[str, ReplayResult] = {e: replay(log, e, isam2_settings) for e in estimators}
+    results: dict[str, ReplayResult] = {e: replay(log, e, isam2_settings, on_step=on_step) for e in estimators}
     ref = results[estimators[0]]
     W_ref = np.array([b.weights for b in ref.beliefs])
     map_ref = np.array([b.map_index for b in ref.beliefs])

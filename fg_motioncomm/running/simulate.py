@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -66,6 +67,7 @@ def simulate_episode(
     camera: Camera | None = None,
     Q: Array | None = None,
     R: Array | None = None,
+    on_step: Callable[[int], None] | None = None,
 ) -> EpisodeLog:
     """Record one episode of ``steps`` steps after the stationary initial execution.
 
@@ -82,6 +84,8 @@ def simulate_episode(
         Defaults to a :class:`ModelWorld` with the given camera and noise.
     camera, Q, R : optional
         The paper's camera, ``Q`` and ``R`` (Table I) by default; written into the log.
+    on_step : callable, optional
+        Called with the number of steps done after each step (progress output).
 
     Returns
     -------
@@ -104,7 +108,7 @@ def simulate_episode(
     seen = [z for z in init_obs if z is not None]
     last_z = seen[-1] if seen else None
     last_yaw = 0.0
-    for _ in range(steps):
+    for k in range(steps):
         u = policy(last_z, last_yaw, rng)
         z = world.step(u, rng)
         controls.append(u)
@@ -112,6 +116,8 @@ def simulate_episode(
         states.append(world.true_state())
         last_yaw = float(u[2])
         last_z = z
+        if on_step is not None:
+            on_step(k + 1)
     return dataclasses.replace(
         episode_header(codebook, world, Q, R, init_obs),
         controls=np.array(controls),
