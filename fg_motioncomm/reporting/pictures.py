@@ -6,14 +6,19 @@ of the log:
 
 * the frame is re-rendered (:mod:`sim.camera`) from the log's true state ``truth.states[k]``
   with a background drawn from ``seed``; for a physics-world log the geometry is the one the
-  detector saw, the background and pixel noise are new;
+  detector saw, the background is new. Frames are drawn without pixel noise and exposure
+  changes (:data:`ANIMATION_RENDER`): they are for people, and a noise-free GIF of a 30-step
+  episode is about 1 MB instead of 4;
 * the log's observation ``z_k`` (``steps[k-1].z``, the detection for a physics-world log) is a
   white cross-hair, or "no detection";
 * every hypothesis' predicted projection ``h(mu_bar)`` (Algorithm 1, line 3, from the estimator's
   belief after ``k - 1`` steps and ``u_{k-1}``; at ``k = 0`` the prior's ``h(mu_0)``) is a dot
   with the 2-sigma ellipse of its innovation covariance ``H`` (line 6), coloured by the class
   probability after step ``k``'s update (colour bar in the side panel; viridis: dark = 0,
-  yellow = 1). Predictions outside the image are drawn as hollow dots on the border.
+  yellow = 1). Predictions outside the image are drawn as hollow dots on the border. The legend
+  says this in plain words ("predicted position", "detection"). The most probable hypotheses
+  are labelled (rows that never overlap); the side panel lists as many classes as fit, most
+  probable first, and sums up the rest, so a 40-class codebook draws as well as the paper's.
 
 The top-down plot shows, from the truth, the receiver's path with its heading and field of view
 every few steps, the sender's path, the true class's waypoints, and the MAP hypothesis'
@@ -37,11 +42,13 @@ from fg_motioncomm.formats.episode import EpisodeLog
 from fg_motioncomm.formats.jsonio import atomic_output
 from fg_motioncomm.geometry import Array, so3_exp
 from fg_motioncomm.models import observe
-from sim.camera import Background, FrameRenderer
+from sim.camera import Background, FrameRenderer, RenderParams
 from sim.sender import TrajectoryPlane
 
 #: Width of the side panel of each animation frame (px).
 PANEL_WIDTH = 240
+#: How animation frames are rendered: no pixel noise, no exposure changes (small GIFs).
+ANIMATION_RENDER = RenderParams(noise_sd=0.0, gain_range=(1.0, 1.0))
 
 
 @dataclass(frozen=True)
@@ -94,6 +101,36 @@ def _ellipse(img: np.ndarray, centre: Array, S: Array, colour: tuple[int, int, i
     cv2.ellipse(img, c, axes, angle, 0, 360, colour, 1, cv2.LINE_AA)
 
 
+def _ascii(name: str) -> str:
+    """A class name OpenCV's fonts can draw (they have ASCII only): other characters as ``?``."""
+    return "".join(c if 32 <= ord(c) < 127 else "?" for c in name)
+
+
+def _fit(text: str, font: int, scale: float, width: int) -> str:
+    """``text`` shortened with ``~`` until it is at most ``width`` px wide at ``scale``."""
+    while len(text) > 1 and cv2.getTextSize(text, font, scale, 1)[0][0] > width:
+        text = text[:-2] + "~"
+    return text
+
+
+def label_rows(wanted: list[float], low: float, high: float, gap: float) -> list[float]:
+    """Baselines for labels that want to sit at ``wanted`` (px), at least ``gap`` apart, within ``[low, high]``.
+
+    The order of ``wanted`` is kept; labels are pushed down where they crowd, then the block is
+    moved up if it ran past ``high``. Used so that no two hypothesis labels overlap.
+    """
+    order = np.argsort(wanted, kind="stable")
+    rows = np.empty(len(wanted))
+    y = -math.inf
+    for i in order:
+        y = max(float(wanted[i]), y + gap, low)
+        rows[i] = y
+    over = (rows.max() - high) if len(rows) else 0.0
+    if over > 0:
+        rows = np.maximum(rows - over, low + gap * np.argsort(np.argsort(rows)))
+    return rows.tolist()
+
+
 def annotate_frame(
     image: np.ndarray,
     k: int,
@@ -102,6 +139,10 @@ def annotate_frame(
     belief: GaussianMixtureBelief,
 ) -> np.ndarray:
     """The camera image with the observation and the hypotheses, plus the side panel.
+
+    The :data:`IMAGE_LABELS` most probable hypotheses in view are labelled, their labels set in
+    rows that do not overlap; the side panel lists the classes by probability, as many as fit
+    (the true class always among them), and sums up the others.
 
     Parameters
     ----------
@@ -126,7 +167,8 @@ def annotate_frame(
     weights = belief.weights
     colours = weight_colours(weights)
     font = cv2.FONT_HERSHEY_SIMPLEX
-    for m in np.argsort(weights):  # most probable drawn last, on top
+    drawn: list[tuple[int, tuple[int, int]]] = []
+    for m in np.argsort(weights, kind="stable"):  # most probable drawn last, on top
         z, colour = pred.z_hat[m], colours[m]
         if not pred.depth[m] > cam.min_depth or not np.all(np.isfinite(z)):
             continue
@@ -137,14 +179,20 @@ def annotate_frame(
             _ellipse(img, z, pred.S[m], colour)
         cv2.circle(img, c, 4, colour, -1 if inside else 2, cv2.LINE_AA)
         cv2.circle(img, c, 5, (0, 0, 0), 1, cv2.LINE_AA)
-        # labels fanned out to the right, one row per class, with a leader line
-        anchor = (min(c[0] + 40, w - 70), int(np.clip(c[1] - 30 + 16 * m, 12, h - 4)))
+        drawn.append((int(m), c))
+    # labels of the most probable hypotheses, to the right of their dots, in rows that never overlap
+    labelled = sorted(drawn, key=lambda mc: -weights[mc[0]])[:IMAGE_LABELS]
+    rows = label_rows([c[1] + 4.0 for _, c in labelled], 14.0, h - 6.0, LABEL_GAP)
+    for (m, c), y in zip(labelled, rows, strict=True):
+        text = _fit(_ascii(names[m]), font, 0.45, 110)
+        x = min(c[0] + 30, w - 24 - cv2.getTextSize(text, font, 0.45, 1)[0][0])
+        anchor = (x, int(round(y)))
         cv2.line(img, c, (anchor[0] - 3, anchor[1] - 4), (0, 0, 0), 3, cv2.LINE_AA)
-        cv2.line(img, c, (anchor[0] - 3, anchor[1] - 4), colour, 1, cv2.LINE_AA)
+        cv2.line(img, c, (anchor[0] - 3, anchor[1] - 4), colours[m], 1, cv2.LINE_AA)
         cv2.rectangle(img, (anchor[0] - 2, anchor[1] - 10), (anchor[0] + 8, anchor[1]), (0, 0, 0), -1)
-        cv2.rectangle(img, (anchor[0] - 1, anchor[1] - 9), (anchor[0] + 7, anchor[1] - 1), colour, -1)
-        cv2.putText(img, names[m], (anchor[0] + 12, anchor[1]), font, 0.45, (0, 0, 0), 3, cv2.LINE_AA)
-        cv2.putText(img, names[m], (anchor[0] + 12, anchor[1]), font, 0.45, (255, 255, 255), 1, cv2.LINE_AA)
+        cv2.rectangle(img, (anchor[0] - 1, anchor[1] - 9), (anchor[0] + 7, anchor[1] - 1), colours[m], -1)
+        cv2.putText(img, text, (anchor[0] + 12, anchor[1]), font, 0.45, (0, 0, 0), 3, cv2.LINE_AA)
+        cv2.putText(img, text, (anchor[0] + 12, anchor[1]), font, 0.45, (255, 255, 255), 1, cv2.LINE_AA)
     z_obs = None if k == 0 else log.observations[k - 1]
     if z_obs is not None:
         c = (int(round(z_obs[0] - 0.5)), int(round(z_obs[1] - 0.5)))
@@ -153,6 +201,43 @@ def annotate_frame(
             cv2.line(img, (c[0] + 5, c[1]), (c[0] + 14, c[1]), col, th, cv2.LINE_AA)
             cv2.line(img, (c[0], c[1] - 14), (c[0], c[1] - 5), col, th, cv2.LINE_AA)
             cv2.line(img, (c[0], c[1] + 5), (c[0], c[1] + 14), col, th, cv2.LINE_AA)
+    return np.concatenate([img, side_panel(h, k, log, belief, colours)], axis=1)
+
+
+#: Hypotheses labelled in the camera image (the most probable ones in view); the panel lists the rest.
+IMAGE_LABELS = 5
+#: Least vertical distance between two labels' baselines (px).
+LABEL_GAP = 16
+#: Height of one class row of the side panel (px).
+PANEL_ROW = 22
+#: Height the panel keeps below the class rows (entropy, true class, legend, colour bar) (px).
+PANEL_FOOTER = 190
+#: The panel's legend of the drawing, in plain words.
+LEGEND = ("dot: predicted position of", "the sender, one per class", "ring: its 2-sigma spread", "cross: the detection")
+
+
+def panel_classes(weights: Array, true_index: int | None, rows: int) -> tuple[list[int], int]:
+    """The classes the side panel lists, and how many it leaves out.
+
+    All of them in the codebook's order when they fit in ``rows``; otherwise the most probable
+    ``rows - 1`` (the true class among them) and one row for the summary line of the others.
+    """
+    order = [int(m) for m in np.argsort(-np.asarray(weights), kind="stable")]
+    if len(order) <= rows:
+        return list(range(len(order))), 0  # all of them, in the codebook's order (rows do not jump)
+    keep = order[: max(rows - 1, 1)]
+    if true_index is not None and true_index not in keep:
+        keep[-1] = true_index
+    return keep, len(order) - len(keep)
+
+
+def side_panel(
+    h: int, k: int, log: EpisodeLog, belief: GaussianMixtureBelief, colours: list[tuple[int, int, int]]
+) -> np.ndarray:
+    """The side panel of a frame (``PANEL_WIDTH`` x ``h``): step, control, detection, class probabilities, legend."""
+    names = log.codebook.class_names
+    weights = belief.weights
+    font = cv2.FONT_HERSHEY_SIMPLEX
     panel = np.full((h, PANEL_WIDTH, 3), 32, np.uint8)
     white, grey = (240, 240, 240), (170, 170, 170)
     y = 26
@@ -163,6 +248,7 @@ def annotate_frame(
         y += int(24 * scale / 0.5)
 
     text(f"step {k} / {log.K}", scale=0.6)
+    z_obs = None if k == 0 else log.observations[k - 1]
     if k == 0:
         text("prior (after the stationary", grey)
         text("execution)", grey)
@@ -172,28 +258,34 @@ def annotate_frame(
         text("z: " + ("no detection" if z_obs is None else f"({z_obs[0]:.1f}, {z_obs[1]:.1f}) px"), grey, 0.42)
     y += 8
     text("P(class):" if k == 0 else "P(class) after the update:")
-    for m, name in enumerate(names):
-        mark = " *" if name == log.truth_class else ""
-        cv2.putText(panel, f"{name}{mark}", (12, y + 12), font, 0.45, white, 1, cv2.LINE_AA)
-        x0, x1 = 100, PANEL_WIDTH - 50
+    true_index = log.codebook.index(log.truth_class) if log.truth_class else None
+    rows = max(1, (h - y - PANEL_FOOTER) // PANEL_ROW)
+    shown, hidden = panel_classes(weights, true_index, rows)
+    x0, x1 = 100, PANEL_WIDTH - 50
+    for m in shown:
+        label = _fit(_ascii(names[m]) + (" *" if m == true_index else ""), font, 0.45, x0 - 16)
+        cv2.putText(panel, label, (12, y + 12), font, 0.45, white, 1, cv2.LINE_AA)
         cv2.rectangle(panel, (x0, y), (x1, y + 14), (70, 70, 70), -1)
         cv2.rectangle(panel, (x0, y), (x0 + int(round((x1 - x0) * weights[m])), y + 14), colours[m], -1)
         cv2.putText(panel, f"{weights[m]:.2f}", (x1 + 4, y + 12), font, 0.42, white, 1, cv2.LINE_AA)
-        y += 24
+        y += PANEL_ROW
+    if hidden:
+        rest = float(np.sum(weights)) - float(np.sum(weights[shown]))
+        cv2.putText(panel, f"+ {hidden} more classes, P = {rest:.2f}", (12, y + 12), font, 0.42, grey, 1, cv2.LINE_AA)
+        y += PANEL_ROW
     y += 12
     text(f"entropy {belief.entropy:.3f} nats", grey, 0.45)
     if log.truth_class:
-        text(f"* true class: {log.truth_class}", grey, 0.45)
+        text(_fit(f"* true class: {_ascii(log.truth_class)}", font, 0.45, PANEL_WIDTH - 16), grey, 0.45)
     y += 10
-    text("dot: predicted h(mu_bar),", grey, 0.42)
-    text("ring: 2-sigma of H, colour: P", grey, 0.42)
-    text("cross: observation z", grey, 0.42)
+    for line in LEGEND:
+        text(line, grey, 0.42)
     bar_y = y + 4
     bar = np.array(weight_colours(np.linspace(0.0, 1.0, PANEL_WIDTH - 24)), np.uint8)
     panel[bar_y : bar_y + 12, 12 : PANEL_WIDTH - 12] = bar[None, :, :]
     cv2.putText(panel, "P = 0", (12, bar_y + 28), font, 0.4, grey, 1, cv2.LINE_AA)
     cv2.putText(panel, "1", (PANEL_WIDTH - 22, bar_y + 28), font, 0.4, grey, 1, cv2.LINE_AA)
-    return np.concatenate([img, panel], axis=1)
+    return panel
 
 
 def write_animation(frames: list[np.ndarray], path: str | os.PathLike[str], fps: float) -> Path:
@@ -210,8 +302,9 @@ def write_animation(frames: list[np.ndarray], path: str | os.PathLike[str], fps:
                 Image.fromarray(cv2.cvtColor(f, cv2.COLOR_BGR2RGB)).quantize(colors=255, method=2) for f in frames
             ]
             images[0].save(
-                tmp, format="GIF", save_all=True, append_images=images[1:], duration=int(round(1000 / fps)), loop=0
-            )
+                tmp, format="GIF", save_all=True, append_images=images[1:], duration=int(round(1000 / fps)), loop=0,
+                optimize=True,
+            )  # fmt: skip
         else:
             h, w = frames[0].shape[:2]
             writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), float(fps), (w, h))
@@ -230,6 +323,8 @@ def plot_topdown(log: EpisodeLog, beliefs: list[GaussianMixtureBelief], path: st
     matplotlib.use("Agg")
     from matplotlib.figure import Figure
     from matplotlib.patches import Polygon
+
+    from fg_motioncomm.reporting.plots import drawable, save_figure
 
     S = np.asarray(log.truth_states)
     m_true = log.codebook.index(log.truth_class)
@@ -255,7 +350,7 @@ def plot_topdown(log: EpisodeLog, beliefs: list[GaussianMixtureBelief], path: st
     ax.plot(est[:, 0], est[:, 1], "--", color="C0", alpha=0.6, lw=1.0, label="receiver (MAP estimate)")
     ax.plot(S[:, 6], S[:, 7], "-", color="C1", lw=1.0, alpha=0.8, label="sender (truth)")
     ax.plot(S[:, 6], S[:, 7], "o", color="C1", ms=3)
-    ax.plot(w[:, 0], w[:, 1], "kx", ms=7, label=f"waypoints of {log.truth_class!r}")
+    ax.plot(w[:, 0], w[:, 1], "kx", ms=7, label=drawable(f"waypoints of {log.truth_class!r}"))
     ax.plot(*S[0, 3:5], marker="s", color="C0", ms=8, ls="none", label="receiver start")
     ax.set_aspect("equal", adjustable="datalim")
     ax.margins(0.08)
@@ -264,8 +359,10 @@ def plot_topdown(log: EpisodeLog, beliefs: list[GaussianMixtureBelief], path: st
     ax.set_ylabel("y (m)")
     final = beliefs[-1]
     ax.set_title(
-        f"top-down: {log.K} steps, true class {log.truth_class}, final MAP "
-        f"{log.codebook.class_names[final.map_index]} (P = {final.weights[final.map_index]:.2f})",
+        drawable(
+            f"top-down: {log.K} steps, true class {log.truth_class}, final MAP "
+            f"{log.codebook.class_names[final.map_index]} (P = {final.weights[final.map_index]:.2f})"
+        ),
         fontsize=10,
     )
     ax.legend(loc="best", fontsize=8)
@@ -278,7 +375,7 @@ def plot_topdown(log: EpisodeLog, beliefs: list[GaussianMixtureBelief], path: st
         ab = plane.to_plane(S[:, 6:9])
         wab = plane.to_plane(w)
         ax2.plot(wab[:, 0], wab[:, 1], "k--", lw=0.8, alpha=0.6)
-        ax2.plot(wab[:, 0], wab[:, 1], "kx", ms=8, label=f"waypoints of {log.truth_class!r}")
+        ax2.plot(wab[:, 0], wab[:, 1], "kx", ms=8, label=drawable(f"waypoints of {log.truth_class!r}"))
         for j, q in enumerate(wab):
             ax2.annotate(f"{j}", q, xytext=(6, 4), textcoords="offset points", fontsize=8)
         ax2.plot(ab[:, 0], ab[:, 1], "o", color="C1", ms=4, alpha=0.7, label="sender at the step times (truth)")
@@ -290,8 +387,6 @@ def plot_topdown(log: EpisodeLog, beliefs: list[GaussianMixtureBelief], path: st
         ax2.set_xlabel("horizontal in-plane axis (m)")
         ax2.set_ylabel("z (m)")
         ax2.legend(loc="center", fontsize=8)
-    from fg_motioncomm.reporting.plots import save_figure
-
     return save_figure(fig, path, option="plot")  # the render_episode parameter it comes from
 
 
@@ -342,7 +437,7 @@ def render_episode(
     plot : path, optional
         PNG of the top-down plot; ``<out stem>_topdown.png`` next to ``out`` by default.
     seed : int
-        Seed of the re-rendered background and pixel noise.
+        Seed of the re-rendered background.
     fps : float
         Frames (steps) per second of the animation.
 
@@ -361,7 +456,7 @@ def render_episode(
         raise InputError(f"beliefs: expected {log.K + 1} beliefs (steps 0..{log.K} of the log), got {len(beliefs)}")
     preds = predictions(log, beliefs)
     rng = np.random.default_rng(seed)
-    renderer = FrameRenderer(log.camera, Background.generate(rng))
+    renderer = FrameRenderer(log.camera, Background.generate(rng), ANIMATION_RENDER)
     frames = []
     for k in range(log.K + 1):
         frame = renderer.render(log.truth_states[k], rng)

@@ -104,7 +104,7 @@ def plot_codebook(codebook: Codebook, path: str | os.PathLike[str]) -> Path:
     colors = [f"C{m}" for m in range(codebook.M)]
     for m, name in enumerate(codebook.class_names):
         pts, c = uv[m], colors[m]
-        ax.plot(pts[:, 0], pts[:, 1], "-o", color=c, lw=1.8, ms=5, label=name)
+        ax.plot(pts[:, 0], pts[:, 1], "-o", color=c, lw=1.8, ms=5, label=drawable(name))
         ax.plot(pts[[-1, 0], 0], pts[[-1, 0], 1], "--", color=c, lw=1.0, alpha=0.6)
         for j in range(len(pts) - 1):
             a, b = pts[j], pts[j + 1]
@@ -121,16 +121,58 @@ def plot_codebook(codebook: Codebook, path: str | os.PathLike[str]) -> Path:
             xy = p + 0.045 * span * (1 + 0.5 * m) * d
             ax.annotate(f"{j}", xy, color=c, fontsize=9, fontweight="bold", ha="center", va="center")
     w0 = uv[0, 0]
-    ax.plot(*w0, marker="*", ms=18, color="k", ls="none", label="shared $w_0$", zorder=5)
+    ax.plot(*w0, marker="*", ms=18, color="k", ls="none", label="shared first waypoint", zorder=5)
     ax.annotate("0", w0 + np.array([0.0, 0.05 * span]), fontsize=9, fontweight="bold", ha="center", va="center")
     ax.set_aspect("equal", adjustable="datalim")
     ax.margins(0.12)
     ax.grid(True, alpha=0.3)
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
-    ax.set_title(f"codebook {codebook.name!r}: {codebook.M} classes, n = {codebook.n}")
+    ax.set_title(drawable(f"codebook {codebook.name!r}: {codebook.M} classes, n = {codebook.n}"))
     ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=9)
     return save_figure(fig, path)
+
+
+#: A probability plot names at most this many classes in its legend (the true class and the most
+#: probable at the end); the others are drawn thin and grey under one legend entry.
+LEGEND_CLASSES = 8
+
+
+def drawable(text: str) -> str:
+    """``text`` with the characters matplotlib's default font cannot draw written as ``\\uXXXX``.
+
+    A codebook may name its classes in any script; a character missing from the font would draw
+    as a box and make matplotlib warn, so it is spelled out instead.
+    """
+    missing = [c for c in text if ord(c) > 126 and ord(c) not in _font_charmap()]
+    if not missing:
+        return text
+    return "".join(c.encode("ascii", "backslashreplace").decode() if c in missing else c for c in text)
+
+
+def _font_charmap() -> frozenset[int]:
+    """Code points of matplotlib's default sans-serif font (cached)."""
+    global _CHARMAP
+    if _CHARMAP is None:
+        from matplotlib import font_manager, ft2font
+
+        path = font_manager.findfont(font_manager.FontProperties(family=["sans-serif"]))
+        _CHARMAP = frozenset(ft2font.FT2Font(path).get_charmap())
+    return _CHARMAP
+
+
+_CHARMAP: frozenset[int] | None = None
+
+
+def legend_classes(final_weights: Array, true_index: int | None, limit: int = LEGEND_CLASSES) -> list[int]:
+    """The classes a legend names: all when at most ``limit``, else the true class and the most probable at the end."""
+    M = len(final_weights)
+    if M <= limit:
+        return list(range(M))
+    order = [int(m) for m in np.argsort(-np.asarray(final_weights), kind="stable")]
+    keep = [true_index] if true_index is not None else []
+    keep += [m for m in order if m != true_index][: limit - len(keep)]
+    return sorted(keep)
 
 
 def plot_probabilities(
@@ -142,6 +184,9 @@ def plot_probabilities(
 ) -> Path:
     """Class probabilities and entropy against the step (the belief after k steps).
 
+    With more than :data:`LEGEND_CLASSES` classes only the true class and the most probable ones
+    at the end are named; the others are thin grey lines ("other classes").
+
     Parameters
     ----------
     beliefs : list of GaussianMixtureBelief
@@ -151,31 +196,40 @@ def plot_probabilities(
         Drawn thicker and marked in the legend.
     path : path
         PNG to write (atomically).
+    title : str
     """
     import matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
+
+    from fg_motioncomm.metrics import DECISION_THRESHOLD
 
     W = np.array([b.weights for b in beliefs])
     H = np.array([b.entropy for b in beliefs])
     k = np.arange(len(beliefs))
-    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(7, 5.5), sharex=True, height_ratios=[2, 1])
-    for i, name in enumerate(class_names):
-        is_true = name == true_class
-        ax1.plot(k, W[:, i], lw=2.6 if is_true else 1.4, label=f"{name} (true)" if is_true else name)
-    ax1.axhline(0.95, color="0.6", ls=":", lw=1)
+    true_index = class_names.index(true_class) if true_class in class_names else None
+    named = legend_classes(W[-1], true_index)
+    fig = Figure(figsize=(7.5, 5.5), dpi=110, layout="constrained")
+    ax1, ax2 = fig.subplots(2, 1, sharex=True, height_ratios=[2, 1])
+    others = [i for i in range(len(class_names)) if i not in named]
+    for n, i in enumerate(others):
+        ax1.plot(k, W[:, i], lw=0.8, color="0.7", label=f"other classes ({len(others)})" if n == 0 else None)
+    for c, i in enumerate(named):
+        is_true = i == true_index
+        name = drawable(class_names[i])
+        ax1.plot(
+            k, W[:, i], lw=2.6 if is_true else 1.4, color=f"C{c % 10}", label=f"{name} (true)" if is_true else name
+        )
+    ax1.axhline(DECISION_THRESHOLD, color="0.6", ls=":", lw=1, label=f"decision threshold {DECISION_THRESHOLD:g}")
     ax1.set_ylim(-0.02, 1.02)
     ax1.set_ylabel("P(class)")
-    ax1.legend(loc="upper left", frameon=False)
+    ax1.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False, fontsize=9)
     ax1.grid(alpha=0.3)
-    ax1.set_title(title)
+    ax1.set_title(drawable(title), fontsize=10)
     ax2.plot(k, H, color="k")
     ax2.set_ylabel("entropy (nats)")
     ax2.set_xlabel("step k")
     ax2.set_ylim(bottom=0)
     ax2.grid(alpha=0.3)
-    fig.tight_layout()
-    out = save_figure(fig, path, dpi=110)
-    plt.close(fig)
-    return out
+    return save_figure(fig, path, dpi=110)
