@@ -73,11 +73,23 @@ def test_replay_writes_trace_and_table(tmp_path: Path, episode: Path, capsys: py
 
 
 def test_replay_to_stdout_is_pure_json(episode: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["replay", str(episode)]) == 0
+    assert main(["replay", str(episode), "--out", "-"]) == 0
     captured = capsys.readouterr()
     trace = json.loads(captured.out)
     assert trace["format"] == "fgmc-trace/1"
     assert "final:" in captured.err  # the table went to stderr
+
+
+def test_replay_without_out_prints_the_table_not_json(
+    episode: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    assert main(["replay", str(episode)]) == 0
+    captured = capsys.readouterr()
+    assert captured.out.startswith("estimator ") and "final:" in captured.out and '"fgmc-trace/1"' not in captured.out
+    rows = [line for line in captured.out.splitlines() if line[:3].strip().isdigit()]
+    assert [int(r[:3]) for r in rows] == list(range(13))
+    assert list(tmp_path.iterdir()) == []  # no trace written anywhere
 
 
 def _bad(tmp_path: Path, episode: Path, edit) -> Path:
@@ -170,7 +182,7 @@ def test_console_script_and_exit_codes(tmp_path: Path) -> None:
         (["replay", "{log}", "--estimator", "isam2", "--isam2-lag", "0", "--out", "{tmp}/t.json"], "--isam2-lag"),
         (["compare", "{log}", "{log}", "--isam2-lag", "nan", "--json", "{tmp}/c.json"], "--isam2-lag"),
         (["replay", "{log}", "--isam2-chart", "se3", "--out", "{tmp}/t.json"], "--isam2-chart"),
-        (["replay", "{log}", "--isam2-lag", "3", "--out", "{tmp}/t.json"], "does not run"),  # --estimator ekf
+        (["replay", "{log}", "--estimator", "ekf", "--isam2-lag", "3", "--out", "{tmp}/t.json"], "does not run"),
         (["compare", "{log}", "--estimators", "ekf,isam2", "--isam2-lag", "0.5", "--json", "{tmp}/c"], "--isam2-lag"),
     ],
 )

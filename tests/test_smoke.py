@@ -69,7 +69,8 @@ def test_compare(logs: dict[str, Path], work: Path, capsys: pytest.CaptureFixtur
 @pytest.mark.parametrize(("world", "policy"), [("model", "mcts"), ("physics", "greedy")])
 def test_run(world: str, policy: str, work: Path) -> None:
     out = work / f"run-{world}.json"
-    fgmc("run", "--world", world, "--policy", policy, "--steps", "2", "--iterations", "16", "--seed", "2",
+    budget = ["--iterations", "16"] if policy == "mcts" else []  # refused for other policies
+    fgmc("run", "--world", world, "--policy", policy, "--steps", "2", *budget, "--seed", "2",
          "--out", str(out), "--quiet")  # fmt: skip
     assert episode(out).K == 2
 

@@ -8,8 +8,10 @@ import argparse
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``fgmc bench``."""
     p.add_argument("--json", action="store_true", help="print one fgmc-bench/1 JSON object")
-    p.add_argument("--repeats", type=int, default=7, help="repeated runs per figure; the median is reported")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--repeats", type=int, default=7, help="repeated runs per figure; the median is reported (default: 7)"
+    )
+    p.add_argument("--seed", type=int, default=0, help="seed of the recorded episodes timed (default: 0)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -18,12 +20,15 @@ def run(args: argparse.Namespace) -> int:
 
     check_seed(args.seed)
     import json
+    import sys
 
+    from fg_motioncomm.cli.progress import announce_compilation
     from fg_motioncomm.errors import InputError
     from fg_motioncomm.running.bench import run_benchmarks
 
     if args.repeats < 1:
         raise InputError(f"--repeats: must be at least 1, got {args.repeats}")
+    announce_compilation(sys.stderr, "ekf", "isam2", "planner")
     result = run_benchmarks(repeats=args.repeats, seed=args.seed, breakdown=not args.json)
     if args.json:
         print(json.dumps(result, indent=2))
@@ -41,6 +46,8 @@ def run(args: argparse.Namespace) -> int:
     parts = result["mcts_breakdown"]
     print(
         f"  mcts breakdown: {parts['generative_calls']:.0f} Algorithm-2 calls x {parts['algorithm2_us']:.2f} us"
-        f" = {parts['algorithm2_ms']:.2f} ms, tree + overhead {parts['tree_and_overhead_ms']:.2f} ms"
+        f" = {parts['algorithm2_ms']:.2f} ms ({parts['algorithm2_share']:.0%}), tree + overhead"
+        f" {parts['tree_and_overhead_ms']:.2f} ms ({1 - parts['algorithm2_share']:.0%})"
+        + (" (Algorithm-2 time capped at the plan time)" if parts["capped"] else "")
     )
     return 0

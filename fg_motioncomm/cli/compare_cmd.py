@@ -10,20 +10,22 @@ from fg_motioncomm.cli.options import add_isam2_options, isam2_settings_from
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``fgmc compare``."""
     p.add_argument("logs", nargs="+", help="fgmc-episode/1 logs, or folders searched for them (e.g. an experiment run)")
-    p.add_argument("--estimators", default="ekf,isam2", help="comma-separated, the first is the reference")
-    p.add_argument("--json", dest="json_out", default=None, help="also write the comparison as JSON here")
-    p.add_argument("--plot", default=None, help="PNG of the per-step paired differences and times")
+    p.add_argument(
+        "--estimators", default="ekf,isam2", help="comma-separated, the first is the reference (default: ekf,isam2)"
+    )
+    p.add_argument("--json", dest="json_out", default=None, help="also write the comparison as JSON here (default: no)")
+    p.add_argument("--plot", default=None, help="PNG of the per-step paired differences and times (default: no)")
     add_isam2_options(p)
 
 
 def run(args: argparse.Namespace) -> int:
-    """Compare and print one row per log plus a summary."""
+    """Compare and print one row per log plus a summary (progress on stderr when it takes a while)."""
+    import sys
 
+    from fg_motioncomm.cli.live import kernel_parts
+    from fg_motioncomm.cli.progress import SHOW_AFTER_S, Progress, announce_compilation
     from fg_motioncomm.errors import InputError
-    from fg_motioncomm.formats.jsonio import write_json_atomic
-    from fg_motioncomm.reporting.figures import plot_paired_differences
-    from fg_motioncomm.reporting.summary import comparison_summary
-    from fg_motioncomm.reporting.tables import comparison_table
+    from fg_motioncomm.formats.jsonio import check_output_path, write_json_atomic
     from fg_motioncomm.running.compare import compare_log, expand_log_paths
     from fg_motioncomm.running.replay import ESTIMATORS
 
@@ -33,16 +35,33 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(
             f"--estimators: expected two or more distinct names from {', '.join(ESTIMATORS)}, got {args.estimators!r}"
         )
+    settings = isam2_settings_from(args, "isam2" in names)
+    for option, path in (("json_out", args.json_out), ("plot", args.plot)):
+        if path is not None:
+            check_output_path(path, option)
     from fg_motioncomm.formats.episode import load_episode
+    from fg_motioncomm.reporting.figures import plot_paired_differences
+    from fg_motioncomm.reporting.summary import comparison_summary
+    from fg_motioncomm.reporting.tables import comparison_table
 
     paths = expand_log_paths(args.logs)
-    settings = isam2_settings_from(args, "isam2" in names)
     logs = [load_episode(path) for path in paths]  # validate every file before the work
+    announce_compilation(sys.stderr, *kernel_parts(None, tuple(names)))
+    progress = Progress(sys.stderr, "steps", show_after_s=SHOW_AFTER_S)
+    progress.start(sum(log.K + 1 for log in logs) * len(names))
+    done = 0
+
+    def on_step(_belief) -> None:
+        nonlocal done
+        done += 1
+        progress.update(done)
+
     results = []
-    for i, (path, log) in enumerate(zip(paths, logs, strict=True)):
-        results.append(compare_log(log, names, name=path, isam2_settings=settings))
-        if len(logs) > 1:
-            print(f"[{i + 1}/{len(logs)}] {path}", flush=True)
+    try:
+        for path, log in zip(paths, logs, strict=True):
+            results.append(compare_log(log, names, name=path, isam2_settings=settings, on_step=on_step))
+    finally:
+        progress.close()
     print(comparison_table(results))
     summary = comparison_summary(results)
     if args.json_out:

@@ -9,32 +9,41 @@ is done and exits with 130. At the end: ``summary.json`` (``fgmc-summary/1``), t
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import re
 import sys
 import time
-from typing import TextIO
+
+from fg_motioncomm.cli.progress import Progress
+from fg_motioncomm.estimators import DEFAULT_ESTIMATOR, ESTIMATORS  # light: names only
+
+__all__ = ["Progress", "add_arguments", "run"]
 
 #: Names repeated here so that --help stays fast (checked against the library in the tests).
 POLICIES = ("mcts", "greedy", "random", "stay")
-ESTIMATORS = ("ekf", "isam2")
 WORLDS = ("model", "physics")
 SCHEDULER_RE = re.compile(r"^[a-z][a-z0-9+.-]*://\S+$")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``fgmc experiment``."""
+    from fg_motioncomm.cli.options import add_mcts_options
+
     p.add_argument("--codebook", default="paper", help="codebook file or built-in name (default: paper)")
     p.add_argument("--episodes", type=int, default=30, help="paired episodes per arm (default: 30)")
     p.add_argument(
         "--policies", default=",".join(POLICIES), help=f"comma-separated policies (default: {','.join(POLICIES)})"
     )
-    p.add_argument("--estimators", default="ekf", help=f"comma-separated from {','.join(ESTIMATORS)} (default: ekf)")
-    p.add_argument("--world", default="model", help=f"world, or comma-separated worlds, from {','.join(WORLDS)}")
+    p.add_argument(
+        "--estimators",
+        default=DEFAULT_ESTIMATOR,
+        help=f"comma-separated from {','.join(ESTIMATORS)} (default: {DEFAULT_ESTIMATOR})",
+    )
+    p.add_argument(
+        "--world", default="model", help=f"world, or comma-separated worlds, from {','.join(WORLDS)} (default: model)"
+    )
     p.add_argument("--steps", type=int, default=30, help="steps after initialisation (default: 30)")
     p.add_argument("--seed", type=int, default=0, help="run seed; episode e uses child e of it (default: 0)")
-    p.add_argument("--iterations", type=int, default=None, help="MCTS iterations per action (default: 400)")
     p.add_argument(
         "--workers",
         type=int,
@@ -42,11 +51,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help=f"local worker processes (default: all cores, {os.cpu_count()}); ignored with --scheduler",
     )
     p.add_argument(
-        "--scheduler", default=None, help="run on a Dask cluster instead, e.g. tcp://host:8786 (pip extra 'dask')"
+        "--scheduler",
+        default=None,
+        help="run on a Dask cluster instead, e.g. tcp://host:8786 (pip extra 'dask') (default: none, local processes)",
     )
-    p.add_argument("--out", required=True, help="run folder: results.jsonl, logs/, summary.json, figures")
+    p.add_argument("--out", required=True, help="run folder: results.jsonl, logs/, summary.json, figures (required)")
     p.add_argument("--no-figures", action="store_true", help="do not draw the figures (fgmc plot OUT draws them)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_mcts_options(p, max_time=False)
 
 
 def _names(value: str, option: str, allowed: tuple[str, ...]) -> tuple[str, ...]:
@@ -77,69 +89,9 @@ def _check(args: argparse.Namespace) -> None:
         raise InputError(f"--scheduler: expected an address like tcp://host:8786, got {args.scheduler!r}")
     if os.path.exists(args.out) and not os.path.isdir(args.out):
         raise InputError(f"--out: {args.out!r} exists and is not a folder")
+    from fg_motioncomm.formats.jsonio import check_output_folder
 
-
-class Progress:
-    """A one-line progress bar on a stream: done/total, rate, elapsed time and time left.
-
-    On a terminal the line is redrawn in place; otherwise a line is printed at every tenth of
-    the work, so logs stay short.
-    """
-
-    def __init__(self, stream: TextIO, width: int = 24) -> None:
-        self.stream = stream
-        self.width = width
-        self.tty = bool(getattr(stream, "isatty", lambda: False)())
-        self.t0 = time.perf_counter()
-        self.total = self.before = 0
-        self._last_decile = -1
-        self._drawn = False
-
-    def start(self, total: int, done_before: int) -> None:
-        """Set the amount of work; ``done_before`` arm episodes were already recorded."""
-        self.total, self.before = total, done_before
-        self.t0 = time.perf_counter()
-        if done_before:
-            print(f"resuming: {done_before}/{total} arm episodes already in results.jsonl", file=self.stream)
-        self.update(0, "")
-
-    def update(self, finished: int, last: str) -> None:
-        """Redraw after ``finished`` arm episodes of this run; ``last`` names the latest."""
-        done = self.before + finished
-        elapsed = time.perf_counter() - self.t0
-        rate = finished / elapsed if finished and elapsed > 0 else 0.0
-        left = (self.total - done) / rate if rate > 0 else math.nan
-        frac = done / self.total if self.total else 1.0
-        fill = int(round(frac * self.width))
-        bar = "#" * fill + "-" * (self.width - fill)
-        line = (
-            f"[{bar}] {done}/{self.total} arm episodes  {rate:.2f}/s  elapsed {_clock(elapsed)}"
-            f"  ETA {_clock(left)}" + (f"  {last}" if last else "")
-        )
-        if self.tty:
-            self.stream.write("\r" + line[:150].ljust(150 if self._drawn else 0))
-            self.stream.flush()
-            self._drawn = True
-            return
-        decile = int(frac * 10)
-        if decile != self._last_decile or done == self.total:
-            self._last_decile = decile
-            print(line, file=self.stream, flush=True)
-
-    def close(self) -> None:
-        """End the line."""
-        if self.tty and self._drawn:
-            self.stream.write("\n")
-            self.stream.flush()
-            self._drawn = False
-
-
-def _clock(seconds: float) -> str:
-    if not math.isfinite(seconds):
-        return "--:--"
-    s = int(round(seconds))
-    h, rem = divmod(s, 3600)
-    return f"{h}:{rem // 60:02d}:{rem % 60:02d}" if h else f"{rem // 60}:{rem % 60:02d}"
+    check_output_folder(args.out, "--out")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -151,12 +103,15 @@ def run(args: argparse.Namespace) -> int:
     policies = _names(args.policies, "--policies", POLICIES)
     estimators = _names(args.estimators, "--estimators", ESTIMATORS)
     worlds = _names(args.world, "--world", WORLDS)
-    from fg_motioncomm.formats.codebook import load_codebook
+    from fg_motioncomm.cli.options import MCTS_FLAGS, refuse_unused
+
+    refuse_unused(args, MCTS_FLAGS, "mcts" in policies, "the mcts policy")
+    from fg_motioncomm.formats.codebook_check import load_checked_codebook
     from fg_motioncomm.reporting.summary import summarise_run
     from fg_motioncomm.reporting.tables import format_table, headline_rows
     from fg_motioncomm.running.experiment import ExperimentConfig, run_experiment
 
-    codebook = load_codebook(args.codebook)
+    codebook, _ = load_checked_codebook(args.codebook)
     if "physics" in worlds:  # refuse a codebook the physics world cannot fly before any work
         from fg_motioncomm.running.world import make_world
 
@@ -187,6 +142,12 @@ def run(args: argparse.Namespace) -> int:
             skipped = " (skipped: initialisation or estimator failed)" if "error" in record else ""
             progress.update(outcome.finished, tag + skipped)
 
+    if not quiet:
+        from fg_motioncomm.cli.live import kernel_parts
+        from fg_motioncomm.cli.progress import announce_compilation
+
+        planning = "mcts" if any(p in ("mcts", "greedy") for p in policies) else None
+        announce_compilation(err, *kernel_parts(planning, estimators))
     t0 = time.perf_counter()
     try:
         outcome = run_experiment(

@@ -11,7 +11,10 @@ import argparse
 import sys
 from typing import TYPE_CHECKING, TextIO
 
+from fg_motioncomm.metrics import DECISION_THRESHOLD
+
 if TYPE_CHECKING:
+    from fg_motioncomm.estimators.isam2 import ISAM2Settings
     from fg_motioncomm.formats.codebook import Codebook
     from fg_motioncomm.planners import DPWParams
     from fg_motioncomm.running.closed_loop import ClosedLoopResult
@@ -48,16 +51,32 @@ def pick_class(codebook: Codebook, given: str | None, seed: int) -> str:
     return given
 
 
+def kernel_parts(policy: str | None, estimators: tuple[str, ...]) -> tuple[str, ...]:
+    """The compiled-kernel parts (``fg_motioncomm.running.warmup.KERNEL_MODULES``) a run of these uses."""
+    parts = tuple(e for e in estimators if e in ("ekf", "isam2"))
+    return parts + (("planner",) if policy in ("mcts", "greedy") else ())
+
+
 def run_live(
-    args: argparse.Namespace, codebook: Codebook, true_class: str, out: TextIO | None = None
+    args: argparse.Namespace,
+    codebook: Codebook,
+    true_class: str,
+    out: TextIO | None = None,
+    isam2_settings: ISAM2Settings | None = None,
 ) -> ClosedLoopResult:
-    """Run the episode of ``args`` (policy, estimator, world, steps, seed), printing the step table."""
+    """Run the episode of ``args`` (policy, estimator, world, steps, seed, threshold), printing the step table.
+
+    With ``args.quiet`` the table is left out and a progress line (steps, rate, time left) goes
+    to stderr once the episode takes more than a few seconds.
+    """
+    from fg_motioncomm.cli.progress import SHOW_AFTER_S, Progress, announce_compilation
     from fg_motioncomm.reporting.tables import StepTable
     from fg_motioncomm.running.closed_loop import run_episode
 
     out = sys.stdout if out is None else out
     table = StepTable(codebook.class_names, codebook.index(true_class))
     quiet = getattr(args, "quiet", False)
+    announce_compilation(sys.stderr, *kernel_parts(args.policy, (args.estimator,)))
     if not quiet:
         print(
             f"policy {args.policy}, estimator {args.estimator}, world {args.world}, codebook {codebook.name}, "
@@ -67,16 +86,26 @@ def run_live(
         head = table.header()
         print(head, file=out)
         print("-" * len(head), file=out, flush=True)
+    progress = Progress(sys.stderr, "steps", show_after_s=SHOW_AFTER_S) if quiet else None
 
     def on_init(b) -> None:
-        if not quiet:
+        if progress is not None:
+            progress.start(args.steps)
+        else:
             print(table.row(0, None, None, b, None), file=out, flush=True)
 
     def on_step(rec) -> None:
-        if not quiet:
+        if progress is not None:
+            progress.update(rec.k)
+        else:
             print(table.row(rec.k, rec.u, rec.z, rec.belief, rec.plan.search_time_s), file=out, flush=True)
 
-    return run_episode(
-        codebook, true_class, world=args.world, policy=args.policy, estimator=args.estimator, steps=args.steps,
-        seed=args.seed, params=params_from(args), on_init=on_init, on_step=on_step,
-    )  # fmt: skip
+    try:
+        return run_episode(
+            codebook, true_class, world=args.world, policy=args.policy, estimator=args.estimator, steps=args.steps,
+            seed=args.seed, params=params_from(args), on_init=on_init, on_step=on_step,
+            isam2_settings=isam2_settings, threshold=getattr(args, "threshold", DECISION_THRESHOLD),
+        )  # fmt: skip
+    finally:
+        if progress is not None:
+            progress.close()

@@ -17,9 +17,9 @@ from collections.abc import Sequence
 COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("demo_cmd", "the main demo: decode one paper-scenario episode live and draw it"),
     "simulate": ("simulate_cmd", "sample an episode from a world and write a fgmc-episode/1 log"),
-    "replay": ("replay_cmd", "run an estimator over an episode log and write a fgmc-trace/1 trace"),
+    "replay": ("replay_cmd", "run an estimator over an episode log: per-step table, verdict, fgmc-trace/1 trace"),
     "compare": ("compare_cmd", "replay episode logs with several estimators and compare them"),
-    "codebook": ("codebook_cmd", "show or check a trajectory codebook"),
+    "codebook": ("codebook_cmd", "check a trajectory codebook (can the model decode it?) or show it"),
     "run": ("run_cmd", "run one closed-loop episode (plan, act, observe, update) and write a fgmc-episode/1 log"),
     "bench": ("bench_cmd", "benchmark belief updates (median of repeated runs)"),
     "render": ("render_cmd", "draw an episode log: camera view per step (GIF/MP4) and a top-down plot (PNG)"),
@@ -48,7 +48,7 @@ def with_flag(err: Exception, parser: argparse.ArgumentParser) -> str:
     """
     import re
 
-    flags = {a.dest: max(a.option_strings, key=len) for a in parser._actions if a.option_strings}
+    flags = {a.dest: max(a.option_strings, key=len) for a in _all_actions(parser) if a.option_strings}
 
     def flag_of(name: str) -> str | None:
         alias = PARAMETER_FLAGS.get(name)
@@ -62,6 +62,17 @@ def with_flag(err: Exception, parser: argparse.ArgumentParser) -> str:
         if flag_of(name):
             message = re.sub(rf"(?<= ){re.escape(name)}\b(?![/.])", flag_of(name), message)
     return message
+
+
+def _all_actions(parser: argparse.ArgumentParser) -> list[argparse.Action]:
+    """The parser's actions and those of its sub-commands (``fgmc codebook show --out``)."""
+    out = []
+    for action in parser._actions:
+        out.append(action)
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in dict.fromkeys(action.choices.values()):
+                out += _all_actions(sub)
+    return out
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -18,6 +18,68 @@ def check_seed(value: int, option: str = "--seed") -> int:
     return value
 
 
+def add_estimator_option(p: argparse.ArgumentParser, what: str = "estimator") -> None:
+    """``--estimator`` with the library's one default (``fg_motioncomm.estimators.DEFAULT_ESTIMATOR``)."""
+    from fg_motioncomm.estimators import DEFAULT_ESTIMATOR, ESTIMATORS
+
+    choices = " or ".join(ESTIMATORS)
+    p.add_argument("--estimator", default=DEFAULT_ESTIMATOR, help=f"{what}: {choices} (default: {DEFAULT_ESTIMATOR})")
+
+
+def add_threshold_option(p: argparse.ArgumentParser) -> None:
+    """``--threshold``: the decision threshold of the verdict ("decoded" / "undecided")."""
+    from fg_motioncomm.metrics import DECISION_THRESHOLD
+
+    p.add_argument(
+        "--threshold",
+        type=float,
+        default=DECISION_THRESHOLD,
+        help="decoded when the final probability of the most probable class is above this, else undecided "
+        f"(default: {DECISION_THRESHOLD:g})",
+    )
+
+
+#: ``DPWParams().iterations``, repeated so that ``--help`` does not import the planners (a test holds them equal).
+MCTS_ITERATIONS = 400
+
+
+def add_mcts_options(p: argparse.ArgumentParser, max_time: bool = True) -> None:
+    """``--iterations`` (and ``--max-time``): settings of the mcts policy, refused for other policies."""
+    g = p.add_argument_group("mcts policy (docs/planners.md)")
+    g.add_argument(
+        "--iterations", type=int, default=None, help=f"MCTS iterations per action (default: {MCTS_ITERATIONS})"
+    )
+    if max_time:
+        g.add_argument(
+            "--max-time",
+            type=float,
+            default=None,
+            help="MCTS wall-clock budget per action, seconds (default: none; the iterations decide)",
+        )
+
+
+def refuse_unused(args: argparse.Namespace, options: dict[str, str], used: bool, applies_to: str) -> None:
+    """Refuse an option given for something the command does not run (rather than ignore it).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+    options : dict
+        Destination -> flag of the options concerned (absent or ``None`` = not given).
+    used : bool
+        Whether the command runs what they apply to.
+    applies_to : str
+        What that is, for the message (``"the mcts policy"``).
+    """
+    from fg_motioncomm.errors import InputError
+
+    if used:
+        return
+    for dest, flag in options.items():
+        if getattr(args, dest, None) is not None:
+            raise InputError(f"{flag}: applies to {applies_to}, which this command does not run")
+
+
 def add_isam2_options(p: argparse.ArgumentParser) -> None:
     """``--isam2-lag``, ``--isam2-chart``, ``--isam2-relinearize`` (settings of the isam2 estimator)."""
     from fg_motioncomm.estimators.isam2 import ISAM2Settings
@@ -46,7 +108,6 @@ def isam2_settings_from(args: argparse.Namespace, isam2_used: bool) -> ISAM2Sett
     ``isam2_used`` says whether the command runs the isam2 estimator at all; if not, any
     ``--isam2-*`` option is refused rather than ignored.
     """
-    from fg_motioncomm.errors import InputError
     from fg_motioncomm.estimators.isam2 import ISAM2Settings
 
     given = {
@@ -55,7 +116,11 @@ def isam2_settings_from(args: argparse.Namespace, isam2_used: bool) -> ISAM2Sett
         "relinearize": args.isam2_relinearize,
     }
     given = {k: v for k, v in given.items() if v is not None}
-    if given and not isam2_used:
-        option = "--isam2-" + next(iter(given)).replace("_", "-")
-        raise InputError(f"{option}: applies to the isam2 estimator, which this command does not run")
+    refuse_unused(args, ISAM2_FLAGS, isam2_used, "the isam2 estimator")
     return ISAM2Settings(**given)  # checked by its __post_init__; the CLI names the flag
+
+
+#: Destination -> flag of the isam2 options.
+ISAM2_FLAGS = {"isam2_lag": "--isam2-lag", "isam2_chart": "--isam2-chart", "isam2_relinearize": "--isam2-relinearize"}
+#: Destination -> flag of the mcts options.
+MCTS_FLAGS = {"iterations": "--iterations", "max_time": "--max-time"}

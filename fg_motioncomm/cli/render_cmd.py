@@ -4,29 +4,39 @@ from __future__ import annotations
 
 import argparse
 
+from fg_motioncomm.cli.options import add_estimator_option
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``fgmc render``."""
     p.add_argument("log", help="fgmc-episode/1 log with truth.states (JSON)")
-    p.add_argument("--out", required=True, help="animation to write: .gif (Pillow) or .mp4 (OpenCV)")
+    p.add_argument("--out", required=True, help="animation to write: .gif (Pillow) or .mp4 (OpenCV) (required)")
     p.add_argument("--plot", default=None, help="top-down plot PNG (default: <out stem>_topdown.png)")
-    p.add_argument("--estimator", default="ekf", help="estimator whose hypotheses are drawn (default: ekf)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the re-rendered background and noise (default: 0)")
+    add_estimator_option(p, "estimator whose hypotheses are drawn")
+    p.add_argument("--seed", type=int, default=0, help="seed of the re-rendered background (default: 0)")
     p.add_argument("--fps", type=float, default=2.0, help="steps per second of the animation (default: 2)")
 
 
 def run(args: argparse.Namespace) -> int:
     """Replay the log, render every step, write the animation and the plot."""
+    import sys
+
     from fg_motioncomm.cli.options import check_seed
+    from fg_motioncomm.cli.progress import announce_compilation
 
     check_seed(args.seed)
     from fg_motioncomm.formats.episode import load_episode
+    from fg_motioncomm.formats.jsonio import check_output_path
     from fg_motioncomm.reporting.pictures import check_render_outputs, render_episode
-    from fg_motioncomm.running.replay import replay
+    from fg_motioncomm.running.replay import check_estimator, replay
 
+    check_estimator(args.estimator)
     log = load_episode(args.log)
-    check_render_outputs(log, args.out, args.plot, args.fps)  # before the replay
+    out, plot = check_render_outputs(log, args.out, args.plot, args.fps)  # before the replay
+    check_output_path(out, "out")
+    check_output_path(plot, "plot")
+    announce_compilation(sys.stderr, args.estimator)
     result = replay(log, estimator=args.estimator)
-    anim, plot = render_episode(log, result.beliefs, args.out, plot=args.plot, seed=args.seed, fps=args.fps)
+    anim, plot = render_episode(log, result.beliefs, out, plot=plot, seed=args.seed, fps=args.fps)
     print(f"wrote {anim} ({log.K + 1} frames, steps 0..{log.K}) and {plot}")
     return 0

@@ -1,39 +1,84 @@
-"""``fgmc replay``: run an estimator over a log, write the trace, print a per-step table."""
+"""``fgmc replay``: run an estimator over a log, print a per-step table and the verdict, stream the trace."""
 
 from __future__ import annotations
 
 import argparse
 import sys
 
-from fg_motioncomm.cli.options import add_isam2_options, isam2_settings_from
+from fg_motioncomm.cli.options import add_estimator_option, add_isam2_options, add_threshold_option
+
+#: A trace larger than this (bytes) is announced before the replay starts.
+ANNOUNCE_TRACE_BYTES = 10e6
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``fgmc replay``."""
     p.add_argument("log", help="fgmc-episode/1 log (JSON)")
-    p.add_argument("--estimator", default="ekf", help="estimator: ekf or isam2 (default: ekf)")
-    p.add_argument("--out", default=None, help="write the fgmc-trace/1 trace here (default: stdout)")
-    p.add_argument("--quiet", action="store_true", help="do not print the per-step table")
+    add_estimator_option(p)
+    p.add_argument(
+        "--out",
+        default=None,
+        help="write the fgmc-trace/1 trace to this file, streamed as the replay runs; '-' writes it to stdout and the "
+        "table to stderr (default: no trace, only the table)",
+    )
+    add_threshold_option(p)
+    p.add_argument("--quiet", action="store_true", help="print only the final line, not the per-step table")
     add_isam2_options(p)
 
 
 def run(args: argparse.Namespace) -> int:
-    """Replay; the table goes to stdout with --out, to stderr when the trace goes to stdout."""
+    """Replay; the trace is written step by step, so that memory stays flat on a long log."""
+    from fg_motioncomm.cli.options import isam2_settings_from
+    from fg_motioncomm.cli.progress import SHOW_AFTER_S, Progress, announce_compilation, size_text
+    from fg_motioncomm.errors import InputError
     from fg_motioncomm.formats.episode import load_episode
-    from fg_motioncomm.formats.jsonio import dumps_json, write_json_atomic
-    from fg_motioncomm.reporting.tables import replay_table
-    from fg_motioncomm.running.replay import replay
+    from fg_motioncomm.formats.jsonio import check_output_path
+    from fg_motioncomm.formats.trace import TraceWriter, estimated_trace_bytes
+    from fg_motioncomm.reporting.tables import replay_summary, replay_table
+    from fg_motioncomm.running.replay import check_estimator, replay
+    from fg_motioncomm.running.verdict import check_threshold
 
+    check_estimator(args.estimator)
+    check_threshold(args.threshold)
     settings = isam2_settings_from(args, args.estimator == "isam2")
+    to_stdout = args.out == "-"
+    if args.out is not None and not to_stdout:
+        check_output_path(args.out, "out")
     log = load_episode(args.log)
-    result = replay(log, estimator=args.estimator, isam2_settings=settings)
-    trace = result.to_trace()
-    table_stream = sys.stdout if args.out else sys.stderr
-    if not args.quiet:
-        print(replay_table(log, result), file=table_stream)
-    if args.out:
-        write_json_atomic(args.out, trace)
-        print(f"wrote {args.out}", file=table_stream)
-    else:
-        sys.stdout.write(dumps_json(trace) + "\n")
+    table_stream = sys.stderr if to_stdout else sys.stdout
+    announce_compilation(sys.stderr, args.estimator)
+    progress = Progress(sys.stderr, "steps", show_after_s=SHOW_AFTER_S)
+    writer = None
+
+    def on_step(belief) -> None:
+        if belief.k == 0:
+            progress.start(log.K)
+            if writer is not None and not to_stdout:
+                size = estimated_trace_bytes(belief, log.codebook.class_names, log.K)
+                if size > ANNOUNCE_TRACE_BYTES:
+                    print(f"writing the trace of {log.K + 1} steps to {args.out}: about {size_text(size)}",
+                          file=sys.stderr, flush=True)  # fmt: skip
+        if writer is not None:
+            writer.write(belief)
+        if belief.k:
+            progress.update(belief.k)
+
+    def run_replay():
+        try:
+            return replay(log, args.estimator, settings, threshold=args.threshold, on_step=on_step, keep_beliefs=False)
+        except InputError as err:  # the options are checked: what is left is the log's (its initialisation)
+            raise InputError(f"{args.log}: {err}") from None
+
+    try:
+        if args.out is None:
+            result = run_replay()
+        else:
+            with TraceWriter(sys.stdout if to_stdout else args.out, args.estimator, log.codebook.class_names) as w:
+                writer = w
+                result = run_replay()
+    finally:
+        progress.close()
+    print(replay_summary(result) if args.quiet else replay_table(log, result), file=table_stream)
+    if writer is not None and not to_stdout:
+        print(f"wrote {args.out} ({size_text(writer.bytes_written)})", file=table_stream)
     return 0
