@@ -147,6 +147,46 @@ def test_dumps_json_keeps_short_rows_on_one_line():
     assert json.loads(text) == {"Q": np.eye(9).tolist(), "u": [0.0, 1.0]}
 
 
+def _dumps_by_definition(value, indent=0, lead=0):
+    """The layout rule of dumps_json spelled out with json.dumps at every level (slow, obviously right)."""
+    flat = json.dumps(value, allow_nan=False, ensure_ascii=False)
+    if indent + lead + len(flat) <= 100 or not isinstance(value, dict | list) or not value:
+        return flat
+    pad, inner = " " * indent, " " * (indent + 2)
+    if isinstance(value, dict):
+        items = []
+        for k, v in value.items():
+            key = json.dumps(k, ensure_ascii=False) + ": "
+            items.append(inner + key + _dumps_by_definition(v, indent + 2, len(key)))
+        return "{\n" + ",\n".join(items) + "\n" + pad + "}"
+    return "[\n" + ",\n".join(inner + _dumps_by_definition(v, indent + 2) for v in value) + "\n" + pad + "]"
+
+
+def test_dumps_json_renders_each_value_once_with_the_same_text():
+    rng = np.random.default_rng(0)
+
+    def random_value(depth):
+        kind = rng.integers(0, 9 if depth < 4 else 6)
+        if kind == 0:
+            return float(rng.normal() * 10.0 ** rng.integers(-300, 300))
+        if kind == 1:
+            return int(rng.integers(-(10**9), 10**9)) * int(rng.integers(1, 10**9))
+        if kind == 2:
+            return [True, False, None, -0.0, 0.1][int(rng.integers(5))]
+        if kind in (3, 4, 5):
+            return "".join(rng.choice(list('ab"\\é中 \n'), size=int(rng.integers(0, 12))))
+        if kind in (6, 7):
+            return [random_value(depth + 1) for _ in range(int(rng.integers(0, 12)))]
+        return {f"k{i}é": random_value(depth + 1) for i in range(int(rng.integers(0, 8)))}
+
+    for _ in range(300):
+        v = random_value(0)
+        for indent, lead in ((0, 0), (4, 0), (2, 11)):
+            assert dumps_json(v, indent, lead) == _dumps_by_definition(v, indent, lead)
+    with pytest.raises(ValueError):
+        dumps_json({"a": [1.0, float("nan")]})
+
+
 def test_short_repr_abbreviates_long_values():
     text = short_repr(list(range(100)))
     assert len(text) < 90 and text.endswith("... (100 entries)")

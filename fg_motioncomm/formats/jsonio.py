@@ -293,21 +293,43 @@ def dumps_json(obj: Any, indent: int = 0, lead: int = 0) -> str:
         If any number is ``NaN`` or infinite (JSON has no such numbers).
     """
 
-    def encode(value: Any, indent: int, lead: int = 0) -> str:
+    def encode(node: _Node, indent: int, lead: int = 0) -> str:
         # indent: of the line the value starts on; lead: characters before it on that line (a key)
-        flat = json.dumps(value, allow_nan=False, ensure_ascii=False)
-        if indent + lead + len(flat) <= LINE_LIMIT or not isinstance(value, dict | list) or not value:
+        flat, keys, children = node
+        if indent + lead + len(flat) <= LINE_LIMIT or not children:
             return flat
         pad, inner = " " * indent, " " * (indent + 2)
-        if isinstance(value, dict):
-            items = []
-            for k, v in value.items():
-                key = json.dumps(k, ensure_ascii=False) + ": "
-                items.append(inner + key + encode(v, indent + 2, len(key)))
+        if keys is not None:
+            pairs = zip(keys, children, strict=True)
+            items = [inner + key + encode(child, indent + 2, len(key)) for key, child in pairs]
             return "{\n" + ",\n".join(items) + "\n" + pad + "}"
-        return "[\n" + ",\n".join(inner + encode(v, indent + 2) for v in value) + "\n" + pad + "]"
+        return "[\n" + ",\n".join(inner + encode(child, indent + 2) for child in children) + "\n" + pad + "]"
 
-    return encode(_plain(obj), indent, lead)
+    return encode(_flatten(_plain(obj)), indent, lead)
+
+
+#: A value's one-line JSON text, its keys (``'"name": '``, objects only) and its children's nodes.
+_Node = tuple[str, "list[str] | None", "list[_Node] | None"]
+
+
+def _flatten(value: Any) -> _Node:
+    """The one-line text of ``value`` (exactly ``json.dumps(value)``), built once from its children's.
+
+    Every number is rendered once, however deep it sits (``json.dumps`` of each container in turn
+    would render it once per level); :func:`dumps_json` then only decides where to break lines.
+    """
+    if isinstance(value, dict):
+        keys = [json.dumps(k, ensure_ascii=False) + ": " for k in value]
+        children = [_flatten(v) for v in value.values()]
+        return "{" + ", ".join(k + c[0] for k, c in zip(keys, children, strict=True)) + "}", keys, children
+    if isinstance(value, list):
+        children = [_flatten(v) for v in value]
+        return "[" + ", ".join(c[0] for c in children) + "]", None, children
+    if type(value) is float:
+        if not math.isfinite(value):
+            raise ValueError(f"Out of range float values are not JSON compliant: {value!r}")
+        return float.__repr__(value), None, None
+    return json.dumps(value, allow_nan=False, ensure_ascii=False), None, None
 
 
 def write_json_atomic(path: str | os.PathLike[str], obj: Any) -> None:
