@@ -27,8 +27,7 @@ def main() -> None:
     for k, b in enumerate(result.beliefs):
         probs = "  ".join(f"{n} {p:.2f}" for n, p in zip(codebook.class_names, b.weights, strict=True))
         print(f"k={k:2d}  {probs}  H={b.entropy:.3f}")
-    final = result.beliefs[-1]
-    print(f"decoded: {codebook.class_names[final.map_index]} (sent: {args.true_class})")
+    print(result.verdict.describe())  # decoded <class>: P = ... > 0.95 since step k; right (sent: ...), or undecided
 
 
 if __name__ == "__main__":

@@ -1,9 +1,10 @@
 """Write your own codebook, then measure how ambiguous it is.
 
 Builds a three-class codebook (a square, a diamond and a 'house') in the plane x = 0, saves it as
-fgmc-codebook/1, draws it, and measures over seeded episodes (a) the prior weights right after
-initialisation (how ambiguous the shapes look from the start) and (b) how often the EKF decodes
-the true class after 30 steps of the keep-in-view receiver.
+fgmc-codebook/1, checks that the model can decode it (``fgmc codebook check``), draws it, and
+measures over seeded episodes (a) the prior weights right after initialisation (how ambiguous the
+shapes look from the start) and (b) how often the EKF decodes the true class after 30 steps of
+the keep-in-view receiver (decoded: the final probability above 0.95; the verdict of every command).
 
     python examples/own_codebook.py --episodes 12
 """
@@ -15,6 +16,7 @@ import argparse
 import numpy as np
 
 from fg_motioncomm.formats.codebook import Codebook, load_codebook, save_codebook
+from fg_motioncomm.formats.codebook_check import check_codebook
 from fg_motioncomm.reporting.plots import plot_codebook
 from fg_motioncomm.running.replay import initial_belief, replay
 from fg_motioncomm.running.simulate import simulate_episode
@@ -37,17 +39,20 @@ def main() -> None:
     args = ap.parse_args()
     save_codebook(my_codebook(), "my-codebook.json")
     cb = load_codebook("my-codebook.json")  # the file round-trips through the validator
+    print(check_codebook(cb).describe())  # refuses (InputError) what the model cannot decode
     plot_codebook(cb, "my-codebook.png")
     print("wrote my-codebook.json and my-codebook.png")
-    prior_max, decoded = [], 0
+    prior_max, right, wrong = [], 0, 0
     for e in range(args.episodes):
         true_class = cb.class_names[e % cb.M]
         log = simulate_episode(cb, true_class, 30, np.random.default_rng(e))
         prior_max.append(initial_belief(log).weights.max())
-        final = replay(log).beliefs[-1]
-        decoded += cb.class_names[final.map_index] == true_class
+        verdict = replay(log, estimator="ekf").verdict
+        right += verdict.correct is True
+        wrong += verdict.correct is False
+    undecided = args.episodes - right - wrong
     print(f"after initialisation: largest class weight median {np.median(prior_max):.3f} (1/M = {1 / cb.M:.3f})")
-    print(f"after 30 steps: decoded {decoded} of {args.episodes} episodes")
+    print(f"after 30 steps: decoded {right} of {args.episodes} episodes right, {wrong} wrong, {undecided} undecided")
 
 
 if __name__ == "__main__":

@@ -106,7 +106,7 @@ def test_a_long_log_gets_a_short_table(tmp_path: Path, capsys: pytest.CaptureFix
     save_episode(simulate_episode(CB, "wide", 250, np.random.default_rng(2)), path)
     assert main(["replay", str(path), "--estimator", "ekf"]) == 0
     out = capsys.readouterr().out
-    ks = [int(line[:3]) for line in out.splitlines() if line[:3].strip().isdigit()]
+    ks = [int(line.split()[0]) for line in out.splitlines() if line.split() and line.split()[0].isdigit()]
     assert ks[0] == 0 and ks[-1] == 250 and len(ks) <= 101 and ks == sorted(ks)
     assert f"({len(ks)} of 251 steps shown; the trace has every step" in out
 

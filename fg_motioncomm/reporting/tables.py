@@ -43,7 +43,8 @@ def replay_table(log: EpisodeLog, result: ReplayResult, max_rows: int | None = T
     names = result.class_names
     width = max(8, *(len(n) + 2 for n in names))
     has_truth = log.truth_states is not None
-    head = f"{'k':>3}  {'lat m':>5} {'yaw':>4}  {'z (px)':>13}  " + "".join(
+    kw = max(3, len(str(log.K)))
+    head = f"{'k':>{kw}}  {'lat m':>5} {'yaw':>4}  {'z (px)':>13}  " + "".join(
         f"{'P(' + n + ')':>{width + 3}}" for n in names
     )
     head += f"  {'H nats':>6}  {'MAP':<{width}}"
@@ -69,7 +70,7 @@ def replay_table(log: EpisodeLog, result: ReplayResult, max_rows: int | None = T
             obs = f"{'-':>13}" if z is None else f"{z[0]:>6.1f},{z[1]:>6.1f}"
         lw = result.log_weights[k]
         m = int(np.argmax(lw))
-        row = f"{k:>3}  {ctrl}  {obs}  " + "".join(f"{p:>{width + 3}.3f}" for p in np.exp(lw))
+        row = f"{k:>{kw}}  {ctrl}  {obs}  " + "".join(f"{p:>{width + 3}.3f}" for p in np.exp(lw))
         mark = "" if log.truth_class is None else ("*" if names[m] == log.truth_class else " ")
         row += f"  {entropy_from_log_weights(lw):>6.3f}  {names[m] + mark:<{width}}"
         if has_truth:
