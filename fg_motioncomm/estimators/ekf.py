@@ -80,7 +80,9 @@ class MultiHypothesisEKF:
     Parameters
     ----------
     waypoints : ndarray, shape (M, n + 1, 3)
-        Codebook waypoints of each hypothesis (m), in the belief's hypothesis order.
+        Codebook waypoints of each class (m). A belief's component ``i`` moves with the
+        waypoints of its class ``belief.classes[i]`` (with one component per class, component
+        ``m`` is class ``m``).
     camera : Camera
     Q : ndarray, shape (9, 9)
         Process noise, additive on ``s = (omega, t, x)``.
@@ -144,10 +146,13 @@ class MultiHypothesisEKF:
         """
         u = np.asarray(u, dtype=float)
         mean = belief.mean
+        disp = self.displacement(belief.k)
+        if not belief.one_per_class:  # components carry classes: each moves with its class's waypoints
+            disp = np.ascontiguousarray(disp[belief.classes])
         if self.backend == "numba":
-            return self._predict_numba(mean, belief.cov, u, self.displacement(belief.k))
+            return self._predict_numba(mean, belief.cov, u, disp)
         F = transition_jacobian(mean, u)  # eq. 16
-        mean_bar = transition(mean, u, self.displacement(belief.k))
+        mean_bar = transition(mean, u, disp)
         cov_bar = F @ belief.cov @ np.swapaxes(F, -1, -2) + self.Q
         cov_bar = 0.5 * (cov_bar + np.swapaxes(cov_bar, -1, -2))
         z_hat, depth = observe(mean_bar, self.camera)
@@ -183,8 +188,9 @@ class MultiHypothesisEKF:
 
     def update(self, belief: GaussianMixtureBelief, pred: Prediction, z: ArrayLike | None) -> GaussianMixtureBelief:
         """Lines 7-12 of Algorithm 1 given a :meth:`predict` result."""
+        tags = (belief.classes, belief.n_classes)
         if z is None:
-            return GaussianMixtureBelief.trusted(*_wrap(pred.mean, pred.cov), belief.log_weights, belief.k + 1)
+            return GaussianMixtureBelief.trusted(*_wrap(pred.mean, pred.cov), belief.log_weights, belief.k + 1, *tags)
         z = np.asarray(z, dtype=float)
         if self.backend == "numba":
             M = pred.mean.shape[0]
@@ -194,7 +200,7 @@ class MultiHypothesisEKF:
                 self.camera.min_depth, self.clutter_loglik, mean, cov, log_w,
             )  # fmt: skip
             _k.wrap_kernel(mean, cov)
-            return GaussianMixtureBelief.trusted(mean, cov, log_w, belief.k + 1)
+            return GaussianMixtureBelief.trusted(mean, cov, log_w, belief.k + 1, *tags)
         mean, cov, loglik = kalman_update(pred.mean, pred.cov, pred.z_hat, pred.G, pred.S, self.R, z)
         behind = pred.depth <= self.camera.min_depth
         if np.any(behind):
@@ -202,7 +208,7 @@ class MultiHypothesisEKF:
             cov = np.where(behind[:, None, None], pred.cov, cov)
             loglik = np.where(behind, self.clutter_loglik, loglik)
         log_w = normalize_log_weights(belief.log_weights + loglik)  # line 12
-        return GaussianMixtureBelief.trusted(*_wrap(mean, cov), log_w, belief.k + 1)
+        return GaussianMixtureBelief.trusted(*_wrap(mean, cov), log_w, belief.k + 1, *tags)
 
     def log_likelihood(self, pred: Prediction, z: ArrayLike) -> Array:
         """Innovation log-likelihood ``log N(z; h(mu_bar), H)`` per hypothesis (eq. 15), shape (M,)."""

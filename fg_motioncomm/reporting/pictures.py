@@ -164,12 +164,13 @@ def annotate_frame(
     h, w = image.shape[:2]
     img = image.copy()
     names = log.codebook.class_names
-    weights = belief.weights
-    colours = weight_colours(weights)
+    colours = weight_colours(belief.weights)  # per class
+    cls = belief.classes  # component -> class
+    weights = belief.weights[cls]  # each component drawn with its class's probability
     font = cv2.FONT_HERSHEY_SIMPLEX
     drawn: list[tuple[int, tuple[int, int]]] = []
     for m in np.argsort(weights, kind="stable"):  # most probable drawn last, on top
-        z, colour = pred.z_hat[m], colours[m]
+        z, colour = pred.z_hat[m], colours[cls[m]]
         if not pred.depth[m] > cam.min_depth or not np.all(np.isfinite(z)):
             continue
         inside = bool(cam.inside(z, pred.depth[m]))
@@ -180,17 +181,21 @@ def annotate_frame(
         cv2.circle(img, c, 4, colour, -1 if inside else 2, cv2.LINE_AA)
         cv2.circle(img, c, 5, (0, 0, 0), 1, cv2.LINE_AA)
         drawn.append((int(m), c))
-    # labels of the most probable hypotheses, to the right of their dots, in rows that never overlap
-    labelled = sorted(drawn, key=lambda mc: -weights[mc[0]])[:IMAGE_LABELS]
+    # labels of the most probable components (one per class), right of their dots, in rows that never overlap
+    labelled, named = [], set()
+    for mc in sorted(drawn, key=lambda mc: -weights[mc[0]]):
+        if int(cls[mc[0]]) not in named and len(labelled) < IMAGE_LABELS:
+            named.add(int(cls[mc[0]]))
+            labelled.append(mc)
     rows = label_rows([c[1] + 4.0 for _, c in labelled], 14.0, h - 6.0, LABEL_GAP)
     for (m, c), y in zip(labelled, rows, strict=True):
-        text = _fit(_ascii(names[m]), font, 0.45, 110)
+        text = _fit(_ascii(names[cls[m]]), font, 0.45, 110)
         x = min(c[0] + 30, w - 24 - cv2.getTextSize(text, font, 0.45, 1)[0][0])
         anchor = (x, int(round(y)))
         cv2.line(img, c, (anchor[0] - 3, anchor[1] - 4), (0, 0, 0), 3, cv2.LINE_AA)
-        cv2.line(img, c, (anchor[0] - 3, anchor[1] - 4), colours[m], 1, cv2.LINE_AA)
+        cv2.line(img, c, (anchor[0] - 3, anchor[1] - 4), colours[cls[m]], 1, cv2.LINE_AA)
         cv2.rectangle(img, (anchor[0] - 2, anchor[1] - 10), (anchor[0] + 8, anchor[1]), (0, 0, 0), -1)
-        cv2.rectangle(img, (anchor[0] - 1, anchor[1] - 9), (anchor[0] + 7, anchor[1] - 1), colours[m], -1)
+        cv2.rectangle(img, (anchor[0] - 1, anchor[1] - 9), (anchor[0] + 7, anchor[1] - 1), colours[cls[m]], -1)
         cv2.putText(img, text, (anchor[0] + 12, anchor[1]), font, 0.45, (0, 0, 0), 3, cv2.LINE_AA)
         cv2.putText(img, text, (anchor[0] + 12, anchor[1]), font, 0.45, (255, 255, 255), 1, cv2.LINE_AA)
     z_obs = None if k == 0 else log.observations[k - 1]
@@ -346,7 +351,7 @@ def plot_topdown(log: EpisodeLog, beliefs: list[GaussianMixtureBelief], path: st
                     arrowprops={"arrowstyle": "-|>", "color": "C0", "lw": 1.2})  # fmt: skip
         ax.annotate(f"{k}", p, xytext=(-12, -12), textcoords="offset points", fontsize=7, color="C0")
     ax.plot(S[:, 3], S[:, 4], "-o", color="C0", ms=3, lw=1.5, label="receiver (truth)")
-    est = np.array([b.mean[b.map_index, 3:5] for b in beliefs])
+    est = np.array([b.mean[b.map_component, 3:5] for b in beliefs])
     ax.plot(est[:, 0], est[:, 1], "--", color="C0", alpha=0.6, lw=1.0, label="receiver (MAP estimate)")
     ax.plot(S[:, 6], S[:, 7], "-", color="C1", lw=1.0, alpha=0.8, label="sender (truth)")
     ax.plot(S[:, 6], S[:, 7], "o", color="C1", ms=3)

@@ -95,7 +95,7 @@ def compare_log(
         differs[e] = [int(k) for k in np.flatnonzero(maps != map_ref)]
         errors = None
         if log.truth_states is not None:
-            errors = pose_error_series(log.truth_states, np.array([b.mean[b.map_index] for b in r.beliefs]))
+            errors = pose_error_series(log.truth_states, np.array([b.mean[b.map_component] for b in r.beliefs]))
         att[e] = float(errors[0][-1]) if errors is not None else None
         pos[e] = float(errors[1][-1]) if errors is not None else None
         ptrue[e] = float(W[-1, log.codebook.index(log.truth_class)]) if log.truth_class else None

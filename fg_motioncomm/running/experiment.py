@@ -197,7 +197,7 @@ def run_arm_episode(job: ArmJob) -> dict[str, Any]:
         # as skipped in the summary) rather than ending the whole run.
         return {"record": {**base, "error": first_line(err)}, "log": None}
     S = res.log.truth_states
-    att, pos = pose_error_series(S, np.array([b.mean[b.map_index] for b in res.beliefs]))
+    att, pos = pose_error_series(S, np.array([b.mean[b.map_component] for b in res.beliefs]))
     record = {
         **base,
         "classes": list(cb.class_names),

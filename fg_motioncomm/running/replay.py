@@ -186,7 +186,7 @@ def replay(
 
     def record(k: int, b: GaussianMixtureBelief) -> None:
         log_w[k] = b.log_weights
-        map_means[k] = b.mean[b.map_index]
+        map_means[k] = b.mean[b.map_component]
         if on_step is not None:
             on_step(b)
 

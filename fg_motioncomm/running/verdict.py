@@ -138,8 +138,9 @@ def undecided_reason(
     if restarts:
         k, m, _ = restarts[0]
         more = f" and {len(restarts) - 1} more time(s)" if len(restarts) > 1 else ""
-        return f"the estimator restarted the graph of {names[m]!r} at step {k + 1}{more} after a numerical failure"
-    m = final.map_index
+        cls = names[int(final.classes[m])]  # restarts name the component; say its class
+        return f"the estimator restarted the graph of {cls!r} at step {k + 1}{more} after a numerical failure"
+    m = final.map_component
     cov = final.cov[m, 3:6, 3:6]
     d0 = float(np.linalg.norm(prior.mean[m, 6:9] - prior.mean[m, 3:6]))
     if not np.all(np.isfinite(cov)) or not np.all(np.isfinite(final.mean[m])):
