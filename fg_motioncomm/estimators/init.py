@@ -29,6 +29,7 @@ camera-frame points, ``p_cam = R_cw p + t_cw``. Our model (eqs. 8, 9) has
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -38,7 +39,7 @@ from numpy.typing import ArrayLike
 
 from fg_motioncomm.belief import GaussianMixtureBelief, normalize_log_weights
 from fg_motioncomm.errors import InputError
-from fg_motioncomm.geometry import Array, right_jacobian_inv, rotvec_compose, so3_exp, so3_log
+from fg_motioncomm.geometry import Array, right_jacobian_inv, rotation_angle_between, rotvec_compose, so3_exp, so3_log
 from fg_motioncomm.models import Camera, observe, observe_jacobian
 from fg_motioncomm.scenario import INIT_SIGMA
 
@@ -57,6 +58,18 @@ DEFAULT_COV_INFLATION = 4.5
 #: Default floor on the prior attitude standard deviation (rad, :func:`inflate_covariance`); the
 #: study found that no floor improves the NEES distribution of the scalar inflation, so none.
 ATTITUDE_STD_FLOOR = 0.0
+#: Multi-modal initialisation (``modes > 1``): two local minima of eq. 21 are the same pose when
+#: their attitudes differ by less than this (rad) and their positions by less than
+#: :data:`MODE_POSITION_TOL` (m).
+MODE_ATTITUDE_TOL = math.radians(3.0)
+MODE_POSITION_TOL = 0.1
+#: A minimum is kept as a component only while its weight (eq. 22 with the Laplace volume term)
+#: is at least this fraction of its class's best minimum's.
+MODE_MIN_RELATIVE_WEIGHT = 1e-3
+#: Yaws (rad) of the extra Levenberg-Marquardt starts about the vertical through the waypoints'
+#: centroid (the receiver moved round it at the same distance and turned to face it): the valley
+#: of poses a near-planar trajectory seen face-on leaves plausible.
+MODE_START_YAWS = tuple(math.radians(a) for a in (-40.0, -20.0, 20.0, 40.0))
 #: Levenberg-Marquardt limits.
 LM_MAX_ITERATIONS = 200
 _LM_STEP_TOL = 1e-13
@@ -471,6 +484,74 @@ def fit_pose(
     return PoseFit(omega=omega, t=t, cov=cov, residual_sq=cost, n_used=int(len(idx)), method=method)
 
 
+def fit_pose_modes(
+    waypoints: ArrayLike,
+    observations: Sequence[ArrayLike | None],
+    camera: Camera,
+    R: ArrayLike,
+    *,
+    cov_inflation: float | None = None,
+    attitude_std_floor: float | None = None,
+) -> list[PoseFit]:
+    """Every distinct local minimum of eq. 21 that the stationary execution leaves plausible, best first.
+
+    Starts: the linear step's candidates (IPPE's two poses of the planar ambiguity, or SQPnP's)
+    and, from the best refined one, the receiver moved round the vertical through the waypoints'
+    centroid by each of :data:`MODE_START_YAWS` at the same distance and turned by the same yaw.
+    Each start is refined by Levenberg-Marquardt; minima closer than :data:`MODE_ATTITUDE_TOL` and
+    :data:`MODE_POSITION_TOL` are one. ``fit_pose_modes(...)[0]`` has the residual of
+    :func:`fit_pose` or a lower one.
+
+    Parameters and errors are those of :func:`fit_pose`.
+
+    Returns
+    -------
+    list of PoseFit
+        Sorted by residual; each with its own Gauss-Newton covariance (inflated as in
+        :func:`fit_pose`).
+    """
+    w = _check_waypoints(waypoints, 2)
+    R = _check_R(R)
+    idx, pixels = _usable_observations(observations, w.shape[0])
+    points = w[idx]
+    factor = DEFAULT_COV_INFLATION if cov_inflation is None else cov_inflation
+    if attitude_std_floor is None:
+        attitude_std_floor = ATTITUDE_STD_FLOOR
+    inflate_covariance(np.eye(6), factor, attitude_std_floor)
+    solver, candidates = _linear_candidates(points, pixels, camera)
+    found: list[tuple[Array, Array, float, str]] = []
+
+    def add(omega0: Array, t0: Array, method: str) -> None:
+        omega, t, cost = _levenberg_marquardt(omega0, t0, points, pixels, camera)
+        if not np.isfinite(cost):
+            return
+        for om, tt, _, _ in found:
+            if rotation_angle_between(om, omega) < MODE_ATTITUDE_TOL and np.linalg.norm(tt - t) < MODE_POSITION_TOL:
+                return
+        found.append((omega, t, cost, method))
+
+    for i, (rvec, tvec) in enumerate(candidates):
+        add(*body_pose_from_camera_pose(rvec, tvec, camera), f"{solver}{'-alt' if i > 0 else ''}+lm")
+    if not found:
+        raise InputError("init_observations: no pose puts every observed waypoint in front of the camera")
+    best = min(found, key=lambda f: f[2])
+    centre = points.mean(axis=0)
+    for yaw in MODE_START_YAWS:
+        Rz = so3_exp(np.array([0.0, 0.0, yaw]))
+        t0 = centre + Rz @ (best[1] - centre)
+        add(rotvec_compose(np.array([0.0, 0.0, yaw]), best[0]), t0, f"yaw{math.degrees(yaw):+.0f}+lm")
+    fits = []
+    for omega, t, cost, method in sorted(found, key=lambda f: f[2]):
+        try:
+            cov = inflate_covariance(_gauss_newton_cov(omega, t, points, camera, R), factor, attitude_std_floor)
+        except InputError:
+            continue  # a degenerate minimum (pose not observable there) is no component
+        fits.append(PoseFit(omega=omega, t=t, cov=cov, residual_sq=cost, n_used=int(len(idx)), method=method))
+    if not fits:
+        raise InputError("init_observations: the pose is not observable from these observations")
+    return fits
+
+
 def initialise_belief(
     waypoints: ArrayLike,
     observations: Sequence[ArrayLike | None],
@@ -482,6 +563,7 @@ def initialise_belief(
     *,
     attitude_std_floor: float | None = None,
     class_names: Sequence[str] | None = None,
+    modes: int = 1,
 ) -> GaussianMixtureBelief:
     """Prior belief of Sec. IV-B from one stationary execution, ``k = 0``.
 
@@ -502,12 +584,20 @@ def initialise_belief(
         See :func:`fit_pose`.
     class_names : sequence of str, optional
         The classes' names, for messages (``codebook.classes.<name>: ...``; ``waypoints[m]`` without).
+    modes : int
+        Most components per class. ``1`` (default): the paper's prior, one Gaussian per class at
+        eq. 21's best minimum. ``> 1``: the plausible local minima of :func:`fit_pose_modes`
+        (up to ``modes``) are components of their class. The class keeps eq. 22's weight (that
+        of its best minimum, as with one mode); its minima share it in proportion to their
+        Laplace evidence ``exp(-residual_j / (2 sigma^2)) det(Sigma_j)^(1/2)``; minima below
+        :data:`MODE_MIN_RELATIVE_WEIGHT` of their class's best are dropped.
 
     Returns
     -------
     GaussianMixtureBelief
-        ``mean[m] = (omega_m, t_m, w_m[0])``, ``cov[m] = blockdiag(PoseFit.cov, Q[6:9, 6:9])``,
-        ``log_weights[m] = -residual_m / (2 sigma^2)`` normalised (eq. 22), ``k = 0``.
+        With ``modes = 1``: ``mean[m] = (omega_m, t_m, w_m[0])``, ``cov[m] = blockdiag(PoseFit.cov,
+        Q[6:9, 6:9])``, ``log_weights[m] = -residual_m / (2 sigma^2)`` normalised (eq. 22), ``k = 0``;
+        with ``modes > 1`` such components, several per class, ``classes`` telling whose.
 
     Raises
     ------
@@ -537,7 +627,12 @@ def initialise_belief(
     if not np.isfinite(sigma) or sigma <= 0.0:
         raise InputError(f"sigma: expected a positive number (px), got {sigma!r}")
 
+    if int(modes) != modes or modes < 1:
+        raise InputError(f"modes: must be a whole number >= 1, got {modes!r}")
     _usable_observations(observations, W.shape[1])  # the same for every class: one clear message
+    if modes > 1:
+        return _multimodal_belief(W, observations, camera, R, Qx, sigma, cov_inflation, attitude_std_floor,
+                                  class_names, int(modes))  # fmt: skip
     M = W.shape[0]
     mean = np.zeros((M, 9))
     cov = np.zeros((M, 9, 9))
@@ -572,3 +667,51 @@ def initialise_belief(
             cov[m] = cov[best]
             log_w[m] = -np.inf
     return GaussianMixtureBelief(mean, cov, normalize_log_weights(log_w), k=0)
+
+
+def _multimodal_belief(
+    W: Array,
+    observations: Sequence[ArrayLike | None],
+    camera: Camera,
+    R: ArrayLike,
+    Qx: Array,
+    sigma: float,
+    cov_inflation: float | None,
+    attitude_std_floor: float | None,
+    class_names: Sequence[str] | None,
+    modes: int,
+) -> GaussianMixtureBelief:
+    """The prior of :func:`initialise_belief` with up to ``modes`` components per class."""
+    means, covs, log_w, classes = [], [], [], []
+    failed: list[str] = []
+    for m in range(W.shape[0]):
+        try:
+            fits = fit_pose_modes(
+                W[m], observations, camera, R, cov_inflation=cov_inflation, attitude_std_floor=attitude_std_floor
+            )
+        except InputError as err:
+            if "in front of the camera" not in str(err):
+                where = f"waypoints[{m}]" if class_names is None else f"codebook.classes.{class_names[m]}"
+                raise InputError(f"{where}: {str(err).removeprefix('waypoints: ')}") from err
+            failed.append(str(err))  # no pose fits: the class gets no component (probability 0)
+            continue
+        # the class's weight is eq. 22's (its best minimum); its minima share it by their Laplace evidence
+        rel = np.array([-f.residual_sq / (2.0 * sigma**2) + 0.5 * np.linalg.slogdet(f.cov)[1] for f in fits])
+        order = np.argsort(-rel, kind="stable")[:modes]
+        keep = [j for j in order if rel[j] >= rel.max() + math.log(MODE_MIN_RELATIVE_WEIGHT)]
+        share = normalize_log_weights(rel[keep])
+        class_lw = -fits[0].residual_sq / (2.0 * sigma**2)
+        for j, s in zip(keep, share, strict=True):
+            c = np.zeros((9, 9))
+            c[:6, :6] = fits[j].cov
+            c[6:, 6:] = Qx
+            means.append(np.concatenate([fits[j].omega, fits[j].t, W[m, 0]]))
+            covs.append(0.5 * (c + c.T))
+            log_w.append(class_lw + s)
+            classes.append(m)
+    if not means:
+        raise InputError(f"init_observations: no class fits: {failed[0]}")
+    return GaussianMixtureBelief(
+        np.array(means), np.array(covs), normalize_log_weights(np.array(log_w)), k=0,
+        classes=np.array(classes), n_classes=W.shape[0],
+    )  # fmt: skip

@@ -304,7 +304,8 @@ class ISAM2Estimator:
     Parameters
     ----------
     waypoints : ndarray, shape (M, n + 1, 3)
-        Codebook waypoints (m), in the prior's hypothesis order.
+        Codebook waypoints of each class (m). The prior's component ``i`` gets a graph of its own
+        whose sender flies the waypoints of class ``prior.classes[i]``.
     prior : GaussianMixtureBelief
         Initial belief (``k`` is taken from it).
     camera : Camera
@@ -338,8 +339,11 @@ class ISAM2Estimator:
         self.settings = ISAM2Settings() if settings is None else settings
         if np.any(self.Q[0:6, 6:9] != 0.0):
             raise InputError("noise.Q: the isam2 estimator needs zero receiver-sender cross-covariance in Q")
-        if self.waypoints.shape[0] != prior.n_hypotheses:
-            raise ValueError(f"prior has {prior.n_hypotheses} hypotheses, the codebook {self.waypoints.shape[0]}")
+        if self.waypoints.shape[0] != prior.n_classes:
+            raise ValueError(f"prior has {prior.n_classes} classes, the codebook {self.waypoints.shape[0]}")
+        #: component -> class of the prior (one graph per component, moving with its class's waypoints)
+        self._tags = (prior.classes, prior.n_classes)
+        self._component_class = None if prior.one_per_class else np.asarray(prior.classes)
         if clutter_loglik is None:
             clutter_loglik = self.camera.clutter_log_density()
         self.clutter_loglik = clutter_loglik
@@ -385,6 +389,8 @@ class ISAM2Estimator:
         u = np.asarray(u, dtype=float)
         delta = pose3_from_params(u[0:3], u[3:6])
         disp = sender_displacement(self.waypoints, self._k)
+        if self._component_class is not None:
+            disp = disp[self._component_class]
         M = len(self.graphs)
         loglik = np.zeros(M)
         mean = np.empty((M, 9))
@@ -412,7 +418,7 @@ class ISAM2Estimator:
         self._k += 1
         if z is not None:
             self._log_w = normalize_log_weights(self._log_w + loglik)
-        self._belief = GaussianMixtureBelief.trusted(mean, cov, self._log_w.copy(), self._k)
+        self._belief = GaussianMixtureBelief.trusted(mean, cov, self._log_w.copy(), self._k, *self._tags)
         return self._belief
 
     def _advance(

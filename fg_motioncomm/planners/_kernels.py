@@ -49,7 +49,7 @@ P_KUCB, P_C, P_ALPHA, P_CU, P_ALPHAU = 0, 1, 2, 3, 4
 
 
 class BeliefModel(NamedTuple):
-    """Constants of the belief MDP handed to :func:`belief_step` (M hypotheses, A actions)."""
+    """Constants of the belief MDP handed to :func:`belief_step` (M hypotheses = mixture components, A actions)."""
 
     actions: np.ndarray  #: (A, 6) control table ``u = (u_rot, u_trans)`` (rad, m)
     disp: np.ndarray  #: (n + 1, M, 3) sender displacement per schedule position ``j(k)`` (m)
@@ -64,6 +64,9 @@ class BeliefModel(NamedTuple):
     height: float  #: image height (px)
     entropy_floor: float  #: floor (nats) on both entropies of eq. 27
     n: int  #: period of the waypoint schedule ``j(k) = (k - 1) mod n + 1`` (steps)
+    classes: np.ndarray  #: (M,) int64 class of each hypothesis (mixture component)
+    n_classes: int  #: number of classes
+    grouped: bool  #: whether some class has several components (else hypothesis m is class m)
 
 
 class BeliefStore(NamedTuple):
@@ -114,6 +117,32 @@ def entropy_kernel(logw: np.ndarray) -> float:
 
 
 @kernel
+def class_entropy_kernel(logw: np.ndarray, classes: np.ndarray, n_classes: int, grouped: bool) -> float:
+    """Entropy (nats) of the *class* distribution of component log-weights ``(M,)``, eq. 26.
+
+    Each class's log-probability is the log-sum-exp of its components' (as
+    ``belief.class_log_weights``); without ``grouped`` (one component per class) this is
+    :func:`entropy_kernel` of ``logw`` itself, the same arithmetic.
+    """
+    if not grouped:
+        return entropy_kernel(logw)
+    top = np.full(n_classes, -np.inf)
+    for m in range(logw.shape[0]):
+        c = classes[m]
+        if logw[m] > top[c]:
+            top[c] = logw[m]
+    acc = np.zeros(n_classes)
+    for m in range(logw.shape[0]):
+        c = classes[m]
+        if top[c] > -np.inf:
+            acc[c] += math.exp(logw[m] - top[c])
+    lc = np.empty(n_classes)
+    for c in range(n_classes):
+        lc[c] = top[c] + math.log(acc[c]) if acc[c] > 0.0 else -np.inf
+    return entropy_kernel(lc)
+
+
+@kernel
 def reward_kernel(h: float, h_next: float, floor: float) -> float:
     """Eq. 27 with ``l = log``: ``log max(h, floor) - log max(h_next, floor)``.
 
@@ -159,6 +188,7 @@ def belief_step(model, store, parent: int, a: int, child: int, u_hyp: float, n0:
     actions, disp, Q, K, R_cb, t_cb, R = model.actions, model.disp, model.Q, model.K, model.R_cb, model.t_cb, model.R
     min_depth, clutter, width, height = model.min_depth, model.clutter_loglik, model.width, model.height
     floor, n = model.entropy_floor, model.n
+    classes, n_classes, grouped = model.classes, model.n_classes, model.grouped
     mean, cov, logw, ks, H, observed = store.mean, store.cov, store.log_weights, store.k, store.entropy, store.observed
     pmean, pcov, z_hat, depth, G, Sz, z = (
         store.pred_mean, store.pred_cov, store.z_hat, store.depth, store.G, store.S, store.z
@@ -196,7 +226,7 @@ def belief_step(model, store, parent: int, a: int, child: int, u_hyp: float, n0:
     wrap_kernel(mean[child], cov[child])
     ks[child] = k + 1
     observed[child] = seen
-    H[child] = entropy_kernel(logw[child]) if seen else H[parent]
+    H[child] = class_entropy_kernel(logw[child], classes, n_classes, grouped) if seen else H[parent]
     return reward_kernel(H[parent], H[child], floor)
 
 

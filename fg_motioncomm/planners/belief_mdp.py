@@ -87,8 +87,10 @@ class BeliefMDP:
     actions: Array = field(default_factory=paper_actions)
     entropy_floor: float = ENTROPY_FLOOR
     backend: str = "numba"
+    classes: tuple[int, ...] | None = None
     _model: _kernels.BeliefModel = field(init=False, repr=False)
     _ekf_numpy: MultiHypothesisEKF | None = field(init=False, repr=False)
+    _variants: dict = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         acts = action_table(self.actions)
@@ -99,7 +101,15 @@ class BeliefMDP:
             raise ValueError(f"backend: expected 'numba' or 'numpy', got {self.backend!r}")
         ekf = self.ekf
         n = ekf.waypoints.shape[1] - 1
-        disp = np.ascontiguousarray(np.stack([ekf.displacement(j) for j in range(n + 1)]))  # row j(k)
+        disp = np.stack([ekf.displacement(j) for j in range(n + 1)])  # row j(k), (n + 1, M_classes, 3)
+        M = ekf.n_hypotheses
+        classes = np.arange(M, dtype=np.int64) if self.classes is None else np.array(self.classes, dtype=np.int64)
+        if classes.ndim != 1 or classes.size < 1 or classes.min() < 0 or classes.max() >= M:
+            raise ValueError(f"classes: expected component classes in 0..{M - 1}, got {self.classes!r}")
+        grouped = not (classes.size == M and bool(np.all(classes == np.arange(M))))
+        if grouped:
+            disp = disp[:, classes]  # each component moves with its class's waypoints
+        disp = np.ascontiguousarray(disp)
         cam = ekf.camera
         model = _kernels.BeliefModel(
             actions=acts,
@@ -115,8 +125,12 @@ class BeliefMDP:
             height=float(cam.height),
             entropy_floor=float(self.entropy_floor),
             n=int(n),
+            classes=classes,
+            n_classes=int(M),
+            grouped=bool(grouped),
         )
         object.__setattr__(self, "_model", model)
+        object.__setattr__(self, "_variants", {})
         numpy_ekf = dataclasses.replace(ekf, backend="numpy") if self.backend == "numpy" else None
         object.__setattr__(self, "_ekf_numpy", numpy_ekf)
 
@@ -127,8 +141,24 @@ class BeliefMDP:
 
     @property
     def n_hypotheses(self) -> int:
-        """Number of hypotheses ``M``."""
-        return self.ekf.n_hypotheses
+        """Number of hypotheses (mixture components) of the beliefs this MDP takes."""
+        return int(self._model.classes.shape[0])
+
+    def for_belief(self, belief: GaussianMixtureBelief) -> BeliefMDP:
+        """This MDP for ``belief``'s components: itself, or (cached) one whose components carry its classes.
+
+        The planners call it before each search, so that a belief of several components per
+        class (or a layout that changed) is simulated with each component moving with its
+        class's waypoints and the reward on the *class* entropy.
+        """
+        key = None if belief.one_per_class else tuple(int(c) for c in belief.classes)
+        if key == self.classes or (key is None and self.classes is None):
+            return self
+        if belief.n_classes != self.ekf.n_hypotheses:
+            raise ValueError(f"belief: has {belief.n_classes} classes, the MDP's codebook {self.ekf.n_hypotheses}")
+        if key not in self._variants:
+            self._variants[key] = dataclasses.replace(self, classes=key)
+        return self._variants[key]
 
     def model_tuple(self) -> _kernels.BeliefModel:
         """The constants handed to the kernels (see :func:`._kernels.belief_step`)."""
@@ -165,12 +195,13 @@ class BeliefMDP:
         store.entropy[slot] = belief.entropy
         store.observed[slot] = True
 
-    @staticmethod
-    def belief_at(store: _kernels.BeliefStore, slot: int) -> GaussianMixtureBelief:
+    def belief_at(self, store: _kernels.BeliefStore, slot: int) -> GaussianMixtureBelief:
         """A copy of the belief in slot ``slot`` of ``store``."""
+        classes = self._model.classes if self._model.grouped else None
         return GaussianMixtureBelief.trusted(
-            store.mean[slot].copy(), store.cov[slot].copy(), store.log_weights[slot].copy(), int(store.k[slot])
-        )
+            store.mean[slot].copy(), store.cov[slot].copy(), store.log_weights[slot].copy(), int(store.k[slot]),
+            classes, self._model.n_classes,
+        )  # fmt: skip
 
     def transition(self, belief: GaussianMixtureBelief, action: int, u_hyp: float, normals: ArrayLike) -> Transition:
         """Algorithm 2 with given random numbers (deterministic; what the searches run).
@@ -190,15 +221,16 @@ class BeliefMDP:
         if not 0 <= a < self.n_actions:
             raise ValueError(f"action: expected an index in [0, {self.n_actions}), got {action!r}")
         n = np.asarray(normals, dtype=float).reshape(2)
+        mdp = self.for_belief(belief)
         if self.backend == "numpy":
-            if belief.n_hypotheses != self.n_hypotheses:
-                raise ValueError(f"belief: expected {self.n_hypotheses} hypotheses, got {belief.n_hypotheses}")
+            if belief.n_hypotheses != mdp.n_hypotheses:
+                raise ValueError(f"belief: expected {mdp.n_hypotheses} hypotheses, got {belief.n_hypotheses}")
             return sample_transition(self._ekf_numpy, belief, self.actions[a], float(u_hyp), n, self.entropy_floor)
-        store = self.new_store(2)
-        self.load(store, 0, belief)
-        r = _kernels.belief_step(self._model, store, 0, a, 1, float(u_hyp), float(n[0]), float(n[1]))
+        store = mdp.new_store(2)
+        mdp.load(store, 0, belief)
+        r = _kernels.belief_step(mdp._model, store, 0, a, 1, float(u_hyp), float(n[0]), float(n[1]))
         observed = bool(store.observed[1])
-        return Transition(self.belief_at(store, 1), float(r), observed, store.z.copy() if observed else None)
+        return Transition(mdp.belief_at(store, 1), float(r), observed, store.z.copy() if observed else None)
 
     def generate(self, belief: GaussianMixtureBelief, action: int, rng: np.random.Generator) -> Transition:
         """Algorithm 2: sample ``(b', r)`` for ``action`` at ``belief`` with random numbers from ``rng``."""
@@ -247,7 +279,7 @@ def sample_transition(
     # Line 1: mu_bar^(m) and H^(m) of every hypothesis (Algorithm 1, lines 2-6).
     pred = ekf.predict(belief, u)
     # Line 2, eq. 25: z ~ sum_m phi^(m) N(h(mu_bar^(m)), H^(m)), as m ~ phi, then z ~ N(h(mu_bar^(m)), H^(m)).
-    m = min(int(np.searchsorted(np.cumsum(belief.weights), u_hyp, side="right")), belief.n_hypotheses - 1)
+    m = min(int(np.searchsorted(np.cumsum(np.exp(belief.log_weights)), u_hyp, side="right")), belief.n_hypotheses - 1)
     z = None
     if pred.depth[m] > ekf.camera.min_depth:  # a sender behind the camera is not seen
         z_m = pred.z_hat[m] + np.linalg.cholesky(pred.S[m]) @ normals

@@ -43,6 +43,7 @@ class GreedyPlanner:
         self.mdp = mdp
         self.samples_per_action = int(samples_per_action)
         self._store = mdp.new_store(2)
+        self._active = mdp  # the MDP (component layout) the store is allocated for
         self._idx = np.arange(mdp.n_actions, dtype=np.int64)
 
     def action_rewards(self, belief: GaussianMixtureBelief, rng: np.random.Generator) -> tuple[Array, int]:
@@ -51,8 +52,11 @@ class GreedyPlanner:
         u = rng.random((A, N))
         z = rng.standard_normal((A, N, 2))
         out = np.empty((A, N))
-        self.mdp.load(self._store, 0, belief)
-        seen = _kernels.sample_rewards(self.mdp.model_tuple(), self._store, 0, 1, self._idx, u, z, out)
+        mdp = self.mdp.for_belief(belief)
+        if mdp is not self._active:  # the belief's components differ from the last one's
+            self._store, self._active = mdp.new_store(2), mdp
+        mdp.load(self._store, 0, belief)
+        seen = _kernels.sample_rewards(mdp.model_tuple(), self._store, 0, 1, self._idx, u, z, out)
         return out, int(seen)
 
     def plan(self, belief: GaussianMixtureBelief, rng: np.random.Generator) -> tuple[Array, PlanInfo]:

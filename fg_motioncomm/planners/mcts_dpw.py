@@ -253,12 +253,16 @@ class MCTSDPWPlanner:
         capacity = 1 + self.params.iterations * self.params.depth
         self.tree = DPWTree.empty(capacity, mdp.n_actions)
         self.store = mdp.new_store(capacity)
+        self._active = mdp  # the MDP (component layout) the store is allocated for
 
     def plan(self, belief: GaussianMixtureBelief, rng: np.random.Generator) -> tuple[Array, PlanInfo]:
         """Search from ``belief`` and return the root's best action (see :attr:`DPWParams.final`)."""
         t0 = time.perf_counter()
-        self.mdp.load(self.store, 0, belief)
-        iterations, calls = grow_tree(self.tree, self.store, self.mdp.model_tuple(), self.params, rng)
+        mdp = self.mdp.for_belief(belief)
+        if mdp is not self._active:  # the belief's components differ from the last one's
+            self.store, self._active = mdp.new_store(self.store.k.shape[0]), mdp
+        mdp.load(self.store, 0, belief)
+        iterations, calls = grow_tree(self.tree, self.store, mdp.model_tuple(), self.params, rng)
         a, n, q = choose_action(self.tree, self.params.final, rng)
         info = PlanInfo(
             policy=self.name,

@@ -1,0 +1,150 @@
+"""Mixture components that carry classes: several Gaussians per class (issue "Trustworthy decoding").
+
+The strongest check available without a reference posterior: splitting a component into two
+identical halves changes nothing. Class probabilities, the class entropy, every estimator's and
+the planner's results must then equal those of the unsplit belief; an error in the component ->
+class bookkeeping (a wrong class's waypoints, weights normalised per class instead of over the
+mixture, component instead of class entropy) breaks the equality.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from fg_motioncomm.belief import GaussianMixtureBelief, class_log_weights
+from fg_motioncomm.estimators.ekf import MultiHypothesisEKF
+from fg_motioncomm.estimators.init import fit_pose, fit_pose_modes, initialise_belief
+from fg_motioncomm.estimators.isam2 import ISAM2Estimator
+from fg_motioncomm.formats.codebook import load_codebook, paper_codebook
+from fg_motioncomm.planners import BeliefMDP, make_policy
+from fg_motioncomm.running.closed_loop import run_episode, seed_sequence
+from fg_motioncomm.running.replay import initial_belief
+from fg_motioncomm.running.simulate import simulate_episode
+
+CB = paper_codebook()
+
+
+def split(b: GaussianMixtureBelief, m: int) -> GaussianMixtureBelief:
+    """``b`` with component ``m`` replaced, in place, by two identical halves (components m and m + 1).
+
+    In place, so that the cumulative weights partition [0, 1) as before and a uniform draw picks
+    the same (halved) component as it picked the whole one.
+    """
+    idx = list(range(m)) + [m, m] + list(range(m + 1, b.n_hypotheses))
+    lw = b.log_weights[idx].copy()
+    lw[m : m + 2] -= math.log(2.0)
+    classes = np.array([b.classes[i] for i in idx])
+    return GaussianMixtureBelief(b.mean[idx], b.cov[idx], lw, b.k, classes, b.n_classes)
+
+
+@pytest.fixture(scope="module")
+def log():
+    return simulate_episode(CB, "tilted", 20, np.random.default_rng(3))
+
+
+def test_class_weights_are_the_log_sum_exp_of_their_components() -> None:
+    lw = np.log([0.1, 0.2, 0.3, 0.4])
+    out = class_log_weights(lw, [2, 0, 2, 0], 3)
+    np.testing.assert_allclose(np.exp(out), [0.6, 0.0, 0.4], atol=1e-15)
+    b = GaussianMixtureBelief(np.zeros((4, 9)), np.tile(np.eye(9), (4, 1, 1)), lw, 0, [2, 0, 2, 0], 3)
+    assert b.map_index == 0 and b.map_component == 3 and not b.one_per_class
+    assert b.entropy == pytest.approx(-(0.6 * math.log(0.6) + 0.4 * math.log(0.4)), abs=1e-12)
+    one = GaussianMixtureBelief(np.zeros((3, 9)), np.tile(np.eye(9), (3, 1, 1)), np.log([0.2, 0.3, 0.5]))
+    assert one.one_per_class and one.class_log_weights is one.log_weights  # the paper's belief: the same numbers
+
+
+def test_a_bad_class_map_is_refused() -> None:
+    with pytest.raises(ValueError, match="belief.classes"):
+        GaussianMixtureBelief(np.zeros((2, 9)), np.tile(np.eye(9), (2, 1, 1)), np.log([0.5, 0.5]), 0, [0, 3], 2)
+
+
+@pytest.mark.parametrize("backend", ["numba", "numpy"])
+def test_ekf_split_component_changes_nothing(log, backend: str) -> None:
+    ekf = MultiHypothesisEKF(CB.waypoints, log.camera, log.Q, log.R, backend=backend)
+    a = initial_belief(log)
+    b = split(a, 1)
+    for u, z in zip(log.controls, log.observations, strict=True):
+        a, b = ekf.step(a, u, z), ekf.step(b, u, z)
+        np.testing.assert_allclose(b.weights, a.weights, atol=1e-12)
+        np.testing.assert_allclose(b.mean[1], a.mean[1], atol=1e-9)  # each half moved with class 1's waypoints
+        np.testing.assert_allclose(b.mean[2], a.mean[1], atol=1e-9)
+        assert b.entropy == pytest.approx(a.entropy, abs=1e-12) and b.map_index == a.map_index
+
+
+def test_isam2_split_component_changes_nothing(log) -> None:
+    a0 = initial_belief(log)
+    ea = ISAM2Estimator(CB.waypoints, a0, log.camera, log.Q, log.R)
+    eb = ISAM2Estimator(CB.waypoints, split(a0, 2), log.camera, log.Q, log.R)
+    assert len(eb.graphs) == 4
+    for u, z in zip(log.controls, log.observations, strict=True):
+        a, b = ea.step(u, z), eb.step(u, z)
+        np.testing.assert_allclose(b.weights, a.weights, atol=1e-9)
+        np.testing.assert_allclose(b.mean[3], a.mean[2], atol=1e-7)
+
+
+def test_planner_transition_of_a_split_belief_is_the_same(log) -> None:
+    mdp = BeliefMDP(MultiHypothesisEKF(CB.waypoints, log.camera, log.Q, log.R))
+    numpy_mdp = BeliefMDP(MultiHypothesisEKF(CB.waypoints, log.camera, log.Q, log.R), backend="numpy")
+    a = initial_belief(log)
+    b = split(a, 0)
+    rng = np.random.default_rng(0)
+    for _ in range(60):
+        act, u, n = int(rng.integers(mdp.n_actions)), float(rng.random()), rng.standard_normal(2)
+        ta, tb, tn = mdp.transition(a, act, u, n), mdp.transition(b, act, u, n), numpy_mdp.transition(b, act, u, n)
+        assert ta.observed == tb.observed == tn.observed
+        assert tb.reward == pytest.approx(ta.reward, abs=1e-10) and tn.reward == pytest.approx(tb.reward, abs=1e-10)
+        np.testing.assert_allclose(tb.belief.weights, ta.belief.weights, atol=1e-12)
+        np.testing.assert_allclose(tn.belief.log_weights, tb.belief.log_weights, atol=1e-10)
+
+
+def test_mcts_plans_a_split_belief_as_the_unsplit_one(log) -> None:
+    mdp = BeliefMDP(MultiHypothesisEKF(CB.waypoints, log.camera, log.Q, log.R))
+    pol = make_policy("mcts", mdp)
+    a = initial_belief(log)
+    ua, ia = pol.plan(a, np.random.default_rng(5))
+    ub, ib = pol.plan(split(a, 1), np.random.default_rng(5))  # reallocates its store for 4 components
+    np.testing.assert_allclose(ib.action_values, ia.action_values, atol=1e-8)
+    np.testing.assert_array_equal(ub, ua)
+    uc, _ = pol.plan(a, np.random.default_rng(5))  # and back
+    np.testing.assert_array_equal(uc, ua)
+
+
+def test_multimodal_start_keeps_the_class_weights_and_finds_the_minima(log) -> None:
+    one = initialise_belief(CB.waypoints, log.init_observations, log.camera, log.R, log.Q)
+    many = initialise_belief(CB.waypoints, log.init_observations, log.camera, log.R, log.Q, modes=4)
+    np.testing.assert_allclose(many.weights, one.weights, atol=1e-12)  # eq. 22's class weights, unchanged
+    assert many.n_hypotheses > one.n_hypotheses and many.n_classes == CB.M
+    for m in range(CB.M):
+        fits = fit_pose_modes(CB.waypoints[m], log.init_observations, log.camera, log.R)
+        best = fit_pose(CB.waypoints[m], log.init_observations, log.camera, log.R)
+        assert fits[0].residual_sq <= best.residual_sq * (1 + 1e-9) + 1e-9
+        assert [f.residual_sq for f in fits] == sorted(f.residual_sq for f in fits)
+        assert 1 <= many.components_of(m).size <= 4
+    with pytest.raises(Exception, match="modes"):
+        initialise_belief(CB.waypoints, log.init_observations, log.camera, log.R, log.Q, modes=0)
+
+
+def test_a_planar_start_has_both_poses_of_the_ambiguity() -> None:
+    """IPPE's two poses of a planar codebook seen near face-on are both kept when both fit."""
+    cb = load_codebook("paper")
+    counts = []
+    for s in range(12):
+        lg = simulate_episode(cb, cb.class_names[s % 3], 1, np.random.default_rng(100 + s))
+        b = initialise_belief(cb.waypoints, lg.init_observations, lg.camera, lg.R, lg.Q, modes=4)
+        counts.append(b.n_hypotheses)
+    assert max(counts) > cb.M  # some start leaves a second plausible pose
+
+
+@pytest.mark.parametrize("estimator", ["ekf", "isam2"])
+def test_closed_loop_with_a_multimodal_start_runs_and_is_reproducible(estimator: str) -> None:
+    runs = [
+        run_episode(CB, "narrow", policy="greedy", estimator=estimator, steps=8, seed=seed_sequence(7, 1), init_modes=3)
+        for _ in range(2)
+    ]
+    assert runs[0].beliefs[0].n_hypotheses > CB.M
+    for a, b in zip(runs[0].beliefs, runs[1].beliefs, strict=True):
+        np.testing.assert_array_equal(a.log_weights, b.log_weights)
+        np.testing.assert_array_equal(a.classes, b.classes)
