@@ -1,13 +1,16 @@
-"""Does a multi-modal start make decoding more trustworthy? Paired closed-loop episodes, 1 vs several modes.
+"""Does a richer start make decoding more trustworthy? Paired closed-loop episodes over start mixtures.
 
-    python examples/init_modes_study.py [--codebook paper] [--episodes 150] [--modes 1,4]
+    python examples/init_modes_study.py [--codebook paper] [--episodes 150] [--arms 1:0,4:0,1:1]
         [--policy mcts] [--estimator ekf] [--seed 7] [--workers 2] [--json out.json]
+
+An arm ``K:S`` starts from up to ``K`` local minima of eq. 21 per class (``init_modes``), each
+split ``S`` times along its most informative direction (``init_split``, each split triples the
+components: ``estimators.mixture.split_informative``).
 
 Episode ``e`` has the seed ``seed_sequence(seed, e)`` and the true class ``e % M``, as in
 ``fgmc experiment`` (so the one-mode arm reproduces that experiment's arm exactly). Every arm
-runs the same episodes with ``run_episode(..., init_modes=K)``: ``K = 1`` is the paper's prior,
-one Gaussian per class; ``K > 1`` keeps up to ``K`` local minima of eq. 21 per class as
-components (``estimators.init.fit_pose_modes``). The arms are scored as ``fgmc experiment``
+runs the same episodes with ``run_episode(..., init_modes=K, init_split=S)``: ``1:0`` is the
+paper's prior, one Gaussian per class. The arms are scored as ``fgmc experiment``
 scores an arm (``metrics.arm_metrics``) and set against the first: paired final log loss and
 ``P(true class)`` (mean +- standard error), and how many first 0.95-decisions went from wrong
 to right and back. Also reported: the components per class at the start.
@@ -28,20 +31,21 @@ from fg_motioncomm.running.closed_loop import run_episode, seed_sequence
 
 
 def one(args: tuple) -> dict:
-    spec, e, modes, policy, estimator, seed, steps = args
+    spec, e, arm, policy, estimator, seed, steps = args
+    modes, splits = arm
     cb = load_codebook(spec)
     m = e % cb.M
     try:
         res = run_episode(
             cb, cb.class_names[m], policy=policy, estimator=estimator, steps=steps,
-            seed=seed_sequence(seed, e), init_modes=modes,
+            seed=seed_sequence(seed, e), init_modes=modes, init_split=splits,
         )  # fmt: skip
     except (RuntimeError, ValueError) as err:  # an initialisation or estimator failure
-        return {"episode": e, "modes": modes, "error": str(err).splitlines()[0]}
+        return {"episode": e, "modes": arm, "error": str(err).splitlines()[0]}
     prior = res.beliefs[0]
     return {
         "episode": e,
-        "modes": modes,
+        "modes": arm,
         "true": m,
         "weights": np.array([b.weights for b in res.beliefs]).tolist(),
         "components": int(prior.n_hypotheses),
@@ -53,7 +57,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--codebook", default="paper")
     ap.add_argument("--episodes", type=int, default=150)
-    ap.add_argument("--modes", default="1,4", help="comma-separated; the first is the reference")
+    ap.add_argument("--arms", default="1:0,4:0,1:1", help="comma-separated MODES:SPLITS; the first is the reference")
     ap.add_argument("--policy", default="mcts")
     ap.add_argument("--estimator", default="ekf")
     ap.add_argument("--seed", type=int, default=7)
@@ -61,7 +65,7 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
-    arms = [int(x) for x in args.modes.split(",")]
+    arms = [tuple(int(v) for v in (x.split(":") + ["0"])[:2]) for x in args.arms.split(",")]
     jobs = [(args.codebook, e, k, args.policy, args.estimator, args.seed, args.steps)
             for e in range(args.episodes) for k in arms]  # fmt: skip
     t0 = time.perf_counter()
@@ -86,7 +90,8 @@ def main() -> None:
         dec = a["decided_shares"]
         row = {"accuracy": a["decoding_accuracy"], "log_loss_final": ll, "ece": a["ece"], "decided_shares": dec,
                "wrong_decision_shares": wr, "components": comps, "true_class_components": true_c}  # fmt: skip
-        line = (f"modes {k}: components {comps:.2f} (true class {true_c:.2f}); accuracy {a['decoding_accuracy']:.3f}, "
+        line = (f"modes {k[0]} split {k[1]}: components {comps:.2f} (true class {true_c:.2f}); "
+                f"accuracy {a['decoding_accuracy']:.3f}, "
                 f"log loss@K {ll['mean']:.3f} ± {ll['sem']:.3f}, ECE {a['ece']:.3f}, wrong at 0.9/0.95/0.99 "
                 + "/".join("-" if wr[t] is None else f"{wr[t]:.1%}" for t in wr)
                 + " of " + "/".join(f"{dec[t]:.0%}" for t in dec) + " decided")  # fmt: skip
@@ -105,9 +110,10 @@ def main() -> None:
             (mu, se), (mp, sp) = mean_sem(d_ll), mean_sem(d_p)
             row["paired"] = {"log_loss_final": [float(mu), float(se)], "p_true_final": [float(mp), float(sp)],
                              "wrong_to_right": w2r, "right_to_wrong": r2w}  # fmt: skip
-            line += (f"; paired vs modes {arms[0]}: log loss {mu:+.3f} ± {se:.3f}, P(true) {mp:+.3f} ± {sp:.3f}, "
+            line += (f"; paired vs {arms[0][0]}:{arms[0][1]}: log loss {mu:+.3f} ± {se:.3f}, "
+                     f"P(true) {mp:+.3f} ± {sp:.3f}, "
                      f"decisions wrong->right {w2r}, right->wrong {r2w}")  # fmt: skip
-        report["arms"][str(k)] = row
+        report["arms"][f"{k[0]}:{k[1]}"] = row
         print(line)
     if args.json:
         with open(args.json, "w", encoding="utf-8") as f:

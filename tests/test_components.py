@@ -148,3 +148,58 @@ def test_closed_loop_with_a_multimodal_start_runs_and_is_reproducible(estimator:
     for a, b in zip(runs[0].beliefs, runs[1].beliefs, strict=True):
         np.testing.assert_array_equal(a.log_weights, b.log_weights)
         np.testing.assert_array_equal(a.classes, b.classes)
+
+
+def _class_moments(b: GaussianMixtureBelief, m: int) -> tuple[np.ndarray, np.ndarray, float]:
+    idx = b.components_of(m)
+    w = np.exp(b.log_weights[idx])
+    p = float(w.sum())
+    w = w / p
+    mu = w @ b.mean[idx]
+    cov = sum(wi * (b.cov[j] + np.outer(b.mean[j] - mu, b.mean[j] - mu)) for wi, j in zip(w, idx, strict=True))
+    return mu, cov, p
+
+
+@pytest.mark.parametrize("times", [1, 2])
+def test_informative_split_keeps_every_class_moment(log, times: int) -> None:
+    from fg_motioncomm.estimators.mixture import split_informative
+
+    b = initial_belief(log)
+    s = split_informative(b, CB.waypoints, log.camera, log.R, times)
+    assert s.n_hypotheses == CB.M * 3**times and s.n_classes == CB.M
+    for m in range(CB.M):
+        mu, cov, p = _class_moments(s, m)
+        assert p == pytest.approx(b.weights[m], abs=1e-12)
+        np.testing.assert_allclose(mu, b.mean[m], atol=1e-12)
+        np.testing.assert_allclose(cov, b.cov[m], atol=1e-12)
+    assert np.all(np.linalg.eigvalsh(s.cov) > 0)
+    # each split quarters the variance along one direction: det shrinks by 1/4 per split
+    for m in range(CB.M):
+        ratio = np.linalg.det(s.cov[s.components_of(m)]) / np.linalg.det(b.cov[m])
+        np.testing.assert_allclose(ratio, 0.25**times, rtol=1e-6)
+
+
+def test_informative_direction_is_where_one_execution_informs_most(log) -> None:
+    """Pieces along the returned direction differ in the image more than along any other unit direction."""
+    from fg_motioncomm.estimators.mixture import informative_direction
+    from fg_motioncomm.models import observe_jacobian
+
+    b = initial_belief(log)
+    m = 0
+    d = informative_direction(b.mean[m], b.cov[m], CB.waypoints[m], log.camera, log.R)
+    L = np.linalg.cholesky(b.cov[m])
+    e = np.linalg.solve(L, d)
+    assert np.linalg.norm(e) == pytest.approx(1.0, abs=1e-9)
+
+    def spread(v: np.ndarray) -> float:  # sum over waypoints of the squared pixel shift of a step L v
+        total = 0.0
+        for w in CB.waypoints[m]:
+            s = b.mean[m].copy()
+            s[6:9] = w
+            total += float(np.sum((observe_jacobian(s, log.camera) @ (L @ v)) ** 2))
+        return total
+
+    rng = np.random.default_rng(0)
+    others = rng.normal(size=(200, 9))
+    others /= np.linalg.norm(others, axis=1, keepdims=True)
+    assert spread(e) >= max(spread(v) for v in others) - 1e-9

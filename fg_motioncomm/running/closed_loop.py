@@ -170,6 +170,7 @@ def run_closed_loop(
     isam2_settings: ISAM2Settings | None = None,
     threshold: float = DECISION_THRESHOLD,
     init_modes: int = 1,
+    init_split: int = 0,
 ) -> ClosedLoopResult:
     """Run one closed-loop episode and record it.
 
@@ -203,9 +204,10 @@ def run_closed_loop(
     threshold : float
         Decision threshold of the verdict, in ``(0, 1)`` (default 0.95).
 
-    init_modes : int
+    init_modes, init_split : int
         Most components per class of the initialisation (1: the paper's prior, one Gaussian per
-        class; see :func:`~fg_motioncomm.running.replay.initial_belief`).
+        class), and how often each is split along its most informative direction (0: never); see
+        :func:`~fg_motioncomm.running.replay.initial_belief`.
 
     Returns
     -------
@@ -223,7 +225,7 @@ def run_closed_loop(
     R = np.asarray(world.R if R is None else R, dtype=float)
     init_obs = world.reset(np.random.default_rng(seed_sequence(seed, 0, 0)))
     header = episode_header(codebook, world, Q, R, init_obs)
-    prior = initial_belief(header, init_modes)
+    prior = initial_belief(header, init_modes, init_split)
     est = make_estimator(estimator, header, prior, isam2_settings)
     plan_rng = np.random.default_rng(seed_sequence(seed, 1))
     beliefs = [est.belief]
@@ -272,6 +274,7 @@ def run_episode(
     on_step: Callable[[StepRecord], None] | None = None,
     threshold: float = DECISION_THRESHOLD,
     init_modes: int = 1,
+    init_split: int = 0,
 ) -> ClosedLoopResult:
     """One closed-loop episode, assembled from names: world, policy, estimator (the one wiring).
 
@@ -297,7 +300,7 @@ def run_episode(
         Episode seed (streams as in :func:`run_closed_loop`).
     params : DPWParams, optional
         MCTS settings (default ``DPWParams()``, the paper's).
-    isam2_settings, on_init, on_step, threshold, init_modes
+    isam2_settings, on_init, on_step, threshold, init_modes, init_split
         As for :func:`run_closed_loop`, which runs the episode and whose result is returned.
 
     Raises
@@ -319,4 +322,5 @@ def run_episode(
     return run_closed_loop(
         codebook, w, pol, steps=steps, estimator=estimator, seed=seed, true_class=true_class,
         on_init=on_init, on_step=on_step, isam2_settings=isam2_settings, threshold=threshold, init_modes=init_modes,
+        init_split=init_split,
     )  # fmt: skip

@@ -110,21 +110,29 @@ class ReplayResult:
         return trace_to_dict(self.estimator, self.class_names, self.beliefs)
 
 
-def initial_belief(log: EpisodeLog, init_modes: int = 1) -> GaussianMixtureBelief:
+def initial_belief(log: EpisodeLog, init_modes: int = 1, init_split: int = 0) -> GaussianMixtureBelief:
     """The log's prior, or the Sec. IV initialisation from its ``init_observations``.
 
     ``init_modes`` is the most components per class of the initialisation
     (:func:`~fg_motioncomm.estimators.init.initialise_belief`'s ``modes``; 1 = the paper's
-    prior); a log's own prior is used as it is.
+    prior; a log's own prior is used as it is). ``init_split`` splits every component of the
+    result that many times along its most informative direction
+    (:func:`~fg_motioncomm.estimators.mixture.split_informative`; 0 = no split).
     """
     if log.prior is not None:
-        return log.prior
-    if log.init_observations is None:
+        prior = log.prior
+    elif log.init_observations is None:
         raise InputError("prior: the log has neither a prior nor init_observations")
-    return initialise_belief(
-        np.asarray(log.codebook.waypoints), log.init_observations, log.camera, log.R, log.Q,
-        class_names=log.codebook.class_names, modes=init_modes,
-    )  # fmt: skip
+    else:
+        prior = initialise_belief(
+            np.asarray(log.codebook.waypoints), log.init_observations, log.camera, log.R, log.Q,
+            class_names=log.codebook.class_names, modes=init_modes,
+        )  # fmt: skip
+    if init_split:
+        from fg_motioncomm.estimators.mixture import split_informative
+
+        prior = split_informative(prior, np.asarray(log.codebook.waypoints), log.camera, log.R, init_split)
+    return prior
 
 
 def replay(
