@@ -53,3 +53,42 @@ def test_reference_posterior(tmp_path: Path) -> None:
     assert set(rows) == {"ekf", "isam2", "isam2 paper relinearised", "isam2 pose3", "isam2 pose3 relinearised"}
     assert rows["ekf"][-1] == "1.00"  # final-step MAP equals the reference's on this easy log
     assert float(rows["ekf"][2]) < 0.05  # mean KL(reference || EKF)
+
+
+def test_lookalike_codebooks_are_valid_and_look_alike_from_the_front(tmp_path: Path) -> None:
+    import numpy as np
+
+    from fg_motioncomm.formats.codebook import load_codebook
+    from fg_motioncomm.models import observe, paper_camera
+    from fg_motioncomm.scenario import nominal_start
+
+    text = run("lookalike_codebooks.py", "--out", str(tmp_path), cwd=tmp_path)
+    assert text.count("wrote") == 2
+    for name in ("hexagon-affine", "hexagon-depth"):
+        cb = load_codebook(str(tmp_path / f"{name}.json"))
+        shipped = load_codebook(str(EXAMPLES / "codebooks" / f"{name}.json"))
+        np.testing.assert_array_equal(cb.waypoints, shipped.waypoints)  # the shipped files are the script's
+        start = nominal_start(cb.waypoints)
+        px = np.array([[observe(np.concatenate([start, w]), paper_camera())[0] for w in cls] for cls in cb.waypoints])
+        gap = np.max(np.linalg.norm(px[:, None] - px[None], axis=-1))
+        assert 5.0 < gap < 60.0  # distinct, but within tens of pixels of each other from the front
+    deep = load_codebook(str(tmp_path / "hexagon-depth.json"))
+    assert np.ptp(deep.waypoints[2, :, 0]) > 0.5  # the third class leaves the plane
+
+
+def test_decoder_study_scores_replays(tmp_path: Path) -> None:
+    from fg_motioncomm.cli.main import main
+
+    for s in (1, 2):
+        assert main(["simulate", "--steps", "6", "--seed", str(s), "--out", str(tmp_path / f"e{s}.json")]) == 0
+    text = run(
+        "decoder_study.py", str(tmp_path), "--configs", "ekf,isam2", "--json", str(tmp_path / "d.json"), cwd=tmp_path
+    )
+    assert "2 logs (0 left out" in text and text.count("\nekf ") == 1 and "isam2 " in text
+
+
+def test_init_modes_study_pairs_its_arms(tmp_path: Path) -> None:
+    text = run(
+        "init_modes_study.py", "--episodes", "3", "--arms", "1:0,2:0", "--workers", "1", "--steps", "4", cwd=tmp_path
+    )
+    assert "3 paired episodes" in text and "modes 1 split 0" in text and "paired vs 1:0" in text
