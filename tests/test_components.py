@@ -203,3 +203,46 @@ def test_informative_direction_is_where_one_execution_informs_most(log) -> None:
     others = rng.normal(size=(200, 9))
     others /= np.linalg.norm(others, axis=1, keepdims=True)
     assert spread(e) >= max(spread(v) for v in others) - 1e-9
+
+
+def test_a_multimodal_trace_is_version_2_and_reads_back(log, tmp_path) -> None:
+    import json
+
+    from fg_motioncomm.estimators.mixture import split_informative
+    from fg_motioncomm.formats.trace import TraceWriter, load_trace, trace_to_dict
+
+    ekf = MultiHypothesisEKF(CB.waypoints, log.camera, log.Q, log.R)
+    b0 = split_informative(initial_belief(log), CB.waypoints, log.camera, log.R, 1)
+    beliefs = ekf.run(b0, log.controls[:5], log.observations[:5])
+    d = trace_to_dict("ekf", CB.class_names, beliefs)
+    assert d["format"] == "fgmc-trace/2" and len(d["steps"][0]["components"]) == 9
+    path = tmp_path / "t.json"
+    with TraceWriter(path, "ekf", CB.class_names) as w:
+        for b in beliefs:
+            w.write(b)
+    assert json.loads(path.read_text()) == json.loads(json.dumps(d))  # streamed == in memory
+    back = load_trace(path)
+    for a, b in zip(beliefs, back.beliefs, strict=True):
+        np.testing.assert_allclose(b.weights, a.weights, atol=1e-12)
+        np.testing.assert_array_equal(b.classes, a.classes)
+        np.testing.assert_allclose(b.mean, a.mean, atol=0)
+    # version-1 keys keep their meaning: the class weights, and each class's moment-matched mean
+    s = d["steps"][3]
+    for m, c in enumerate(CB.class_names):
+        assert s["weights"][c] == pytest.approx(beliefs[3].weights[m], abs=1e-15)
+        mu, _, _ = _class_moments(beliefs[3], m)
+        np.testing.assert_allclose(s["mean"][c], mu, atol=1e-12)
+    # a one-component-per-class trace is version 1, as before
+    assert (
+        trace_to_dict("ekf", CB.class_names, ekf.run(initial_belief(log), log.controls[:2], log.observations[:2]))[
+            "format"
+        ]
+        == "fgmc-trace/1"
+    )
+    bad = json.loads(path.read_text())
+    bad["steps"][1]["components"][0]["weight"] += 0.01
+    from fg_motioncomm.errors import InputError
+    from fg_motioncomm.formats.trace import trace_from_dict
+
+    with pytest.raises(InputError, match=r"steps\[1\]\.components: the weights of class"):
+        trace_from_dict(bad)

@@ -1,4 +1,4 @@
-"""Estimator traces (``fgmc-trace/1``): the belief an estimator held after every step of a log.
+"""Estimator traces (``fgmc-trace/1``, ``fgmc-trace/2``): the belief an estimator held after every step of a log.
 
 Step ``k`` of a trace is the belief after ``steps[k-1]`` of the episode log; ``k = 0`` is the
 prior (or the belief right after initialisation). Each step records the class weights, their
@@ -9,6 +9,16 @@ with the weights), so a tool never plots a corrupt file.
 
 Readings of points the spec leaves open: the trace's steps are exactly ``k = 0, 1, ..., K`` in
 order; ``map_class`` may be any class of maximal weight (ties allowed).
+
+``fgmc-trace/2`` is written when some class of the belief has several mixture components (a
+multi-modal or split start, ``docs/estimators.md``); a belief of one component per class is
+always written as ``fgmc-trace/1``, byte for byte as before. Version 2 has every key of version 1
+with the same meaning -- ``weights`` the class probabilities, and ``mean`` / ``cov`` per class the
+moments of that class's mixture (its components moment-matched) -- plus, per step,
+``components``: ``[{"class": name, "weight": w, "mean": [9], "cov": [9 x 9]}, ...]`` with the
+component weights summing to 1 and each class's summing to its ``weights`` entry. Readers of
+version 1 keys therefore read a version-2 trace the same way; :func:`trace_from_dict` reads
+both and rebuilds the components of version 2.
 """
 
 from __future__ import annotations
@@ -43,6 +53,8 @@ from fg_motioncomm.formats.jsonio import (
 )
 
 TRACE_FORMAT = "fgmc-trace/1"
+#: The format of a trace whose beliefs have several components per class.
+TRACE_FORMAT_COMPONENTS = "fgmc-trace/2"
 #: The weights of a step must sum to 1 within this.
 WEIGHT_SUM_TOL = 1e-9
 #: The recorded entropy must match the one of the recorded weights within this (nats).
@@ -101,7 +113,8 @@ def trace_to_dict(
     """
     names = [str(c) for c in class_names]
     steps = [trace_step(i, b, names) for i, b in enumerate(beliefs)]
-    return {"format": TRACE_FORMAT, "estimator": str(estimator), "classes": names, "steps": steps}
+    fmt = TRACE_FORMAT_COMPONENTS if any("components" in s for s in steps) else TRACE_FORMAT
+    return {"format": fmt, "estimator": str(estimator), "classes": names, "steps": steps}
 
 
 def trace_step(i: int, belief: GaussianMixtureBelief, names: Sequence[str]) -> dict[str, Any]:
@@ -112,19 +125,59 @@ def trace_step(i: int, belief: GaussianMixtureBelief, names: Sequence[str]) -> d
     ValueError
         The belief has the wrong number of hypotheses or ``belief.k != i`` (a caller's bug).
     """
-    if belief.n_hypotheses != len(names):
-        raise ValueError(f"trace: belief {i} has {belief.n_hypotheses} hypotheses, expected {len(names)} ({names})")
+    if belief.n_classes != len(names):
+        raise ValueError(
+            f"trace: belief {i} has hypotheses of {belief.n_classes} classes, expected {len(names)} ({names})"
+        )
     if belief.k != i:
         raise ValueError(f"trace: belief {i} has k = {belief.k}; beliefs must be given for k = 0, 1, ... in order")
     w = belief.weights
-    return {
+    if belief.one_per_class:
+        mean, cov = belief.mean, belief.cov
+    else:
+        mean, cov = class_moments(belief)
+    step = {
         "k": i,
         "weights": {c: float(w[m]) for m, c in enumerate(names)},
         "entropy": float(belief.entropy),
         "map_class": names[belief.map_index],
-        "mean": {c: belief.mean[m].tolist() for m, c in enumerate(names)},
-        "cov": {c: belief.cov[m].tolist() for m, c in enumerate(names)},
+        "mean": {c: mean[m].tolist() for m, c in enumerate(names)},
+        "cov": {c: cov[m].tolist() for m, c in enumerate(names)},
     }
+    if not belief.one_per_class:
+        cw = np.exp(belief.log_weights)
+        step["components"] = [
+            {
+                "class": names[int(c)],
+                "weight": float(cw[j]),
+                "mean": belief.mean[j].tolist(),
+                "cov": belief.cov[j].tolist(),
+            }
+            for j, c in enumerate(belief.classes)
+        ]
+    return step
+
+
+def class_moments(belief: GaussianMixtureBelief) -> tuple[np.ndarray, np.ndarray]:
+    """Mean ``(M, 9)`` and covariance ``(M, 9, 9)`` of each class's mixture (its components moment-matched).
+
+    A class without a component of positive weight gets zeros and the identity (its probability
+    is 0, so nothing reads them).
+    """
+    M = belief.n_classes
+    mean, cov = np.zeros((M, 9)), np.tile(np.eye(9), (M, 1, 1))
+    cw = np.exp(belief.log_weights)
+    for m in range(M):
+        idx = belief.components_of(m)
+        if idx.size == 0 or cw[idx].sum() <= 0.0:
+            continue
+        w = cw[idx] / cw[idx].sum()
+        mu = w @ belief.mean[idx]
+        d = belief.mean[idx] - mu
+        mean[m] = mu
+        cv = np.einsum("j,jab->ab", w, belief.cov[idx]) + np.einsum("j,ja,jb->ab", w, d, d)
+        cov[m] = 0.5 * (cv + cv.T)
+    return mean, cov
 
 
 class TraceWriter:
@@ -155,15 +208,18 @@ class TraceWriter:
         self.bytes_written = 0
         self._stack: contextlib.ExitStack | None = None
         self._fh: TextIO | None = None
+        self._components = False
 
     def __enter__(self) -> TraceWriter:
         stack = contextlib.ExitStack()
         self._fh = self.path if hasattr(self.path, "write") else stack.enter_context(atomic_text_file(self.path))
         self._stack = stack
-        head = '{\n  "format": ' + dumps_json(TRACE_FORMAT, 2, 10) + ',\n  "estimator": '
+        return self
+
+    def _head(self, fmt: str) -> None:
+        head = '{\n  "format": ' + dumps_json(fmt, 2, 10) + ',\n  "estimator": '
         head += dumps_json(self.estimator, 2, 13) + ',\n  "classes": ' + dumps_json(self.names, 2, 11)
         self._write(head + ',\n  "steps": [\n')
-        return self
 
     def _write(self, text: str) -> None:
         assert self._fh is not None, "TraceWriter: use it in a with block"
@@ -171,8 +227,18 @@ class TraceWriter:
         self.bytes_written += len(text.encode("utf-8"))
 
     def write(self, belief: GaussianMixtureBelief) -> None:
-        """Append the belief after ``self.steps`` steps (``belief.k`` must equal it)."""
-        text = "    " + dumps_json(trace_step(self.steps, belief, self.names), 4)
+        """Append the belief after ``self.steps`` steps (``belief.k`` must equal it).
+
+        The first belief fixes the format: ``fgmc-trace/1`` for one component per class,
+        ``fgmc-trace/2`` otherwise; every later belief must be of the same kind.
+        """
+        step = trace_step(self.steps, belief, self.names)
+        if self.steps == 0:
+            self._components = "components" in step
+            self._head(TRACE_FORMAT_COMPONENTS if self._components else TRACE_FORMAT)
+        elif ("components" in step) != self._components:
+            raise ValueError(f"trace: belief {self.steps} changes between one and several components per class")
+        text = "    " + dumps_json(step, 4)
         self._write(text if self.steps == 0 else ",\n" + text)
         self.steps += 1
 
@@ -217,7 +283,8 @@ def trace_from_dict(d: Any, field: str = "trace") -> Trace:
         One line naming the field, e.g. ``trace.steps[4].weights: sum to 0.9, not 1``.
     """
     d = expect_object(d, field)
-    check_format(d, field, TRACE_FORMAT)
+    version2 = d.get("format") == TRACE_FORMAT_COMPONENTS
+    check_format(d, field, TRACE_FORMAT_COMPONENTS if version2 else TRACE_FORMAT)
     check_keys(d, field, ("format", "estimator", "classes", "steps"))
     estimator = expect_str(d["estimator"], f"{field}.estimator")
     raw_names = expect_list(d["classes"], f"{field}.classes", what="class names")
@@ -236,7 +303,7 @@ def trace_from_dict(d: Any, field: str = "trace") -> Trace:
     for i, step in enumerate(steps):
         sf = f"{field}.steps[{i}]"
         step = expect_object(step, sf)
-        check_keys(step, sf, _STEP_KEYS)
+        check_keys(step, sf, _STEP_KEYS + (("components",) if version2 else ()))
         if not isinstance(step["k"], int) or isinstance(step["k"], bool) or step["k"] != i:
             raise InputError(f"{sf}.k: expected {i} (steps run k = 0, 1, ... in order), got {short_repr(step['k'])}")
         wmap = class_map(step["weights"], f"{sf}.weights", names, listing)
@@ -262,8 +329,38 @@ def trace_from_dict(d: Any, field: str = "trace") -> Trace:
         covs = class_map(step["cov"], f"{sf}.cov", names, listing)
         mean = np.stack([finite_array(means[c], f"{sf}.mean.{c}", (9,)) for c in names])
         cov = np.stack([finite_array(covs[c], f"{sf}.cov.{c}", (9, 9)) for c in names])
-        beliefs.append(GaussianMixtureBelief.from_weights(mean, cov, w, k=i))
+        if version2:
+            beliefs.append(_components_belief(step["components"], f"{sf}.components", names, w, i))
+        else:
+            beliefs.append(GaussianMixtureBelief.from_weights(mean, cov, w, k=i))
     return Trace(estimator=estimator, class_names=names, beliefs=tuple(beliefs))
+
+
+def _components_belief(value: Any, field: str, names: tuple[str, ...], w: np.ndarray, k: int) -> GaussianMixtureBelief:
+    """The belief of a ``fgmc-trace/2`` step's ``components`` (checked against the class weights ``w``)."""
+    items = expect_list(value, field, what="components")
+    if not items:
+        raise InputError(f"{field}: expected at least one component, got []")
+    classes, cw, mean, cov = [], [], [], []
+    for j, item in enumerate(items):
+        cf = f"{field}[{j}]"
+        item = expect_object(item, cf)
+        check_keys(item, cf, ("class", "weight", "mean", "cov"))
+        if item["class"] not in names:
+            raise InputError(f"{cf}.class: {short_repr(item['class'])} is not one of the classes ({join_list(names)})")
+        x = finite_number(item["weight"], f"{cf}.weight")
+        if not 0.0 <= x <= 1.0:
+            raise InputError(f"{cf}.weight: expected a probability in [0, 1], got {short_repr(item['weight'])}")
+        classes.append(names.index(item["class"]))
+        cw.append(x)
+        mean.append(finite_array(item["mean"], f"{cf}.mean", (9,)))
+        cov.append(finite_array(item["cov"], f"{cf}.cov", (9, 9)))
+    cw_arr, cls = np.array(cw), np.array(classes)
+    for m, c in enumerate(names):
+        total = float(cw_arr[cls == m].sum())
+        if abs(total - w[m]) > WEIGHT_SUM_TOL:
+            raise InputError(f"{field}: the weights of class {c!r}'s components sum to {total!r}, not {float(w[m])!r}")
+    return GaussianMixtureBelief.from_weights(np.array(mean), np.array(cov), cw_arr, k, cls, len(names))
 
 
 def save_trace(trace: Trace, path: str | os.PathLike[str]) -> None:
