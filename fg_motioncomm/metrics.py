@@ -246,10 +246,8 @@ def decision_shares(weights: ArrayLike, true_index: ArrayLike, threshold: float 
 
     Parameters
     ----------
-    weights : array-like, shape (N, K + 1, M)
-        Class probabilities per episode and step.
-    true_index : array-like of int, shape (N,)
-        True class of each episode.
+    weights, true_index
+        As for :func:`arm_metrics`: ``(N, K + 1, M)`` class probabilities, ``(N,)`` true classes.
     threshold : float
         A decision is the first step whose MAP probability is strictly above it.
 
@@ -382,14 +380,8 @@ def calibration_error_from_table(table: list[dict[str, Any]]) -> float:
 def expected_calibration_error(p_map: ArrayLike, correct: ArrayLike, bins: int = CALIBRATION_BINS) -> float:
     """Expected calibration error of the MAP probability, in the bins of :func:`calibration_table`.
 
-    Parameters
-    ----------
-    p_map : array-like, shape (P,)
-        MAP probability of each belief, in [0, 1].
-    correct : array-like of bool, shape (P,)
-        Whether that belief's MAP class is the true class.
-    bins : int
-        Equal-width bins on [0, 1], as the reliability table.
+    ``p_map`` ``(P,)``, ``correct`` ``(P,)`` and ``bins`` are those of :func:`calibration_table`
+    (the reliability table this error is read from).
 
     Returns
     -------

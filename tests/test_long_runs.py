@@ -114,26 +114,24 @@ def test_a_long_log_gets_a_short_table(tmp_path: Path, capsys: pytest.CaptureFix
 # ----------------------------------------------------------------------------- progress
 
 
-def test_progress_line_has_steps_rate_and_time_left() -> None:
+def _progress_lines(total: int, show_after_s: float) -> list[str]:
     s = io.StringIO()
-    p = Progress(s, "steps", show_after_s=0.0)
-    p.start(1000)
-    for i in range(1, 1001):
+    p = Progress(s, "steps", show_after_s=show_after_s)
+    p.start(total)
+    for i in range(1, total + 1):
         p.update(i)
     p.close()
-    lines = s.getvalue().splitlines()
+    return s.getvalue().splitlines()
+
+
+def test_progress_line_has_steps_rate_and_time_left() -> None:
+    lines = _progress_lines(1000, show_after_s=0.0)
     assert 2 <= len(lines) <= 12 and all("steps" in x and "/s" in x and "ETA" in x for x in lines)
     assert "1000/1000 steps" in lines[-1]
 
 
 def test_a_short_run_shows_no_progress() -> None:
-    s = io.StringIO()
-    p = Progress(s, "steps", show_after_s=60.0)
-    p.start(10)
-    for i in range(1, 11):
-        p.update(i)
-    p.close()
-    assert s.getvalue() == ""
+    assert _progress_lines(10, show_after_s=60.0) == []
 
 
 @pytest.mark.parametrize(

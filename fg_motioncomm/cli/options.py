@@ -18,6 +18,18 @@ def check_seed(value: int, option: str = "--seed") -> int:
     return value
 
 
+def add_episode_options(p: argparse.ArgumentParser) -> None:
+    """``--codebook``, ``--class``, ``--steps``, ``--seed``: the episode of ``fgmc run`` and ``fgmc simulate``."""
+    p.add_argument(
+        "--codebook", default="paper", help="codebook file or built-in name: paper, separable (default: paper)"
+    )
+    p.add_argument(
+        "--class", dest="true_class", default=None, help="class the sender flies (default: drawn from the seed)"
+    )
+    p.add_argument("--steps", type=int, default=30, help="steps after initialisation (default: 30)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
+
+
 def add_estimator_option(p: argparse.ArgumentParser, what: str = "estimator") -> None:
     """``--estimator`` with the library's one default (``fg_motioncomm.estimators.DEFAULT_ESTIMATOR``)."""
     from fg_motioncomm.estimators import DEFAULT_ESTIMATOR, ESTIMATORS

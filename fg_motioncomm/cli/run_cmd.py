@@ -13,6 +13,7 @@ POLICIES = ("mcts", "greedy", "random", "stay")
 def add_episode_arguments(p: argparse.ArgumentParser, world_default: str) -> None:
     """The options ``fgmc run`` and ``fgmc demo`` share: world, policy, estimator, codebook, class, steps, seed."""
     from fg_motioncomm.cli.options import (
+        add_episode_options,
         add_estimator_option,
         add_isam2_options,
         add_mcts_options,
@@ -24,14 +25,7 @@ def add_episode_arguments(p: argparse.ArgumentParser, world_default: str) -> Non
     )
     p.add_argument("--policy", choices=POLICIES, default="mcts", help="receiver policy (default: mcts)")
     add_estimator_option(p, "running estimator")
-    p.add_argument(
-        "--codebook", default="paper", help="codebook file or built-in name: paper, separable (default: paper)"
-    )
-    p.add_argument(
-        "--class", dest="true_class", default=None, help="class the sender flies (default: drawn from the seed)"
-    )
-    p.add_argument("--steps", type=int, default=30, help="steps after initialisation (default: 30)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
+    add_episode_options(p)
     add_threshold_option(p)
     add_mcts_options(p)
     add_isam2_options(p)

@@ -7,6 +7,8 @@ import argparse
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``fgmc simulate``."""
+    from fg_motioncomm.cli.options import add_episode_options
+
     p.add_argument(
         "--world",
         choices=["model", "physics"],
@@ -14,14 +16,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="world to sample from: model (the filter's equations) or physics (pymunk robots, rendered camera, "
         "OpenCV detection) (default: model)",
     )
-    p.add_argument(
-        "--codebook", default="paper", help="codebook file or built-in name: paper, separable (default: paper)"
-    )
-    p.add_argument(
-        "--class", dest="true_class", default=None, help="class the sender flies (default: drawn from the seed)"
-    )
-    p.add_argument("--steps", type=int, default=30, help="steps after initialisation (default: 30)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
+    add_episode_options(p)
     p.add_argument("--out", required=True, help="where to write the episode log (JSON) (required)")
 
 

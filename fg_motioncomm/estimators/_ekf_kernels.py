@@ -136,6 +136,17 @@ def _mmt(A: np.ndarray, B: np.ndarray, out: np.ndarray) -> None:
 
 
 @kernel(inline="always")
+def _mm3(A: np.ndarray, B: np.ndarray, out: np.ndarray) -> None:
+    """out = A @ B for 3 x 3 blocks, summed in index order (inlined into the prediction)."""
+    for i in range(3):
+        for j in range(3):
+            acc = 0.0
+            for r in range(3):
+                acc += A[i, r] * B[r, j]
+            out[i, j] = acc
+
+
+@kernel(inline="always")
 def symmetrise(A: np.ndarray, n: int) -> None:
     """``A = (A + A^T) / 2`` in place for ``A`` of shape (n, n): each off-diagonal pair set to its mean.
 
@@ -189,21 +200,11 @@ def predict_kernel(mean, cov, u, disp, Q, Kcam, R_cb, t_cb, Rz, mean_bar, cov_ba
         for i in range(9):
             for j in range(9):
                 F[i, j] = 1.0 if (i == j and i >= 3) else 0.0
-        for i in range(3):
-            for j in range(3):
-                acc = 0.0
-                for r in range(3):
-                    acc += Ru[r, i] * Jr[r, j]
-                T1[i, j] = acc
+        _mm3(Ru.T, Jr, T1)
         for i in range(3):
             for j in range(3):
                 F[i, j] = Jri[i, 0] * T1[0, j] + Jri[i, 1] * T1[1, j] + Jri[i, 2] * T1[2, j]
-        for i in range(3):
-            for j in range(3):
-                acc = 0.0
-                for r in range(3):
-                    acc += Rw[i, r] * Ut[r, j]
-                T1[i, j] = acc
+        _mm3(Rw, Ut, T1)
         for i in range(3):
             for j in range(3):
                 F[3 + i, j] = -(T1[i, 0] * Jr[0, j] + T1[i, 1] * Jr[1, j] + T1[i, 2] * Jr[2, j])

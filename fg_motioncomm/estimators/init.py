@@ -30,8 +30,9 @@ camera-frame points, ``p_cam = R_cw p + t_cw``. Our model (eqs. 8, 9) has
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
@@ -413,6 +414,23 @@ def inflate_covariance(cov: ArrayLike, cov_inflation: float, attitude_std_floor:
 # ----------------------------------------------------------------------------------------------
 
 
+def _fit_inputs(
+    waypoints: ArrayLike,
+    observations: Sequence[ArrayLike | None],
+    R: ArrayLike,
+    cov_inflation: float | None,
+    attitude_std_floor: float | None,
+) -> tuple[Array, Array, Array, Array, float, float]:
+    """Checked inputs of a pose fit: used indices, their waypoints and pixels, ``R``, inflation and floor."""
+    w = _check_waypoints(waypoints, 2)
+    R = _check_R(R)
+    idx, pixels = _usable_observations(observations, w.shape[0])
+    factor = DEFAULT_COV_INFLATION if cov_inflation is None else cov_inflation
+    floor = ATTITUDE_STD_FLOOR if attitude_std_floor is None else attitude_std_floor
+    inflate_covariance(np.eye(6), factor, floor)  # validates both before the work
+    return idx, w[idx], pixels, R, factor, floor
+
+
 def fit_pose(
     waypoints: ArrayLike,
     observations: Sequence[ArrayLike | None],
@@ -458,14 +476,9 @@ def fit_pose(
     second candidate is kept only if it is lower by more than a relative ``1e-9``, so that two
     candidates converging to the same minimum count as the first.
     """
-    w = _check_waypoints(waypoints, 2)
-    R = _check_R(R)
-    idx, pixels = _usable_observations(observations, w.shape[0])
-    points = w[idx]
-    factor = DEFAULT_COV_INFLATION if cov_inflation is None else cov_inflation
-    if attitude_std_floor is None:
-        attitude_std_floor = ATTITUDE_STD_FLOOR
-    inflate_covariance(np.eye(6), factor, attitude_std_floor)  # validates both before the work
+    idx, points, pixels, R, factor, attitude_std_floor = _fit_inputs(
+        waypoints, observations, R, cov_inflation, attitude_std_floor
+    )
 
     solver, candidates = _linear_candidates(points, pixels, camera)
     best: tuple[Array, Array, float, int] | None = None
@@ -510,14 +523,9 @@ def fit_pose_modes(
         Sorted by residual; each with its own Gauss-Newton covariance (inflated as in
         :func:`fit_pose`).
     """
-    w = _check_waypoints(waypoints, 2)
-    R = _check_R(R)
-    idx, pixels = _usable_observations(observations, w.shape[0])
-    points = w[idx]
-    factor = DEFAULT_COV_INFLATION if cov_inflation is None else cov_inflation
-    if attitude_std_floor is None:
-        attitude_std_floor = ATTITUDE_STD_FLOOR
-    inflate_covariance(np.eye(6), factor, attitude_std_floor)
+    idx, points, pixels, R, factor, attitude_std_floor = _fit_inputs(
+        waypoints, observations, R, cov_inflation, attitude_std_floor
+    )
     solver, candidates = _linear_candidates(points, pixels, camera)
     found: list[tuple[Array, Array, float, str]] = []
 
@@ -639,17 +647,10 @@ def initialise_belief(
     log_w = np.zeros(M)
     failed: dict[int, str] = {}
     for m in range(M):
-        try:
-            fit = fit_pose(
-                W[m], observations, camera, R, cov_inflation=cov_inflation, attitude_std_floor=attitude_std_floor
-            )
-        except InputError as err:
-            # A class whose waypoints no pose can put in front of the camera cannot have produced
-            # these observations: its likelihood is zero (weight 0, see below), not a user error.
-            if "in front of the camera" not in str(err):
-                where = f"waypoints[{m}]" if class_names is None else f"codebook.classes.{class_names[m]}"
-                raise InputError(f"{where}: {str(err).removeprefix('waypoints: ')}") from err
-            failed[m] = str(err)
+        fit = _fit_class(
+            fit_pose, W, m, observations, camera, R, cov_inflation, attitude_std_floor, class_names, failed
+        )
+        if fit is None:
             continue
         mean[m] = np.concatenate([fit.omega, fit.t, W[m, 0]])
         cov[m, :6, :6] = fit.cov
@@ -669,6 +670,34 @@ def initialise_belief(
     return GaussianMixtureBelief(mean, cov, normalize_log_weights(log_w), k=0)
 
 
+def _fit_class(
+    fitter: Callable[..., Any],
+    W: Array,
+    m: int,
+    observations: Sequence[ArrayLike | None],
+    camera: Camera,
+    R: ArrayLike,
+    cov_inflation: float | None,
+    attitude_std_floor: float | None,
+    class_names: Sequence[str] | None,
+    failed: dict[int, str],
+) -> Any:
+    """``fitter`` (:func:`fit_pose` or :func:`fit_pose_modes`) on class ``m``, or ``None`` if no pose fits it.
+
+    A class whose waypoints no pose can put in front of the camera cannot have produced these
+    observations: its likelihood is zero (recorded in ``failed[m]``), not a user error. Any other
+    refusal is the user's and names the class once.
+    """
+    try:
+        return fitter(W[m], observations, camera, R, cov_inflation=cov_inflation, attitude_std_floor=attitude_std_floor)
+    except InputError as err:
+        if "in front of the camera" not in str(err):
+            where = f"waypoints[{m}]" if class_names is None else f"codebook.classes.{class_names[m]}"
+            raise InputError(f"{where}: {str(err).removeprefix('waypoints: ')}") from err
+        failed[m] = str(err)
+        return None
+
+
 def _multimodal_belief(
     W: Array,
     observations: Sequence[ArrayLike | None],
@@ -683,18 +712,13 @@ def _multimodal_belief(
 ) -> GaussianMixtureBelief:
     """The prior of :func:`initialise_belief` with up to ``modes`` components per class."""
     means, covs, log_w, classes = [], [], [], []
-    failed: list[str] = []
+    failed: dict[int, str] = {}
     for m in range(W.shape[0]):
-        try:
-            fits = fit_pose_modes(
-                W[m], observations, camera, R, cov_inflation=cov_inflation, attitude_std_floor=attitude_std_floor
-            )
-        except InputError as err:
-            if "in front of the camera" not in str(err):
-                where = f"waypoints[{m}]" if class_names is None else f"codebook.classes.{class_names[m]}"
-                raise InputError(f"{where}: {str(err).removeprefix('waypoints: ')}") from err
-            failed.append(str(err))  # no pose fits: the class gets no component (probability 0)
-            continue
+        fits = _fit_class(
+            fit_pose_modes, W, m, observations, camera, R, cov_inflation, attitude_std_floor, class_names, failed
+        )
+        if fits is None:
+            continue  # no pose fits: the class gets no component (probability 0)
         # the class's weight is eq. 22's (its best minimum); its minima share it by their Laplace evidence
         rel = np.array([-f.residual_sq / (2.0 * sigma**2) + 0.5 * np.linalg.slogdet(f.cov)[1] for f in fits])
         order = np.argsort(-rel, kind="stable")[:modes]
@@ -710,7 +734,7 @@ def _multimodal_belief(
             log_w.append(class_lw + s)
             classes.append(m)
     if not means:
-        raise InputError(f"init_observations: no class fits: {failed[0]}")
+        raise InputError(f"init_observations: no class fits: {next(iter(failed.values()))}")
     return GaussianMixtureBelief(
         np.array(means), np.array(covs), normalize_log_weights(np.array(log_w)), k=0,
         classes=np.array(classes), n_classes=W.shape[0],
