@@ -247,8 +247,6 @@ class HypothesisSmoother:
         return loglik, delta, cov
 
 
-_INDEX_BITS = 56  # a gtsam symbol key is (character << 56) | index
-_INDEX_MASK = (1 << _INDEX_BITS) - 1
 _POSE_CHR = ord("p")
 
 
@@ -259,12 +257,13 @@ def _is_indeterminate(err: BaseException) -> bool:
 
 def _key_dim(key: int) -> int:
     """Tangent dimension of a pose (6) or sender (3) key."""
-    return 6 if key >> _INDEX_BITS == _POSE_CHR else 3
+    return 6 if gtsam.Symbol(key).chr() == _POSE_CHR else 3
 
 
 def _time_then_kind(key: int) -> tuple[int, int]:
-    """Sort key: step index, then the pose before the sender."""
-    return key & _INDEX_MASK, key >> _INDEX_BITS
+    """Sort key: step index, then the pose (``p``) before the sender (``x``)."""
+    s = gtsam.Symbol(key)
+    return s.index(), s.chr()
 
 
 def joint_prior_factor(mean: Array, cov: Array, k: int = 0) -> tuple[gtsam.Values, gtsam.NonlinearFactorGraph]:
