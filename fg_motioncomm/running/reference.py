@@ -1,0 +1,595 @@
+"""A particle reference for the class posterior of a recorded log: the standard the estimators are judged by.
+
+**Target.** For class ``m`` the package's own model, exactly as the estimators state it (Sec. II):
+``s_0 ~ N(mu_m, Sigma_m)`` (the prior of :func:`~fg_motioncomm.running.replay.initial_belief`: the
+log's ``prior`` or the Sec. IV initialisation), ``s_k+1 = g(s_k, u_k, m) + w_k`` with
+``w_k ~ N(0, Q)`` additive on ``(omega, t, x)`` (``transition``, ``sender_displacement``), and
+``p(z | s) = N(z; h(s), R)`` (eq. 10, ``observe``), the camera's clutter density
+``1e-3 / (W H)`` for a detection of a sender behind the camera, ``1`` for a missing detection.
+The reference is ``P(m | z_1:k) = phi_m p(z_1:k | m) / sum_j phi_j p(z_1:k | j)`` for
+``k = 0..K``, with ``phi`` the prior's class weights (eq. 22).
+
+**Method.** One sequential Monte Carlo sampler per class (a resample-move particle filter with
+tempering), whose product of mean incremental weights estimates ``p(z_1:k | m)`` at every step;
+every approximation below changes the variance, not the target, so the result is exact as the
+number of particles grows:
+
+1. *Initial particles* from a defensive mixture: with probability ``defensive_share`` the pose
+   block of ``Sigma_m`` is widened by ``defensive_scale`` (same mean), otherwise the prior
+   itself; importance weights ``N(s_0; mu_m, Sigma_m) / q(s_0)`` keep the target the
+   prior. The wide component puts particles in the prior's tails, where the truth lies when
+   the initialisation fitted the wrong side of the planar ambiguity (``docs/initialisation.md``).
+2. *Propagation* from the transition (bootstrap), then *adaptive tempering* of the new
+   likelihood: ``p(z_k | s_k)^phi`` with ``phi`` raised from 0 to 1 in stages, each as far as
+   keeps the effective sample size at ``ess_target N`` (bisection). A detection much
+   sharper than the predicted spread is absorbed in several small steps instead of leaving
+   a few particles with all the weight.
+3. After every stage: systematic resampling, then ``moves`` sweeps of random-walk
+   Metropolis-Hastings over the newest ``window`` states, one state at a time, each targeting
+   its exact conditional under the tempered path posterior
+   ``p(s_0) prod N(s_j+1; g(s_j), Q) prod p(z_j | s_j)^phi_j`` (the oldest state before the
+   window stays fixed). The proposal covariance is the population's covariance of the realised
+   process noise ``s_j - g(s_j-1)`` (of ``s_0`` for the first state), scaled by a factor adapted
+   towards 25 % acceptance. The path posterior is invariant under every sweep, so the moves
+   restore the diversity that resampling takes away without changing what is estimated.
+
+A step without observation only propagates. Costs: about ``stages x (1 + moves x window)``
+observation evaluations of ``particles`` states per step and class (numpy, vectorised over the
+particles).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from fg_motioncomm.belief import GaussianMixtureBelief
+from fg_motioncomm.errors import EstimatorError, InputError
+from fg_motioncomm.formats.episode import EpisodeLog, load_episode
+from fg_motioncomm.geometry import Array
+from fg_motioncomm.models.camera import Camera
+from fg_motioncomm.models.joint import observe, observe_jacobian, transition
+from fg_motioncomm.models.sender import sender_displacement
+from fg_motioncomm.running.replay import initial_belief
+
+#: Default particles per class: two runs agree on the MAP class at >= 98 % of the steps of the
+#: hard logs of ``docs/estimators.md`` (the reference section).
+DEFAULT_PARTICLES = 4000
+#: Default number of newest states the Metropolis-Hastings sweeps move.
+DEFAULT_WINDOW = 4
+#: Default Metropolis-Hastings sweeps over the window after each resampling.
+DEFAULT_MOVES = 2
+#: Default effective sample size share each tempering stage keeps.
+DEFAULT_ESS_TARGET = 0.5
+#: Default share and pose-covariance widening of the initial proposal's defensive component.
+DEFAULT_DEFENSIVE_SHARE = 0.2
+DEFAULT_DEFENSIVE_SCALE = 3.0
+#: Share of the proposal's draws from the plain transition (a defensive mixture), and the
+#: pixel-noise inflation of its EKF-linearised component.
+PROPOSAL_TRANSITION_SHARE = 0.1
+PROPOSAL_R_INFLATION = 1.5
+#: Acceptance rate the random-walk scale is steered towards, and its limits.
+TARGET_ACCEPTANCE = 0.25
+_BETA_LIMITS = (1e-3, 1.0)
+#: Most tempering stages of one step (a guard: the adaptive rule needs far fewer).
+MAX_STAGES = 2000
+LOG_2PI = math.log(2.0 * math.pi)
+
+
+@dataclass(frozen=True, eq=False)
+class ReferencePosterior:
+    """The reference class posterior of one log, with the sampler's diagnostics.
+
+    Attributes
+    ----------
+    log_posterior : ndarray, shape (K + 1, M)
+        ``log P(m | z_1:k)``, normalised per step; row 0 is the prior's class weights.
+    log_evidence : ndarray, shape (K + 1, M)
+        Estimated ``log p(z_1:k | m)`` (nats); row 0 is 0.
+    ess : ndarray, shape (K + 1, M)
+        Smallest effective sample size / N of the step's weights (over its tempering stages,
+        before resampling); row 0: of the initial importance weights; 1 at a step without
+        observation.
+    stages : ndarray of int, shape (K + 1, M)
+        Tempering stages of each step (0 without observation and at row 0).
+    acceptance : ndarray, shape (K + 1, M)
+        Mean Metropolis-Hastings acceptance rate of the step's moves (NaN where none ran).
+    particles : int
+        Particles per class.
+    seconds : float
+        Wall time of the computation (s).
+    """
+
+    log_posterior: Array
+    log_evidence: Array
+    ess: Array
+    stages: Array
+    acceptance: Array
+    particles: int
+    seconds: float
+
+    @property
+    def probabilities(self) -> Array:
+        """``P(m | z_1:k)``, shape (K + 1, M)."""
+        return np.exp(self.log_posterior)
+
+    @property
+    def min_ess(self) -> float:
+        """Smallest ESS / N over steps and classes."""
+        return float(np.min(self.ess))
+
+
+def _check_int(name: str, value: object, low: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+        raise InputError(f"{name}: must be an integer >= {low}, got {value!r}")
+    return int(value)
+
+
+def _check_float(name: str, value: object, low: float, high: float, *, low_open: bool = True) -> float:
+    try:
+        v = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise InputError(f"{name}: must be a number, got {value!r}") from None
+    if not math.isfinite(v) or v > high or (v <= low if low_open else v < low):
+        bracket = "(" if low_open else "["
+        raise InputError(f"{name}: must be in {bracket}{low:g}, {high:g}], got {value!r}")
+    return v
+
+
+def _logsumexp(a: Array) -> float:
+    """``log(sum(exp(a)))`` of a 1-d array, ``-inf`` if every entry is ``-inf``."""
+    top = float(np.max(a))
+    return top + math.log(float(np.sum(np.exp(a - top)))) if math.isfinite(top) else -math.inf
+
+
+def _ess_share(log_w: Array) -> float:
+    """Effective sample size / N of unnormalised log-weights (N,)."""
+    w = np.exp(log_w - np.max(log_w))
+    return float(np.sum(w) ** 2 / np.sum(w * w) / w.size)
+
+
+def systematic_resample(log_w: Array, rng: np.random.Generator) -> Array:
+    """Indices (N,) of a systematic resample of the normalised log-weights ``log_w`` (N,)."""
+    c = np.cumsum(np.exp(log_w))
+    c /= c[-1]
+    idx = np.searchsorted(c, (rng.random() + np.arange(log_w.size)) / log_w.size, side="left")
+    return np.minimum(idx, log_w.size - 1)
+
+
+class GaussianDensity:
+    """``log N(x; mean, cov)`` for rows ``x`` (N, n), with the Cholesky factor kept for draws.
+
+    Parameters
+    ----------
+    cov : ndarray, shape (n, n)
+        Symmetric positive definite.
+    """
+
+    def __init__(self, cov: Array) -> None:
+        self.cov = np.asarray(cov, dtype=float)
+        self.chol = np.linalg.cholesky(self.cov)
+        self._inv_chol_t = np.linalg.inv(self.chol).T  # rows @ L^-T: whitened rows
+        self.log_norm = -0.5 * self.cov.shape[0] * LOG_2PI - float(np.sum(np.log(np.diag(self.chol))))
+
+    def log_pdf(self, x: Array, mean: Array) -> Array:
+        """Log-density per row of ``x`` (N, n) around ``mean`` (N, n) or (n,); shape (N,)."""
+        e = (x - mean) @ self._inv_chol_t
+        return self.log_norm - 0.5 * np.einsum("ij,ij->i", e, e)
+
+    def draw(self, n: int, rng: np.random.Generator) -> Array:
+        """``n`` draws of ``N(0, cov)``, shape (n, dim)."""
+        return rng.standard_normal((n, self.cov.shape[0])) @ self.chol.T
+
+
+def pixel_log_likelihood(s: Array, z: Array, camera: Camera, pixel: GaussianDensity) -> Array:
+    """``log p(z | s)`` per state ``s`` (N, 9): ``N(z; h(s), R)`` in front of the camera, clutter behind; (N,)."""
+    zh, depth = observe(s, camera)
+    with np.errstate(invalid="ignore", over="ignore"):
+        ll = pixel.log_pdf(zh, z)
+    ll = np.where(depth > camera.min_depth, ll, camera.clutter_log_density())
+    return np.where(np.isnan(ll), -np.inf, ll)
+
+
+def _jittered_chol(cov: Array) -> Array:
+    """Cholesky factor of a sample covariance (n, n), with a small diagonal jitter if it is singular."""
+    cov = 0.5 * (cov + cov.T)
+    jitter = 1e-12 * max(float(np.trace(cov)) / cov.shape[0], 1e-300)
+    for _ in range(12):
+        try:
+            return np.linalg.cholesky(cov + jitter * np.eye(cov.shape[0]))
+        except np.linalg.LinAlgError:
+            jitter *= 100.0
+    return np.sqrt(max(float(np.trace(cov)) / cov.shape[0], 1e-12)) * np.eye(cov.shape[0])
+
+
+@dataclass
+class _ClassRun:
+    """Per-step results of one class's sampler (k = 0..K)."""
+
+    log_evidence: Array
+    ess: Array
+    stages: Array
+    acceptance: Array
+
+
+class _ClassSampler:
+    """The SMC sampler of one class (see the module docstring); states of the live window only.
+
+    ``S[:, j]`` is particle i's state ``s_j`` and ``G[:, j] = g(s_j-1, u_j-1, m)`` its transition
+    mean, ``L[:, j] = log p(z_j | s_j)`` (0 without observation). Only the columns of the moved
+    window and the fixed state before it are resampled and read; older columns are stale.
+    """
+
+    def __init__(self, log: EpisodeLog, prior: GaussianMixtureBelief, m: int, n: int, window: int, moves: int,
+                 ess_target: float, defensive_share: float, defensive_scale: float,
+                 rng: np.random.Generator) -> None:  # fmt: skip
+        self.log, self.m, self.n, self.rng = log, m, n, rng
+        self.window, self.moves, self.ess_target = window, moves, ess_target
+        self.camera = log.camera
+        self.q = GaussianDensity(np.asarray(log.Q, dtype=float))
+        self.pixel = GaussianDensity(np.asarray(log.R, dtype=float))
+        self.pixel_p = GaussianDensity(PROPOSAL_R_INFLATION * np.asarray(log.R, dtype=float))
+        waypoints = np.asarray(log.codebook.waypoints, dtype=float)
+        self.disp = [sender_displacement(waypoints, k)[m] for k in range(log.K)]
+        self.u = [np.asarray(u, dtype=float) for u in log.controls]
+        self.z = [None if z is None else np.asarray(z, dtype=float) for z in log.observations]
+        self.prior_mean = np.asarray(prior.mean[m], dtype=float)
+        self.prior = GaussianDensity(np.asarray(prior.cov[m], dtype=float))
+        wide_cov = self.prior.cov.copy()
+        wide_cov[:6, :] *= defensive_scale
+        wide_cov[:, :6] *= defensive_scale  # pose block x scale^2, pose-sender cross terms x scale
+        self.wide = GaussianDensity(wide_cov)
+        self.defensive_share = defensive_share
+        K = log.K
+        self.S = np.zeros((n, K + 1, 9))
+        self.G = np.zeros((n, K + 1, 9))
+        self.L = np.zeros((n, K + 1))
+        self.LQ = np.zeros((n, K + 1))
+        self.beta = 0.5  # pCN step, adapted towards TARGET_ACCEPTANCE
+
+    # -- densities of the path posterior ------------------------------------------------------
+    def _g(self, s: Array, j: int) -> Array:
+        """``g(s_j, u_j, m)``: the transition mean of ``s_j+1``, shape (N, 9)."""
+        return transition(s, self.u[j], self.disp[j])
+
+    def _loglik(self, s: Array, j: int) -> Array:
+        """``log p(z_j | s_j)`` (N,): the observation of state j is ``log.observations[j - 1]``."""
+        z = self.z[j - 1] if j >= 1 else None
+        if z is None:
+            return np.zeros(s.shape[0])
+        return pixel_log_likelihood(s, z, self.camera, self.pixel)
+
+    # -- the algorithm --------------------------------------------------------------------------
+    def initialise(self) -> float:
+        """Draw ``s_0`` from the defensive mixture; returns the log importance weights' ESS / N."""
+        n, rng = self.n, self.rng
+        wide = rng.random(n) < self.defensive_share
+        eps = np.where(wide[:, None], self.wide.draw(n, rng), self.prior.draw(n, rng))
+        s0 = self.prior_mean + eps
+        log_p = self.prior.log_pdf(s0, self.prior_mean)
+        if self.defensive_share > 0.0:
+            log_q = np.logaddexp(
+                math.log1p(-self.defensive_share) + log_p,
+                math.log(self.defensive_share) + self.wide.log_pdf(s0, self.prior_mean),
+            )
+        else:
+            log_q = log_p
+        self.S[:, 0] = s0
+        self.log_w = log_p - log_q
+        self.log_w -= _logsumexp(self.log_w)
+        return _ess_share(self.log_w)
+
+    def _resample(self, lo: int, k: int) -> None:
+        self.ancestors = idx = systematic_resample(self.log_w, self.rng)
+        a = max(lo - 1, 0)
+        self.S[:, a : k + 1] = self.S[idx, a : k + 1]
+        self.G[:, a : k + 1] = self.G[idx, a : k + 1]
+        self.L[:, a : k + 1] = self.L[idx, a : k + 1]
+        self.LQ[:, k] = self.LQ[idx, k]
+        self.log_w = np.full(self.n, -math.log(self.n))
+
+    def _linearise(self, f: Array, k: int) -> tuple[Array, Array, Array, Array, Array]:
+        """The EKF-linearised proposal's pieces at the predictions ``f`` (N, 9) for ``z_k``.
+
+        Returns ``ok`` (N,) where ``h`` can be linearised, ``G`` (N, 2, 9), the gain
+        ``Q G^T S^-1`` (N, 9, 2), ``S^-1`` (N, 2, 2) and the innovation ``z - h(f)`` (N, 2), with
+        ``S = G Q G^T + Rp`` and ``Rp`` the proposal's inflated pixel noise.
+        """
+        z = self.z[k - 1]
+        zh, depth = observe(f, self.camera)
+        ok = (depth > self.camera.min_depth) & np.all(np.isfinite(zh), axis=-1)
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            G = observe_jacobian(f, self.camera)
+        G = np.where(ok[:, None, None] & np.isfinite(G), G, 0.0)
+        GQ = G @ self.q.cov
+        S = GQ @ np.swapaxes(G, -1, -2) + self.pixel_p.cov
+        det = S[:, 0, 0] * S[:, 1, 1] - S[:, 0, 1] * S[:, 1, 0]
+        S_inv = np.stack([S[:, 1, 1], -S[:, 0, 1], -S[:, 1, 0], S[:, 0, 0]], axis=-1).reshape(-1, 2, 2) / det[:, None, None]
+        gain = np.swapaxes(GQ, -1, -2) @ S_inv
+        innov = np.where(ok[:, None], z - zh, 0.0)
+        return ok, G, gain, S_inv, innov
+
+    def _proposal_log_pdf(self, s: Array, f: Array, k: int) -> Array:
+        """``log q(s_k | s_k-1)`` (N,) of states ``s`` (N, 9) for predictions ``f = g(s_k-1)`` (N, 9)."""
+        ok, G, gain, S_inv, innov = self._linearise(f, k)
+        return self._mixture_log_pdf(s, f, ok, G, gain, S_inv, innov)
+
+    def _mixture_log_pdf(self, s: Array, f: Array, ok: Array, G: Array, gain: Array, S_inv: Array,
+                         innov: Array) -> Array:  # fmt: skip
+        # N(s; mu, Sigma) with mu = f + gain innov, Sigma^-1 = Q^-1 + G^T Rp^-1 G and
+        # log det Sigma = log det Q + log det Rp - log det S: the Q part and the Rp part
+        log_trans = self.q.log_pdf(s, f)
+        dm = s - f - np.einsum("nij,nj->ni", gain, innov)
+        Gd = np.einsum("nij,nj->ni", G, dm)
+        logdet_s_inv = np.log(S_inv[:, 0, 0] * S_inv[:, 1, 1] - S_inv[:, 0, 1] * S_inv[:, 1, 0])
+        log_lin = self.q.log_pdf(dm, 0.0) + self.pixel_p.log_pdf(Gd, 0.0) + LOG_2PI - 0.5 * logdet_s_inv
+        mixture = np.logaddexp(math.log1p(-PROPOSAL_TRANSITION_SHARE) + log_lin,
+                               math.log(PROPOSAL_TRANSITION_SHARE) + log_trans)  # fmt: skip
+        return np.where(ok, mixture, log_trans)
+
+    def _propose(self, f: Array, k: int) -> tuple[Array, Array]:
+        """Draw ``s_k`` around the predictions ``f`` (N, 9); returns it and ``log q(s_k | s_k-1)`` (N,)."""
+        n, rng = self.n, self.rng
+        ok, G, gain, S_inv, innov = self._linearise(f, k)
+        w = self.q.draw(n, rng)
+        v = self.pixel_p.draw(n, rng)
+        # Matheron's rule: f + w + gain (innov - G w - v) is a draw of N(mu, Sigma)
+        s_lin = f + w + np.einsum("nij,nj->ni", gain, innov - np.einsum("nij,nj->ni", G, w) - v)
+        from_transition = (rng.random(n) < PROPOSAL_TRANSITION_SHARE) | ~ok
+        s_new = np.where(from_transition[:, None], f + w, s_lin)
+        return s_new, self._mixture_log_pdf(s_new, f, ok, G, gain, S_inv, innov)
+
+    def _log_target(self, X: Array, Gx: Array, Lx: Array, Qx: Array, lo: int, phi: float) -> Array:
+        """Log of the bridge density's factors that involve the window ``lo..k`` (N,).
+
+        ``X``, ``Gx`` (N, J, 9) are the window's states and transition means (``Gx[:, 0]``
+        ``= g(s_lo-1)``, unused when ``lo = 0``), ``Lx`` (N, J) their log-likelihoods and ``Qx``
+        (N,) the proposal's log-density of the newest state (read only when ``phi < 1``). The
+        newest state enters as ``q^(1 - phi) (N(s_k; g, Q) p(z_k | s_k))^phi``.
+        """
+        left = self.prior.log_pdf(X[:, 0], self.prior_mean) if lo == 0 else self.q.log_pdf(X[:, 0], Gx[:, 0])
+        trans = [self.q.log_pdf(X[:, i], Gx[:, i]) for i in range(1, X.shape[1])]
+        out = left + sum(trans) + np.sum(Lx[:, :-1], axis=1) + phi * Lx[:, -1]
+        if phi < 1.0:
+            newest = trans[-1] if trans else left
+            out = out + (1.0 - phi) * (Qx - newest)
+        return out
+
+    def _window_move(self, lo: int, k: int, phi: float, fit: Array, move: Array) -> float:
+        """One preconditioned Crank-Nicolson MH update of the window ``s_lo..s_k`` of the particles ``move``.
+
+        The reference Gaussian is the joint Gaussian of the window over the particles ``fit``
+        (disjoint from ``move``, so that no particle's kernel depends on its own value), conditioned
+        on the fixed ``g(s_lo-1)`` by a linear regression on it when ``lo > 0``. The pCN proposal
+        ``x' = m + sqrt(1 - beta^2) (x - m) + beta L xi`` is reversible with respect to that
+        Gaussian ``N(m, L L^T)``, so the acceptance ratio is
+        ``pi(x') N(x; m, L L^T) / (pi(x) N(x'; m, L L^T))``: exact for any reference Gaussian.
+        Returns the acceptance rate.
+        """
+        J, rng = k - lo + 1, self.rng
+        ids = np.flatnonzero(move)
+        n = ids.size
+        X = self.S[ids, lo : k + 1]
+        x = X.reshape(n, 9 * J)
+        xf = self.S[fit, lo : k + 1].reshape(-1, 9 * J)
+        nf = xf.shape[0]
+        mean_x = xf.mean(axis=0)
+        if lo > 0:
+            af = self.G[fit, lo]
+            mean_a = af.mean(axis=0)
+            da, dx = af - mean_a, xf - mean_x
+            caa = da.T @ da / nf + 1e-12 * np.eye(9)
+            B = np.linalg.solve(caa, (dx.T @ da / nf).T).T  # (9J, 9): the regression on g(s_lo-1)
+            res = dx - da @ B.T
+            m = mean_x + (self.G[ids, lo] - mean_a) @ B.T
+        else:
+            res = xf - mean_x
+            m = np.broadcast_to(mean_x, x.shape)
+        chol = _jittered_chol(res.T @ res / nf)
+        inv_t = np.linalg.inv(chol).T
+        beta = self.beta
+        prop = m + math.sqrt(1.0 - beta * beta) * (x - m) + beta * rng.standard_normal((n, 9 * J)) @ chol.T
+        P = prop.reshape(n, J, 9)
+        GP = np.empty_like(P)
+        GP[:, 0] = self.G[ids, lo]
+        for i in range(1, J):
+            GP[:, i] = self._g(P[:, i - 1], lo + i - 1)
+        LP = np.zeros((n, J))
+        for i in range(J):
+            j = lo + i
+            if j >= 1 and self.z[j - 1] is not None:
+                LP[:, i] = self._loglik(P[:, i], j)
+        QP = self._proposal_log_pdf(P[:, -1], GP[:, -1], k) if phi < 1.0 else self.LQ[ids, k]
+        wc = (x - m) @ inv_t
+        wp = (prop - m) @ inv_t
+        with np.errstate(invalid="ignore"):
+            log_ratio = (
+                self._log_target(P, GP, LP, QP, lo, phi)
+                - self._log_target(X, self.G[ids, lo : k + 1], self.L[ids, lo : k + 1], self.LQ[ids, k], lo, phi)
+                + 0.5 * (np.einsum("ij,ij->i", wp, wp) - np.einsum("ij,ij->i", wc, wc))
+            )
+        log_ratio = np.where(np.isnan(log_ratio), -np.inf, log_ratio)
+        accept = np.log(rng.random(n)) < log_ratio
+        acc = ids[accept]
+        self.S[acc, lo : k + 1] = P[accept]
+        self.G[acc, lo + 1 : k + 1] = GP[accept, 1:]
+        self.L[acc, lo : k + 1] = LP[accept]
+        self.LQ[acc, k] = QP[accept]
+        return float(np.mean(accept))
+
+    def _move(self, k: int, phi: float) -> float:
+        """``moves`` window updates of ``max(0, k - window + 1) .. k``; mean acceptance rate.
+
+        The particles are split in two halves by their ancestor (the copies of one resampled
+        particle stay together); each half is moved with the Gaussian fitted to the other.
+        """
+        lo = max(0, k - self.window + 1)
+        half = self.ancestors % 2 == 0
+        if min(int(half.sum()), int((~half).sum())) < 2:
+            return math.nan  # all copies of one ancestor: nothing to fit a Gaussian to
+        rates = []
+        for _ in range(self.moves):
+            rate = 0.5 * (self._window_move(lo, k, phi, half, ~half) + self._window_move(lo, k, phi, ~half, half))
+            self.beta = min(max(self.beta * math.exp(rate - TARGET_ACCEPTANCE), _BETA_LIMITS[0]), _BETA_LIMITS[1])
+            rates.append(rate)
+        return float(np.mean(rates)) if rates else math.nan
+
+    def _next_phi(self, phi: float, r: Array) -> float:
+        """Largest ``phi' <= 1`` whose reweighting by ``r^(phi' - phi)`` keeps ESS / N >= ess_target."""
+        if _ess_share(self.log_w + (1.0 - phi) * r) >= self.ess_target:
+            return 1.0
+        lo, hi = 0.0, 1.0 - phi
+        for _ in range(60):
+            mid = 0.5 * (lo + hi)
+            if _ess_share(self.log_w + mid * r) >= self.ess_target:
+                lo = mid
+            else:
+                hi = mid
+        return phi + max(lo, 1e-12 * (1.0 - phi))
+
+    def step(self, k: int) -> tuple[float, float, int, float]:
+        """Advance from state k - 1 to k; returns (log incremental evidence, min ESS / N, stages, acceptance)."""
+        lo = max(0, k - self.window + 1)
+        self.G[:, k] = f = self._g(self.S[:, k - 1], k - 1)
+        if self.z[k - 1] is None:  # likelihood 1: propagate, weights unchanged
+            self.S[:, k] = f + self.q.draw(self.n, self.rng)
+            self.L[:, k] = 0.0
+            return 0.0, 1.0, 0, math.nan
+        self.S[:, k], self.LQ[:, k] = self._propose(f, k)
+        self.L[:, k] = self._loglik(self.S[:, k], k)
+        log_inc, min_ess, phi, stages, rates = 0.0, 1.0, 0.0, 0, []
+        while phi < 1.0:
+            if stages == MAX_STAGES:
+                raise EstimatorError(f"reference: class {self.m}, step {k}: no end of tempering after {MAX_STAGES} stages")
+            with np.errstate(invalid="ignore"):  # the exact incremental weight; the moves change it
+                r = self.q.log_pdf(self.S[:, k], self.G[:, k]) + self.L[:, k] - self.LQ[:, k]
+            r = np.where(np.isnan(r), -np.inf, r)
+            nxt = self._next_phi(phi, r)
+            with np.errstate(invalid="ignore"):
+                a = self.log_w + (nxt - phi) * r
+            a = np.where(np.isnan(a), -np.inf, a)
+            inc = _logsumexp(a)
+            if not math.isfinite(inc):
+                name = self.log.codebook.class_names[self.m]
+                raise EstimatorError(f"reference: class {name!r}: every particle has weight 0 at step {k}")
+            log_inc += inc
+            self.log_w = a - inc
+            ess = _ess_share(self.log_w)
+            min_ess = min(min_ess, ess)
+            phi, stages = nxt, stages + 1
+            if phi < 1.0 or ess < 0.5:
+                self._resample(lo, k)
+                rates.append(self._move(k, phi))
+        return log_inc, min_ess, stages, float(np.mean(rates)) if rates else math.nan
+
+    def run(self) -> _ClassRun:
+        K = self.log.K
+        out = _ClassRun(np.zeros(K + 1), np.ones(K + 1), np.zeros(K + 1, dtype=int), np.full(K + 1, math.nan))
+        out.ess[0] = self.initialise()
+        for k in range(1, K + 1):
+            inc, ess, stages, acc = self.step(k)
+            out.log_evidence[k] = out.log_evidence[k - 1] + inc
+            out.ess[k], out.stages[k], out.acceptance[k] = ess, stages, acc
+        return out
+
+
+def reference_posterior(
+    log: EpisodeLog | str | os.PathLike[str],
+    rng: np.random.Generator,
+    *,
+    particles: int = DEFAULT_PARTICLES,
+    window: int = DEFAULT_WINDOW,
+    moves: int = DEFAULT_MOVES,
+    ess_target: float = DEFAULT_ESS_TARGET,
+    defensive_share: float = DEFAULT_DEFENSIVE_SHARE,
+    defensive_scale: float = DEFAULT_DEFENSIVE_SCALE,
+    prior: GaussianMixtureBelief | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> ReferencePosterior:
+    """The reference class posterior of a log, by one resample-move SMC sampler per class.
+
+    Parameters
+    ----------
+    log : EpisodeLog or path
+        A validated log or the path of a ``fgmc-episode/1`` file, with at least one step.
+    rng : numpy.random.Generator
+        Every draw comes from it (the classes in order).
+    particles : int
+        Particles per class, >= 2. The run-to-run spread falls like ``1 / sqrt(particles)``.
+    window : int
+        Newest states the Metropolis-Hastings sweeps move, >= 1.
+    moves : int
+        Sweeps over the window after each resampling, >= 0 (0: a tempered bootstrap filter).
+    ess_target : float
+        Effective sample size share, in (0, 1), that each tempering stage keeps.
+    defensive_share : float
+        Share of initial particles from the widened prior, in [0, 1).
+    defensive_scale : float
+        Standard-deviation factor, >= 1, of that component's pose block.
+    prior : GaussianMixtureBelief, optional
+        The prior (default: :func:`~fg_motioncomm.running.replay.initial_belief` of the log).
+    progress : callable, optional
+        Called as ``progress(m, M)`` after class ``m`` (0-based) is done.
+
+    Returns
+    -------
+    ReferencePosterior
+
+    Raises
+    ------
+    InputError
+        A bad parameter or log (one line naming it).
+    EstimatorError
+        Every particle of a class lost its weight (the log is impossible under that class to
+        the sampler's resolution).
+
+    Examples
+    --------
+    >>> ref = reference_posterior("episode.json", np.random.default_rng(0))   # doctest: +SKIP
+    >>> ref.probabilities[-1]                                                  # doctest: +SKIP
+    """
+    n = _check_int("particles", particles, 2)
+    window = _check_int("window", window, 1)
+    moves = _check_int("moves", moves, 0)
+    ess_target = _check_float("ess_target", ess_target, 0.0, 1.0)
+    if ess_target >= 1.0:
+        raise InputError(f"ess_target: must be in (0, 1), got {ess_target!r}")
+    defensive_share = _check_float("defensive_share", defensive_share, 0.0, 1.0, low_open=False)
+    if defensive_share >= 1.0:
+        raise InputError(f"defensive_share: must be in [0, 1), got {defensive_share!r}")
+    defensive_scale = _check_float("defensive_scale", defensive_scale, 1.0, math.inf, low_open=False)
+    if not isinstance(rng, np.random.Generator):
+        raise InputError(f"rng: expected a numpy.random.Generator, got {type(rng).__name__}")
+    if not isinstance(log, EpisodeLog):
+        log = load_episode(log)
+    if log.K == 0:
+        raise InputError("log: steps: the log has no steps")
+    if prior is None:
+        prior = initial_belief(log)
+    M = log.codebook.M
+    if prior.n_hypotheses != M:
+        raise InputError(f"prior: has {prior.n_hypotheses} hypotheses, the codebook {M} classes")
+    t0 = time.perf_counter()
+    runs = []
+    for m in range(M):
+        sampler = _ClassSampler(log, prior, m, n, window, moves, ess_target, defensive_share, defensive_scale, rng)
+        runs.append(sampler.run())
+        if progress is not None:
+            progress(m, M)
+    log_ev = np.stack([r.log_evidence for r in runs], axis=1)
+    lp = np.asarray(prior.log_weights, dtype=float)[None, :] + log_ev
+    lp -= np.logaddexp.reduce(lp, axis=1, keepdims=True)
+    return ReferencePosterior(
+        log_posterior=lp,
+        log_evidence=log_ev,
+        ess=np.stack([r.ess for r in runs], axis=1),
+        stages=np.stack([r.stages for r in runs], axis=1),
+        acceptance=np.stack([r.acceptance for r in runs], axis=1),
+        particles=n,
+        seconds=time.perf_counter() - t0,
+    )
