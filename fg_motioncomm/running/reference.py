@@ -10,32 +10,36 @@ The reference is ``P(m | z_1:k) = phi_m p(z_1:k | m) / sum_j phi_j p(z_1:k | j)`
 ``k = 0..K``, with ``phi`` the prior's class weights (eq. 22).
 
 **Method.** One sequential Monte Carlo sampler per class (a resample-move particle filter with
-tempering), whose product of mean incremental weights estimates ``p(z_1:k | m)`` at every step;
-every approximation below changes the variance, not the target, so the result is exact as the
-number of particles grows:
+tempering), whose product of mean incremental weights estimates ``p(z_1:k | m)`` at every step.
+Each device below changes the variance, not the target (importance weights, MH acceptance), so
+the result is exact as the number of particles grows:
 
 1. *Initial particles* from a defensive mixture: with probability ``defensive_share`` the pose
-   block of ``Sigma_m`` is widened by ``defensive_scale`` (same mean), otherwise the prior
-   itself; importance weights ``N(s_0; mu_m, Sigma_m) / q(s_0)`` keep the target the
-   prior. The wide component puts particles in the prior's tails, where the truth lies when
-   the initialisation fitted the wrong side of the planar ambiguity (``docs/initialisation.md``).
-2. *Propagation* from the transition (bootstrap), then *adaptive tempering* of the new
-   likelihood: ``p(z_k | s_k)^phi`` with ``phi`` raised from 0 to 1 in stages, each as far as
-   keeps the effective sample size at ``ess_target N`` (bisection). A detection much
-   sharper than the predicted spread is absorbed in several small steps instead of leaving
-   a few particles with all the weight.
-3. After every stage: systematic resampling, then ``moves`` sweeps of random-walk
-   Metropolis-Hastings over the newest ``window`` states, one state at a time, each targeting
-   its exact conditional under the tempered path posterior
-   ``p(s_0) prod N(s_j+1; g(s_j), Q) prod p(z_j | s_j)^phi_j`` (the oldest state before the
-   window stays fixed). The proposal covariance is the population's covariance of the realised
-   process noise ``s_j - g(s_j-1)`` (of ``s_0`` for the first state), scaled by a factor adapted
-   towards 25 % acceptance. The path posterior is invariant under every sweep, so the moves
-   restore the diversity that resampling takes away without changing what is estimated.
+   block of ``Sigma_m`` widened by ``defensive_scale`` (same mean), otherwise the prior itself;
+   importance weights ``N(s_0; mu_m, Sigma_m) / q(s_0)`` keep the target the prior. The wide
+   component puts particles in the prior's tails, where the truth lies when the initialisation
+   fitted the wrong side of the planar ambiguity (``docs/initialisation.md``).
+2. *Proposal* of ``s_k`` per particle: the EKF-linearised optimal proposal (``observe_jacobian``
+   at ``g(s_k-1)``, pixel noise inflated 1.5 x) mixed 90/10 with the plain transition; the
+   incremental weight ``r = N(s_k; g, Q) p(z_k | s_k) / q(s_k | s_k-1)`` is exact.
+3. *Adaptive tempering* of that weight where it is uneven: the bridge
+   ``pi_phi = pi_k-1 q r^phi`` with ``phi`` raised from 0 to 1 in stages, each as far as keeps
+   the effective sample size at ``ess_target N`` (bisection). A detection that the proposal
+   misses is absorbed in several small steps instead of leaving a few particles all the weight.
+4. *Moves* after every resampling (each stage with ``phi < 1``, and at ``phi = 1`` when the
+   ESS fell below N / 2): ``moves`` Metropolis-Hastings updates of the newest ``window``
+   states jointly, targeting the bridge's path posterior
+   ``p(s_0) prod N(s_j+1; g(s_j), Q) prod p(z_j | s_j) x (newest state's bridge factor)`` given
+   the state before the window. The proposal is preconditioned Crank-Nicolson around the
+   Gaussian fitted to the window's particles (regressed on that fixed state), with its step
+   adapted towards 25 % acceptance. The Gaussian that moves one half of the particles is fitted
+   to the other half (split by ancestor): fitted to all, each particle's own value would enter
+   its kernel, and that bias (measured: -0.3 to -1 nats of log-evidence after 30 steps at
+   2000 particles, growing with the window) is gone with the split.
 
-A step without observation only propagates. Costs: about ``stages x (1 + moves x window)``
-observation evaluations of ``particles`` states per step and class (numpy, vectorised over the
-particles).
+A step without observation only propagates. Cost: about ``stages x (1 + moves x window)``
+evaluations of ``h`` for ``particles`` states per step and class (numpy, vectorised over the
+particles; set ``OPENBLAS_NUM_THREADS=1``: its threads make these small products 3 x slower).
 """
 
 from __future__ import annotations
@@ -47,6 +51,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from fg_motioncomm.belief import GaussianMixtureBelief
 from fg_motioncomm.errors import EstimatorError, InputError
@@ -57,13 +62,14 @@ from fg_motioncomm.models.joint import observe, observe_jacobian, transition
 from fg_motioncomm.models.sender import sender_displacement
 from fg_motioncomm.running.replay import initial_belief
 
-#: Default particles per class: two runs agree on the MAP class at >= 98 % of the steps of the
-#: hard logs of ``docs/estimators.md`` (the reference section).
-DEFAULT_PARTICLES = 4000
-#: Default number of newest states the Metropolis-Hastings sweeps move.
-DEFAULT_WINDOW = 4
-#: Default Metropolis-Hastings sweeps over the window after each resampling.
-DEFAULT_MOVES = 2
+#: Default particles per class (the run-to-run spread of ``docs/estimators.md``'s reference section).
+DEFAULT_PARTICLES = 10000
+#: Default number of newest states the Metropolis-Hastings updates move. A longer window mixed
+#: worse per second on the hard logs (window 4, 2 moves, 4000 particles: 93 % MAP agreement
+#: between runs on a log where window 2, 1 move, 8000 particles gave 100 % in less time).
+DEFAULT_WINDOW = 2
+#: Default Metropolis-Hastings updates of the window after each resampling.
+DEFAULT_MOVES = 1
 #: Default effective sample size share each tempering stage keeps.
 DEFAULT_ESS_TARGET = 0.5
 #: Default share and pose-covariance widening of the initial proposal's defensive component.
@@ -73,7 +79,7 @@ DEFAULT_DEFENSIVE_SCALE = 3.0
 #: pixel-noise inflation of its EKF-linearised component.
 PROPOSAL_TRANSITION_SHARE = 0.1
 PROPOSAL_R_INFLATION = 1.5
-#: Acceptance rate the random-walk scale is steered towards, and its limits.
+#: Acceptance rate the pCN step ``beta`` is steered towards, and its limits.
 TARGET_ACCEPTANCE = 0.25
 _BETA_LIMITS = (1e-3, 1.0)
 #: Most tempering stages of one step (a guard: the adaptive rule needs far fewer).
@@ -207,6 +213,63 @@ def _jittered_chol(cov: Array) -> Array:
     return np.sqrt(max(float(np.trace(cov)) / cov.shape[0], 1e-12)) * np.eye(cov.shape[0])
 
 
+def pcn_proposal(
+    x: Array,
+    x_fit: Array,
+    beta: float,
+    rng: np.random.Generator,
+    anchor: Array | None = None,
+    anchor_fit: Array | None = None,
+) -> tuple[Array, Array]:
+    """Preconditioned Crank-Nicolson proposals around a Gaussian fitted to other particles.
+
+    The reference Gaussian ``N(m, C)`` is fitted to ``x_fit``; with anchors, ``m`` is the linear
+    regression of ``x`` on its anchor (fitted on ``(x_fit, anchor_fit)``) and ``C`` the residual
+    covariance. ``x' = m + sqrt(1 - beta^2) (x - m) + beta L xi`` (``L L^T = C``,
+    ``xi ~ N(0, I)``) is reversible with respect to ``N(m, C)``, so a Metropolis-Hastings
+    step for a target ``pi`` accepts with ``log pi(x') - log pi(x) + log_correction``,
+    ``log_correction = log N(x; m, C) - log N(x'; m, C)``. The kernel leaves ``pi`` invariant
+    for any ``N(m, C)`` that does not depend on ``x``: hence fitted to *other* particles.
+
+    Parameters
+    ----------
+    x : ndarray, shape (N, d)
+        The particles to move.
+    x_fit : ndarray, shape (F, d)
+        The particles the Gaussian is fitted to (F > d for a full-rank fit; a singular fit is
+        jittered).
+    beta : float
+        Step in (0, 1]; 1 gives an independence sampler.
+    rng : numpy.random.Generator
+    anchor, anchor_fit : ndarray, shape (N, a) and (F, a), optional
+        Fixed conditioning values of ``x`` and ``x_fit``.
+
+    Returns
+    -------
+    proposal : ndarray, shape (N, d)
+    log_correction : ndarray, shape (N,)
+    """
+    n, d = x.shape
+    nf = x_fit.shape[0]
+    mean_x = x_fit.mean(axis=0)
+    if anchor is not None and anchor_fit is not None:
+        mean_a = anchor_fit.mean(axis=0)
+        da, dx = anchor_fit - mean_a, x_fit - mean_x
+        caa = da.T @ da / nf + 1e-12 * np.eye(da.shape[1])
+        B = np.linalg.solve(caa, (dx.T @ da / nf).T).T  # (d, a): the regression on the anchor
+        res = dx - da @ B.T
+        m = mean_x + (anchor - mean_a) @ B.T
+    else:
+        res = x_fit - mean_x
+        m = np.broadcast_to(mean_x, x.shape)
+    chol = _jittered_chol(res.T @ res / nf)
+    inv_t = np.linalg.inv(chol).T
+    prop = m + math.sqrt(1.0 - beta * beta) * (x - m) + beta * rng.standard_normal((n, d)) @ chol.T
+    wc = (x - m) @ inv_t
+    wp = (prop - m) @ inv_t
+    return prop, 0.5 * (np.einsum("ij,ij->i", wp, wp) - np.einsum("ij,ij->i", wc, wc))
+
+
 @dataclass
 class _ClassRun:
     """Per-step results of one class's sampler (k = 0..K)."""
@@ -251,6 +314,7 @@ class _ClassSampler:
         self.L = np.zeros((n, K + 1))
         self.LQ = np.zeros((n, K + 1))
         self.beta = 0.5  # pCN step, adapted towards TARGET_ACCEPTANCE
+        self.ancestors = np.arange(n)  # of the last resampling: the two halves of the moves
 
     # -- densities of the path posterior ------------------------------------------------------
     def _g(self, s: Array, j: int) -> Array:
@@ -309,7 +373,9 @@ class _ClassSampler:
         GQ = G @ self.q.cov
         S = GQ @ np.swapaxes(G, -1, -2) + self.pixel_p.cov
         det = S[:, 0, 0] * S[:, 1, 1] - S[:, 0, 1] * S[:, 1, 0]
-        S_inv = np.stack([S[:, 1, 1], -S[:, 0, 1], -S[:, 1, 0], S[:, 0, 0]], axis=-1).reshape(-1, 2, 2) / det[:, None, None]
+        S_inv = (
+            np.stack([S[:, 1, 1], -S[:, 0, 1], -S[:, 1, 0], S[:, 0, 0]], axis=-1).reshape(-1, 2, 2) / det[:, None, None]
+        )
         gain = np.swapaxes(GQ, -1, -2) @ S_inv
         innov = np.where(ok[:, None], z - zh, 0.0)
         return ok, G, gain, S_inv, innov
@@ -371,29 +437,14 @@ class _ClassSampler:
         ``pi(x') N(x; m, L L^T) / (pi(x) N(x'; m, L L^T))``: exact for any reference Gaussian.
         Returns the acceptance rate.
         """
-        J, rng = k - lo + 1, self.rng
+        J = k - lo + 1
         ids = np.flatnonzero(move)
         n = ids.size
         X = self.S[ids, lo : k + 1]
-        x = X.reshape(n, 9 * J)
-        xf = self.S[fit, lo : k + 1].reshape(-1, 9 * J)
-        nf = xf.shape[0]
-        mean_x = xf.mean(axis=0)
-        if lo > 0:
-            af = self.G[fit, lo]
-            mean_a = af.mean(axis=0)
-            da, dx = af - mean_a, xf - mean_x
-            caa = da.T @ da / nf + 1e-12 * np.eye(9)
-            B = np.linalg.solve(caa, (dx.T @ da / nf).T).T  # (9J, 9): the regression on g(s_lo-1)
-            res = dx - da @ B.T
-            m = mean_x + (self.G[ids, lo] - mean_a) @ B.T
-        else:
-            res = xf - mean_x
-            m = np.broadcast_to(mean_x, x.shape)
-        chol = _jittered_chol(res.T @ res / nf)
-        inv_t = np.linalg.inv(chol).T
-        beta = self.beta
-        prop = m + math.sqrt(1.0 - beta * beta) * (x - m) + beta * rng.standard_normal((n, 9 * J)) @ chol.T
+        anchors = (self.G[ids, lo], self.G[fit, lo]) if lo > 0 else (None, None)
+        prop, log_correction = pcn_proposal(
+            X.reshape(n, 9 * J), self.S[fit, lo : k + 1].reshape(-1, 9 * J), self.beta, self.rng, *anchors
+        )
         P = prop.reshape(n, J, 9)
         GP = np.empty_like(P)
         GP[:, 0] = self.G[ids, lo]
@@ -405,16 +456,14 @@ class _ClassSampler:
             if j >= 1 and self.z[j - 1] is not None:
                 LP[:, i] = self._loglik(P[:, i], j)
         QP = self._proposal_log_pdf(P[:, -1], GP[:, -1], k) if phi < 1.0 else self.LQ[ids, k]
-        wc = (x - m) @ inv_t
-        wp = (prop - m) @ inv_t
         with np.errstate(invalid="ignore"):
             log_ratio = (
                 self._log_target(P, GP, LP, QP, lo, phi)
                 - self._log_target(X, self.G[ids, lo : k + 1], self.L[ids, lo : k + 1], self.LQ[ids, k], lo, phi)
-                + 0.5 * (np.einsum("ij,ij->i", wp, wp) - np.einsum("ij,ij->i", wc, wc))
+                + log_correction
             )
         log_ratio = np.where(np.isnan(log_ratio), -np.inf, log_ratio)
-        accept = np.log(rng.random(n)) < log_ratio
+        accept = np.log(self.rng.random(n)) < log_ratio
         acc = ids[accept]
         self.S[acc, lo : k + 1] = P[accept]
         self.G[acc, lo + 1 : k + 1] = GP[accept, 1:]
@@ -465,7 +514,9 @@ class _ClassSampler:
         log_inc, min_ess, phi, stages, rates = 0.0, 1.0, 0.0, 0, []
         while phi < 1.0:
             if stages == MAX_STAGES:
-                raise EstimatorError(f"reference: class {self.m}, step {k}: no end of tempering after {MAX_STAGES} stages")
+                raise EstimatorError(
+                    f"reference: class {self.m}, step {k}: no end of tempering after {MAX_STAGES} stages"
+                )
             with np.errstate(invalid="ignore"):  # the exact incremental weight; the moves change it
                 r = self.q.log_pdf(self.S[:, k], self.G[:, k]) + self.L[:, k] - self.LQ[:, k]
             r = np.where(np.isnan(r), -np.inf, r)
@@ -522,9 +573,10 @@ def reference_posterior(
     particles : int
         Particles per class, >= 2. The run-to-run spread falls like ``1 / sqrt(particles)``.
     window : int
-        Newest states the Metropolis-Hastings sweeps move, >= 1.
+        Newest states the Metropolis-Hastings updates move jointly, >= 1.
     moves : int
-        Sweeps over the window after each resampling, >= 0 (0: a tempered bootstrap filter).
+        Updates of the window after each resampling, >= 0 (0: no moves, a tempered particle
+        filter).
     ess_target : float
         Effective sample size share, in (0, 1), that each tempering stage keeps.
     defensive_share : float
@@ -593,3 +645,43 @@ def reference_posterior(
         particles=n,
         seconds=time.perf_counter() - t0,
     )
+
+
+def kl_from_reference(reference: ArrayLike, log_weights: ArrayLike) -> Array:
+    """``KL(reference || estimator)`` per step (nats).
+
+    Parameters
+    ----------
+    reference : array-like, shape (S, M)
+        Reference class probabilities per step.
+    log_weights : array-like, shape (S, M)
+        The estimator's normalised log class weights per step.
+
+    Returns
+    -------
+    ndarray, shape (S,)
+        ``sum_m p_m (log p_m - log q_m)``; terms with ``p_m = 0`` are 0.
+    """
+    p = np.asarray(reference, dtype=float)
+    lq = np.asarray(log_weights, dtype=float)
+    if p.shape != lq.shape or p.ndim != 2:
+        raise InputError(f"log_weights: expected the reference's shape {p.shape}, got {lq.shape}")
+    with np.errstate(divide="ignore", invalid="ignore"):
+        terms = np.where(p > 0.0, p * (np.log(np.where(p > 0.0, p, 1.0)) - lq), 0.0)
+    return np.sum(terms, axis=1)
+
+
+def map_agreement(a: ArrayLike, b: ArrayLike) -> Array:
+    """Per step whether two class distributions (S, M), probabilities or log-weights, share the MAP class; (S,)."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if a.shape != b.shape or a.ndim != 2:
+        raise InputError(f"map_agreement: expected two arrays of one shape (S, M), got {a.shape} and {b.shape}")
+    return np.argmax(a, axis=1) == np.argmax(b, axis=1)
+
+
+def total_variation(p: ArrayLike, q: ArrayLike) -> Array:
+    """``1/2 sum_m |p_m - q_m|`` per step of two class distributions (S, M); (S,)."""
+    p, q = np.asarray(p, dtype=float), np.asarray(q, dtype=float)
+    if p.shape != q.shape or p.ndim != 2:
+        raise InputError(f"total_variation: expected two arrays of one shape (S, M), got {p.shape} and {q.shape}")
+    return 0.5 * np.sum(np.abs(p - q), axis=1)

@@ -1,0 +1,165 @@
+"""The particle reference (``running/reference.py``): exact where the answer is known, its moves
+invariant, reproducible, and refusing bad input in one line."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from fg_motioncomm.belief import GaussianMixtureBelief
+from fg_motioncomm.errors import InputError
+from fg_motioncomm.estimators.ekf import MultiHypothesisEKF
+from fg_motioncomm.formats.codebook import paper_codebook, separable_codebook
+from fg_motioncomm.running.reference import (
+    kl_from_reference,
+    map_agreement,
+    pcn_proposal,
+    reference_posterior,
+    total_variation,
+)
+from fg_motioncomm.running.replay import initial_belief, replay
+from fg_motioncomm.running.simulate import simulate_episode
+from fg_motioncomm.scenario import paper_Q, paper_R
+
+
+def _near_linear_episode(seed: int = 2, steps: int = 10):
+    """The paper's model at 0.1 x its noise standard deviations, the prior as precise: nearly
+    linear-Gaussian over the posterior's spread, so the EKF's evidence is the exact one (an
+    independent 20 000-particle filter agrees with it to 0.04 nats at step 10)."""
+    scale = 1e-2
+    cb = paper_codebook()
+    rng = np.random.default_rng(seed)
+    log = simulate_episode(cb, "narrow", steps, rng, Q=paper_Q() * scale, R=paper_R() * scale)
+    prior = initial_belief(log)
+    cov = prior.cov * scale
+    mean = prior.mean.copy()
+    for m in range(cb.M):
+        mean[m, :6] = log.truth_states[0, :6] + rng.multivariate_normal(np.zeros(6), cov[m, :6, :6])
+    return cb, log, GaussianMixtureBelief(mean, cov, prior.log_weights)
+
+
+def _ekf_log_evidence(cb, log, prior) -> np.ndarray:
+    """Per-class cumulative innovation log-likelihoods of the EKF, shape (K + 1, M)."""
+    ekf = MultiHypothesisEKF(cb.waypoints, log.camera, log.Q, log.R)
+    b, ev = prior, [np.zeros(cb.M)]
+    for u, z in zip(log.controls, log.observations, strict=True):
+        pred = ekf.predict(b, u)
+        ev.append(ev[-1] + (ekf.log_likelihood(pred, z) if z is not None else 0.0))
+        b = ekf.update(b, pred, z)
+    return np.array(ev)
+
+
+def test_evidence_equals_the_linear_gaussian_limit() -> None:
+    """True class's log-evidence at every step within 0.05 + 3 / sqrt(N) nats of the EKF's.
+
+    0.05: the EKF's own linearisation error here (a 20 000-particle filter agrees with it to
+    0.04 at step 10); 3 / sqrt(N): the Monte Carlo error, which falls like 1 / sqrt(N). At
+    N = 2000 the tolerance is 0.117 nats; measured 0.04-0.08.
+    """
+    cb, log, prior = _near_linear_episode()
+    m = cb.index(log.truth_class)
+    exact = _ekf_log_evidence(cb, log, prior)[:, m]
+    n = 2000
+    for seed in (0, 1):
+        ref = reference_posterior(log, np.random.default_rng(seed), particles=n, prior=prior)
+        assert np.abs(ref.log_evidence[:, m] - exact).max() < 0.05 + 3.0 / math.sqrt(n)
+        assert ref.log_posterior[-1].argmax() == m
+
+
+def test_decodable_log_matches_the_ekf_and_the_truth() -> None:
+    """The separable codebook from a frontal view: the reference is certain of the true class
+    within a few steps, and the EKF is close to it (KL < 0.05 nats per step)."""
+    cb = separable_codebook()
+    log = simulate_episode(cb, cb.class_names[1], 8, np.random.default_rng(1))
+    ref = reference_posterior(log, np.random.default_rng(0), particles=1000)
+    assert ref.probabilities[-1, 1] > 0.99
+    ekf = np.array([b.log_weights for b in replay(log, "ekf").beliefs])
+    assert kl_from_reference(ref.probabilities[1:], ekf[1:]).mean() < 0.05
+    assert map_agreement(ref.probabilities[-3:], ekf[-3:]).all()
+
+
+@pytest.mark.parametrize("anchored", [False, True])
+def test_pcn_move_leaves_a_gaussian_target_invariant(anchored: bool) -> None:
+    """Particles drawn from a correlated Gaussian target (conditional on an anchor when
+    ``anchored``) keep its mean and covariance after 20 MH steps with the split-half pCN
+    proposal, within 5 standard errors; the chain did move (acceptance > 0.2)."""
+    rng = np.random.default_rng(3)
+    n, d = 20000, 4
+    A = rng.standard_normal((d, d))
+    C = A @ A.T + 0.5 * np.eye(d)
+    L = np.linalg.cholesky(C)
+    Ci = np.linalg.inv(C)
+    B = rng.standard_normal((d, 2))
+    anchor = rng.standard_normal((n, 2)) if anchored else np.zeros((n, 2))
+    mean = 1.0 + anchor @ B.T  # the target of particle i: N(mean_i, C)
+    x = mean + rng.standard_normal((n, d)) @ L.T
+    x0 = x.copy()
+    half = np.arange(n) % 2 == 0
+
+    def log_pi(y: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        e = y - mean[rows]
+        return -0.5 * np.einsum("ij,jk,ik->i", e, Ci, e)
+
+    rates = []
+    for _ in range(20):
+        for move in (half, ~half):
+            fit = ~move
+            a = (anchor[move], anchor[fit]) if anchored else (None, None)
+            prop, corr = pcn_proposal(x[move], x[fit], 0.7, rng, *a)
+            rows = np.flatnonzero(move)
+            ok = np.log(rng.random(rows.size)) < log_pi(prop, rows) - log_pi(x[move], rows) + corr
+            x[rows[ok]] = prop[ok]
+            rates.append(ok.mean())
+    assert np.mean(rates) > 0.2
+    assert np.mean(np.all(x != x0, axis=1)) > 0.9  # nearly every particle moved
+    resid = x - mean
+    se = np.sqrt(np.diag(C) / n)
+    assert np.all(np.abs(resid.mean(axis=0)) < 5 * se)
+    cov = resid.T @ resid / n
+    se_cov = np.sqrt((np.outer(np.diag(C), np.diag(C)) + C**2) / n)
+    assert np.all(np.abs(cov - C) < 5 * se_cov)
+
+
+def test_same_seed_same_bits() -> None:
+    cb = separable_codebook()
+    log = simulate_episode(cb, cb.class_names[0], 5, np.random.default_rng(4))
+    a = reference_posterior(log, np.random.default_rng(7), particles=300)
+    b = reference_posterior(log, np.random.default_rng(7), particles=300)
+    c = reference_posterior(log, np.random.default_rng(8), particles=300)
+    for field in ("log_posterior", "log_evidence", "ess", "stages", "acceptance"):
+        np.testing.assert_array_equal(getattr(a, field), getattr(b, field))
+    assert not np.array_equal(a.log_evidence, c.log_evidence)
+    assert a.log_posterior.shape == (6, cb.M) and np.allclose(np.exp(a.log_posterior).sum(axis=1), 1.0)
+    assert np.all(a.ess > 0) and np.all(a.ess <= 1) and a.stages[0].sum() == 0
+
+
+@pytest.mark.parametrize(("kwargs", "needle"), [
+    ({"particles": 1}, "particles: must be an integer >= 2, got 1"),
+    ({"particles": 2.5}, "particles: must be an integer >= 2"),
+    ({"window": 0}, "window: must be an integer >= 1, got 0"),
+    ({"moves": -1}, "moves: must be an integer >= 0, got -1"),
+    ({"ess_target": 1.0}, "ess_target: must be in (0, 1)"),
+    ({"ess_target": "x"}, "ess_target: must be a number"),
+    ({"defensive_share": 1.0}, "defensive_share: must be in [0, 1)"),
+    ({"defensive_scale": 0.5}, "defensive_scale: must be in [1, inf]"),
+    ({"rng": 0}, "rng: expected a numpy.random.Generator, got int"),
+])  # fmt: skip
+def test_bad_input_is_one_line(kwargs: dict, needle: str) -> None:
+    cb = separable_codebook()
+    log = simulate_episode(cb, cb.class_names[0], 2, np.random.default_rng(0))
+    rng = kwargs.pop("rng", np.random.default_rng(0))
+    with pytest.raises(InputError) as err:
+        reference_posterior(log, rng, **kwargs)
+    assert needle in str(err.value) and "\n" not in str(err.value)
+
+
+def test_comparison_helpers() -> None:
+    p = np.array([[0.5, 0.5, 0.0], [0.9, 0.05, 0.05]])
+    q = np.log(np.array([[0.25, 0.25, 0.5], [0.9, 0.05, 0.05]]))
+    np.testing.assert_allclose(kl_from_reference(p, q), [math.log(2.0), 0.0], atol=1e-12)
+    np.testing.assert_allclose(total_variation(p, np.exp(q)), [0.5, 0.0], atol=1e-12)
+    assert map_agreement(p, q).tolist() == [False, True]  # 0.5 / 0.5 / 0 against 0.25 / 0.25 / 0.5
+    with pytest.raises(InputError, match="log_weights: expected the reference's shape"):
+        kl_from_reference(p, q[:1])
