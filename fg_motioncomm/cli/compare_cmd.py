@@ -13,12 +13,27 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--estimators", default="ekf,isam2", help="comma-separated, the first is the reference")
     p.add_argument("--json", dest="json_out", default=None, help="also write the comparison as JSON here")
     p.add_argument("--plot", default=None, help="PNG of the per-step paired differences and times")
+    g = p.add_argument_group("particle reference (docs/estimators.md)")
+    g.add_argument(
+        "--reference",
+        action="store_true",
+        help="also compute the particle reference per log and each estimator's KL and MAP agreement with it",
+    )
+    g.add_argument(
+        "--reference-particles",
+        dest="particles",
+        type=int,
+        default=None,
+        help="particles per class of the reference (default: 10000; about 6 s per 30-step log)",
+    )
+    g.add_argument("--reference-seed", type=int, default=0, help="log i draws from default_rng([seed, i]) (default 0)")
     add_isam2_options(p)
 
 
 def run(args: argparse.Namespace) -> int:
     """Compare and print one row per log plus a summary."""
 
+    from fg_motioncomm.cli.options import check_seed
     from fg_motioncomm.errors import InputError
     from fg_motioncomm.formats.jsonio import write_json_atomic
     from fg_motioncomm.reporting.figures import plot_paired_differences
@@ -35,15 +50,34 @@ def run(args: argparse.Namespace) -> int:
         )
     from fg_motioncomm.formats.episode import load_episode
 
+    if args.particles is not None and not args.reference:
+        raise InputError("--reference-particles: applies with --reference")
+    check_seed(args.reference_seed, "--reference-seed")
     paths = expand_log_paths(args.logs)
     settings = isam2_settings_from(args, "isam2" in names)
     logs = [load_episode(path) for path in paths]  # validate every file before the work
     results = []
     for i, (path, log) in enumerate(zip(paths, logs, strict=True)):
-        results.append(compare_log(log, names, name=path, isam2_settings=settings))
-        if len(logs) > 1:
+        ref = None
+        if args.reference:
+            import numpy as np
+
+            from fg_motioncomm.running.reference import DEFAULT_PARTICLES, reference_posterior
+
+            particles = DEFAULT_PARTICLES if args.particles is None else args.particles
+            ref = reference_posterior(log, np.random.default_rng([args.reference_seed, i]), particles=particles)
+        results.append(compare_log(log, names, name=path, isam2_settings=settings, reference=ref))
+        if ref is not None:
+            print(
+                f"[{i + 1}/{len(logs)}] {path}: reference {ref.seconds:.1f} s, min ESS/N {ref.min_ess:.2f}", flush=True
+            )
+        elif len(logs) > 1:
             print(f"[{i + 1}/{len(logs)}] {path}", flush=True)
     print(comparison_table(results))
+    if args.reference:
+        from fg_motioncomm.reporting.reference import reference_table
+
+        print(reference_table(results))
     summary = comparison_summary(results)
     if args.json_out:
         write_json_atomic(

@@ -3,7 +3,9 @@
 For each log, every estimator replays it from the same prior; per log we report the largest
 class-weight difference to the first estimator, the steps where the MAP classes differ, the MAP
 hypothesis' final attitude and normalised position errors (when the log has ``truth``) and the
-median time per step.
+median time per step. Given a particle reference (:mod:`fg_motioncomm.running.reference`), also
+each estimator's mean KL(reference || estimator) over steps 1..K and its share of steps with the
+reference's MAP class.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from fg_motioncomm.running.replay import ReplayResult, replay
 
 if TYPE_CHECKING:
     from fg_motioncomm.estimators.isam2 import ISAM2Settings
+    from fg_motioncomm.running.reference import ReferencePosterior
 
 
 @dataclass(frozen=True)
@@ -41,9 +44,14 @@ class LogComparison:
     #: per estimator, per-step series over k = 0..K: "true_prob", "attitude_error_deg",
     #: "position_error" (the last two only with truth), "step_ms" (k = 1..K)
     series: dict[str, dict[str, list[float]]] = field(default_factory=dict)
+    #: against a particle reference, if one was given: "particles", "seconds", "min_ess",
+    #: "kl" (per estimator, mean KL(reference || estimator) over k = 1..K, nats) and
+    #: "map_agreement" (per estimator, share of k = 1..K with the reference's MAP class)
+    reference: dict | None = None
 
     def to_dict(self) -> dict:
         """JSON-ready dict."""
+        extra = {} if self.reference is None else {"reference": self.reference}
         return {
             "log": self.log,
             "estimators": list(self.estimators),
@@ -55,6 +63,7 @@ class LogComparison:
             "final_true_prob": self.final_true_prob,
             "step_ms_median": self.step_ms_median,
             "series": self.series,
+            **extra,
         }
 
 
@@ -63,6 +72,7 @@ def compare_log(
     estimators: Sequence[str],
     name: str | None = None,
     isam2_settings: ISAM2Settings | None = None,
+    reference: ReferencePosterior | None = None,
 ) -> LogComparison:
     """Replay one log with every estimator and compare them against the first.
 
@@ -75,6 +85,9 @@ def compare_log(
         Label of the log in the result (default: its path).
     isam2_settings : ISAM2Settings, optional
         Settings of the ``"isam2"`` estimator (default ``ISAM2Settings()``).
+    reference : ReferencePosterior, optional
+        The log's particle reference (:func:`~fg_motioncomm.running.reference.reference_posterior`);
+        fills :attr:`LogComparison.reference`.
     """
     label = name if name is not None else (str(log) if not isinstance(log, EpisodeLog) else "log")
     if not isinstance(log, EpisodeLog):
@@ -103,7 +116,24 @@ def compare_log(
             ser["attitude_error_deg"] = errors[0].tolist()
             ser["position_error"] = errors[1].tolist()
         series[e] = ser
-    return LogComparison(label, tuple(estimators), log.K, max_dw, differs, att, pos, ms, ptrue, series)
+    against = None
+    if reference is not None:
+        from fg_motioncomm.running.reference import kl_from_reference, map_agreement
+
+        p = reference.probabilities[1:]
+        if p.shape != (log.K, log.codebook.M):
+            raise InputError(
+                f"reference: has shape {reference.probabilities.shape}, the log {(log.K + 1, log.codebook.M)}"
+            )
+        lw = {e: np.array([b.log_weights for b in r.beliefs])[1:] for e, r in results.items()}
+        against = {
+            "particles": reference.particles,
+            "seconds": reference.seconds,
+            "min_ess": reference.min_ess,
+            "kl": {e: float(kl_from_reference(p, q).mean()) for e, q in lw.items()},
+            "map_agreement": {e: float(map_agreement(p, q).mean()) for e, q in lw.items()},
+        }
+    return LogComparison(label, tuple(estimators), log.K, max_dw, differs, att, pos, ms, ptrue, series, against)
 
 
 def expand_log_paths(given: Sequence[str]) -> list[str]:
