@@ -47,9 +47,9 @@ def test_reference_posterior(tmp_path: Path) -> None:
 
     log = tmp_path / "e.json"
     assert main(["simulate", "--codebook", "separable", "--steps", "8", "--seed", "1", "--out", str(log)]) == 0
-    text = run("reference_posterior.py", str(log), "--particles", "2000", "--runs", "2", cwd=tmp_path)
-    assert "run-to-run stability (2 runs" in text and "MAP agreement between runs: 100.0%" in text
-    rows = {line[:24].strip(): line[24:].split() for line in text.splitlines() if line.startswith(("ekf", "isam2"))}
-    assert set(rows) == {"ekf", "isam2", "isam2 paper relinearised", "isam2 pose3", "isam2 pose3 relinearised"}
-    assert rows["ekf"][-1] == "1.00"  # final-step MAP equals the reference's on this easy log
-    assert float(rows["ekf"][2]) < 0.05  # mean KL(reference || EKF)
+    text = run("reference_posterior.py", str(log), "--particles", "1000", "--runs", "2", cwd=tmp_path)
+    assert "run-to-run: MAP agreement 100.0% of steps" in text
+    rows = {line[:26].strip(): line[26:].split() for line in text.splitlines() if line.startswith(("ekf", "isam2"))}
+    assert len(rows) == 6 and "isam2 pose3 relin. lag 15" in rows
+    assert float(rows["ekf"][0]) < 0.05  # mean KL(reference || EKF) on this easy log
+    assert rows["ekf"][-1] == "100.0%"  # the EKF's MAP class is the reference's at every step

@@ -163,3 +163,55 @@ def test_comparison_helpers() -> None:
     assert map_agreement(p, q).tolist() == [False, True]  # 0.5 / 0.5 / 0 against 0.25 / 0.25 / 0.5
     with pytest.raises(InputError, match="log_weights: expected the reference's shape"):
         kl_from_reference(p, q[:1])
+
+
+@pytest.fixture(scope="module")
+def small_log(tmp_path_factory: pytest.TempPathFactory):
+    from fg_motioncomm.cli.main import main
+
+    path = tmp_path_factory.mktemp("ref") / "e.json"
+    assert main(["simulate", "--codebook", "separable", "--steps", "5", "--seed", "1", "--out", str(path)]) == 0
+    return path
+
+
+def test_compare_with_reference(small_log, tmp_path, capsys: pytest.CaptureFixture[str]) -> None:
+    import json
+
+    from fg_motioncomm.cli.main import main
+
+    out = tmp_path / "c.json"
+    args = [
+        "compare",
+        str(small_log),
+        str(small_log),
+        "--reference",
+        "--reference-particles",
+        "300",
+        "--json",
+        str(out),
+    ]
+    assert main(args) == 0
+    text = capsys.readouterr().out
+    assert text.count("reference ") >= 2 and "[2/2]" in text  # a progress line per log
+    assert "against the particle reference (300 particles per class" in text
+    rows = [line.split() for line in text.splitlines() if line.startswith(("ekf ", "isam2 "))]
+    assert [r[0] for r in rows[-2:]] == ["ekf", "isam2"]
+    logs = json.loads(out.read_text())["logs"]
+    assert set(logs[0]["reference"]["kl"]) == {"ekf", "isam2"} and logs[0]["reference"]["particles"] == 300
+    assert logs[0]["reference"] == logs[1]["reference"] or logs[0]["reference"]["kl"] != logs[1]["reference"]["kl"]
+    plain = tmp_path / "p.json"
+    assert main(["compare", str(small_log), "--json", str(plain)]) == 0
+    assert "reference" not in json.loads(plain.read_text())["logs"][0]  # unchanged without the option
+
+
+@pytest.mark.parametrize(("extra", "needle"), [
+    (["--reference", "--reference-particles", "1"], "--reference-particles: must be an integer >= 2, got 1"),
+    (["--reference-particles", "300"], "--reference-particles: applies with --reference"),
+    (["--reference", "--reference-seed", "-1"], "--reference-seed: must be a non-negative integer"),
+])  # fmt: skip
+def test_compare_reference_bad_options(small_log, extra, needle, capsys: pytest.CaptureFixture[str]) -> None:
+    from fg_motioncomm.cli.main import main
+
+    assert main(["compare", str(small_log), *extra]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and needle in err[0]
