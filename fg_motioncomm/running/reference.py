@@ -99,8 +99,9 @@ class ReferencePosterior:
         Estimated ``log p(z_1:k | m)`` (nats); row 0 is 0.
     ess : ndarray, shape (K + 1, M)
         Smallest effective sample size / N of the step's weights (over its tempering stages,
-        before resampling); row 0: of the initial importance weights; 1 at a step without
-        observation.
+        before resampling; at least ``ess_target`` by construction wherever a stage was
+        needed, so the stages and acceptance rates say more about a hard step); row 0: of the
+        initial importance weights; 1 at a step without observation.
     stages : ndarray of int, shape (K + 1, M)
         Tempering stages of each step (0 without observation and at row 0).
     acceptance : ndarray, shape (K + 1, M)
@@ -284,7 +285,8 @@ class _ClassSampler:
     """The SMC sampler of one class (see the module docstring); states of the live window only.
 
     ``S[:, j]`` is particle i's state ``s_j`` and ``G[:, j] = g(s_j-1, u_j-1, m)`` its transition
-    mean, ``L[:, j] = log p(z_j | s_j)`` (0 without observation). Only the columns of the moved
+    mean, ``L[:, j] = log p(z_j | s_j)`` (0 without observation) and ``LQ[:, k]`` the proposal's
+    ``log q(s_k | s_k-1)`` of the newest state. Only the columns of the moved
     window and the fixed state before it are resampled and read; older columns are stale.
     """
 
