@@ -15,6 +15,20 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--json", dest="json_out", default=None, help="also write the comparison as JSON here (default: no)")
     p.add_argument("--plot", default=None, help="PNG of the per-step paired differences and times (default: no)")
+    g = p.add_argument_group("particle reference (docs/estimators.md)")
+    g.add_argument(
+        "--reference",
+        action="store_true",
+        help="also compute the particle reference per log and each estimator's KL and MAP agreement with it",
+    )
+    g.add_argument(
+        "--reference-particles",
+        dest="particles",
+        type=int,
+        default=None,
+        help="particles per class of the reference (default: 10000; about 6 s per 30-step log)",
+    )
+    g.add_argument("--reference-seed", type=int, default=0, help="log i draws from default_rng([seed, i]) (default 0)")
     add_isam2_options(p)
 
 
@@ -23,6 +37,7 @@ def run(args: argparse.Namespace) -> int:
     import sys
 
     from fg_motioncomm.cli.live import kernel_parts
+    from fg_motioncomm.cli.options import check_seed
     from fg_motioncomm.cli.progress import SHOW_AFTER_S, Progress, announce_compilation
     from fg_motioncomm.errors import InputError
     from fg_motioncomm.formats.jsonio import check_output_path, write_json_atomic
@@ -44,6 +59,9 @@ def run(args: argparse.Namespace) -> int:
     from fg_motioncomm.reporting.summary import comparison_summary
     from fg_motioncomm.reporting.tables import comparison_table
 
+    if args.particles is not None and not args.reference:
+        raise InputError("--reference-particles: applies with --reference")
+    check_seed(args.reference_seed, "--reference-seed")
     paths = expand_log_paths(args.logs)
     logs = [load_episode(path) for path in paths]  # validate every file before the work
     announce_compilation(sys.stderr, *kernel_parts(None, tuple(names)))
@@ -58,11 +76,28 @@ def run(args: argparse.Namespace) -> int:
 
     results = []
     try:
-        for path, log in zip(paths, logs, strict=True):
-            results.append(compare_log(log, names, name=path, isam2_settings=settings, on_step=on_step))
+        for i, (path, log) in enumerate(zip(paths, logs, strict=True)):
+            ref = None
+            if args.reference:
+                import numpy as np
+
+                from fg_motioncomm.running.reference import DEFAULT_PARTICLES, reference_posterior
+
+                particles = DEFAULT_PARTICLES if args.particles is None else args.particles
+                ref = reference_posterior(log, np.random.default_rng([args.reference_seed, i]), particles=particles)
+            results.append(compare_log(log, names, name=path, isam2_settings=settings, on_step=on_step, reference=ref))
+            if ref is not None:
+                print(
+                    f"[{i + 1}/{len(logs)}] {path}: reference {ref.seconds:.1f} s, min ESS/N {ref.min_ess:.2f}",
+                    flush=True,
+                )
     finally:
         progress.close()
     print(comparison_table(results))
+    if args.reference:
+        from fg_motioncomm.reporting.reference import reference_table
+
+        print(reference_table(results))
     summary = comparison_summary(results)
     if args.json_out:
         write_json_atomic(
