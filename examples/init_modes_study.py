@@ -25,20 +25,21 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
+from fg_motioncomm.estimators.isam2 import ISAM2Settings
 from fg_motioncomm.formats.codebook import load_codebook
 from fg_motioncomm.metrics import arm_metrics, decision_step, log_loss, mean_sem
 from fg_motioncomm.running.closed_loop import run_episode, seed_sequence
 
 
 def one(args: tuple) -> dict:
-    spec, e, arm, policy, estimator, seed, steps = args
+    spec, e, arm, policy, estimator, seed, steps, isam2 = args
     modes, splits = arm
     cb = load_codebook(spec)
     m = e % cb.M
     try:
         res = run_episode(
             cb, cb.class_names[m], policy=policy, estimator=estimator, steps=steps,
-            seed=seed_sequence(seed, e), init_modes=modes, init_split=splits,
+            seed=seed_sequence(seed, e), init_modes=modes, init_split=splits, isam2_settings=isam2,
         )  # fmt: skip
     except (RuntimeError, ValueError) as err:  # an initialisation or estimator failure
         return {"episode": e, "modes": arm, "error": str(err).splitlines()[0]}
@@ -64,9 +65,13 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=30)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--json", default=None)
+    ap.add_argument("--isam2-chart", default="paper", choices=("paper", "pose3"), help="with --estimator isam2")
+    ap.add_argument("--isam2-relinearize", action="store_true", help="with --estimator isam2")
+    ap.add_argument("--isam2-lag", type=float, default=5.0, help="with --estimator isam2")
     args = ap.parse_args()
+    isam2 = ISAM2Settings(chart=args.isam2_chart, relinearize=args.isam2_relinearize, lag=args.isam2_lag)
     arms = [tuple(int(v) for v in (x.split(":") + ["0"])[:2]) for x in args.arms.split(",")]
-    jobs = [(args.codebook, e, k, args.policy, args.estimator, args.seed, args.steps)
+    jobs = [(args.codebook, e, k, args.policy, args.estimator, args.seed, args.steps, isam2)
             for e in range(args.episodes) for k in arms]  # fmt: skip
     t0 = time.perf_counter()
     with ProcessPoolExecutor(args.workers) as pool:
@@ -77,7 +82,12 @@ def main() -> None:
     m = np.array([r["true"] for r in by[arms[0]]])
     W = {k: np.array([r["weights"] for r in by[k]]) for k in arms}
     N, K1, _ = W[arms[0]].shape
-    print(f"codebook {args.codebook}, {args.policy} + {args.estimator}, {N} paired episodes "
+    what = (
+        args.estimator
+        if args.estimator != "isam2"
+        else f"isam2 ({isam2.chart}, lag {isam2.lag:g}{', relinearised' if isam2.relinearize else ''})"
+    )
+    print(f"codebook {args.codebook}, {args.policy} + {what}, {N} paired episodes "
           f"({len(failed)} left out: a failure in some arm), {time.perf_counter() - t0:.0f} s")  # fmt: skip
     report = {"codebook": args.codebook, "episodes": N, "failed": sorted(failed), "arms": {}}
     for k in arms:
