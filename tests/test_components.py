@@ -221,6 +221,10 @@ def test_a_multimodal_trace_is_version_2_and_reads_back(log, tmp_path) -> None:
         for b in beliefs:
             w.write(b)
     assert json.loads(path.read_text()) == json.loads(json.dumps(d))  # streamed == in memory
+    from fg_motioncomm.formats.trace import estimated_trace_bytes
+
+    estimate = estimated_trace_bytes(b0, CB.class_names, len(beliefs) - 1)  # sized for the component table too
+    assert 0.8 < estimate / path.stat().st_size < 1.25
     back = load_trace(path)
     for a, b in zip(beliefs, back.beliefs, strict=True):
         np.testing.assert_allclose(b.weights, a.weights, atol=1e-12)

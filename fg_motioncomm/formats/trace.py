@@ -262,7 +262,9 @@ def estimated_trace_bytes(belief: GaussianMixtureBelief, class_names: Sequence[s
     Within a few per cent on the paper's scenario.
     """
     offset = math.pi * 1e-7
-    typical = GaussianMixtureBelief.trusted(belief.mean + offset, belief.cov + offset, belief.log_weights.copy(), 0)
+    typical = GaussianMixtureBelief.trusted(
+        belief.mean + offset, belief.cov + offset, belief.log_weights.copy(), 0, belief.classes, belief.n_classes
+    )
     names = [str(c) for c in class_names]
     one = len(dumps_json(trace_step(0, typical, names), 4).encode("utf-8")) + 2
     return 100 + len(dumps_json(names).encode("utf-8")) + one * (steps + 1)
