@@ -12,9 +12,10 @@ logs: the paired difference of the final log loss and of the final ``P(true clas
 standard error over logs), and the number of logs whose first 0.95-decision went from right to
 wrong and back.
 
-Decoders (``--configs``): ``ekf``; ``isam2`` (the default ``ISAM2Settings()``, the EKF's model and
+Decoders (``--configs``): ``ekf``; ``isam2`` (``ISAM2Settings.ekf_twin()``, the EKF's model and
 linearisation as a smoother); ``isam2-relin`` (the same, relinearised); ``pose3`` (the Pose3-tangent
-chart, first estimates); ``pose3-relin``; ``pose3-relin-lag15`` (relinearised over 15 steps).
+chart, first estimates); ``pose3-relin``; ``pose3-relin-lag15`` (relinearised over 15 steps: the
+default ``ISAM2Settings()``).
 """
 
 from __future__ import annotations
@@ -35,11 +36,11 @@ from fg_motioncomm.running.replay import replay
 #: name -> (estimator, iSAM2 settings)
 CONFIGS = {
     "ekf": ("ekf", None),
-    "isam2": ("isam2", ISAM2Settings()),
-    "isam2-relin": ("isam2", ISAM2Settings(relinearize=True)),
-    "pose3": ("isam2", ISAM2Settings(chart="pose3")),
-    "pose3-relin": ("isam2", ISAM2Settings(chart="pose3", relinearize=True)),
-    "pose3-relin-lag15": ("isam2", ISAM2Settings(chart="pose3", relinearize=True, lag=15.0)),
+    "isam2": ("isam2", ISAM2Settings.ekf_twin()),
+    "isam2-relin": ("isam2", ISAM2Settings.ekf_twin(relinearize=True)),
+    "pose3": ("isam2", ISAM2Settings.ekf_twin(chart="pose3")),
+    "pose3-relin": ("isam2", ISAM2Settings.ekf_twin(chart="pose3", relinearize=True)),
+    "pose3-relin-lag15": ("isam2", ISAM2Settings()),
 }
 
 

@@ -65,11 +65,12 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=30)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--json", default=None)
-    ap.add_argument("--isam2-chart", default="paper", choices=("paper", "pose3"), help="with --estimator isam2")
-    ap.add_argument("--isam2-relinearize", action="store_true", help="with --estimator isam2")
-    ap.add_argument("--isam2-lag", type=float, default=5.0, help="with --estimator isam2")
+    d = ISAM2Settings()  # the default decoder; these options override it
+    ap.add_argument("--isam2-chart", default=d.chart, choices=("pose3", "paper"), help="with --estimator isam2")
+    ap.add_argument("--isam2-relinearize", default="on", choices=("on", "off"), help="with --estimator isam2")
+    ap.add_argument("--isam2-lag", type=float, default=d.lag, help="with --estimator isam2")
     args = ap.parse_args()
-    isam2 = ISAM2Settings(chart=args.isam2_chart, relinearize=args.isam2_relinearize, lag=args.isam2_lag)
+    isam2 = ISAM2Settings(chart=args.isam2_chart, relinearize=args.isam2_relinearize == "on", lag=args.isam2_lag)
     arms = [tuple(int(v) for v in (x.split(":") + ["0"])[:2]) for x in args.arms.split(",")]
     jobs = [(args.codebook, e, k, args.policy, args.estimator, args.seed, args.steps, isam2)
             for e in range(args.episodes) for k in arms]  # fmt: skip

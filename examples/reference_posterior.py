@@ -37,11 +37,11 @@ from fg_motioncomm.running.replay import replay
 #: (label, estimator, iSAM2 settings) of the replayed estimators.
 ESTIMATORS = (
     ("ekf", "ekf", None),
-    ("isam2 (default)", "isam2", ISAM2Settings()),
-    ("isam2 relinearised", "isam2", ISAM2Settings(relinearize=True)),
-    ("isam2 pose3", "isam2", ISAM2Settings(chart="pose3")),
-    ("isam2 pose3 relin.", "isam2", ISAM2Settings(chart="pose3", relinearize=True)),
-    ("isam2 pose3 relin. lag 15", "isam2", ISAM2Settings(chart="pose3", relinearize=True, lag=15)),
+    ("isam2 ekf-twin", "isam2", ISAM2Settings.ekf_twin()),
+    ("isam2 relinearised", "isam2", ISAM2Settings.ekf_twin(relinearize=True)),
+    ("isam2 pose3", "isam2", ISAM2Settings.ekf_twin(chart="pose3")),
+    ("isam2 pose3 relin.", "isam2", ISAM2Settings.ekf_twin(chart="pose3", relinearize=True)),
+    ("isam2 pose3 relin. lag 15 (default)", "isam2", ISAM2Settings()),
 )
 
 

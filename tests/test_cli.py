@@ -198,7 +198,9 @@ def test_bad_options_exit_2_and_leave_nothing(
 
 
 @pytest.mark.parametrize(
-    "extra", [["--isam2-lag", "2"], ["--isam2-chart", "pose3"], ["--isam2-relinearize"]], ids=lambda a: a[0]
+    "extra",
+    [["--isam2-lag", "2"], ["--isam2-chart", "paper"], ["--isam2-relinearize", "off"], ["--isam2-preset", "ekf-twin"]],
+    ids=lambda a: a[0],
 )
 def test_each_isam2_option_reaches_the_estimator(extra: list[str], episode: Path, tmp_path: Path) -> None:
     """Every option changes the numbers, through ``fgmc replay`` and ``fgmc compare`` alike."""
@@ -235,3 +237,20 @@ def _exit_code(argv: list[str]) -> int:
         return main(argv)
     except SystemExit as stop:
         return int(stop.code)
+
+
+def test_the_ekf_twin_preset_is_the_old_default_and_options_override_it(episode: Path, tmp_path: Path) -> None:
+    """``--isam2-preset ekf-twin`` replays exactly as the explicit chart, relinearisation and lag of the twin."""
+    traces = []
+    for i, options in enumerate(
+        (
+            ["--isam2-preset", "ekf-twin"],
+            ["--isam2-chart", "paper", "--isam2-relinearize", "off", "--isam2-lag", "5"],
+            ["--isam2-preset", "ekf-twin", "--isam2-lag", "3"],
+        )
+    ):
+        trace = tmp_path / f"{i}.json"
+        assert main(["replay", str(episode), "--quiet", "--out", str(trace), *options]) == 0
+        traces.append(json.loads(trace.read_text())["steps"])
+    assert traces[0] == traces[1]
+    assert traces[0] != traces[2]

@@ -90,7 +90,7 @@ def test_the_iterations_default_is_the_planners() -> None:
         (["demo", "--policy", "stay", "--iterations", "50", "--out", "{tmp}/d"], "--iterations: applies to the mcts"),
         (["experiment", "--policies", "greedy", "--iterations", "50", "--out", "{tmp}/e"], "--iterations: applies"),
         (["run", "--estimator", "ekf", "--isam2-lag", "3"], "--isam2-lag: applies to the isam2 estimator"),
-        (["demo", "--estimator", "ekf", "--isam2-relinearize", "--out", "{tmp}/d"], "--isam2-relinearize: applies"),
+        (["demo", "--estimator", "ekf", "--isam2-preset", "ekf-twin", "--out", "{tmp}/d"], "--isam2-preset: applies"),
         (["run", "--threshold", "1.5"], "--threshold: expected a probability between 0 and 1"),
     ],
 )

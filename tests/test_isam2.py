@@ -31,8 +31,17 @@ def _linear_obs(C, c, z, this, values, H):
     return C @ x + c - z
 
 
-def test_linear_gaussian_smoother_equals_kalman_filter() -> None:
-    """On a model linear in the state, marginals and class weights equal the EKF's to 1e-8."""
+#: The two presets: the decoder of record (relinearising, Pose3 chart, lag 15) and the EKF's twin.
+PRESETS = [pytest.param(ISAM2Settings(), id="relinearising"), pytest.param(ISAM2Settings.ekf_twin(), id="ekf-twin")]
+
+
+@pytest.mark.parametrize("settings", PRESETS)
+def test_linear_gaussian_smoother_equals_kalman_filter(settings: ISAM2Settings) -> None:
+    """On a model linear in the state, marginals and class weights equal the EKF's to 1e-8.
+
+    For both presets: relinearising a linear model changes nothing, and the lag (5 or 15 steps)
+    only decides how much of the past is still a variable.
+    """
     rng = np.random.default_rng(0)
     M, K = 3, 25
     C = rng.normal(size=(2, 3))
@@ -41,7 +50,6 @@ def test_linear_gaussian_smoother_equals_kalman_filter() -> None:
     R = np.array([[0.5, 0.1], [0.1, 0.3]])
     drifts = rng.normal(size=(M, 3))
     mu0, P0 = rng.normal(size=3), np.diag([1.0, 0.5, 2.0])
-    settings = ISAM2Settings(lag=5.0, relinearize=False)
     smoothers = []
     for _ in range(M):
         values = gtsam.Values()
@@ -112,16 +120,18 @@ def _low_noise_episode(seed: int, scale: float, true_class: str = "narrow"):
     return cb, log, GaussianMixtureBelief(mean, cov, prior.log_weights)
 
 
+@pytest.mark.parametrize("settings", PRESETS)
 @pytest.mark.parametrize(("seed", "true_class"), [(2, "narrow"), (3, "wide"), (4, "tilted"), (5, "narrow")])
-def test_low_noise_agrees_with_ekf(seed: int, true_class: str) -> None:
+def test_low_noise_agrees_with_ekf(seed: int, true_class: str, settings: ISAM2Settings) -> None:
     """0.01 x the paper's noise (std; Q and R x 1e-4): weights within 0.01, means within 1e-3.
 
+    For both presets: near the linear limit the chart and the relinearisation no longer matter.
     Means are compared for the true class and for every hypothesis both estimators still give
     more than 1e-3; a hypothesis the data have rejected sits tens of sigmas from its
     observations, where two linearisations need not agree (docs/estimators.md).
     """
     cb, log, prior = _low_noise_episode(seed, 1e-4, true_class)
-    est = ISAM2Estimator(cb.waypoints, prior, log.camera, log.Q, log.R)
+    est = ISAM2Estimator(cb.waypoints, prior, log.camera, log.Q, log.R, settings=settings)
     ekf = MultiHypothesisEKF(cb.waypoints, log.camera, log.Q, log.R)
     b_ekf = prior
     m = cb.index(log.truth_class)
@@ -135,11 +145,17 @@ def test_low_noise_agrees_with_ekf(seed: int, true_class: str) -> None:
     assert b.map_index == b_ekf.map_index == m
 
 
+@pytest.mark.parametrize("settings", PRESETS)
 @pytest.mark.parametrize("seed", [2, 3])
-def test_low_noise_variance_agrees_with_ekf(seed: int) -> None:
-    """0.01 x the paper's noise *variance* (std x 0.1): weights within 0.01, true-class means within 1e-3."""
+def test_low_noise_variance_agrees_with_ekf(seed: int, settings: ISAM2Settings) -> None:
+    """0.01 x the paper's noise *variance* (std x 0.1): weights within 0.01, true-class means within half a sigma.
+
+    The EKF's twin also keeps the true class's mean within 1e-3 of the EKF's; the relinearising
+    default moves it by a few millimetres (its chart and linearisation point differ: measured
+    2.6e-3), which is what relinearising is for.
+    """
     cb, log, prior = _low_noise_episode(seed, 0.01)
-    est = ISAM2Estimator(cb.waypoints, prior, log.camera, log.Q, log.R)
+    est = ISAM2Estimator(cb.waypoints, prior, log.camera, log.Q, log.R, settings=settings)
     ekf = MultiHypothesisEKF(cb.waypoints, log.camera, log.Q, log.R)
     b_ekf = prior
     m = cb.index(log.truth_class)
@@ -151,7 +167,10 @@ def test_low_noise_variance_agrees_with_ekf(seed: int) -> None:
         worst = max(worst, float(np.abs(b.mean[m] - b_ekf.mean[m]).max()))
         d = b.mean[m] - b_ekf.mean[m]
         assert d @ np.linalg.solve(b_ekf.cov[m], d) < 0.25  # within half a standard deviation
-    assert worst < 1e-3
+    if settings == ISAM2Settings.ekf_twin():
+        assert worst < 1e-3
+    else:
+        assert worst < 1e-2
 
 
 def test_difference_to_ekf_shrinks_with_the_noise() -> None:
@@ -159,7 +178,7 @@ def test_difference_to_ekf_shrinks_with_the_noise() -> None:
     diffs = []
     for scale in (1e-2, 1e-4):
         cb, log, prior = _low_noise_episode(2, scale)
-        est = ISAM2Estimator(cb.waypoints, prior, log.camera, log.Q, log.R, settings=ISAM2Settings(relinearize=False))
+        est = ISAM2Estimator(cb.waypoints, prior, log.camera, log.Q, log.R, settings=ISAM2Settings.ekf_twin())
         ekf = MultiHypothesisEKF(cb.waypoints, log.camera, log.Q, log.R)
         b_ekf, m, worst = prior, cb.index(log.truth_class), 0.0
         for u, z in zip(log.controls, log.observations, strict=True):
@@ -180,7 +199,7 @@ def _simulate_like_cli(codebook, seed: int):
     return simulate_episode(codebook, true_class, 30, rng, world=world, Q=world.Q, R=world.R)
 
 
-def _nominal_comparison(codebook, seeds):
+def _nominal_comparison(codebook, seeds, settings: ISAM2Settings):
     from fg_motioncomm.metrics import pose_error_series
 
     same = total = 0
@@ -188,7 +207,7 @@ def _nominal_comparison(codebook, seeds):
     for seed in seeds:
         log = _simulate_like_cli(codebook, seed)
         prior = initial_belief(log)
-        est = ISAM2Estimator(codebook.waypoints, prior, log.camera, log.Q, log.R)
+        est = ISAM2Estimator(codebook.waypoints, prior, log.camera, log.Q, log.R, settings=settings)
         ekf = MultiHypothesisEKF(codebook.waypoints, log.camera, log.Q, log.R)
         b_ekf = prior
         for u, z in zip(log.controls, log.observations, strict=True):
@@ -203,24 +222,31 @@ def _nominal_comparison(codebook, seeds):
     return same / total, {name: np.array(v) for name, v in err.items()}
 
 
-def test_nominal_noise_paper_codebook_same_map_and_pose_no_worse() -> None:
-    """40 seeded episodes at the paper's noise: same MAP class on >= 95 % of steps, final pose no worse.
+@pytest.mark.parametrize("settings", PRESETS)
+def test_nominal_noise_paper_codebook_same_map_and_pose_no_worse(settings: ISAM2Settings) -> None:
+    """40 seeded episodes at the paper's noise: final pose no worse; the twin: same MAP class on >= 95 % of steps.
 
     "No worse" is a paired test, not a sign on hand-picked seeds: the mean paired difference
     (isam2 - ekf) of the MAP hypothesis' final attitude and position errors must not exceed
-    three standard errors above zero. A smoother worse by a degree on average fails it.
+    three standard errors above zero. A smoother worse by a degree on average fails it. The
+    relinearising default is meant to differ from the EKF where the EKF's linearisation is
+    poor, so only its pose is held to the EKF's.
     """
     from fg_motioncomm.metrics import mean_sem
 
-    share, err = _nominal_comparison(paper_codebook(), range(40))
-    assert share >= 0.95
+    share, err = _nominal_comparison(paper_codebook(), range(40), settings)
+    if settings == ISAM2Settings.ekf_twin():
+        assert share >= 0.95
     mean, sem = mean_sem(err["isam2"] - err["ekf"])  # columns: attitude (deg), position / d0
     assert np.all(mean <= 3.0 * sem), (mean, sem)
-    assert sem[0] < 0.5 and sem[1] < 0.02  # the bound is tight enough to mean something
+    if settings == ISAM2Settings.ekf_twin():
+        assert sem[0] < 0.5 and sem[1] < 0.02  # the bound is tight enough to mean something
+    else:  # measured 1.7 deg, 0.035: the MAP classes differ on 8 % of steps, and so do their poses
+        assert sem[0] < 2.5 and sem[1] < 0.05
 
 
 def test_nominal_noise_separable_codebook_same_map() -> None:
-    share, _ = _nominal_comparison(separable_codebook(), range(6))
+    share, _ = _nominal_comparison(separable_codebook(), range(6), ISAM2Settings.ekf_twin())
     assert share >= 0.95
 
 
@@ -228,13 +254,13 @@ def test_first_estimate_motion_factor_equals_the_custom_factor_in_the_graph() ->
     """The compiled, linearised-once motion factor gives the same beliefs as the CustomFactor.
 
     With relinearisation on but a threshold no delta reaches, iSAM2 linearises the
-    ``CustomFactor``s only at their insertion points: the same graph as the default.
+    ``CustomFactor``s only at their insertion points: the same graph as the EKF's twin.
     """
     cb = paper_codebook()
     log = simulate_episode(cb, "tilted", 25, np.random.default_rng(11))
     prior = initial_belief(log)
-    fast = ISAM2Estimator(cb.waypoints, prior, log.camera, log.Q, log.R)
-    never = ISAM2Settings(relinearize=True, relinearize_threshold=1e9)
+    fast = ISAM2Estimator(cb.waypoints, prior, log.camera, log.Q, log.R, settings=ISAM2Settings.ekf_twin())
+    never = ISAM2Settings.ekf_twin(relinearize=True, relinearize_threshold=1e9)
     callbacks = ISAM2Estimator(cb.waypoints, prior, log.camera, log.Q, log.R, settings=never)
     assert isinstance(callbacks.graphs[0].smoother.getFactors().at(0), gtsam.CustomFactor)
     for u, z in zip(log.controls, log.observations, strict=True):
@@ -244,7 +270,7 @@ def test_first_estimate_motion_factor_equals_the_custom_factor_in_the_graph() ->
         np.testing.assert_allclose(a.log_weights, b.log_weights, atol=1e-9)
 
 
-@pytest.mark.parametrize("settings", [ISAM2Settings(chart="pose3"), ISAM2Settings(chart="pose3", relinearize=True)])
+@pytest.mark.parametrize("settings", [ISAM2Settings(relinearize=False), ISAM2Settings()])
 def test_pose3_chart_decodes_the_separable_codebook(settings: ISAM2Settings) -> None:
     cb = separable_codebook()
     for seed in range(3):
@@ -317,6 +343,12 @@ def test_settings_are_checked() -> None:
         ISAM2Estimator(cb.waypoints, initial_belief(log), settings=ISAM2Settings(chart="se3"))
     with pytest.raises(InputError, match="lag"):
         ISAM2Estimator(cb.waypoints, initial_belief(log), settings=ISAM2Settings(lag=0.5))
+    with pytest.raises(InputError, match="relinearize: expected True or False, got 'off'"):
+        ISAM2Settings(relinearize="off")  # type: ignore[arg-type]
+    with pytest.raises(InputError, match="preset: expected one of relinearising, ekf-twin, got 'ekf'"):
+        ISAM2Settings.preset("ekf")
+    assert ISAM2Settings.preset("ekf-twin") == ISAM2Settings(lag=5.0, chart="paper", relinearize=False)
+    assert ISAM2Settings.preset("relinearising") == ISAM2Settings(lag=15.0, chart="pose3", relinearize=True)
     Q = paper_Q()
     Q[0, 6] = Q[6, 0] = 1e-4
     with pytest.raises(InputError, match="noise.Q"):
@@ -331,7 +363,8 @@ def _arm_episode_estimator(episode: int, monkeypatch: pytest.MonkeyPatch) -> tup
     real_init = ISAM2Estimator.__init__
 
     def init(self, *args, **kwargs):
-        real_init(self, *args, **kwargs)
+        # the regressions were found with the EKF's twin, then the default; they stay pinned to it
+        real_init(self, *args, **{**kwargs, "settings": ISAM2Settings.ekf_twin()})
         made.append(self)
 
     monkeypatch.setattr(ISAM2Estimator, "__init__", init)

@@ -93,46 +93,64 @@ def refuse_unused(args: argparse.Namespace, options: dict[str, str], used: bool,
 
 
 def add_isam2_options(p: argparse.ArgumentParser) -> None:
-    """``--isam2-lag``, ``--isam2-chart``, ``--isam2-relinearize`` (settings of the isam2 estimator)."""
-    from fg_motioncomm.estimators.isam2 import ISAM2Settings
+    """``--isam2-preset``, ``--isam2-lag``, ``--isam2-chart``, ``--isam2-relinearize`` (the isam2 estimator)."""
+    from fg_motioncomm.estimators.isam2 import ISAM2_PRESET_NAMES, ISAM2Settings
 
     d = ISAM2Settings()
     g = p.add_argument_group("isam2 estimator (docs/estimators.md)")
+    g.add_argument(
+        "--isam2-preset",
+        choices=ISAM2_PRESET_NAMES,
+        default=None,
+        help="named settings, which the options below override: relinearising (the decoder of record) or "
+        "ekf-twin (the paper's chart, first-estimate Jacobians, lag 5: the EKF as a smoother) "
+        f"(default: {ISAM2_PRESET_NAMES[0]})",
+    )
     g.add_argument("--isam2-lag", type=float, default=None, help=f"fixed lag in steps (default: {d.lag:g})")
     g.add_argument(
         "--isam2-chart",
-        choices=("paper", "pose3"),
+        choices=("pose3", "paper"),
         default=None,
-        help="prior and motion noise: the paper's additive (omega, t) model, or a Gaussian on the Pose3 tangent "
+        help="prior and motion noise: a Gaussian on the Pose3 tangent, or the paper's additive (omega, t) model "
         f"(default: {d.chart})",
     )
     g.add_argument(
         "--isam2-relinearize",
-        action="store_true",
+        choices=("on", "off"),
         default=None,
-        help="let iSAM2 relinearise (default: every factor keeps its first-estimate Jacobians)",
+        help="let iSAM2 relinearise, or keep every factor at its first-estimate Jacobians "
+        f"(default: {'on' if d.relinearize else 'off'})",
     )
 
 
 def isam2_settings_from(args: argparse.Namespace, isam2_used: bool) -> ISAM2Settings:
     """The ``ISAM2Settings`` of the options added by :func:`add_isam2_options`, checked.
 
+    ``--isam2-preset`` chooses the base settings, the other options override single fields.
     ``isam2_used`` says whether the command runs the isam2 estimator at all; if not, any
     ``--isam2-*`` option is refused rather than ignored.
     """
-    from fg_motioncomm.estimators.isam2 import ISAM2Settings
+    from dataclasses import replace
+
+    from fg_motioncomm.estimators.isam2 import ISAM2_PRESET_NAMES, ISAM2Settings
 
     given = {
         "lag": args.isam2_lag,
         "chart": args.isam2_chart,
-        "relinearize": args.isam2_relinearize,
+        "relinearize": None if args.isam2_relinearize is None else args.isam2_relinearize == "on",
     }
     given = {k: v for k, v in given.items() if v is not None}
     refuse_unused(args, ISAM2_FLAGS, isam2_used, "the isam2 estimator")
-    return ISAM2Settings(**given)  # checked by its __post_init__; the CLI names the flag
+    base = ISAM2Settings.preset(args.isam2_preset or ISAM2_PRESET_NAMES[0])
+    return replace(base, **given)  # checked by its __post_init__; the CLI names the flag
 
 
 #: Destination -> flag of the isam2 options.
-ISAM2_FLAGS = {"isam2_lag": "--isam2-lag", "isam2_chart": "--isam2-chart", "isam2_relinearize": "--isam2-relinearize"}
+ISAM2_FLAGS = {
+    "isam2_preset": "--isam2-preset",
+    "isam2_lag": "--isam2-lag",
+    "isam2_chart": "--isam2-chart",
+    "isam2_relinearize": "--isam2-relinearize",
+}
 #: Destination -> flag of the mcts options.
 MCTS_FLAGS = {"iterations": "--iterations", "max_time": "--max-time"}

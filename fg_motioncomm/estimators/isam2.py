@@ -4,12 +4,15 @@ Each class m keeps its own graph over receiver poses ``P_k`` (``Pose3``) and sen
 ``X_k`` (``Point3``): a joint prior from the initialisation, a motion factor per step from the
 control (eqs. 2, 5), a ``BetweenFactorPoint3`` per step with class m's waypoint displacement
 (noise ``Q_x``), and a projection factor per observation (eqs. 6-10, ``R_cb``, ``t_cb``). By
-default the prior and the motion factor are the paper's model, additive noise ``Q_r, Q_t`` on
-``(omega, t)`` (``factors.paper_*``), kept at their first-estimate linearisation
-(``ISAM2Settings``: ``chart="paper"``, ``relinearize=False``); ``chart="pose3"`` uses a
-``BetweenFactorPose3`` with the noise mapped to the ``Pose3`` tangent instead. Only the new
-factors are given to iSAM2 each step. An ``IncrementalFixedLagSmoother`` marginalises states
-older than ``lag`` steps so that the cost per step does not grow with the episode.
+default (the decoder of record, ``ISAM2Settings()``) the prior and the motion noise are a
+Gaussian on the ``Pose3`` tangent (``BetweenFactorPose3``, the paper's ``Q_r, Q_t`` mapped to
+first order) and iSAM2 relinearises over a lag of 15 steps: the configuration closest to the
+particle reference posterior (``docs/estimators.md``). ``ISAM2Settings.ekf_twin()`` is the
+paper's model instead, additive noise on ``(omega, t)`` (``factors.paper_*``) kept at its
+first-estimate linearisation over 5 steps: the EKF's model and linearisation as a smoother.
+Only the new factors are given to iSAM2 each step. An ``IncrementalFixedLagSmoother``
+marginalises states older than ``lag`` steps so that the cost per step does not grow with the
+episode.
 
 Class weights (eqs. 14, 15): before the factor of ``z_{k+1}`` is added, the predictive density
 ``p(z_{k+1} | z_{1:k}, m) = N(z; h(s_hat), G Sigma G^T + R)`` is evaluated from the graph's
@@ -68,23 +71,28 @@ def sender_key(k: int) -> int:
 class ISAM2Settings:
     """Settings of the per-hypothesis smoothers.
 
+    The defaults are the decoder of record: a relinearising smoother on the ``Pose3`` chart over
+    15 steps, chosen by its KL divergence from the particle reference posterior and by
+    closed-loop decoding (``docs/estimators.md``, ``docs/results.md``). :meth:`ekf_twin` is the
+    EKF's model and linearisation as a smoother (``ISAM2_PRESET_NAMES``).
+
     Parameters
     ----------
     lag : float
         Fixed lag in steps: states older than ``lag`` steps are marginalised (bounded cost).
-    chart : {"paper", "pose3"}
-        How the prior and the motion noise are modelled. ``"paper"`` (default): the paper's
-        additive Gaussian noise on ``(omega, t)`` (``factors.paper_*``), the EKF's own model:
-        ``CustomFactor``s when relinearising, otherwise the same factors linearised once
-        (``LinearContainerFactor``s, no Python callbacks). ``"pose3"``: a Gaussian on the ``Pose3`` tangent
-        (``LinearContainerFactor`` prior, ``BetweenFactorPose3``), the covariances mapped to
-        first order (``factors.motion_noise_covariance``).
+    chart : {"pose3", "paper"}
+        How the prior and the motion noise are modelled. ``"pose3"`` (default): a Gaussian on the
+        ``Pose3`` tangent (``LinearContainerFactor`` prior, ``BetweenFactorPose3``), the
+        covariances mapped to first order (``factors.motion_noise_covariance``). ``"paper"``: the
+        paper's additive Gaussian noise on ``(omega, t)`` (``factors.paper_*``), the EKF's own
+        model: ``CustomFactor``s when relinearising, otherwise the same factors linearised once
+        (``LinearContainerFactor``s, no Python callbacks).
     relinearize : bool
-        ``False`` (default) keeps every factor at its first estimate, the point it was created
-        at, which is where the EKF linearises it too (first-estimate Jacobians); ``True`` lets
-        iSAM2 relinearise. With both defaults the smoother is the EKF's model and linearisation
-        as a smoother; ``docs/estimators.md`` compares the four combinations against a
-        particle-filter reference posterior.
+        ``True`` (default) lets iSAM2 relinearise; ``False`` keeps every factor at its first
+        estimate, the point it was created at, which is where the EKF linearises it too
+        (first-estimate Jacobians). With ``chart="paper"``, ``relinearize=False`` and ``lag=5``
+        (:meth:`ekf_twin`) the smoother is the EKF's model and linearisation as a smoother;
+        ``docs/estimators.md`` compares the combinations against a particle-filter reference.
     relinearize_threshold : float
         iSAM2 relinearisation threshold on the tangent-space delta (with ``relinearize``).
     relinearize_skip : int
@@ -99,9 +107,9 @@ class ISAM2Settings:
         estimates, to 1e-8, over 150 steps).
     """
 
-    lag: float = 5.0
-    chart: str = "paper"
-    relinearize: bool = False
+    lag: float = 15.0
+    chart: str = "pose3"
+    relinearize: bool = True
     relinearize_threshold: float = 0.01
     relinearize_skip: int = 1
     projection: str = "builtin"
@@ -113,12 +121,31 @@ class ISAM2Settings:
             raise InputError(f"lag: must be a number of steps >= 1, got {self.lag}")
         if self.chart not in ("paper", "pose3"):
             raise InputError(f"chart: expected 'paper' or 'pose3', got {self.chart!r}")
+        if not isinstance(self.relinearize, bool | np.bool_):
+            raise InputError(f"relinearize: expected True or False, got {self.relinearize!r}")
         if self.projection not in ("builtin", "custom"):
             raise InputError(f"projection: expected 'builtin' or 'custom', got {self.projection!r}")
         if not (math.isfinite(self.relinearize_threshold) and self.relinearize_threshold > 0):
             raise InputError(f"relinearize_threshold: must be a positive number, got {self.relinearize_threshold}")
         if not (isinstance(self.relinearize_skip, int) and self.relinearize_skip >= 1):
             raise InputError(f"relinearize_skip: must be an integer >= 1, got {self.relinearize_skip!r}")
+
+    @classmethod
+    def ekf_twin(cls, **changes: object) -> ISAM2Settings:
+        """The EKF's twin: the paper's chart, first-estimate Jacobians, a lag of 5 steps.
+
+        In the linear limit and at 0.01 x the paper's noise it gives the EKF's class weights
+        (``tests/test_isam2.py``); it was the default before the relinearising smoother.
+        ``changes`` override single fields.
+        """
+        return cls(**{"lag": 5.0, "chart": "paper", "relinearize": False, **changes})  # type: ignore[arg-type]
+
+    @classmethod
+    def preset(cls, name: str) -> ISAM2Settings:
+        """The settings of a named preset (``ISAM2_PRESET_NAMES``); an unknown name is an ``InputError``."""
+        if name not in ISAM2_PRESET_NAMES:
+            raise InputError(f"preset: expected one of {', '.join(ISAM2_PRESET_NAMES)}, got {name!r}")
+        return cls() if name == "relinearising" else cls.ekf_twin()
 
     def isam2_params(self) -> gtsam.ISAM2Params:
         """The ``gtsam.ISAM2Params`` for these settings."""
@@ -128,6 +155,11 @@ class ISAM2Settings:
         p.enableRelinearization = self.relinearize
         p.findUnusedFactorSlots = self.reuse_factor_slots
         return p
+
+
+#: Named settings: ``"relinearising"`` is ``ISAM2Settings()`` (the default decoder),
+#: ``"ekf-twin"`` is :meth:`ISAM2Settings.ekf_twin`.
+ISAM2_PRESET_NAMES = ("relinearising", "ekf-twin")
 
 
 class HypothesisSmoother:
