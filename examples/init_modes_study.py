@@ -3,9 +3,11 @@
     python examples/init_modes_study.py [--codebook paper] [--episodes 150] [--arms 1:0,4:0,1:1]
         [--policy mcts] [--estimator ekf] [--seed 7] [--workers 2] [--json out.json]
 
-An arm ``K:S`` starts from up to ``K`` local minima of eq. 21 per class (``init_modes``), each
-split ``S`` times along its most informative direction (``init_split``, each split triples the
-components: ``estimators.mixture.split_informative``).
+An arm ``K:S[:T]`` starts from up to ``K`` local minima of eq. 21 per class (``init_modes``),
+conditioned on a level receiver with roll and pitch known to ``T`` degrees (``init_tilt_std``,
+``estimators.tilt.condition_on_tilt``; 0 or absent: not at all), each split ``S`` times along its
+most informative direction (``init_split``, each split triples the components:
+``estimators.mixture.split_informative``).
 
 Episode ``e`` has the seed ``seed_sequence(seed, e)`` and the true class ``e % M``, as in
 ``fgmc experiment`` (so the one-mode arm reproduces that experiment's arm exactly). Every arm
@@ -20,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import time
 from concurrent.futures import ProcessPoolExecutor
 
@@ -33,13 +36,14 @@ from fg_motioncomm.running.closed_loop import run_episode, seed_sequence
 
 def one(args: tuple) -> dict:
     spec, e, arm, policy, estimator, seed, steps, isam2 = args
-    modes, splits = arm
+    modes, splits, tilt_deg = arm
     cb = load_codebook(spec)
     m = e % cb.M
     try:
         res = run_episode(
             cb, cb.class_names[m], policy=policy, estimator=estimator, steps=steps,
             seed=seed_sequence(seed, e), init_modes=modes, init_split=splits, isam2_settings=isam2,
+            init_tilt_std=math.radians(tilt_deg) if tilt_deg > 0 else None,
         )  # fmt: skip
     except (RuntimeError, ValueError) as err:  # an initialisation or estimator failure
         return {"episode": e, "modes": arm, "error": str(err).splitlines()[0]}
@@ -58,7 +62,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--codebook", default="paper")
     ap.add_argument("--episodes", type=int, default=150)
-    ap.add_argument("--arms", default="1:0,4:0,1:1", help="comma-separated MODES:SPLITS; the first is the reference")
+    ap.add_argument("--arms", default="1:0,4:0,1:1",
+                    help="comma-separated MODES:SPLITS[:TILT_DEG]; the first is the reference")  # fmt: skip
     ap.add_argument("--policy", default="mcts")
     ap.add_argument("--estimator", default="ekf")
     ap.add_argument("--seed", type=int, default=7)
@@ -71,7 +76,8 @@ def main() -> None:
     ap.add_argument("--isam2-lag", type=float, default=d.lag, help="with --estimator isam2")
     args = ap.parse_args()
     isam2 = ISAM2Settings(chart=args.isam2_chart, relinearize=args.isam2_relinearize == "on", lag=args.isam2_lag)
-    arms = [tuple(int(v) for v in (x.split(":") + ["0"])[:2]) for x in args.arms.split(",")]
+    arms = [tuple(float(v) if i == 2 else int(v) for i, v in enumerate((x.split(":") + ["0", "0"])[:3]))
+            for x in args.arms.split(",")]  # fmt: skip
     jobs = [(args.codebook, e, k, args.policy, args.estimator, args.seed, args.steps, isam2)
             for e in range(args.episodes) for k in arms]  # fmt: skip
     t0 = time.perf_counter()
@@ -101,7 +107,7 @@ def main() -> None:
         dec = a["decided_shares"]
         row = {"accuracy": a["decoding_accuracy"], "log_loss_final": ll, "ece": a["ece"], "decided_shares": dec,
                "wrong_decision_shares": wr, "components": comps, "true_class_components": true_c}  # fmt: skip
-        line = (f"modes {k[0]} split {k[1]}: components {comps:.2f} (true class {true_c:.2f}); "
+        line = (f"modes {k[0]} split {k[1]} tilt {k[2]:g} deg: components {comps:.2f} (true class {true_c:.2f}); "
                 f"accuracy {a['decoding_accuracy']:.3f}, "
                 f"log loss@K {ll['mean']:.3f} ± {ll['sem']:.3f}, ECE {a['ece']:.3f}, wrong at 0.9/0.95/0.99 "
                 + "/".join("-" if wr[t] is None else f"{wr[t]:.1%}" for t in wr)
@@ -121,10 +127,10 @@ def main() -> None:
             (mu, se), (mp, sp) = mean_sem(d_ll), mean_sem(d_p)
             row["paired"] = {"log_loss_final": [float(mu), float(se)], "p_true_final": [float(mp), float(sp)],
                              "wrong_to_right": w2r, "right_to_wrong": r2w}  # fmt: skip
-            line += (f"; paired vs {arms[0][0]}:{arms[0][1]}: log loss {mu:+.3f} ± {se:.3f}, "
+            line += (f"; paired vs {':'.join(f'{v:g}' for v in arms[0])}: log loss {mu:+.3f} ± {se:.3f}, "
                      f"P(true) {mp:+.3f} ± {sp:.3f}, "
                      f"decisions wrong->right {w2r}, right->wrong {r2w}")  # fmt: skip
-        report["arms"][f"{k[0]}:{k[1]}"] = row
+        report["arms"][":".join(f"{v:g}" for v in k)] = row
         print(line)
     if args.json:
         with open(args.json, "w", encoding="utf-8") as f:

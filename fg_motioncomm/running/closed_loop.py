@@ -171,6 +171,7 @@ def run_closed_loop(
     threshold: float = DECISION_THRESHOLD,
     init_modes: int = 1,
     init_split: int = 0,
+    init_tilt_std: float | None = None,
 ) -> ClosedLoopResult:
     """Run one closed-loop episode and record it.
 
@@ -208,6 +209,9 @@ def run_closed_loop(
         Most components per class of the initialisation (1: the paper's prior, one Gaussian per
         class), and how often each is split along its most informative direction (0: never); see
         :func:`~fg_motioncomm.running.replay.initial_belief`.
+    init_tilt_std : float, optional
+        Roll and pitch standard deviation (rad) of the receiver at the start: the prior is
+        conditioned on a level receiver (``None``: not at all); see ``initial_belief``.
 
     Returns
     -------
@@ -225,7 +229,7 @@ def run_closed_loop(
     R = np.asarray(world.R if R is None else R, dtype=float)
     init_obs = world.reset(np.random.default_rng(seed_sequence(seed, 0, 0)))
     header = episode_header(codebook, world, Q, R, init_obs)
-    prior = initial_belief(header, init_modes, init_split)
+    prior = initial_belief(header, init_modes, init_split, init_tilt_std)
     est = make_estimator(estimator, header, prior, isam2_settings)
     plan_rng = np.random.default_rng(seed_sequence(seed, 1))
     beliefs = [est.belief]
@@ -275,6 +279,7 @@ def run_episode(
     threshold: float = DECISION_THRESHOLD,
     init_modes: int = 1,
     init_split: int = 0,
+    init_tilt_std: float | None = None,
 ) -> ClosedLoopResult:
     """One closed-loop episode, assembled from names: world, policy, estimator (the one wiring).
 
@@ -300,7 +305,7 @@ def run_episode(
         Episode seed (streams as in :func:`run_closed_loop`).
     params : DPWParams, optional
         MCTS settings (default ``DPWParams()``, the paper's).
-    isam2_settings, on_init, on_step, threshold, init_modes, init_split
+    isam2_settings, on_init, on_step, threshold, init_modes, init_split, init_tilt_std
         As for :func:`run_closed_loop`, which runs the episode and whose result is returned.
 
     Raises
@@ -322,5 +327,5 @@ def run_episode(
     return run_closed_loop(
         codebook, w, pol, steps=steps, estimator=estimator, seed=seed, true_class=true_class,
         on_init=on_init, on_step=on_step, isam2_settings=isam2_settings, threshold=threshold, init_modes=init_modes,
-        init_split=init_split,
+        init_split=init_split, init_tilt_std=init_tilt_std,
     )  # fmt: skip

@@ -110,13 +110,17 @@ class ReplayResult:
         return trace_to_dict(self.estimator, self.class_names, self.beliefs)
 
 
-def initial_belief(log: EpisodeLog, init_modes: int = 1, init_split: int = 0) -> GaussianMixtureBelief:
+def initial_belief(
+    log: EpisodeLog, init_modes: int = 1, init_split: int = 0, init_tilt_std: float | None = None
+) -> GaussianMixtureBelief:
     """The log's prior, or the Sec. IV initialisation from its ``init_observations``.
 
     ``init_modes`` is the most components per class of the initialisation
     (:func:`~fg_motioncomm.estimators.init.initialise_belief`'s ``modes``; 1 = the paper's
-    prior; a log's own prior is used as it is). ``init_split`` splits every component of the
-    result that many times along its most informative direction
+    prior; a log's own prior is used as it is). ``init_tilt_std`` (rad) conditions every
+    component on a level receiver, roll and pitch known to that standard deviation
+    (:func:`~fg_motioncomm.estimators.tilt.condition_on_tilt`; ``None`` = not at all), before
+    ``init_split`` splits every component that many times along its most informative direction
     (:func:`~fg_motioncomm.estimators.mixture.split_informative`; 0 = no split).
     """
     if log.prior is not None:
@@ -128,6 +132,10 @@ def initial_belief(log: EpisodeLog, init_modes: int = 1, init_split: int = 0) ->
             np.asarray(log.codebook.waypoints), log.init_observations, log.camera, log.R, log.Q,
             class_names=log.codebook.class_names, modes=init_modes,
         )  # fmt: skip
+    if init_tilt_std is not None:
+        from fg_motioncomm.estimators.tilt import condition_on_tilt
+
+        prior = condition_on_tilt(prior, init_tilt_std)
     if init_split:
         from fg_motioncomm.estimators.mixture import split_informative
 
