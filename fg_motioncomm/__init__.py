@@ -7,13 +7,17 @@ EKF or per-hypothesis iSAM2 graphs) and moves so as to disambiguate (MCTS-DPW).
 
 __version__ = "0.1.0"
 
-__all__ = ["replay"]
+__all__ = ["Receiver", "replay"]
 
 
 def __getattr__(name: str):
-    """Lazy top-level API: ``fg_motioncomm.replay(log, estimator="ekf")``."""
+    """Lazy top-level API: ``fg_motioncomm.replay(log, estimator="ekf")``, ``fg_motioncomm.Receiver(codebook, camera)``."""
     if name == "replay":
         from fg_motioncomm.running.replay import replay
 
         return replay
+    if name == "Receiver":
+        from fg_motioncomm.running.receiver import Receiver
+
+        return Receiver
     raise AttributeError(f"module 'fg_motioncomm' has no attribute {name!r}")

@@ -5,6 +5,8 @@ One episode (Sec. VI-A):
 1. ``world.reset`` gives the ``n + 1`` observations of the stationary first execution; the prior
    comes from them exactly as a replay computes it (:func:`~fg_motioncomm.running.replay.initial_belief`,
    i.e. Sec. IV's initialisation), and the estimator is :func:`~fg_motioncomm.running.replay.make_estimator`'s.
+   Both happen inside a :class:`~fg_motioncomm.running.receiver.Receiver` (the online API a robot
+   uses), fed the world's views.
 2. Each step the policy plans on the estimator's current belief (a Gaussian mixture; for a
    graph estimator its exported joint marginals), the world applies the control and returns
    ``z`` or ``None``, the estimator takes ``(u, z)``.
@@ -24,7 +26,6 @@ policies on the same episode.
 from __future__ import annotations
 
 import dataclasses
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -37,8 +38,10 @@ from fg_motioncomm.formats.codebook import Codebook
 from fg_motioncomm.formats.episode import EpisodeLog
 from fg_motioncomm.geometry import Array
 from fg_motioncomm.metrics import DECISION_THRESHOLD, Decision
+from fg_motioncomm.models.camera import Camera
 from fg_motioncomm.planners.base import PlanInfo, Policy
-from fg_motioncomm.running.replay import DEFAULT_ESTIMATOR, initial_belief, make_estimator
+from fg_motioncomm.running.receiver import Receiver, make_receiver_policy
+from fg_motioncomm.running.replay import DEFAULT_ESTIMATOR
 from fg_motioncomm.running.verdict import Verdict, check_threshold, episode_verdict
 from fg_motioncomm.running.world import World, make_world
 
@@ -157,7 +160,7 @@ class ClosedLoopResult:
 def run_closed_loop(
     codebook: Codebook,
     world: World,
-    policy: Policy,
+    policy: Policy | str,
     *,
     steps: int = 30,
     estimator: str = DEFAULT_ESTIMATOR,
@@ -171,6 +174,7 @@ def run_closed_loop(
     threshold: float = DECISION_THRESHOLD,
     init_modes: int = 1,
     init_split: int = 0,
+    params: DPWParams | None = None,
 ) -> ClosedLoopResult:
     """Run one closed-loop episode and record it.
 
@@ -181,8 +185,10 @@ def run_closed_loop(
     world : World
         Where the episode happens; never seen by the policy or the estimator except through
         observations.
-    policy : Policy
-        ``plan(belief, rng) -> (u, info)``.
+    policy : Policy or str
+        ``plan(belief, rng) -> (u, info)``, or a policy name (``"mcts"``, ``"greedy"``, ``"random"``,
+        ``"stay"``) planning on a belief MDP over the EKF with the world's camera and declared
+        ``Q``, ``R`` (:func:`~fg_motioncomm.running.receiver.make_receiver_policy`).
     steps : int
         Steps after initialisation (30 = 6 executions for n = 5).
     estimator : str
@@ -208,6 +214,8 @@ def run_closed_loop(
         Most components per class of the initialisation (1: the paper's prior, one Gaussian per
         class), and how often each is split along its most informative direction (0: never); see
         :func:`~fg_motioncomm.running.replay.initial_belief`.
+    params : DPWParams, optional
+        MCTS settings when ``policy`` is ``"mcts"`` (default: the paper's).
 
     Returns
     -------
@@ -223,26 +231,30 @@ def run_closed_loop(
     threshold = check_threshold(threshold)
     Q = np.asarray(world.Q if Q is None else Q, dtype=float)
     R = np.asarray(world.R if R is None else R, dtype=float)
+    if isinstance(policy, str):
+        policy = make_receiver_policy(policy, codebook, world.camera, world.Q, world.R, params)
     init_obs = world.reset(np.random.default_rng(seed_sequence(seed, 0, 0)))
+    receiver = Receiver(
+        codebook, world.camera, Q=Q, R=R, estimator=estimator, policy=policy,
+        rng=np.random.default_rng(seed_sequence(seed, 1)), isam2_settings=isam2_settings, threshold=threshold,
+        init_modes=init_modes, init_split=init_split,
+    )  # fmt: skip
+    for z in init_obs:
+        receiver.observe_stationary(z)
     header = episode_header(codebook, world, Q, R, init_obs)
-    prior = initial_belief(header, init_modes, init_split)
-    est = make_estimator(estimator, header, prior, isam2_settings)
-    plan_rng = np.random.default_rng(seed_sequence(seed, 1))
-    beliefs = [est.belief]
+    beliefs = [receiver.belief]
     states = [world.true_state()]
     records: list[StepRecord] = []
     if on_init is not None:
-        on_init(est.belief)
+        on_init(receiver.belief)
     for k in range(steps):
-        u, info = policy.plan(est.belief, plan_rng)
-        u = np.asarray(u, dtype=float)
+        u = receiver.plan()
         z = world.step(u, np.random.default_rng(seed_sequence(seed, 0, k + 1)))
-        t0 = time.perf_counter()
-        b = est.step(u, z)
-        dt = time.perf_counter() - t0
+        b = receiver.step(u, z)
         beliefs.append(b)
         states.append(world.true_state())
-        rec = StepRecord(k + 1, u, z, b, info, dt)
+        assert receiver.last_plan is not None
+        rec = StepRecord(k + 1, u, z, b, receiver.last_plan, receiver.last_step_seconds)
         records.append(rec)
         if on_step is not None:
             on_step(rec)
@@ -253,10 +265,10 @@ def run_closed_loop(
         truth_class=true_class,
         truth_states=np.array(states) if true_class is not None else None,
     )
-    restarts = tuple(getattr(est, "restarts", ()))
+    restarts = receiver.restarts
     weights = np.array([b.weights for b in beliefs])
     verdict = episode_verdict(log, weights, beliefs[0], beliefs[-1], restarts, threshold)
-    return ClosedLoopResult(log, policy.name, est.name, beliefs, records, verdict, restarts)
+    return ClosedLoopResult(log, policy.name, receiver.estimator, beliefs, records, verdict, restarts)
 
 
 def run_episode(
@@ -275,12 +287,14 @@ def run_episode(
     threshold: float = DECISION_THRESHOLD,
     init_modes: int = 1,
     init_split: int = 0,
+    camera: Camera | None = None,
 ) -> ClosedLoopResult:
     """One closed-loop episode, assembled from names: world, policy, estimator (the one wiring).
 
     The world is :func:`~fg_motioncomm.running.world.make_world`'s; the policy plans on a
     belief MDP over a :class:`~fg_motioncomm.estimators.ekf.MultiHypothesisEKF` with the world's
-    camera and declared ``Q``, ``R`` (the planner always simulates beliefs with the batched EKF,
+    camera and declared ``Q``, ``R`` (built by the :class:`~fg_motioncomm.running.receiver.Receiver`
+    that :func:`run_closed_loop` drives) (the planner always simulates beliefs with the batched EKF,
     whatever estimator runs the episode); the estimator decodes with the same noise model. This
     is what ``fgmc run``, ``fgmc demo``, ``fgmc experiment`` and ``examples/decode_one_message.py``
     run.
@@ -302,6 +316,9 @@ def run_episode(
         MCTS settings (default ``DPWParams()``, the paper's).
     isam2_settings, on_init, on_step, threshold, init_modes, init_split
         As for :func:`run_closed_loop`, which runs the episode and whose result is returned.
+    camera : Camera, optional
+        The receiver's camera (default: the paper's); the world simulates it as an ideal
+        pinhole (``docs/real-robot.md``).
 
     Raises
     ------
@@ -309,18 +326,10 @@ def run_episode(
         An unknown name or class, a codebook the world cannot fly, ``steps < 1``, or an
         initialisation that cannot be done.
     """
-    from fg_motioncomm.estimators.ekf import MultiHypothesisEKF
-    from fg_motioncomm.planners import BeliefMDP, make_policy
-
     m = codebook.index(true_class)
-    w = make_world(world, codebook, m)
-    mdp = BeliefMDP(MultiHypothesisEKF(np.asarray(codebook.waypoints), camera=w.camera, Q=w.Q, R=w.R))
-    try:
-        pol = make_policy(policy, mdp, params=params)
-    except ValueError as err:
-        raise InputError(str(err)) from None
+    w = make_world(world, codebook, m, camera=camera)
     return run_closed_loop(
-        codebook, w, pol, steps=steps, estimator=estimator, seed=seed, true_class=true_class,
+        codebook, w, policy, steps=steps, estimator=estimator, seed=seed, true_class=true_class,
         on_init=on_init, on_step=on_step, isam2_settings=isam2_settings, threshold=threshold, init_modes=init_modes,
-        init_split=init_split,
+        init_split=init_split, params=params,
     )  # fmt: skip

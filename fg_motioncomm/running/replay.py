@@ -1,13 +1,14 @@
 """Replay a recorded episode log through an estimator: the ``fgmc replay`` API.
 
 The belief starts from the log's ``prior`` when it has one, otherwise from the initialisation
-of Sec. IV on ``init_observations``; then every ``(u, z)`` step of the log is filtered.
+of Sec. IV on ``init_observations``; then every ``(u, z)`` step of the log is filtered by a
+:class:`~fg_motioncomm.running.receiver.Receiver` (the online API, without a policy), so that a
+replay decodes exactly as a robot running the receiver would.
 """
 
 from __future__ import annotations
 
 import os
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -20,8 +21,11 @@ from fg_motioncomm.estimators import DEFAULT_ESTIMATOR, ESTIMATORS
 from fg_motioncomm.estimators.base import EKFEstimator, Estimator
 from fg_motioncomm.estimators.ekf import MultiHypothesisEKF
 from fg_motioncomm.estimators.init import initialise_belief
+from fg_motioncomm.formats.codebook import Codebook
 from fg_motioncomm.formats.episode import EpisodeLog, load_episode
+from fg_motioncomm.geometry import Array
 from fg_motioncomm.metrics import DECISION_THRESHOLD, Decision
+from fg_motioncomm.models.camera import Camera
 from fg_motioncomm.running.verdict import Verdict, check_threshold, episode_verdict
 
 if TYPE_CHECKING:
@@ -45,14 +49,25 @@ def make_estimator(
     ``isam2_settings`` (lag, chart, relinearisation) applies to ``"isam2"``; default
     ``ISAM2Settings()``.
     """
+    return build_estimator(name, log.codebook, log.camera, log.Q, log.R, prior, isam2_settings)
+
+
+def build_estimator(
+    name: str,
+    codebook: Codebook,
+    camera: Camera,
+    Q: Array,
+    R: Array,
+    prior: GaussianMixtureBelief,
+    isam2_settings: ISAM2Settings | None = None,
+) -> Estimator:
+    """:func:`make_estimator` from its parts: codebook, camera, ``Q`` (9, 9) and ``R`` (2, 2), prior."""
     if check_estimator(name) == "ekf":
-        ekf = MultiHypothesisEKF(np.asarray(log.codebook.waypoints), camera=log.camera, Q=log.Q, R=log.R)
+        ekf = MultiHypothesisEKF(np.asarray(codebook.waypoints), camera=camera, Q=Q, R=R)
         return EKFEstimator(ekf, prior)
     from fg_motioncomm.estimators.isam2 import ISAM2Estimator
 
-    return ISAM2Estimator(
-        np.asarray(log.codebook.waypoints), prior, camera=log.camera, Q=log.Q, R=log.R, settings=isam2_settings
-    )
+    return ISAM2Estimator(np.asarray(codebook.waypoints), prior, camera=camera, Q=Q, R=R, settings=isam2_settings)
 
 
 @dataclass(frozen=True)
@@ -190,7 +205,12 @@ def replay(
         if source is None:
             raise
         raise InputError(f"{source}: {err}") from None
-    est = make_estimator(estimator, log, prior, isam2_settings)
+    from fg_motioncomm.running.receiver import Receiver
+
+    receiver = Receiver(
+        log.codebook, log.camera, Q=log.Q, R=log.R, estimator=estimator, policy=None, isam2_settings=isam2_settings,
+        threshold=threshold, prior=prior,
+    )  # fmt: skip
     K, M = log.K, prior.n_hypotheses
     log_w = np.empty((K + 1, M))
     map_means = np.empty((K + 1, 9))
@@ -206,13 +226,12 @@ def replay(
     record(0, prior)
     b = prior
     for k, (u, z) in enumerate(zip(log.controls, log.observations, strict=True), start=1):
-        t0 = time.perf_counter()
-        b = est.step(u, z)
-        times[k - 1] = time.perf_counter() - t0
+        b = receiver.step(u, z)
+        times[k - 1] = receiver.last_step_seconds
         if keep_beliefs:
             beliefs.append(b)
         record(k, b)
-    restarts = tuple(getattr(est, "restarts", ()))
+    restarts = receiver.restarts
     verdict = episode_verdict(log, np.exp(log_w), prior, b, restarts, threshold)
     names = tuple(log.codebook.class_names)
     return ReplayResult(estimator, names, beliefs, times, log_w, map_means, prior, b, verdict, restarts)
