@@ -25,6 +25,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "render": ("render_cmd", "draw an episode log: camera view per step (GIF/MP4) and a top-down plot (PNG)"),
     "experiment": ("experiment_cmd", "paired evaluation: episodes x policies x estimators x worlds (resumable)"),
     "plot": ("plot_cmd", "redraw the figures of an experiment run from its saved files"),
+    "import": ("import_cmd", "turn a recording (a ROS 2 bag) into a fgmc-episode/1 log"),
+    "export": ("export_cmd", "write an episode log (and its trace) as a recording (a ROS 2 bag)"),
 }
 
 
