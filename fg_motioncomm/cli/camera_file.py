@@ -44,8 +44,5 @@ def calibration_from(args: argparse.Namespace) -> Calibration | None:
 def note_distortion(calibration: Calibration | None, what: str) -> None:
     """Say on stderr, in one line, that a calibration's distortion is not applied to ``what``."""
     if calibration is not None and calibration.distorted:
-        print(
-            f"note: --camera {calibration.source} has {calibration.model} distortion; {what} "
-            "(the model camera is the ideal pinhole of K, docs/real-robot.md)",
-            file=sys.stderr,
-        )
+        print(f"note: --camera {calibration.source} has {calibration.model} distortion; {what} (docs/real-robot.md)",
+              file=sys.stderr)  # fmt: skip

@@ -16,6 +16,7 @@ from fg_motioncomm.metrics import DECISION_THRESHOLD
 if TYPE_CHECKING:
     from fg_motioncomm.estimators.isam2 import ISAM2Settings
     from fg_motioncomm.formats.codebook import Codebook
+    from fg_motioncomm.models.camera import Camera
     from fg_motioncomm.planners import DPWParams
     from fg_motioncomm.running.closed_loop import ClosedLoopResult
 
@@ -63,10 +64,12 @@ def run_live(
     true_class: str,
     out: TextIO | None = None,
     isam2_settings: ISAM2Settings | None = None,
+    camera: Camera | None = None,
 ) -> ClosedLoopResult:
     """Run the episode of ``args`` (policy, estimator, world, steps, seed, threshold), printing the step table.
 
-    With ``args.quiet`` the table is left out and a progress line (steps, rate, time left) goes
+    ``camera`` is the receiver's (default: the paper's). With ``args.quiet`` the table is left out
+    and a progress line (steps, rate, time left) goes
     to stderr once the episode takes more than a few seconds.
     """
     from fg_motioncomm.cli.progress import SHOW_AFTER_S, Progress, announce_compilation
@@ -104,7 +107,7 @@ def run_live(
         return run_episode(
             codebook, true_class, world=args.world, policy=args.policy, estimator=args.estimator, steps=args.steps,
             seed=args.seed, params=params_from(args), on_init=on_init, on_step=on_step,
-            isam2_settings=isam2_settings, threshold=getattr(args, "threshold", DECISION_THRESHOLD),
+            isam2_settings=isam2_settings, threshold=getattr(args, "threshold", DECISION_THRESHOLD), camera=camera,
         )  # fmt: skip
     finally:
         if progress is not None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from fg_motioncomm.cli.camera_file import add_camera_option
 from fg_motioncomm.cli.options import add_estimator_option, add_isam2_options, add_threshold_option
 
 #: A trace larger than this (bytes) is announced before the replay starts.
@@ -23,11 +24,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     add_threshold_option(p)
     p.add_argument("--quiet", action="store_true", help="print only the final line, not the per-step table")
+    add_camera_option(p, "the log's camera; with it, the log's mount is kept")
     add_isam2_options(p)
 
 
 def run(args: argparse.Namespace) -> int:
     """Replay; the trace is written step by step, so that memory stays flat on a long log."""
+    import dataclasses
+
+    from fg_motioncomm.cli.camera_file import calibration_from, note_distortion
     from fg_motioncomm.cli.options import isam2_settings_from
     from fg_motioncomm.cli.progress import SHOW_AFTER_S, Progress, announce_compilation, size_text
     from fg_motioncomm.errors import InputError
@@ -44,7 +49,14 @@ def run(args: argparse.Namespace) -> int:
     to_stdout = args.out == "-"
     if args.out is not None and not to_stdout:
         check_output_path(args.out, "out")
+    calibration = calibration_from(args)
     log = load_episode(args.log)
+    if calibration is not None:
+        try:
+            log = dataclasses.replace(log, camera=calibration.camera(log.camera.R_cb, log.camera.t_cb))
+        except InputError as err:
+            raise InputError(f"--camera: {args.log} does not fit the camera of {args.camera}: {err}") from None
+        note_distortion(calibration, "the log's pixels are taken as its ideal pinhole's (logs hold undistorted pixels)")
     table_stream = sys.stderr if to_stdout else sys.stdout
     announce_compilation(sys.stderr, args.estimator)
     progress = Progress(sys.stderr, "steps", show_after_s=SHOW_AFTER_S)

@@ -33,7 +33,10 @@ def add_episode_arguments(p: argparse.ArgumentParser, world_default: str) -> Non
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``fgmc run``."""
+    from fg_motioncomm.cli.camera_file import add_camera_option
+
     add_episode_arguments(p, "model")
+    add_camera_option(p, "the paper's camera")
     p.add_argument(
         "--out", default=None, help="write the episode as a fgmc-episode/1 log (JSON) (default: not written)"
     )
@@ -68,6 +71,7 @@ def run(args: argparse.Namespace) -> int:
     settings = check_episode_arguments(args)
     import time
 
+    from fg_motioncomm.cli.camera_file import calibration_from, note_distortion
     from fg_motioncomm.cli.live import pick_class, run_live
     from fg_motioncomm.formats.codebook_check import load_checked_codebook
     from fg_motioncomm.formats.episode import save_episode
@@ -76,11 +80,14 @@ def run(args: argparse.Namespace) -> int:
 
     if args.out is not None:
         check_output_path(args.out, "out")
+    calibration = calibration_from(args)
     codebook, _ = load_checked_codebook(args.codebook)
     true_class = pick_class(codebook, args.true_class, args.seed)
     out = sys.stdout
+    note_distortion(calibration, "the world simulates its ideal pinhole (pixels as undistorted detections)")
+    camera = None if calibration is None else calibration.camera()
     t0 = time.perf_counter()
-    result = run_live(args, codebook, true_class, out, isam2_settings=settings)
+    result = run_live(args, codebook, true_class, out, isam2_settings=settings, camera=camera)
     elapsed = time.perf_counter() - t0
     print(closed_loop_summary(result, elapsed), file=out)
     if not args.quiet:

@@ -7,6 +7,7 @@ import argparse
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``fgmc simulate``."""
+    from fg_motioncomm.cli.camera_file import add_camera_option
     from fg_motioncomm.cli.options import add_episode_options
 
     p.add_argument(
@@ -17,6 +18,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "OpenCV detection) (default: model)",
     )
     add_episode_options(p)
+    add_camera_option(p, "the paper's camera")
     p.add_argument("--out", required=True, help="where to write the episode log (JSON) (required)")
 
 
@@ -29,6 +31,7 @@ def run(args: argparse.Namespace) -> int:
 
     import numpy as np
 
+    from fg_motioncomm.cli.camera_file import calibration_from, note_distortion
     from fg_motioncomm.cli.progress import SHOW_AFTER_S, Progress
     from fg_motioncomm.errors import InputError
     from fg_motioncomm.formats.codebook_check import load_checked_codebook
@@ -40,6 +43,7 @@ def run(args: argparse.Namespace) -> int:
     if args.steps < 1:
         raise InputError(f"--steps: must be at least 1, got {args.steps}")
     check_output_path(args.out, "out")
+    calibration = calibration_from(args)
     codebook, _ = load_checked_codebook(args.codebook)
     rng = np.random.default_rng(args.seed)
     true_class = args.true_class
@@ -49,7 +53,8 @@ def run(args: argparse.Namespace) -> int:
         m = codebook.index(true_class)
     except InputError as err:
         raise InputError(f"--class: {err}") from None
-    world = make_world(args.world, codebook, m)
+    world = make_world(args.world, codebook, m, camera=None if calibration is None else calibration.camera())
+    note_distortion(calibration, "the world simulates its ideal pinhole (pixels as undistorted detections)")
     progress = Progress(sys.stderr, "steps", show_after_s=SHOW_AFTER_S)
     progress.start(args.steps)
     try:
