@@ -109,10 +109,10 @@ def test_options_that_do_not_apply_are_refused_alike(
 
 
 def doc_rows() -> dict[str, str]:
-    """``{"demo": "fgmc demo [--out fgmc-demo] ...", "codebook show": ...}`` from the table of docs/cli.md."""
+    """``{"demo": "fgmc demo [--out fgmc-demo] ...", "codebook show": ..., "import rosbag": ...}`` from docs/cli.md."""
     rows = {}
     for line in DOCS.read_text().splitlines():
-        m = re.match(r"\| `fgmc ([a-z]+(?: (?:show|check))?)(?: |`)(.*?)` \|", line)
+        m = re.match(r"\| `fgmc ([a-z]+(?: (?:show|check|rosbag))?)(?: |`)(.*?)` \|", line)
         if m:
             rows[m.group(1)] = m.group(2).replace("\\|", "|")
     return rows
