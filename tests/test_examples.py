@@ -92,3 +92,17 @@ def test_init_modes_study_pairs_its_arms(tmp_path: Path) -> None:
         "init_modes_study.py", "--episodes", "3", "--arms", "1:0,2:0", "--workers", "1", "--steps", "4", cwd=tmp_path
     )
     assert "3 paired episodes" in text and "modes 1 split 0" in text and "paired vs 1:0" in text
+
+
+def test_robot_recording_goes_from_a_recording_to_an_exported_bag(tmp_path: Path) -> None:
+    pytest.importorskip("rosbags")
+    from rosbags.rosbag2 import Reader
+
+    text = run("robot_recording.py", "--out", str(tmp_path / "r"), cwd=tmp_path)
+    assert "1. recorded" in text and "detections: 24 used, 24 ignored (outside the windows)" in text
+    assert "plumb_bob distortion" in text and "sent: tilted" in text
+    for name in ("episode.json", "trace.json"):
+        assert (tmp_path / "r" / name).exists()
+    with Reader(tmp_path / "r" / "exported") as reader:
+        topics = {c.topic for c in reader.connections}
+    assert {"/fgmc/class_probabilities", "/fgmc/hypotheses", "/fgmc/receiver_pose", "/sender/detection"} <= topics
