@@ -150,6 +150,24 @@ def test_plot_refuses_a_folder_without_summary(tmp_path: Path, capsys: pytest.Ca
     assert main(["plot", str(tmp_path / "missing")]) == 2
 
 
+@pytest.mark.parametrize("world", ["model", "physics"])
+def test_export_and_import_rosbag(world: str, logs: dict[str, Path], work: Path) -> None:
+    pytest.importorskip("rosbags")
+    import numpy as np
+
+    trace = work / f"trace-rosbag-{world}.json"
+    fgmc("replay", str(logs[world]), "--estimator", "ekf", "--out", str(trace), "--quiet")
+    bag = work / f"bag-{world}"
+    fgmc("export", "rosbag", str(logs[world]), "--trace", str(trace), "--start", "100", "--out", str(bag))
+    back = work / f"back-{world}.json"
+    fgmc("import", "rosbag", str(bag), "--codebook", "paper", "--start", "100", "--tf-frames", "base_link",
+         "camera_optical_frame", "--truth-class", "narrow", "--out", str(back))  # fmt: skip
+    a, b = episode(back), episode(logs[world])
+    np.testing.assert_array_equal(a.R, b.R)  # the physics world's measured R travels in the bag's metadata
+    np.testing.assert_allclose(a.controls, b.controls, rtol=0, atol=1e-9)
+    assert a.truth_class == "narrow" and a.truth_states is None
+
+
 def test_every_command_is_smoke_tested() -> None:
     """Every command of the CLI is run by some test of this file."""
     import re
