@@ -109,11 +109,13 @@ def write_recording(
     odometry_gap_step: int | None = None,
     with_camera_info: bool = True,
     seed: int = 0,
+    rename: dict[str, str] | None = None,
 ) -> Recording:
     """Write ``log`` as a ROS 2 bag at ``path``, with the recording's usual mess (module docstring).
 
     ``odometry_until_step`` stops the odometry after that step end; ``odometry_gap_step`` leaves
-    out the odometry around that step end (a hole); ``camera_info_msg`` replaces the CameraInfo.
+    out the odometry around that step end (a hole); ``camera_info_msg`` replaces the CameraInfo;
+    ``rename`` maps the conventions' topic names to others.
     """
     rng = np.random.default_rng(seed)
     start = int(round(start_s * NS))
@@ -211,6 +213,7 @@ def write_recording(
             msgs.append(("/receiver/odometry", "nav_msgs/msg/Odometry", ns + 5_000_000, odom))
         ns += NS // 10
 
+    msgs = [((rename or {}).get(topic, topic), msgtype, t_ns, msg) for topic, msgtype, t_ns, msg in msgs]
     plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
     with Writer(path, version=9, storage_plugin=plugin) as writer:
         conns = {}

@@ -129,6 +129,18 @@ def test_the_window_decides_which_detections_count(source: EpisodeLog, tmp_path:
     assert report.ignored < rec.ignored and report.superseded > rec.superseded
 
 
+def test_any_topic_names(source: EpisodeLog, tmp_path: Path) -> None:
+    names = {"/sender/detection": "/drone2/tracker/center", "/receiver/odometry": "/drone1/odom",
+             "/camera/camera_info": "/drone1/cam/info"}  # fmt: skip
+    rec = write_recording(tmp_path / "bag", source, storage="mcap", rename=names)
+    out = tmp_path / "ep.json"
+    argv = ["import", "rosbag", str(rec.path), "--codebook", "paper", "--start", START, *FRAMES,
+            "--detection-topic", "/drone2/tracker/center", "--odometry-topic", "/drone1/odom",
+            "--camera-info-topic", "/drone1/cam/info", "--out", str(out)]  # fmt: skip
+    assert main(argv) == 0
+    assert_same_episode(load_episode(out), dataclasses.replace(source, truth_class=None, truth_states=None))
+
+
 def test_odometry_that_stops_gives_fewer_steps(source: EpisodeLog, tmp_path: Path) -> None:
     rec = write_recording(tmp_path / "bag", source, odometry_until_step=4)
     got, report = read_rosbag(rec.path, CB, start=START, tf_frames=("base_link", "cam_optical"))
