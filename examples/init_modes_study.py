@@ -3,11 +3,13 @@
     python examples/init_modes_study.py [--codebook paper] [--episodes 150] [--arms 1:0,4:0,1:1]
         [--policy mcts] [--estimator ekf] [--seed 7] [--workers 2] [--json out.json]
 
-An arm ``K:S[:T]`` starts from up to ``K`` local minima of eq. 21 per class (``init_modes``),
+An arm ``K:S[:T[:C]]`` starts from up to ``K`` local minima of eq. 21 per class (``init_modes``),
 conditioned on a level receiver with roll and pitch known to ``T`` degrees (``init_tilt_std``,
 ``estimators.tilt.condition_on_tilt``; 0 or absent: not at all), each split ``S`` times along its
 most informative direction (``init_split``, each split triples the components:
-``estimators.mixture.split_informative``).
+``estimators.mixture.split_informative``); ``C`` manages the components after every step
+(``estimators.mixture.manage_mixture``: 0 or absent: never; ``inf``: prune, merge and cap; a
+number: also split a component whose curvature ratio exceeds it).
 
 Episode ``e`` has the seed ``seed_sequence(seed, e)`` and the true class ``e % M``, as in
 ``fgmc experiment`` (so the one-mode arm reproduces that experiment's arm exactly). Every arm
@@ -29,6 +31,7 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 
 from fg_motioncomm.estimators.isam2 import ISAM2Settings
+from fg_motioncomm.estimators.mixture import MixtureSettings
 from fg_motioncomm.formats.codebook import load_codebook
 from fg_motioncomm.metrics import arm_metrics, decision_step, log_loss, mean_sem
 from fg_motioncomm.running.closed_loop import run_episode, seed_sequence
@@ -36,14 +39,15 @@ from fg_motioncomm.running.closed_loop import run_episode, seed_sequence
 
 def one(args: tuple) -> dict:
     spec, e, arm, policy, estimator, seed, steps, isam2 = args
-    modes, splits, tilt_deg = arm
+    modes, splits, tilt_deg, manage = arm
     cb = load_codebook(spec)
+    mixture = None if manage == 0 else MixtureSettings(split_above=None if math.isinf(manage) else manage)
     m = e % cb.M
     try:
         res = run_episode(
             cb, cb.class_names[m], policy=policy, estimator=estimator, steps=steps,
             seed=seed_sequence(seed, e), init_modes=modes, init_split=splits, isam2_settings=isam2,
-            init_tilt_std=math.radians(tilt_deg) if tilt_deg > 0 else None,
+            init_tilt_std=math.radians(tilt_deg) if tilt_deg > 0 else None, mixture=mixture,
         )  # fmt: skip
     except (RuntimeError, ValueError) as err:  # an initialisation or estimator failure
         return {"episode": e, "modes": arm, "error": str(err).splitlines()[0]}
@@ -54,6 +58,8 @@ def one(args: tuple) -> dict:
         "true": m,
         "weights": np.array([b.weights for b in res.beliefs]).tolist(),
         "components": int(prior.n_hypotheses),
+        "components_final": int(res.beliefs[-1].n_hypotheses),
+        "components_max": int(max(b.n_hypotheses for b in res.beliefs)),
         "true_components": int(prior.components_of(m).size),
     }
 
@@ -76,7 +82,7 @@ def main() -> None:
     ap.add_argument("--isam2-lag", type=float, default=d.lag, help="with --estimator isam2")
     args = ap.parse_args()
     isam2 = ISAM2Settings(chart=args.isam2_chart, relinearize=args.isam2_relinearize == "on", lag=args.isam2_lag)
-    arms = [tuple(float(v) if i == 2 else int(v) for i, v in enumerate((x.split(":") + ["0", "0"])[:3]))
+    arms = [tuple(float(v) if i >= 2 else int(v) for i, v in enumerate((x.split(":") + ["0", "0", "0"])[:4]))
             for x in args.arms.split(",")]  # fmt: skip
     jobs = [(args.codebook, e, k, args.policy, args.estimator, args.seed, args.steps, isam2)
             for e in range(args.episodes) for k in arms]  # fmt: skip
@@ -102,12 +108,16 @@ def main() -> None:
                         np.zeros((N, 0)))  # fmt: skip
         comps = np.mean([r["components"] for r in by[k]])
         true_c = np.mean([r["true_components"] for r in by[k]])
+        final_c = np.mean([r["components_final"] for r in by[k]])
+        max_c = np.mean([r["components_max"] for r in by[k]])
         ll = a["log_loss_final"]
         wr = a["wrong_decision_shares"]
         dec = a["decided_shares"]
         row = {"accuracy": a["decoding_accuracy"], "log_loss_final": ll, "ece": a["ece"], "decided_shares": dec,
-               "wrong_decision_shares": wr, "components": comps, "true_class_components": true_c}  # fmt: skip
-        line = (f"modes {k[0]} split {k[1]} tilt {k[2]:g} deg: components {comps:.2f} (true class {true_c:.2f}); "
+               "wrong_decision_shares": wr, "components": comps, "true_class_components": true_c,
+               "components_final": final_c, "components_max": max_c}  # fmt: skip
+        line = (f"modes {k[0]} split {k[1]} tilt {k[2]:g} deg manage {k[3]:g}: components {comps:.2f} at the start "
+                f"(true class {true_c:.2f}), {max_c:.2f} at most, {final_c:.2f} at the end; "
                 f"accuracy {a['decoding_accuracy']:.3f}, "
                 f"log loss@K {ll['mean']:.3f} ± {ll['sem']:.3f}, ECE {a['ece']:.3f}, wrong at 0.9/0.95/0.99 "
                 + "/".join("-" if wr[t] is None else f"{wr[t]:.1%}" for t in wr)

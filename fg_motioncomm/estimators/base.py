@@ -30,6 +30,9 @@ class Estimator(Protocol):
     def step(self, u: ArrayLike, z: ArrayLike | None) -> GaussianMixtureBelief:
         """Apply control ``u`` (6,), then take observation ``z`` (2,) or ``None``; return the belief."""
 
+    def replace_belief(self, belief: GaussianMixtureBelief, origin: ArrayLike) -> None:
+        """Carry on from ``belief`` at the same step; ``origin[i]`` is the old component new one ``i`` is, or -1."""
+
 
 class EKFEstimator:
     """Stateful wrapper of the (functional) batched EKF of Algorithm 1.
@@ -55,3 +58,9 @@ class EKFEstimator:
         """One step of Algorithm 1."""
         self._belief = self.ekf.step(self._belief, np.asarray(u, dtype=float), z)
         return self._belief
+
+    def replace_belief(self, belief: GaussianMixtureBelief, origin: ArrayLike | None = None) -> None:
+        """Carry on from ``belief`` (the EKF's whole state is its belief; ``origin`` is not needed)."""
+        if belief.k != self._belief.k:
+            raise ValueError(f"replace_belief: expected a belief at step {self._belief.k}, got step {belief.k}")
+        self._belief = belief

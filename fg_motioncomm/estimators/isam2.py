@@ -515,6 +515,38 @@ class ISAM2Estimator:
             params_cov_kernel(omega, tangent_cov, cov)
         return loglik
 
+    def replace_belief(self, belief: GaussianMixtureBelief, origin: ArrayLike) -> None:
+        """Carry on from ``belief`` (same step), e.g. after :func:`~fg_motioncomm.estimators.mixture.manage_mixture`.
+
+        Parameters
+        ----------
+        belief : GaussianMixtureBelief
+            ``N'`` components over the same classes, at the current step.
+        origin : array-like of int, shape (N',)
+            The current component each new one is, unchanged (its graph, with its smoothing
+            window, is kept), or -1: a new component, whose graph starts from its mean and
+            covariance (as a restart does).
+        """
+        origin = np.asarray(origin, dtype=int)
+        if belief.k != self._k or origin.shape != (belief.n_hypotheses,) or belief.n_classes != self._tags[1]:
+            raise ValueError(
+                f"replace_belief: expected a belief at step {self._k} over {self._tags[1]} classes with one origin "
+                f"per component, got step {belief.k}, {belief.n_classes} classes, origin shape {origin.shape}"
+            )
+        old = (self.graphs, self._pending, self._lin_pose, self._posterior)
+        N = belief.n_hypotheses
+        self.graphs, self._pending = [None] * N, [None] * N  # type: ignore[list-item]
+        self._lin_pose, self._posterior = [None] * N, [None] * N  # type: ignore[list-item]
+        for i, o in enumerate(origin):
+            if o >= 0:
+                self.graphs[i], self._pending[i], self._lin_pose[i], self._posterior[i] = (x[o] for x in old)
+            else:
+                self._start_hypothesis(i, belief.mean[i], belief.cov[i], self._k)
+        self._tags = (belief.classes, belief.n_classes)
+        self._component_class = None if belief.one_per_class else np.asarray(belief.classes)
+        self._log_w = np.array(belief.log_weights, dtype=float)
+        self._belief = belief
+
     def _start_hypothesis(self, m: int, mean: Array, cov: Array, k: int) -> None:
         """(Re)start hypothesis ``m``'s graph at graph step ``k`` from the belief ``mean`` (9,), ``cov`` (9, 9)."""
         values, factors = self._prior_factor(mean, cov, k)

@@ -34,6 +34,7 @@ import numpy as np
 
 from fg_motioncomm.belief import GaussianMixtureBelief
 from fg_motioncomm.errors import InputError
+from fg_motioncomm.estimators.mixture import MixtureSettings
 from fg_motioncomm.formats.codebook import Codebook
 from fg_motioncomm.formats.episode import EpisodeLog
 from fg_motioncomm.geometry import Array
@@ -175,6 +176,7 @@ def run_closed_loop(
     init_modes: int = 1,
     init_split: int = 0,
     init_tilt_std: float | None = None,
+    mixture: MixtureSettings | None = None,
     params: DPWParams | None = None,
 ) -> ClosedLoopResult:
     """Run one closed-loop episode and record it.
@@ -218,6 +220,8 @@ def run_closed_loop(
     init_tilt_std : float, optional
         Roll and pitch standard deviation (rad) of the receiver at the start: the prior is
         conditioned on a level receiver (``None``: not at all); see ``initial_belief``.
+    mixture : MixtureSettings, optional
+        Component management after every step (:class:`~fg_motioncomm.running.receiver.Receiver`).
     params : DPWParams, optional
         MCTS settings when ``policy`` is ``"mcts"`` (default: the paper's).
 
@@ -241,7 +245,7 @@ def run_closed_loop(
     receiver = Receiver(
         codebook, world.camera, Q=Q, R=R, estimator=estimator, policy=policy,
         rng=np.random.default_rng(seed_sequence(seed, 1)), isam2_settings=isam2_settings, threshold=threshold,
-        init_modes=init_modes, init_split=init_split, init_tilt_std=init_tilt_std,
+        init_modes=init_modes, init_split=init_split, init_tilt_std=init_tilt_std, mixture=mixture,
     )  # fmt: skip
     for z in init_obs:
         receiver.observe_stationary(z)
@@ -292,6 +296,7 @@ def run_episode(
     init_modes: int = 1,
     init_split: int = 0,
     init_tilt_std: float | None = None,
+    mixture: MixtureSettings | None = None,
     camera: Camera | None = None,
 ) -> ClosedLoopResult:
     """One closed-loop episode, assembled from names: world, policy, estimator (the one wiring).
@@ -319,7 +324,7 @@ def run_episode(
         Episode seed (streams as in :func:`run_closed_loop`).
     params : DPWParams, optional
         MCTS settings (default ``DPWParams()``, the paper's).
-    isam2_settings, on_init, on_step, threshold, init_modes, init_split, init_tilt_std
+    isam2_settings, on_init, on_step, threshold, init_modes, init_split, init_tilt_std, mixture
         As for :func:`run_closed_loop`, which runs the episode and whose result is returned.
     camera : Camera, optional
         The receiver's camera (default: the paper's); the world simulates it as an ideal
@@ -336,5 +341,5 @@ def run_episode(
     return run_closed_loop(
         codebook, w, policy, steps=steps, estimator=estimator, seed=seed, true_class=true_class,
         on_init=on_init, on_step=on_step, isam2_settings=isam2_settings, threshold=threshold, init_modes=init_modes,
-        init_split=init_split, init_tilt_std=init_tilt_std, params=params,
+        init_split=init_split, init_tilt_std=init_tilt_std, mixture=mixture, params=params,
     )  # fmt: skip

@@ -33,6 +33,7 @@ from fg_motioncomm.belief import GaussianMixtureBelief
 from fg_motioncomm.errors import InputError
 from fg_motioncomm.estimators import DEFAULT_ESTIMATOR
 from fg_motioncomm.estimators.base import Estimator
+from fg_motioncomm.estimators.mixture import MixtureSettings, manage_mixture
 from fg_motioncomm.formats.codebook import Codebook
 from fg_motioncomm.formats.episode import EpisodeLog
 from fg_motioncomm.formats.jsonio import check_spd, finite_array
@@ -141,6 +142,10 @@ class Receiver:
         Roll and pitch standard deviation (rad) the prior is conditioned on (``None``: not at all).
     prior : GaussianMixtureBelief, optional
         Start from this belief (k = 0) instead of the stationary execution.
+    mixture : MixtureSettings, optional
+        Manage the components after every step (prune, merge, cap, split:
+        :func:`~fg_motioncomm.estimators.mixture.manage_mixture`); ``None`` (default): the
+        components stay those of the prior.
 
     Raises
     ------
@@ -174,6 +179,7 @@ class Receiver:
         init_split: int = 0,
         init_tilt_std: float | None = None,
         prior: GaussianMixtureBelief | None = None,
+        mixture: MixtureSettings | None = None,
     ) -> None:
         self.codebook = codebook
         self.camera = camera
@@ -187,6 +193,7 @@ class Receiver:
         self.init_modes = int(init_modes)
         self.init_split = int(init_split)
         self.init_tilt_std = init_tilt_std
+        self.mixture = mixture
         if isinstance(policy, str):
             policy = make_receiver_policy(policy, codebook, camera, self.Q, self.R, params)
         self.policy: Policy | None = policy
@@ -312,6 +319,11 @@ class Receiver:
                 raise InputError(f"z: {zz.tolist()} is outside the {self.camera.width} x {self.camera.height} image")
         t0 = time.perf_counter()
         b = est.step(u, z)
+        if self.mixture is not None:
+            managed, origin = manage_mixture(b, np.asarray(self.codebook.waypoints), self.camera, self.R, self.mixture)
+            if not np.array_equal(origin, np.arange(b.n_hypotheses)):
+                est.replace_belief(managed, origin)
+                b = managed
         self.last_step_seconds = time.perf_counter() - t0
         self._controls.append(u_arr)
         self._observations.append(z)
