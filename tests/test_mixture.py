@@ -1,4 +1,4 @@
-"""Mixture management over an episode: prune, merge, cap, split (estimators/mixture.py), and estimators that carry on."""
+"""Mixture management over an episode: prune, merge, cap, split (estimators/mixture.py); estimators carry on."""
 
 from __future__ import annotations
 
