@@ -181,3 +181,14 @@ def test_a_managed_receiver_splits_and_merges_and_its_classes_stay_normalised(es
     for b in res.beliefs:
         assert b.weights.sum() == pytest.approx(1.0) and all(b.components_of(c).size >= 1 for c in range(3))
         assert np.all(np.linalg.eigvalsh(b.cov) > 0)
+
+
+def test_an_undecided_managed_episode_gets_its_verdict() -> None:
+    """Regression: the undecided verdict indexed the prior with a component of the (larger) final belief."""
+    from fg_motioncomm.running.closed_loop import run_episode
+
+    cb = paper_codebook()
+    mix = MixtureSettings(max_per_class=5, split_above=1e-6)
+    res = run_episode(cb, "wide", policy="stay", estimator="ekf", steps=2, seed=2, mixture=mix, threshold=0.999999)
+    assert res.beliefs[-1].n_hypotheses > res.beliefs[0].n_hypotheses
+    assert res.verdict.decision is None and "undecided" in res.verdict.describe()

@@ -142,7 +142,11 @@ def undecided_reason(
         return f"the estimator restarted the graph of {cls!r} at step {k + 1}{more} after a numerical failure"
     m = final.map_component
     cov = final.cov[m, 3:6, 3:6]
-    d0 = float(np.linalg.norm(prior.mean[m, 6:9] - prior.mean[m, 3:6]))
+    # the initial distance from the prior's heaviest component of the same class (the components
+    # of the final belief need not be the prior's when the mixture is managed)
+    same = prior.components_of(int(final.classes[m]))
+    j = int(same[np.argmax(prior.log_weights[same])])
+    d0 = float(np.linalg.norm(prior.mean[j, 6:9] - prior.mean[j, 3:6]))
     if not np.all(np.isfinite(cov)) or not np.all(np.isfinite(final.mean[m])):
         return "the estimate diverged (not a finite number)"
     spread = float(np.sqrt(max(np.linalg.eigvalsh(0.5 * (cov + cov.T))[-1], 0.0)))
