@@ -126,13 +126,14 @@ def test_numba_kernels_equal_numpy_reference(seed: int) -> None:
         assert np.all(bf.mean[1] == pf.mean[1])  # behind the camera: prediction only
 
 
+@pytest.mark.parametrize("gate", [False, True])
 @pytest.mark.parametrize("backend", ["numba", "numpy"])
-def test_batched_equals_one_hypothesis_at_a_time(backend: str) -> None:
+def test_batched_equals_one_hypothesis_at_a_time(backend: str, gate: bool) -> None:
     rng = np.random.default_rng(7)
     cam = paper_camera()
     b = random_belief(rng)
-    bank = MultiHypothesisEKF(ELLIPSES, backend=backend)
-    singles = [MultiHypothesisEKF(ELLIPSES[m : m + 1], backend=backend) for m in range(3)]
+    bank = MultiHypothesisEKF(ELLIPSES, backend=backend, outlier_gate=gate)
+    singles = [MultiHypothesisEKF(ELLIPSES[m : m + 1], backend=backend, outlier_gate=gate) for m in range(3)]
     sb = [GaussianMixtureBelief(b.mean[m : m + 1], b.cov[m : m + 1], [0.0], b.k) for m in range(3)]
     total_ll = np.zeros(3)
     for step in range(25):
@@ -143,7 +144,9 @@ def test_batched_equals_one_hypothesis_at_a_time(backend: str) -> None:
         for m in range(3):
             pred = singles[m].predict(sb[m], u)
             if z is not None:
-                total_ll[m] += singles[m].log_likelihood(pred, z)[0]
+                ll = singles[m].log_likelihood(pred, z)[0]
+                # with the gate, a hypothesis that explains z less well than clutter scores the clutter density
+                total_ll[m] += max(ll, bank.clutter_loglik) if gate else ll
             sb[m] = singles[m].update(sb[m], pred, z)
     for m in range(3):
         np.testing.assert_allclose(b.mean[m], sb[m].mean[0], atol=1e-12, rtol=0)

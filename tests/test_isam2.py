@@ -324,13 +324,19 @@ def test_settings_are_checked() -> None:
 
 
 def _arm_episode_estimator(episode: int, monkeypatch: pytest.MonkeyPatch) -> tuple[dict, list[ISAM2Estimator]]:
-    """Run the experiment's random-policy isam2 arm episode ``episode``; return its record and estimator."""
+    """Run the experiment's random-policy isam2 arm episode ``episode``; return its record and estimator.
+
+    Without the outlier gate: the failures these regressions reproduce came from projection
+    factors of a hypothesis far outside its camera's view, which the gate (on by default) now
+    never adds; the restart path they test is still the one any numerical failure takes.
+    """
     from fg_motioncomm.running.experiment import ArmJob, run_arm_episode
 
     made: list[ISAM2Estimator] = []
     real_init = ISAM2Estimator.__init__
 
     def init(self, *args, **kwargs):
+        kwargs["outlier_gate"] = False
         real_init(self, *args, **kwargs)
         made.append(self)
 

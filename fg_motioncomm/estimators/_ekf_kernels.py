@@ -261,11 +261,13 @@ def predict_kernel(mean, cov, u, disp, Q, Kcam, R_cb, t_cb, Rz, mean_bar, cov_ba
 
 
 @kernel
-def update_kernel(pmean, pcov, z_hat, depth, G, S, logw, z, Rz, min_depth, clutter, mean, cov, logw_out):
+def update_kernel(pmean, pcov, z_hat, depth, G, S, logw, z, Rz, min_depth, clutter, gate, mean, cov, logw_out):
     """Lines 7-12 of Algorithm 1 (Joseph form, log weights) into ``mean, cov, logw_out``.
 
     Hypotheses with ``depth <= min_depth`` are predicted only and get ``clutter`` as their
-    log-likelihood. Returns nothing; attitude wrapping is done by :func:`wrap_kernel`.
+    log-likelihood. With ``gate``, so is every hypothesis under which ``z`` is less likely than
+    clutter (``log N(z; z_hat, S) < clutter``: the outlier gate of ``MultiHypothesisEKF``).
+    Returns nothing; attitude wrapping is done by :func:`wrap_kernel`.
     """
     M = pmean.shape[0]
     Kg = np.empty((9, 2))
@@ -292,6 +294,15 @@ def update_kernel(pmean, pcov, z_hat, depth, G, S, logw, z, Rz, min_depth, clutt
         i11 = s00 / det
         n0 = z[0] - z_hat[m, 0]
         n1 = z[1] - z_hat[m, 1]
+        maha = n0 * (i00 * n0 + i01 * n1) + n1 * (i10 * n0 + i11 * n1)
+        ll[m] = -0.5 * (maha + math.log(det)) - LOG_2PI
+        if gate and ll[m] < clutter:
+            for i in range(9):
+                mean[m, i] = pmean[m, i]
+                for j in range(9):
+                    cov[m, i, j] = pcov[m, i, j]
+            ll[m] = clutter
+            continue
         for i in range(9):
             g0 = 0.0
             g1 = 0.0
@@ -312,8 +323,6 @@ def update_kernel(pmean, pcov, z_hat, depth, G, S, logw, z, Rz, min_depth, clutt
             for j in range(9):
                 cov[m, i, j] += KR[i, 0] * Kg[j, 0] + KR[i, 1] * Kg[j, 1]
         symmetrise(cov[m], 9)
-        maha = n0 * (i00 * n0 + i01 * n1) + n1 * (i10 * n0 + i11 * n1)
-        ll[m] = -0.5 * (maha + math.log(det)) - LOG_2PI
     top = -np.inf
     for m in range(M):
         v = logw[m] + ll[m]

@@ -10,6 +10,16 @@ a prediction only.
 Hypotheses whose predicted sender lies behind their camera cannot explain a detection: they
 are predicted only and receive the clutter log-likelihood (a false detection uniformly spread
 over the image, see :attr:`MultiHypothesisEKF.clutter_loglik`) instead of eq. 15.
+
+**Outliers** (``outlier_gate``, on by default): a detection that a hypothesis explains less
+well than clutter, ``N(z; h(mu_bar), H) < exp(clutter_loglik)``, is treated by that hypothesis
+as clutter in the same way: no update of its mean and covariance, log-likelihood
+``clutter_loglik``. This is the max-mixture of the sender's Gaussian and a uniform clutter
+density (:func:`gate_outliers`), a chi-square gate on the normalised innovation
+``nu^T H^-1 nu > -2 clutter_loglik - log det(2 pi H)`` (for the default clutter density and
+``H = diag(100, 100)`` px^2: 25.1, a 2-dof tail probability of 3.5e-6). A detection far from
+every hypothesis leaves the weights unchanged; none can be pushed down by more than
+``clutter_loglik`` against the best one by a single false detection.
 """
 
 from __future__ import annotations
@@ -90,7 +100,10 @@ class MultiHypothesisEKF:
         Pixel noise (px^2).
     clutter_loglik : float, optional
         Log-density (per px^2) assigned to a detection by a hypothesis that puts the sender
-        behind its camera; default ``log(1e-3 / (width * height))``.
+        behind its camera, or that it gates out; default ``log(1e-3 / (width * height))``.
+    outlier_gate : bool
+        Treat a detection as clutter under every hypothesis that explains it less well than
+        clutter (module docstring); default on.
     backend : {"numba", "numpy"}
         ``"numba"`` runs the compiled kernels of :mod:`._ekf_kernels` (the fast path used by
         planners); ``"numpy"`` the vectorised reference below. They agree to 1e-10.
@@ -101,6 +114,7 @@ class MultiHypothesisEKF:
     Q: Array = field(default_factory=paper_Q)
     R: Array = field(default_factory=paper_R)
     clutter_loglik: float | None = None
+    outlier_gate: bool = True
     backend: str = "numba"
     _displacements: Array = field(init=False, repr=False)
 
@@ -197,12 +211,14 @@ class MultiHypothesisEKF:
             mean, cov, log_w = np.empty((M, 9)), np.empty((M, 9, 9)), np.empty(M)
             _k.update_kernel(
                 pred.mean, pred.cov, pred.z_hat, pred.depth, pred.G, pred.S, belief.log_weights, z, self.R,
-                self.camera.min_depth, self.clutter_loglik, mean, cov, log_w,
+                self.camera.min_depth, self.clutter_loglik, self.outlier_gate, mean, cov, log_w,
             )  # fmt: skip
             _k.wrap_kernel(mean, cov)
             return GaussianMixtureBelief.trusted(mean, cov, log_w, belief.k + 1, *tags)
         mean, cov, loglik = kalman_update(pred.mean, pred.cov, pred.z_hat, pred.G, pred.S, self.R, z)
         behind = pred.depth <= self.camera.min_depth
+        if self.outlier_gate:
+            behind = behind | ~gate_outliers(loglik, self.clutter_loglik)
         if np.any(behind):
             mean = np.where(behind[:, None], pred.mean, mean)
             cov = np.where(behind[:, None, None], pred.cov, cov)
@@ -220,6 +236,28 @@ class MultiHypothesisEKF:
         for u, z in zip(np.asarray(controls, dtype=float), observations, strict=True):
             beliefs.append(self.step(beliefs[-1], u, z))
         return beliefs
+
+
+def gate_outliers(loglik: ArrayLike, clutter_loglik: float) -> Array:
+    """Which hypotheses take a detection: those under which it is at least as likely as clutter.
+
+    The outlier rule of both estimators (max-mixture of the sender's Gaussian and a uniform
+    clutter density): hypothesis ``m`` uses ``z`` if ``log N(z; z_hat_m, H_m) >= clutter_loglik``;
+    otherwise it treats ``z`` as a false detection (no update, log-likelihood ``clutter_loglik``).
+
+    Parameters
+    ----------
+    loglik : array-like, shape (M,)
+        ``log N(z; z_hat, H)`` per hypothesis (eq. 15).
+    clutter_loglik : float
+        Log-density of a false detection (per px^2).
+
+    Returns
+    -------
+    ndarray of bool, shape (M,)
+        ``True`` where the detection is used.
+    """
+    return np.asarray(loglik, dtype=float) >= clutter_loglik
 
 
 def kalman_update(

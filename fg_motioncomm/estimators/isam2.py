@@ -37,6 +37,7 @@ from fg_motioncomm.estimators._smoother_kernels import (
     params_cov_kernel,
     trailing_marginal_kernel,
 )
+from fg_motioncomm.estimators.ekf import gate_outliers
 from fg_motioncomm.estimators.factors import (
     body_P_sensor,
     calibration,
@@ -316,7 +317,10 @@ class ISAM2Estimator:
     settings : ISAM2Settings
     clutter_loglik : float, optional
         As in the EKF: the log-density given to a detection by a hypothesis that puts its sender
-        behind the camera; default ``log(1e-3 / (width * height))``.
+        behind the camera, or that gates it out; default ``log(1e-3 / (width * height))``.
+    outlier_gate : bool
+        The EKF's outlier rule (``ekf.gate_outliers``): a hypothesis under which the detection
+        is less likely than clutter adds no projection factor and scores ``clutter_loglik``.
     """
 
     name = "isam2"
@@ -330,6 +334,7 @@ class ISAM2Estimator:
         R: ArrayLike | None = None,
         settings: ISAM2Settings | None = None,
         clutter_loglik: float | None = None,
+        outlier_gate: bool = True,
     ) -> None:
         self.waypoints = np.asarray(waypoints, dtype=float)
         self.camera = paper_camera() if camera is None else camera
@@ -346,6 +351,7 @@ class ISAM2Estimator:
         if clutter_loglik is None:
             clutter_loglik = self.camera.clutter_log_density()
         self.clutter_loglik = clutter_loglik
+        self.outlier_gate = bool(outlier_gate)
         self._k = prior.k
         self._log_w = np.array(prior.log_weights, dtype=float)
         self._r_noise = gtsam.noiseModel.Gaussian.Covariance(self.R)
@@ -465,6 +471,8 @@ class ISAM2Estimator:
                 make = projection_factor if self.settings.projection == "builtin" else projection_custom_factor
                 pending = make(z, self._r_noise, keys[0], keys[1], self.camera, self._camera_cache)
                 loglik, d, tangent_cov = g.condition(pending, keys, self.R)
+                if self.outlier_gate and not gate_outliers([loglik], self.clutter_loglik)[0]:
+                    loglik, d, tangent_cov, pending = self.clutter_loglik, self._no_correction, None, None
         if tangent_cov is None:
             tangent_cov = g.joint_marginal(keys)
         if pending is not None:

@@ -59,7 +59,8 @@ class BeliefModel(NamedTuple):
     t_cb: np.ndarray  #: (3,) camera position in the body frame (m)
     R: np.ndarray  #: (2, 2) pixel noise (px^2)
     min_depth: float  #: camera depth at or below which a sender is behind the camera (m)
-    clutter_loglik: float  #: log-density of a detection under a hypothesis behind its camera
+    clutter_loglik: float  #: log-density of a detection under a hypothesis behind its camera (or gating it out)
+    outlier_gate: bool  #: hypotheses treat a detection less likely than clutter as clutter (the EKF's rule)
     width: float  #: image width (px)
     height: float  #: image height (px)
     entropy_floor: float  #: floor (nats) on both entropies of eq. 27
@@ -217,7 +218,8 @@ def belief_step(model, store, parent: int, a: int, child: int, u_hyp: float, n0:
         seen = 0.0 <= z[0] < width and 0.0 <= z[1] < height
     if seen:
         update_kernel(
-            pmean, pcov, z_hat, depth, G, Sz, lw, z, R, min_depth, clutter, mean[child], cov[child], logw[child]
+            pmean, pcov, z_hat, depth, G, Sz, lw, z, R, min_depth, clutter, model.outlier_gate,
+            mean[child], cov[child], logw[child],
         )
     else:
         mean[child, :, :] = pmean

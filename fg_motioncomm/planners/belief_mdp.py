@@ -121,6 +121,7 @@ class BeliefMDP:
             R=np.ascontiguousarray(ekf.R),
             min_depth=float(cam.min_depth),
             clutter_loglik=float(ekf.clutter_loglik),
+            outlier_gate=bool(ekf.outlier_gate),
             width=float(cam.width),
             height=float(cam.height),
             entropy_floor=float(self.entropy_floor),
