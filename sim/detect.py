@@ -1,20 +1,22 @@
 """OpenCV detection of the sender in a frame: the pixel observation ``z`` of eq. 10, or ``None``.
 
-The sender is the only saturated orange thing in the scene (``sim.camera``), so the detector
-works on the chroma ``c = R - max(G, B)`` (grey levels):
+What a user with a coloured marker on the sender would write, and nothing cleverer:
 
-1. threshold ``c > threshold`` and take the 8-connected components (``cv2.connectedComponentsWithStats``);
-   the largest one of at least ``min_area`` pixels is the sender, none means ``None``;
-2. **whole blob** (its bounding box does not touch the image border): the centroid of the
-   soft weights ``clip((c - weight_low) / (weight_high - weight_low), 0, 1)`` over the blob
-   (dilated by 2 px to include its anti-aliased rim). Saturating the weights below the disc's
-   darkest chroma makes them symmetric about the centre, so the shading does not bias it;
-3. **blob cut by the border**: a least-squares circle (Kasa's algebraic fit) to the blob's
-   contour without the points on the border, accepted only if it has at least
-   ``min_arc_points`` points, its centre lies inside the image, and the visible blob covers at
-   least ``min_visible_fraction`` of the fitted disc. Otherwise ``None``: a sender whose centre
-   is outside the image is not observed (``CONVENTIONS.md``), and an arc too short to place the
-   centre is not reported.
+1. **colour threshold** in HSV (``cv2.inRange``): the orange of the sender's hub, hue
+   ``hue_range`` (OpenCV's 0..180 scale), saturation and value above their minima;
+2. **morphological closing** (3 x 3) to fill the specular highlight and join pixels split by
+   noise, then the 8-connected components (``cv2.connectedComponentsWithStats``);
+3. **shape filter**: at least ``min_area`` px, a bounding box no more elongated than
+   ``max_aspect`` and filled at least ``min_fill`` (a post's orange stripe or a line of leaves
+   is not a quadrotor);
+4. the **largest** remaining component is the sender; its **centroid** (image moments of the
+   binary blob, ``+ 0.5`` px for the pixel-centre convention) is ``z``.
+
+So it is fooled the way such detectors are: an orange distractor larger than the sender's
+image is reported instead of the sender (a false detection), an occluder or the border cuts
+the blob and biases the centroid, a dark or blurred frame loses the sender (a miss). A centroid
+is always inside the image; :func:`detect` still returns ``None`` for anything outside
+``[0, W) x [0, H)`` so that no pixel outside the image ever reaches an estimator.
 
 Pixel convention as in ``sim.camera``: the centre of pixel ``(i, j)`` is ``(i + 0.5, j + 0.5)``.
 """
@@ -31,28 +33,31 @@ from fg_motioncomm.geometry import Array
 
 @dataclass(frozen=True)
 class DetectorParams:
-    """Detector thresholds (chroma in grey levels of 255).
+    """Detector thresholds.
 
     Parameters
     ----------
-    threshold : float
-        Chroma of the binary mask; the sender has ~140 (x gain, x shading), the background < 30.
-    weight_low, weight_high : float
-        Chroma mapped to weight 0 and 1 for the sub-pixel centroid.
+    hue_range : tuple of int
+        Accepted hue (OpenCV scale, degrees / 2); the hub's orange is at ~10.
+    min_saturation, min_value : int
+        Smallest accepted saturation and value (0..255).
+    close : bool
+        Apply a 3 x 3 morphological closing to the mask.
     min_area : int
         Smallest blob (px) taken for the sender.
-    min_arc_points : int
-        Fewest contour points off the border for a circle fit.
-    min_visible_fraction : float
-        Smallest visible share of the fitted disc's area for a border-cut blob.
+    max_aspect : float
+        Largest ratio of the bounding box's long to short side.
+    min_fill : float
+        Smallest share of the bounding box covered by the blob.
     """
 
-    threshold: float = 60.0
-    weight_low: float = 35.0
-    weight_high: float = 85.0
-    min_area: int = 6
-    min_arc_points: int = 10
-    min_visible_fraction: float = 0.4
+    hue_range: tuple[int, int] = (2, 20)
+    min_saturation: int = 140
+    min_value: int = 70
+    close: bool = True
+    min_area: int = 5
+    max_aspect: float = 4.0
+    min_fill: float = 0.3
 
 
 @dataclass(frozen=True)
@@ -66,79 +71,65 @@ class Detection:
     area : int
         Blob area (px).
     method : str
-        ``"centroid"`` (whole blob) or ``"circle"`` (border-cut blob, circle fit).
+        ``"centroid"`` (the blob is clear of the border) or ``"border"`` (it touches it).
     radius_px : float
-        Equivalent radius ``sqrt(area / pi)`` (centroid) or the fitted radius (circle) (px).
+        Equivalent radius ``sqrt(area / pi)`` (px).
+    candidates : int
+        Blobs that passed the shape filter.
     """
 
     z: Array
     area: int
     method: str
     radius_px: float
+    candidates: int = 1
 
 
-def chroma(image: np.ndarray) -> Array:
-    """``R - max(G, B)`` of a BGR uint8 image (H, W, 3) as float32 (H, W)."""
-    b, g, r = cv2.split(image.astype(np.float32))
-    return r - cv2.max(g, b)
-
-
-def fit_circle(points: Array) -> tuple[Array, float]:
-    """Least-squares circle through points (N, 2) (Kasa): centre (2,) and radius."""
-    x, y = points[:, 0], points[:, 1]
-    A = np.stack([x, y, np.ones_like(x)], axis=1)
-    sol, *_ = np.linalg.lstsq(A, -(x * x + y * y), rcond=None)
-    centre = -0.5 * sol[:2]
-    r2 = float(centre @ centre - sol[2])
-    return centre, float(np.sqrt(r2)) if r2 > 0 else float("nan")
+def colour_mask(image: np.ndarray, params: DetectorParams | None = None) -> np.ndarray:
+    """Binary mask (H, W) uint8 of the detector's colour threshold on a BGR uint8 image (H, W, 3)."""
+    p = DetectorParams() if params is None else params
+    hsv = cv2.cvtColor(image, cv2.COLOR_BGR2HSV)
+    lo = np.array([p.hue_range[0], p.min_saturation, p.min_value], np.uint8)
+    hi = np.array([p.hue_range[1], 255, 255], np.uint8)
+    mask = cv2.inRange(hsv, lo, hi)
+    if p.close:
+        mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
+    return mask
 
 
 def detect_blob(image: np.ndarray, params: DetectorParams | None = None) -> Detection | None:
-    """Find the sender in ``image`` (H, W, 3) BGR uint8; ``None`` if it is not (reliably) there."""
+    """Find the sender in ``image`` (H, W, 3) BGR uint8; ``None`` if no blob passes the filter."""
     p = DetectorParams() if params is None else params
     h, w = image.shape[:2]
-    c = chroma(image)
-    mask = (c > p.threshold).astype(np.uint8)
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
-    if n <= 1:
-        return None
-    areas = stats[1:, cv2.CC_STAT_AREA]
-    best = int(np.argmax(areas)) + 1
-    area = int(stats[best, cv2.CC_STAT_AREA])
-    if area < p.min_area:
+    mask = colour_mask(image, p)
+    n, _, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    best, best_area, passed = -1, 0, 0
+    for i in range(1, n):
+        area = int(stats[i, cv2.CC_STAT_AREA])
+        bw, bh = int(stats[i, cv2.CC_STAT_WIDTH]), int(stats[i, cv2.CC_STAT_HEIGHT])
+        if area < p.min_area or max(bw, bh) > p.max_aspect * min(bw, bh) or area < p.min_fill * bw * bh:
+            continue
+        passed += 1
+        if area > best_area:
+            best, best_area = i, area
+    if best < 0:
         return None
     x0, y0 = int(stats[best, cv2.CC_STAT_LEFT]), int(stats[best, cv2.CC_STAT_TOP])
     bw, bh = int(stats[best, cv2.CC_STAT_WIDTH]), int(stats[best, cv2.CC_STAT_HEIGHT])
-    blob = (labels == best).astype(np.uint8)
     touches = x0 == 0 or y0 == 0 or x0 + bw == w or y0 + bh == h
-    if not touches:
-        i0, i1 = max(x0 - 3, 0), min(x0 + bw + 3, w)
-        j0, j1 = max(y0 - 3, 0), min(y0 + bh + 3, h)
-        region = cv2.dilate(blob[j0:j1, i0:i1], np.ones((5, 5), np.uint8))
-        wgt = np.clip((c[j0:j1, i0:i1] - p.weight_low) / (p.weight_high - p.weight_low), 0.0, 1.0) * region
-        total = float(wgt.sum())
-        if total <= 0.0:
-            return None
-        jj, ii = np.mgrid[j0:j1, i0:i1]
-        z = np.array([float((wgt * ii).sum()) / total + 0.5, float((wgt * jj).sum()) / total + 0.5])
-        return Detection(z, area, "centroid", float(np.sqrt(area / np.pi)))
-    contours, _ = cv2.findContours(blob, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-    pts = np.concatenate([ct.reshape(-1, 2) for ct in contours]).astype(float)
-    keep = (pts[:, 0] > 0) & (pts[:, 0] < w - 1) & (pts[:, 1] > 0) & (pts[:, 1] < h - 1)
-    pts = np.unique(pts[keep], axis=0)
-    if pts.shape[0] < p.min_arc_points:
-        return None
-    centre, r = fit_circle(pts + 0.5)
-    # contour pixels are the blob's outermost pixels: their centres lie ~0.5 px inside the edge
-    r_edge = r + 0.5
-    if not np.isfinite(r) or not (0.0 <= centre[0] < w and 0.0 <= centre[1] < h):
-        return None
-    if area < p.min_visible_fraction * np.pi * r_edge**2:
-        return None
-    return Detection(centre, area, "circle", r_edge)
+    z = np.asarray(centroids[best], dtype=float) + 0.5
+    return Detection(z, best_area, "border" if touches else "centroid", float(np.sqrt(best_area / np.pi)), passed)
 
 
 def detect(image: np.ndarray, params: DetectorParams | None = None) -> Array | None:
-    """The pixel observation of the sender in ``image`` (H, W, 3) BGR uint8: (2,) px, or ``None``."""
+    """The pixel observation of the sender in ``image`` (H, W, 3) BGR uint8: (2,) px, or ``None``.
+
+    ``None`` also for a (never expected) centroid outside ``[0, W) x [0, H)``.
+    """
     d = detect_blob(image, params)
-    return None if d is None else d.z
+    if d is None:
+        return None
+    h, w = image.shape[:2]
+    if not (np.all(np.isfinite(d.z)) and 0.0 <= d.z[0] < w and 0.0 <= d.z[1] < h):
+        return None
+    return d.z
