@@ -16,12 +16,18 @@ to the wind. A cascaded controller flies it:
 One step of the episode is one segment of ``step_time = 7 s`` (Sec. VI-A): the reference moves
 over the first ``move_time`` seconds and then holds the target, so that the sender hovers at
 the waypoint when the observation is taken. The repeated execution's segment ``w[n] -> w[1]``
-passes through ``w[0]`` (Sec. II-D). Deviations from the waypoints come from the dynamics, the
-controller's lag and the wind, never from added Gaussian noise; the sender's actual position at
-the step time is the ground truth.
+passes through ``w[0]`` (Sec. II-D). Each segment's reference starts where the sender *is*
+(its own position estimate at the start of the step), not at the previous waypoint: nothing
+snaps it back to the schedule. Deviations from the waypoints come from the dynamics, the
+controller's lag, the wind (a mean wind drawn per episode plus gusts) and the sender's
+navigation error (its position estimate, GPS/VIO-like, drifts from the truth as a slow
+Ornstein-Uhlenbeck process in the plane and across it: the controller puts its *estimate* on
+the waypoint), never from added Gaussian noise; the sender's actual position at the step time
+is the ground truth.
 
-Out of its plane the sender does not move (a planar model): the codebook's waypoints of the
-flown class must lie in one vertical plane.
+The dynamics are planar: the codebook's waypoints of the flown class must lie in one vertical
+plane. Across the plane only the navigation error moves the sender (a position hold that puts
+its drifting estimate on the plane).
 """
 
 from __future__ import annotations
@@ -40,11 +46,11 @@ GRAVITY = 9.81
 #: Waypoints further than this (m) from the best-fit vertical plane are refused.
 PLANE_TOL = 1e-3
 #: Documented tolerance (m) of the sender's position at each step time (= at its waypoint), and
-#: of its closest approach to ``w[0]`` on the way ``w[n] -> w[1]``: without wind, and with the
-#: default wind (``WindParams()``: gusts of 0.5 m/s, 3 s). Measured over 93 segments of the paper's
-#: three classes: calm max 1.6 mm; default wind RMS 1.9 cm, max 4.0 cm (``docs/sim.md``).
+#: of its closest approach to ``w[0]`` on the way ``w[n] -> w[1]``: without wind and navigation
+#: error (``WindParams.calm()``, ``SenderParams.ideal_navigation()``), and with the defaults
+#: (a mean wind up to 2 m/s, gusts of 0.5 m/s, navigation error 5 cm): ``docs/sim.md``.
 WAYPOINT_TOL_CALM = 0.01
-WAYPOINT_TOL_WIND = 0.10
+WAYPOINT_TOL_WIND = 0.30
 
 
 @dataclass(frozen=True)
@@ -84,6 +90,12 @@ class SenderParams:
         Part of the step over which the reference moves (s); the rest is hover.
     dt : float
         Physics and control period (s).
+    nav_sd : float
+        Stationary standard deviation of the navigation error per in-plane axis (m).
+    nav_cross_sd : float
+        Stationary standard deviation of the navigation error across the plane (m).
+    nav_tau : float
+        Correlation time of the navigation error (s).
     """
 
     mass: float = 0.68
@@ -103,9 +115,19 @@ class SenderParams:
     step_time: float = 7.0
     move_time: float = 5.5
     dt: float = 0.01
+    nav_sd: float = 0.05
+    nav_cross_sd: float = 0.02
+    nav_tau: float = 20.0
+
+    @classmethod
+    def ideal_navigation(cls) -> SenderParams:
+        """The same quadrotor with a perfect position estimate."""
+        return cls(nav_sd=0.0, nav_cross_sd=0.0)
 
     def __post_init__(self) -> None:
-        for name in ("mass", "inertia", "arm", "max_thrust", "motor_tau", "step_time", "move_time", "dt"):
+        if self.nav_sd < 0.0 or self.nav_cross_sd < 0.0:
+            raise ValueError("SenderParams: nav_sd and nav_cross_sd must be >= 0")
+        for name in ("mass", "inertia", "arm", "max_thrust", "motor_tau", "step_time", "move_time", "dt", "nav_tau"):
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"SenderParams.{name}: must be positive, got {getattr(self, name)!r}")
         if self.move_time > self.step_time:
@@ -121,7 +143,10 @@ class WindParams:
     Parameters
     ----------
     mean : tuple of float
-        Mean air velocity ``(a, b)`` in the plane (m/s).
+        Fixed part of the mean air velocity ``(a, b)`` in the plane (m/s).
+    mean_speed_max : float
+        Each episode adds a horizontal mean wind of speed ``U(0, mean_speed_max)`` from a
+        uniform direction; its in-plane component acts on the sender (m/s).
     gust_sd : float
         Stationary standard deviation of the gusts per axis (m/s); 0 = steady wind.
     gust_tau : float
@@ -129,13 +154,14 @@ class WindParams:
     """
 
     mean: tuple[float, float] = (0.0, 0.0)
+    mean_speed_max: float = 2.0
     gust_sd: float = 0.5
     gust_tau: float = 3.0
 
     @classmethod
     def calm(cls) -> WindParams:
         """No wind at all (the sender then only deviates through its own dynamics)."""
-        return cls(mean=(0.0, 0.0), gust_sd=0.0)
+        return cls(mean=(0.0, 0.0), mean_speed_max=0.0, gust_sd=0.0)
 
     def __post_init__(self) -> None:
         if self.gust_sd < 0.0 or not self.gust_tau > 0.0:
@@ -320,10 +346,13 @@ class PlanarQuadrotor:
     thrust: list[float] = field(init=False, repr=False)
     integral: list[float] = field(init=False, repr=False)
     air: list[float] = field(init=False, repr=False)
+    air_mean: tuple[float, float] = field(init=False, default=(0.0, 0.0))
+    nav: list[float] = field(init=False, repr=False)
     time: float = field(init=False, default=0.0)
 
     def reset(self, position: ArrayLike, rng: np.random.Generator) -> None:
-        """Hover at ``position`` (3,) (m), at rest, with the gusts drawn from their stationary law."""
+        """Hover at ``position`` (3,) (m), at rest; draw the episode's mean wind, and the gusts and the
+        navigation error from their stationary laws (the sender hovers with its *estimate* at ``position``)."""
         p = self.params
         self.space = pymunk.Space()
         self.space.gravity = (0.0, -GRAVITY)
@@ -331,17 +360,41 @@ class PlanarQuadrotor:
         a, b = self.plane.to_plane(position)
         self.body.position = (float(a), float(b))
         self.space.add(self.body)
+        if self.wind.mean_speed_max > 0:
+            speed, heading = rng.uniform(0.0, self.wind.mean_speed_max), rng.uniform(-math.pi, math.pi)
+            along = speed * (math.cos(heading) * self.plane.e_h[0] + math.sin(heading) * self.plane.e_h[1])
+        else:
+            along = 0.0
+        self.air_mean = (float(self.wind.mean[0] + along), float(self.wind.mean[1]))
+        sd = np.array([p.nav_sd, p.nav_sd, p.nav_cross_sd])
+        self.nav = (rng.standard_normal(3) * sd).tolist() if np.any(sd > 0) else [0.0, 0.0, 0.0]
+        self.body.position = (float(a) - self.nav[0], float(b) - self.nav[1])
         hover = 0.5 * p.mass * GRAVITY
         self.thrust = [hover, hover]
         self.integral = [0.0, 0.0]
         gust = rng.normal(0.0, self.wind.gust_sd, size=2) if self.wind.gust_sd > 0 else np.zeros(2)
-        self.air = [float(self.wind.mean[0] + gust[0]), float(self.wind.mean[1] + gust[1])]
+        self.air = [self.air_mean[0] + float(gust[0]), self.air_mean[1] + float(gust[1])]
         self.time = 0.0
 
     @property
     def position(self) -> Array:
-        """Current position in the trajectory frame, shape (3,) (m)."""
-        return self.plane.to_world(np.array([self.body.position.x, self.body.position.y]))
+        """Current position in the trajectory frame, shape (3,) (m): in the plane, and across it
+        the navigation error's hold offset."""
+        normal = np.array([-self.plane.e_h[1], self.plane.e_h[0], 0.0])
+        return self.plane.to_world(np.array([self.body.position.x, self.body.position.y])) - self.nav[2] * normal
+
+    @property
+    def velocity(self) -> Array:
+        """Current velocity in the trajectory frame, shape (3,) (m/s) (in the plane)."""
+        v = self.body.velocity
+        return v.x * self.plane.e_h + np.array([0.0, 0.0, v.y])
+
+    @property
+    def tilt_rotvec(self) -> Array:
+        """Rotation vector of the current tilt, shape (3,) (rad): about the plane's normal."""
+        normal = np.array([-self.plane.e_h[1], self.plane.e_h[0], 0.0])
+        # pymunk's counter-clockwise angle in (a, b) turns e_h towards z: about -normal x ... = normal
+        return -self.tilt * normal
 
     @property
     def tilt(self) -> float:
@@ -354,8 +407,8 @@ class PlanarQuadrotor:
         Parameters
         ----------
         via : sequence of array-like, shape (3,)
-            Reference start (the previous target waypoint, not the actual position, so that
-            errors do not accumulate), optional intermediate points, and the target (m).
+            Scheduled start (ignored: the reference starts at the sender's own position
+            estimate), optional intermediate points, and the target (m).
         rng : numpy.random.Generator
             The gusts' increments.
         duration : float, optional
@@ -367,19 +420,26 @@ class PlanarQuadrotor:
         """
         p = self.params
         duration = p.step_time if duration is None else duration
-        ref = PiecewiseMinJerk([self.plane.to_plane(v) for v in via], min(p.move_time, duration))
+        nav = self.nav
+        here = np.array([self.body.position.x + nav[0], self.body.position.y + nav[1]])
+        ref = PiecewiseMinJerk([here] + [self.plane.to_plane(v) for v in via[1:]], min(p.move_time, duration))
         n_sub = int(round(duration / p.dt))
         targets = [self.plane.to_plane(v) for v in via[1:]]
         track = np.empty((n_sub, 2))
         wind_on = self.wind.gust_sd > 0.0
         xi = rng.standard_normal((n_sub, 2)) if wind_on else None
+        nav_sd = np.array([p.nav_sd, p.nav_sd, p.nav_cross_sd])
+        nav_on = bool(np.any(nav_sd > 0))
+        nav_decay = math.exp(-p.dt / p.nav_tau)
+        nav_kick = (nav_sd * math.sqrt(1.0 - nav_decay * nav_decay)).tolist()
+        zeta = rng.standard_normal((n_sub, 3)) if nav_on else None
         decay = math.exp(-p.dt / self.wind.gust_tau)
         kick = self.wind.gust_sd * math.sqrt(1.0 - decay * decay)
         motor = 1.0 - math.exp(-p.dt / p.motor_tau)
         max_tilt = math.radians(p.max_tilt_deg)
         body, th, it, air = self.body, self.thrust, self.integral, self.air
         m, l = p.mass, p.arm
-        ma, mb = self.wind.mean
+        ma, mb = self.air_mean
         tilt_seen, saturated = 0.0, False
         times = np.arange(n_sub) * p.dt
         R_pos, R_vel, R_acc = ref.sample(times)
@@ -388,7 +448,7 @@ class PlanarQuadrotor:
             rx, ry, vrx, vry, arx, ary = ref_rows[i]
             pos, vel = body.position, body.velocity
             # --- outer loop: position PID with acceleration and (still-air) drag feed-forward
-            ex, ey = rx - pos.x, ry - pos.y
+            ex, ey = rx - (pos.x + nav[0]), ry - (pos.y + nav[1])
             it[0] = min(max(it[0] + ex * p.dt, -p.integral_limit), p.integral_limit)
             it[1] = min(max(it[1] + ey * p.dt, -p.integral_limit), p.integral_limit)
             ax = arx + p.pos_kp * ex + p.pos_kd * (vrx - vel.x) + p.pos_ki * it[0]
@@ -417,6 +477,9 @@ class PlanarQuadrotor:
             if wind_on:
                 air[0] = ma + (air[0] - ma) * decay + kick * xi[i, 0]
                 air[1] = mb + (air[1] - mb) * decay + kick * xi[i, 1]
+            if nav_on:
+                for j in range(3):
+                    nav[j] = nav[j] * nav_decay + nav_kick[j] * zeta[i, j]
             q = body.position
             track[i] = (q.x, q.y)
             tilt_seen = max(tilt_seen, abs(body.angle))
