@@ -11,7 +11,8 @@ Implements the :class:`fg_motioncomm.running.world.World` protocol with a world 
   (:mod:`sim.camera`) from the receiver's true camera pose, or ``None``.
 
 Time line of an episode (``CONVENTIONS.md``): :meth:`PhysicsWorld.reset` draws the true start
-(``fg_motioncomm.scenario.perturbed_start``, as the model world does) and a background, then the
+(:func:`ambiguous_start`: the paper's ambiguous viewpoints, see :class:`StartParams`) and a
+scene (:class:`sim.camera.Scene`: background, clutter, occluders, lighting), then the
 receiver holds its start pose while the sender hovers at ``w[0]`` (observation 0) and flies
 ``w[0] -> w[1] -> ... -> w[n]`` (observations 1..n, one per 7 s), then flies back to ``w[0]``
 unobserved: the episode starts (``k = 0``) with the sender at ``w[0]``. Step ``k`` then moves
@@ -20,29 +21,110 @@ the receiver by ``u_k`` while the sender flies ``w[j(k)] -> w[j(k+1)]`` (through
 the generator passed to ``reset``/``step``, and pymunk is deterministic, so the same seed
 reproduces a world exactly.
 
-The physics world adds no Gaussian noise to the observations: ``R`` is only what it declares to
-the estimator (written into the episode log). Its default :data:`PHYSICS_R` comes from the
-detection study ``examples/detection_study.py`` (``docs/sim.md``).
+The physics world adds no Gaussian noise to the observations or the states: ``Q`` and ``R`` are
+only what it declares to the estimator (written into the episode log). Its defaults
+:data:`PHYSICS_R` and :data:`PHYSICS_Q` are measured: ``examples/detection_study.py`` and
+``examples/consistency_study.py`` (``docs/sim.md``).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from fg_motioncomm.geometry import Array
+from fg_motioncomm.geometry import Array, so3_exp, so3_log
 from fg_motioncomm.models import Camera, paper_camera, waypoint_index
-from fg_motioncomm.scenario import paper_Q, perturbed_start
-from sim.camera import Background, Frame, FrameRenderer, RenderParams
+from fg_motioncomm.scenario import (
+    START_DISTANCE,
+    START_DISTANCE_SD,
+    START_HEIGHT_SD,
+    START_TILT_SD_DEG,
+    START_YAW_SD_DEG,
+    paper_Q,
+)
+from sim.camera import Frame, FrameRenderer, Motion, RenderParams, Scene
 from sim.detect import DetectorParams, detect
 from sim.receiver import ReceiverParams, StepRecord, TopDownReceiver
 from sim.sender import PlanarQuadrotor, SegmentRecord, SenderParams, TrajectoryPlane, WindParams
 
 #: Default observation noise the physics world declares (px^2), from the detection study
 #: (``docs/sim.md``): detection error per axis over the scenario's observable frames.
-PHYSICS_R = np.diag([0.02, 0.02])
+PHYSICS_R = np.diag([0.55, 0.1])
+#: Default process noise the physics world declares, shape (9, 9) (rad^2, m^2), from the
+#: consistency study (``docs/sim.md``).
+PHYSICS_Q = paper_Q()
+
+
+@dataclass(frozen=True)
+class StartParams:
+    """Where the physics world's receiver starts: spread over the codebook's ambiguous viewpoints.
+
+    The paper starts the receiver where "different trajectory classes and priors" explain the
+    stationary execution, 4.2 m from the trajectory. For the ``paper`` codebook, ``wide`` seen
+    from 53 deg off the plane's normal looks like ``narrow`` seen head-on (its docstring), so the
+    bearing from the plane's normal (the trajectory frame's -x axis) is drawn with a random sign
+    and a magnitude uniform in ``bearing_deg``, centred on 53 deg. The other draws are the model
+    world's (``fg_motioncomm.scenario.perturbed_start``).
+
+    Parameters
+    ----------
+    bearing_deg : tuple of float
+        Range of ``|beta|`` (deg), the bearing around the waypoints' centroid from its -x axis.
+    distance, distance_sd : float
+        Distance to the centroid (m): mean and Gaussian sd.
+    height_sd : float
+        Height about the centroid's (m), Gaussian sd.
+    yaw_sd_deg : float
+        Yaw error about facing the centroid (deg), Gaussian sd.
+    tilt_sd_deg : float
+        Roll and pitch (deg), Gaussian sd each.
+    """
+
+    bearing_deg: tuple[float, float] = (38.0, 68.0)
+    distance: float = START_DISTANCE
+    distance_sd: float = START_DISTANCE_SD
+    height_sd: float = START_HEIGHT_SD
+    yaw_sd_deg: float = START_YAW_SD_DEG
+    tilt_sd_deg: float = START_TILT_SD_DEG
+
+    def __post_init__(self) -> None:
+        lo, hi = self.bearing_deg
+        if not 0.0 <= lo <= hi < 90.0:
+            raise ValueError(f"StartParams.bearing_deg: expected 0 <= low <= high < 90, got {self.bearing_deg}")
+
+    @classmethod
+    def model_world(cls) -> StartParams:
+        """The model world's start region (``|beta| <= 30 deg``, ``scenario.START_BEARING_MAX_DEG``)."""
+        return cls(bearing_deg=(0.0, 30.0))
+
+
+def ambiguous_start(waypoints: ArrayLike, rng: np.random.Generator, params: StartParams | None = None) -> Array:
+    """Draw the physics world's true start pose ``(omega, t)`` (6,) (rad, m), see :class:`StartParams`.
+
+    The receiver stands at bearing ``beta = sign * U(bearing_deg)`` around the waypoints'
+    centroid (``sign`` +-1 with equal odds), at ``distance + N(0, distance_sd^2)`` m, height
+    ``centroid + N(0, height_sd^2)``, facing the centroid up to ``N(0, yaw_sd^2)``, with roll and
+    pitch ``N(0, tilt_sd^2)`` (``Rz(yaw) Ry(pitch) Rx(roll)``).
+
+    Parameters
+    ----------
+    waypoints : array-like, shape (M, n + 1, 3)
+    rng : numpy.random.Generator
+    params : StartParams, optional
+    """
+    p = StartParams() if params is None else params
+    c = np.asarray(waypoints, dtype=float).reshape(-1, 3).mean(axis=0)
+    sign = 1.0 if rng.uniform() < 0.5 else -1.0
+    beta = sign * math.radians(rng.uniform(*p.bearing_deg))
+    dist = p.distance + rng.normal(0.0, p.distance_sd)
+    t = c + np.array([-dist * math.cos(beta), -dist * math.sin(beta), rng.normal(0.0, p.height_sd)])
+    yaw = beta + math.radians(rng.normal(0.0, p.yaw_sd_deg))
+    roll, pitch = np.radians(rng.normal(0.0, p.tilt_sd_deg, size=2))
+    R = so3_exp([0.0, 0.0, yaw]) @ so3_exp([0.0, pitch, 0.0]) @ so3_exp([roll, 0.0, 0.0])
+    return np.concatenate([so3_log(R), t])
 
 
 def segment_via(waypoints: Array, k: int) -> list[Array]:
@@ -87,7 +169,9 @@ class PhysicsWorld:
         :class:`~sim.receiver.ReceiverParams`, :class:`~sim.camera.RenderParams`,
         :class:`~sim.detect.DetectorParams`.
     start : array-like, shape (6,), optional
-        True start pose ``(omega, t)``; drawn with ``perturbed_start`` if omitted.
+        True start pose ``(omega, t)``; drawn with :func:`ambiguous_start` if omitted.
+    start_params : StartParams
+        The start distribution when ``start`` is omitted.
     keep_frames : bool
         Keep every rendered :class:`~sim.camera.Frame` in :attr:`frames` (memory: 0.9 MB each);
         the last one is always in :attr:`last_frame`.
@@ -118,7 +202,7 @@ class PhysicsWorld:
     waypoints: ArrayLike
     true_class: int
     camera: Camera = field(default_factory=paper_camera)
-    Q: Array = field(default_factory=paper_Q)
+    Q: Array = field(default_factory=lambda: PHYSICS_Q.copy())
     R: Array = field(default_factory=lambda: PHYSICS_R.copy())
     sender: SenderParams = field(default_factory=SenderParams)
     wind: WindParams = field(default_factory=WindParams)
@@ -126,6 +210,7 @@ class PhysicsWorld:
     render: RenderParams = field(default_factory=RenderParams)
     detector: DetectorParams = field(default_factory=DetectorParams)
     start: ArrayLike | None = None
+    start_params: StartParams = field(default_factory=StartParams)
     keep_frames: bool = False
     k: int = field(init=False, default=0)
     last_frame: Frame | None = field(init=False, default=None)
@@ -153,13 +238,17 @@ class PhysicsWorld:
     def reset(self, rng: np.random.Generator) -> list[Array | None]:
         """Start an episode; return the ``n + 1`` observations of the stationary first execution.
 
-        Draws, in this order, the start pose, the background, the robots' initial disturbance
+        Draws, in this order, the start pose, the scene, the robots' initial disturbance
         states, then the first execution's dynamics and frames.
         """
         w = self._w
-        r0 = perturbed_start(self.waypoints, rng) if self.start is None else np.asarray(self.start, dtype=float)
-        background = Background.generate(rng, self.render.panorama_size)
-        self._renderer = FrameRenderer(self.camera, background, self.render)
+        if self.start is None:
+            r0 = ambiguous_start(self.waypoints, rng, self.start_params)
+        else:
+            r0 = np.asarray(self.start, dtype=float)
+        centroid = self.waypoints.reshape(-1, 3).mean(axis=0)
+        scene = Scene.generate(rng, self.render, centroid)
+        self._renderer = FrameRenderer(self.camera, scene, self.render)
         self._robot.reset(r0, rng)
         self._quad.reset(w[0], rng)
         self.frames, self.segments, self.executed = [], [], []
@@ -194,10 +283,19 @@ class PhysicsWorld:
         return np.concatenate([self._robot.pose(), self._quad.position])
 
     def _observe(self, rng: np.random.Generator) -> Array | None:
-        """Render the frame of the true state and detect the sender in it."""
+        """Render the frame of the true state (with the robots' motion) and detect the sender in it.
+
+        A detection outside ``[0, W) x [0, H)`` is returned as ``None``: no pixel outside the
+        image reaches an estimator.
+        """
         assert self._renderer is not None
-        frame = self._renderer.render(self.true_state(), rng)
+        robot, quad = self._robot, self._quad
+        motion = Motion(robot.rate, robot.velocity(), quad.velocity, quad.tilt_rotvec)
+        frame = self._renderer.render(self.true_state(), rng, motion)
         self.last_frame = frame
         if self.keep_frames:
             self.frames.append(frame)
-        return detect(frame.image, self.detector)
+        z = detect(frame.image, self.detector)
+        if z is None or not bool(self.camera.inside(z, 1.0)):
+            return None
+        return z

@@ -42,12 +42,13 @@ from fg_motioncomm.formats.episode import EpisodeLog
 from fg_motioncomm.formats.jsonio import atomic_output
 from fg_motioncomm.geometry import Array, so3_exp
 from fg_motioncomm.models import observe
-from sim.camera import Background, FrameRenderer, RenderParams
+from sim.camera import FrameRenderer, RenderParams, Scene
 from sim.sender import TrajectoryPlane
 
 #: Width of the side panel of each animation frame (px).
 PANEL_WIDTH = 240
-#: How animation frames are rendered: no pixel noise, no exposure changes (small GIFs).
+#: How animation frames are rendered: the physics world's scene (clutter, occluders, lighting)
+#: without pixel noise or exposure jitter (small GIFs).
 ANIMATION_RENDER = RenderParams(noise_sd=0.0, gain_range=(1.0, 1.0))
 
 
@@ -461,7 +462,8 @@ def render_episode(
         raise InputError(f"beliefs: expected {log.K + 1} beliefs (steps 0..{log.K} of the log), got {len(beliefs)}")
     preds = predictions(log, beliefs)
     rng = np.random.default_rng(seed)
-    renderer = FrameRenderer(log.camera, Background.generate(rng), ANIMATION_RENDER)
+    centroid = np.asarray(log.codebook.waypoints).reshape(-1, 3).mean(axis=0)
+    renderer = FrameRenderer(log.camera, Scene.generate(rng, ANIMATION_RENDER, centroid), ANIMATION_RENDER)
     frames = []
     for k in range(log.K + 1):
         frame = renderer.render(log.truth_states[k], rng)

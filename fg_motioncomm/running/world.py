@@ -68,6 +68,21 @@ def default_R(name: str) -> Array:
     raise InputError(f"world: unknown world {name!r} (choose from {', '.join(WORLDS)})")
 
 
+def default_Q(name: str) -> Array:
+    """Process noise a world declares by default, shape (9, 9) (rad^2, m^2).
+
+    ``model``: the paper's (Table I). ``physics``: ``sim.world.PHYSICS_Q``, measured from its
+    robots (``docs/sim.md``).
+    """
+    if name == "model":
+        return paper_Q()
+    if name == "physics":
+        from sim.world import PHYSICS_Q
+
+        return PHYSICS_Q.copy()
+    raise InputError(f"world: unknown world {name!r} (choose from {', '.join(WORLDS)})")
+
+
 def make_world(
     name: str,
     codebook: Codebook,
@@ -87,8 +102,8 @@ def make_world(
     camera : Camera, optional
         The paper's camera by default.
     Q : array-like, shape (9, 9), optional
-        Process noise: sampled by the model world, only declared by the physics world. The
-        paper's by default.
+        Process noise: sampled by the model world, only declared by the physics world.
+        :func:`default_Q` of the world by default.
     R : array-like, shape (2, 2), optional
         Observation noise (px^2): sampled by the model world, only declared by the physics
         world. :func:`default_R` of the world by default.
@@ -109,7 +124,7 @@ def make_world(
     if not 0 <= int(true_class_index) < codebook.M:
         raise InputError(f"class index {true_class_index} is not in 0..{codebook.M - 1} of codebook {codebook.name!r}")
     camera = paper_camera() if camera is None else camera
-    Q = paper_Q() if Q is None else np.asarray(Q, dtype=float)
+    Q = default_Q(name) if Q is None else np.asarray(Q, dtype=float)
     R = default_R(name) if R is None else np.asarray(R, dtype=float)
     waypoints = np.asarray(codebook.waypoints)
     if name == "model":
