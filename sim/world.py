@@ -43,7 +43,6 @@ from fg_motioncomm.scenario import (
     START_HEIGHT_SD,
     START_TILT_SD_DEG,
     START_YAW_SD_DEG,
-    paper_Q,
 )
 from sim.camera import Frame, FrameRenderer, Motion, RenderParams, Scene
 from sim.detect import DetectorParams, detect
@@ -53,9 +52,11 @@ from sim.sender import PlanarQuadrotor, SegmentRecord, SenderParams, TrajectoryP
 #: Default observation noise the physics world declares (px^2), from the detection study
 #: (``docs/sim.md``): detection error per axis over the scenario's observable frames.
 PHYSICS_R = np.diag([0.55, 0.1])
-#: Default process noise the physics world declares, shape (9, 9) (rad^2, m^2), from the
-#: consistency study (``docs/sim.md``).
-PHYSICS_Q = paper_Q()
+#: Default process noise the physics world declares, shape (9, 9) (rad^2, m^2): the mean square
+#: process error per component measured by ``examples/consistency_study.py --paper-q`` over 900
+#: steps (``docs/sim.md``), rounded up to two digits. Against the paper's Q: roll and pitch alike
+#: (the hover tilt in wind), yaw 12x and receiver translation 24x smaller, sender 2x larger.
+PHYSICS_Q = np.diag([9.4e-4, 1.1e-3, 8.2e-4, 2.1e-3, 2.1e-3, 2.1e-3, 2.3e-4, 2.1e-3, 2.3e-3])
 
 
 @dataclass(frozen=True)
