@@ -103,8 +103,12 @@ def _mirrored(waypoints: np.ndarray, t_true: np.ndarray, t_est: np.ndarray, min_
     return bool(off_normal >= min_angle_deg and p_true @ p_est < 0.0)
 
 
-def collect(episodes: int, seed: int) -> dict[str, np.ndarray]:
-    """Run the episodes; one row per (episode, true class)."""
+def collect(episodes: int, seed: int, sender_noise: bool = True) -> dict[str, np.ndarray]:
+    """Run the episodes; one row per (episode, true class).
+
+    ``sender_noise``: the raw covariance includes the sender's position error ``Q_x`` per view
+    (``fit_pose``'s ``sender_cov``, the library default); ``False``: ``R`` alone, the paper's.
+    """
     W, _, _ = paper_waypoints()
     camera, R, Q = paper_camera(), paper_R(), paper_Q()
     rows: dict[str, list] = {k: [] for k in ("err", "cov", "att_deg", "pos_m", "alt", "mirror", "max_w", "true_w")}
@@ -117,8 +121,9 @@ def collect(episodes: int, seed: int) -> dict[str, np.ndarray]:
             world = ModelWorld(W, m, camera=camera, Q=Q, R=R)
             obs = world.reset(rng)
             truth = world.state[:6]
-            fit = fit_pose(W[m], obs, camera, R, cov_inflation=1.0, attitude_std_floor=0.0)
-            belief = initialise_belief(W, obs, camera, R, Q, sigma=INIT_SIGMA)
+            fit = fit_pose(W[m], obs, camera, R, cov_inflation=1.0, attitude_std_floor=0.0,
+                           sender_cov=Q[6:9, 6:9] if sender_noise else None)  # fmt: skip
+            belief = initialise_belief(W, obs, camera, R, Q, sigma=INIT_SIGMA, sender_noise=sender_noise)
             rows["err"].append(truth - fit.pose)
             rows["cov"].append(fit.cov)
             rows["att_deg"].append(math.degrees(float(rotation_angle_between(truth[:3], fit.omega))))
@@ -202,13 +207,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0, help="episode e uses numpy.random.default_rng(seed + e)")
     ap.add_argument("--json", help="also write the numbers to this JSON file")
     ap.add_argument("--ekf-episodes", type=int, default=0, help="downstream EKF check with this many episodes (0: off)")
+    ap.add_argument("--no-sender-noise", action="store_true", help="covariance from R alone (the paper's)")
     args = ap.parse_args(argv)
     if args.episodes < 1:
         ap.error("--episodes must be >= 1")
 
     W, names, source = paper_waypoints()
     t0 = time.perf_counter()
-    d = collect(args.episodes, args.seed)
+    d = collect(args.episodes, args.seed, sender_noise=not args.no_sender_noise)
     elapsed = time.perf_counter() - t0
     n_rows = len(d["att_deg"])
     err, cov = d["err"], d["cov"]

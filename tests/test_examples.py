@@ -36,7 +36,7 @@ def test_replay_recorded_log(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize(("script", "args", "needle"), [
     ("compare_estimators.py", ("--logs", "2"), "same MAP class"),
-    ("decode_one_message.py", ("--seed", "1"), "decoded narrow: "),
+    ("decode_one_message.py", ("--seed", "1"), "sent: narrow"),  # the verdict line, graded by the truth
 ])  # fmt: skip
 def test_other_examples(script: str, args: tuple[str, ...], needle: str, tmp_path: Path) -> None:
     assert needle in run(script, *args, cwd=tmp_path)

@@ -206,7 +206,7 @@ def test_weights_follow_eq22_and_prior_layout() -> None:
     rng = np.random.default_rng(21)
     world = ModelWorld(PAPER, 1, start=oblique_start(-15.0))
     obs = world.reset(rng)
-    fits = [fit_pose(PAPER[m], obs, CAMERA, R) for m in range(3)]
+    fits = [fit_pose(PAPER[m], obs, CAMERA, R, sender_cov=Q[6:9, 6:9]) for m in range(3)]
     for sigma in (7.0, INIT_SIGMA):
         belief = initialise_belief(PAPER, obs, CAMERA, R, Q, sigma=sigma)
         assert belief.k == 0
@@ -369,3 +369,35 @@ def test_noisy_fit_is_close_to_the_truth() -> None:
         fit = fit_pose(PAPER[0], world.reset(rng), CAMERA, R)
         errs.append(np.linalg.norm(so3_log(so3_exp(start[:3]).T @ so3_exp(fit.omega))))
     assert np.median(errs) < math.radians(25.0)
+
+
+def test_the_pose_covariance_counts_the_senders_error_at_its_waypoints() -> None:
+    """Monte Carlo at a near-linear noise level: with ``sender_cov`` the first-order covariance matches
+    the spread of the fits over repeated stationary executions; with ``R`` alone it is far too small."""
+    rng = np.random.default_rng(5)
+    r0 = oblique_start(-20.0)
+    Rs, Sx = np.diag([0.1, 0.1]), np.diag([1e-5, 4e-5, 4e-5])  # 0.3 px; 3-6 mm of sender error
+    w = PAPER[2]
+    poses = []
+    for _ in range(300):
+        obs = []
+        for j in range(w.shape[0]):
+            x = w[j] + rng.multivariate_normal(np.zeros(3), Sx)
+            z, _ = observe(np.concatenate([r0, x]), CAMERA)
+            obs.append(z + rng.multivariate_normal(np.zeros(2), Rs))
+        fit = fit_pose(w, obs, CAMERA, Rs, cov_inflation=1.0)
+        poses.append(fit.pose)
+    empirical = np.cov(np.array(poses).T)
+    clean = [observe(np.concatenate([r0, x]), CAMERA)[0] for x in w]
+    with_sender = fit_pose(w, clean, CAMERA, Rs, cov_inflation=1.0, sender_cov=Sx).cov
+    without = fit_pose(w, clean, CAMERA, Rs, cov_inflation=1.0).cov
+    # the NEES-like ratio tr(P^-1 C) / 6 is 1 for a covariance that matches the spread
+    ratio = np.trace(np.linalg.solve(with_sender, empirical)) / 6.0
+    assert 0.8 < ratio < 1.25, ratio
+    assert np.trace(np.linalg.solve(without, empirical)) / 6.0 > 2.0
+
+
+def test_a_bad_sender_covariance_is_refused() -> None:
+    obs = ModelWorld(PAPER, 0, start=oblique_start(-15.0)).reset(np.random.default_rng(0))
+    with pytest.raises(InputError, match="^sender_cov: expected a finite positive semi-definite 3x3"):
+        fit_pose(PAPER[0], obs, CAMERA, R, sender_cov=-np.eye(3))

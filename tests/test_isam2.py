@@ -240,7 +240,9 @@ def test_nominal_noise_paper_codebook_same_map_and_pose_no_worse(settings: ISAM2
     mean, sem = mean_sem(err["isam2"] - err["ekf"])  # columns: attitude (deg), position / d0
     assert np.all(mean <= 3.0 * sem), (mean, sem)
     if settings == ISAM2Settings.ekf_twin():
-        assert sem[0] < 0.5 and sem[1] < 0.02  # the bound is tight enough to mean something
+        # the bound is tight enough to mean something (measured 0.58 deg, 0.006 d0 on the prior
+        # that counts the sender's error at its waypoints; 0.25 deg before)
+        assert sem[0] < 0.75 and sem[1] < 0.02
     else:  # measured 1.7 deg, 0.035: the MAP classes differ on 8 % of steps, and so do their poses
         assert sem[0] < 2.5 and sem[1] < 0.05
 
@@ -374,6 +376,12 @@ def _arm_episode_estimator(episode: int, monkeypatch: pytest.MonkeyPatch) -> tup
         made.append(self)
 
     monkeypatch.setattr(ISAM2Estimator, "__init__", init)
+    # ... and with the prior of that time, from R alone with the 4.5 inflation
+    from functools import partial
+
+    import fg_motioncomm.running.replay as replay_mod
+
+    monkeypatch.setattr(replay_mod, "initialise_belief", partial(replay_mod.initialise_belief, sender_noise=False))
     out = run_arm_episode(ArmJob(paper_codebook(), episode, "random", "isam2", "model", 30, 0))
     assert len(made) == 1
     return out["record"], made

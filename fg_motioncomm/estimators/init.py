@@ -190,6 +190,16 @@ def _check_waypoints(waypoints: ArrayLike, ndim: int, name: str = "waypoints") -
     return w
 
 
+def _sender_cov(sender_cov: ArrayLike | None) -> Array | None:
+    """A checked (3, 3) sender position covariance (m^2), or ``None``."""
+    if sender_cov is None:
+        return None
+    S = np.asarray(sender_cov, dtype=float)
+    if S.shape != (3, 3) or not np.all(np.isfinite(S)) or np.linalg.eigvalsh(0.5 * (S + S.T))[0] < 0.0:
+        raise InputError(f"sender_cov: expected a finite positive semi-definite 3x3 matrix (m^2), got {S.tolist()}")
+    return 0.5 * (S + S.T)
+
+
 def _check_R(R: ArrayLike) -> Array:
     try:
         R = np.array(R, dtype=float)
@@ -359,17 +369,28 @@ def _levenberg_marquardt(
     return omega, t, cost
 
 
-def _gauss_newton_cov(omega: Array, t: Array, points: Array, camera: Camera, R: Array) -> Array:
+def _gauss_newton_cov(
+    omega: Array, t: Array, points: Array, camera: Camera, R: Array, sender_cov: Array | None = None
+) -> Array:
     """Covariance of the eq. 21 estimate of ``(omega, t)`` to first order, shape (6, 6).
 
     Eq. 21 is an unweighted least-squares problem, so for pixel noise ``R`` the first-order
-    covariance is the sandwich ``A^-1 (sum_k G_k^T R G_k) A^-1`` with ``A = sum_k G_k^T G_k`` and
-    ``G_k`` the first six columns of ``observe_jacobian`` at waypoint ``k``. For an isotropic
-    ``R = r I`` (the paper's) this is exactly ``(J^T R^-1 J)^-1``.
+    covariance is the sandwich ``A^-1 (sum_k G_k^T R_k G_k) A^-1`` with ``A = sum_k G_k^T G_k``,
+    ``G_k`` the first six columns of ``observe_jacobian`` at waypoint ``k``, and ``R_k = R`` or,
+    with ``sender_cov`` (the sender's position error at a waypoint, m^2, (3, 3)), ``R_k = R +
+    X_k sender_cov X_k^T`` with ``X_k`` the Jacobian in the sender position: the pixel error a
+    sender off its waypoint adds to that view (the stationary execution's sender is where its
+    controller put it, not on the codebook's point). For an isotropic ``R = r I`` and no sender
+    error this is exactly ``(J^T R^-1 J)^-1``.
     """
-    G = _pose_jacobian(omega, t, points, camera)
+    full = observe_jacobian(_states(omega, t, points), camera)
+    G = full[:, :, :6]
     A = np.einsum("kia,kib->ab", G, G)
-    B = np.einsum("kia,ij,kjb->ab", G, R, G)
+    Rk = np.broadcast_to(R, (G.shape[0], 2, 2))
+    if sender_cov is not None:
+        X = full[:, :, 6:9]
+        Rk = Rk + X @ sender_cov @ np.swapaxes(X, 1, 2)
+    B = np.einsum("kia,kij,kjb->ab", G, Rk, G)
     try:
         A_inv = np.linalg.inv(A)
     except np.linalg.LinAlgError as err:
@@ -439,6 +460,7 @@ def fit_pose(
     *,
     cov_inflation: float | None = None,
     attitude_std_floor: float | None = None,
+    sender_cov: ArrayLike | None = None,
 ) -> PoseFit:
     """Receiver pose that best explains the observations of one class's waypoints (eq. 21).
 
@@ -459,6 +481,10 @@ def fit_pose(
         Attitude standard-deviation floor (rad) of :func:`inflate_covariance`; ``None`` uses
         :data:`ATTITUDE_STD_FLOOR`. ``cov_inflation=1.0, attitude_std_floor=0.0`` gives the raw
         Gauss-Newton covariance.
+    sender_cov : array-like, shape (3, 3), optional
+        The sender's position error at each waypoint (m^2): its pixel effect is added to ``R``
+        per view in the covariance (:func:`_gauss_newton_cov`); ``None``: the sender is exactly
+        on its waypoints.
 
     Returns
     -------
@@ -492,7 +518,9 @@ def fit_pose(
     if best is None:
         raise InputError("init_observations: no pose puts every observed waypoint in front of the camera")
     omega, t, cost, i = best
-    cov = inflate_covariance(_gauss_newton_cov(omega, t, points, camera, R), factor, attitude_std_floor)
+    cov = inflate_covariance(
+        _gauss_newton_cov(omega, t, points, camera, R, _sender_cov(sender_cov)), factor, attitude_std_floor
+    )
     method = f"{solver}{'-alt' if i > 0 else ''}+lm"
     return PoseFit(omega=omega, t=t, cov=cov, residual_sq=cost, n_used=int(len(idx)), method=method)
 
@@ -505,6 +533,7 @@ def fit_pose_modes(
     *,
     cov_inflation: float | None = None,
     attitude_std_floor: float | None = None,
+    sender_cov: ArrayLike | None = None,
 ) -> list[PoseFit]:
     """Every distinct local minimum of eq. 21 that the stationary execution leaves plausible, best first.
 
@@ -551,7 +580,9 @@ def fit_pose_modes(
     fits = []
     for omega, t, cost, method in sorted(found, key=lambda f: f[2]):
         try:
-            cov = inflate_covariance(_gauss_newton_cov(omega, t, points, camera, R), factor, attitude_std_floor)
+            cov = inflate_covariance(
+                _gauss_newton_cov(omega, t, points, camera, R, _sender_cov(sender_cov)), factor, attitude_std_floor
+            )
         except InputError:
             continue  # a degenerate minimum (pose not observable there) is no component
         fits.append(PoseFit(omega=omega, t=t, cov=cov, residual_sq=cost, n_used=int(len(idx)), method=method))
@@ -572,6 +603,7 @@ def initialise_belief(
     attitude_std_floor: float | None = None,
     class_names: Sequence[str] | None = None,
     modes: int = 1,
+    sender_noise: bool = True,
 ) -> GaussianMixtureBelief:
     """Prior belief of Sec. IV-B from one stationary execution, ``k = 0``.
 
@@ -599,6 +631,12 @@ def initialise_belief(
         of its best minimum, as with one mode); its minima share it in proportion to their
         Laplace evidence ``exp(-residual_j / (2 sigma^2)) det(Sigma_j)^(1/2)``; minima below
         :data:`MODE_MIN_RELATIVE_WEIGHT` of their class's best are dropped.
+    sender_noise : bool
+        ``True`` (default): each view's pixel noise in the pose covariance is ``R`` plus the
+        projection of the sender's position error ``Q[6:9, 6:9]`` at that waypoint (the sender
+        is where its controller put it, ``fit_pose``'s ``sender_cov``); ``False``: ``R`` alone,
+        the paper's (with ``cov_inflation=4.5``, the inflation measured for it, the prior of
+        the releases before this one).
 
     Returns
     -------
@@ -640,7 +678,7 @@ def initialise_belief(
     _usable_observations(observations, W.shape[1])  # the same for every class: one clear message
     if modes > 1:
         return _multimodal_belief(W, observations, camera, R, Qx, sigma, cov_inflation, attitude_std_floor,
-                                  class_names, int(modes))  # fmt: skip
+                                  class_names, int(modes), sender_noise)  # fmt: skip
     M = W.shape[0]
     mean = np.zeros((M, 9))
     cov = np.zeros((M, 9, 9))
@@ -648,7 +686,8 @@ def initialise_belief(
     failed: dict[int, str] = {}
     for m in range(M):
         fit = _fit_class(
-            fit_pose, W, m, observations, camera, R, cov_inflation, attitude_std_floor, class_names, failed
+            fit_pose, W, m, observations, camera, R, cov_inflation, attitude_std_floor, class_names, failed,
+            Qx if sender_noise else None,
         )
         if fit is None:
             continue
@@ -681,6 +720,7 @@ def _fit_class(
     attitude_std_floor: float | None,
     class_names: Sequence[str] | None,
     failed: dict[int, str],
+    sender_cov: Array | None = None,
 ) -> Any:
     """``fitter`` (:func:`fit_pose` or :func:`fit_pose_modes`) on class ``m``, or ``None`` if no pose fits it.
 
@@ -689,7 +729,10 @@ def _fit_class(
     refusal is the user's and names the class once.
     """
     try:
-        return fitter(W[m], observations, camera, R, cov_inflation=cov_inflation, attitude_std_floor=attitude_std_floor)
+        return fitter(
+            W[m], observations, camera, R, cov_inflation=cov_inflation, attitude_std_floor=attitude_std_floor,
+            sender_cov=sender_cov,
+        )  # fmt: skip
     except InputError as err:
         if "in front of the camera" not in str(err):
             where = f"waypoints[{m}]" if class_names is None else f"codebook.classes.{class_names[m]}"
@@ -709,13 +752,15 @@ def _multimodal_belief(
     attitude_std_floor: float | None,
     class_names: Sequence[str] | None,
     modes: int,
+    sender_noise: bool,
 ) -> GaussianMixtureBelief:
     """The prior of :func:`initialise_belief` with up to ``modes`` components per class."""
     means, covs, log_w, classes = [], [], [], []
     failed: dict[int, str] = {}
     for m in range(W.shape[0]):
         fits = _fit_class(
-            fit_pose_modes, W, m, observations, camera, R, cov_inflation, attitude_std_floor, class_names, failed
+            fit_pose_modes, W, m, observations, camera, R, cov_inflation, attitude_std_floor, class_names, failed,
+            Qx if sender_noise else None,
         )
         if fits is None:
             continue  # no pose fits: the class gets no component (probability 0)
