@@ -106,3 +106,21 @@ def test_robot_recording_goes_from_a_recording_to_an_exported_bag(tmp_path: Path
     with Reader(tmp_path / "r" / "exported") as reader:
         topics = {c.topic for c in reader.connections}
     assert {"/fgmc/class_probabilities", "/fgmc/hypotheses", "/fgmc/receiver_pose", "/sender/detection"} <= topics
+
+
+def test_wrong_decisions_reports_each_deciding_log(tmp_path: Path) -> None:
+    import json
+
+    from fg_motioncomm.cli.main import main
+
+    for s in (1, 2, 3):
+        assert main(["simulate", "--steps", "20", "--seed", str(s), "--out", str(tmp_path / f"e{s}.json")]) == 0
+    out = tmp_path / "rows.json"
+    args = ("--particles", "300", "--workers", "1", "--json", str(out))
+    text = run("wrong_decisions.py", str(tmp_path), *args, cwd=tmp_path)
+    rows = json.loads(out.read_text())
+    deciding = [r for r in rows if r["decision"] is not None]
+    assert text.startswith(f"3 logs, {len(deciding)} decide, {sum(not r['right'] for r in deciding)} of them wrongly")
+    for r in deciding:
+        assert r["nees"] >= r["nees_pose"] >= 0.0 and r["att_std_deg"] > 0.0
+        assert ("reference_p_true_at_decision" in r) == (not r["right"])
