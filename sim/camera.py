@@ -59,6 +59,12 @@ HUB_BGR = (0.12, 0.38, 0.93)
 #: Back-compatible name of the sender's visible radius (m).
 SENDER_RADIUS = HUB_RADIUS
 
+#: Longest motion-blur streak drawn (px). A sender that crosses the optical plane during the
+#: exposure (depth near 0) gives a blur of tens of thousands of pixels from eq. 9's division by
+#: the depth; beyond this length the streak is too faint for the detector anyway, and the cap keeps
+#: the blur kernel (``_line_kernel``, size ~ length^2) small: uncapped, one frame asked for 4.4 GiB.
+MAX_BLUR_PX = 200.0
+
 
 @dataclass(frozen=True)
 class Ellipsoid:
@@ -762,7 +768,11 @@ class FrameRenderer:
         f = cam.K[0, 0], cam.K[1, 1]
         du = f[0] * (dp[0] * p_c[2] - p_c[0] * dp[2]) / p_c[2] ** 2
         dv = f[1] * (dp[1] * p_c[2] - p_c[1] * dp[2]) / p_c[2] ** 2
-        return np.array([du, dv]) * t_exp
+        blur = np.array([du, dv]) * t_exp
+        length = float(np.hypot(*blur))
+        if not np.isfinite(length):
+            return np.zeros(2)
+        return blur if length <= MAX_BLUR_PX else blur * (MAX_BLUR_PX / length)
 
 
 def _bayer(img: Array) -> Array:

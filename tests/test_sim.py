@@ -528,3 +528,19 @@ def test_cli_render_refuses_bad_output_and_logs_without_truth(
     bare.write_text(json.dumps(d))
     assert main(["render", str(bare), "--out", str(tmp_path / "y.gif")]) == 2
     assert "truth" in capsys.readouterr().err and not (tmp_path / "y.gif").exists()
+
+
+def test_motion_blur_is_capped_when_the_sender_crosses_the_optical_plane(renderer: FrameRenderer) -> None:
+    """Regression: at a depth of millimetres eq. 9's division made a 34 541 px streak and a 4.4 GiB kernel."""
+    from sim.camera import MAX_BLUR_PX
+
+    s = _state_at_pixel(330.0, 200.0, 0.004, 0.2)
+    R_wc = so3_exp(s[:3]) @ CAM.R_cb
+    t_wc = so3_exp(s[:3]) @ CAM.t_cb + s[3:6]
+    motion = Motion(receiver_rate=np.array([0.0, 0.0, 1.0]), sender_velocity=np.array([0.0, 0.5, 0.0]))
+    blur = renderer._blur_vector(motion, R_wc, t_wc, s[6:9], np.array([330.0, 200.0]), 0.004, 0.02,
+                                 np.random.default_rng(0))  # fmt: skip
+    assert np.hypot(*blur) == pytest.approx(MAX_BLUR_PX)  # uncapped: tens of thousands of px
+    far = renderer._blur_vector(motion, R_wc, t_wc, _state_at_pixel(330.0, 200.0, 4.0, 0.2)[6:9],
+                                np.array([330.0, 200.0]), 4.0, 0.02, np.random.default_rng(0))  # fmt: skip
+    assert np.hypot(*far) < MAX_BLUR_PX  # an ordinary frame is not touched by the cap
