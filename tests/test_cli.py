@@ -254,3 +254,33 @@ def test_the_ekf_twin_preset_is_the_old_default_and_options_override_it(episode:
         traces.append(json.loads(trace.read_text())["steps"])
     assert traces[0] == traces[1]
     assert traces[0] != traces[2]
+
+
+def test_the_mixture_options_reach_the_belief(tmp_path: Path) -> None:
+    """--init-split 1 starts from 9 components; --split-above manages them; the trace says so (fgmc-trace/2)."""
+    out = tmp_path / "demo"
+    argv = ["demo", "--world", "model", "--steps", "3", "--seed", "2", "--out", str(out), "--init-split", "1"]
+    assert main([*argv, "--split-above", "2", "--max-per-class", "4"]) == 0
+    trace = json.loads((out / "trace.json").read_text())
+    assert trace["format"] == "fgmc-trace/2"
+    counts = [len(s["components"]) for s in trace["steps"]]
+    assert counts[0] == 9 and max(counts) <= 12
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--init-modes", "0"], "--init-modes: must be a whole number >= 1, got 0"),
+        (["--init-split", "4"], "--init-split: must be a whole number from 0 to 3"),
+        (["--init-tilt", "-2"], "--init-tilt: must be a positive number of degrees, got -2.0"),
+        (["--max-per-class", "3"], "--max-per-class: applies to --split-above"),
+        (["--split-above", "2", "--max-per-class", "0"], "--max-per-class: must be a whole number >= 1, got 0"),
+    ],
+)
+def test_impossible_mixture_options_are_refused_in_one_line(
+    extra: list[str], message: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(["run", "--steps", "2", "--out", str(tmp_path / "l.json"), *extra]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0], err
+    assert list(tmp_path.iterdir()) == []

@@ -72,6 +72,7 @@ def run_live(
     and a progress line (steps, rate, time left) goes
     to stderr once the episode takes more than a few seconds.
     """
+    from fg_motioncomm.cli.options import mixture_from
     from fg_motioncomm.cli.progress import SHOW_AFTER_S, Progress, announce_compilation
     from fg_motioncomm.reporting.tables import StepTable
     from fg_motioncomm.running.closed_loop import run_episode
@@ -108,6 +109,7 @@ def run_live(
             codebook, true_class, world=args.world, policy=args.policy, estimator=args.estimator, steps=args.steps,
             seed=args.seed, params=params_from(args), on_init=on_init, on_step=on_step,
             isam2_settings=isam2_settings, threshold=getattr(args, "threshold", DECISION_THRESHOLD), camera=camera,
+            **(mixture_from(args) if hasattr(args, "init_modes") else {}),
         )  # fmt: skip
     finally:
         if progress is not None:

@@ -36,6 +36,8 @@ PARAMETER_FLAGS: dict[str, str] = {
     "out_dir": "--out",
     "lag": "--isam2-lag",
     "chart": "--isam2-chart",
+    "split_above": "--split-above",
+    "max_per_class": "--max-per-class",
 }
 
 

@@ -92,6 +92,55 @@ def refuse_unused(args: argparse.Namespace, options: dict[str, str], used: bool,
             raise InputError(f"{flag}: applies to {applies_to}, which this command does not run")
 
 
+def add_mixture_options(p: argparse.ArgumentParser) -> None:
+    """``--init-modes``, ``--init-split``, ``--init-tilt``, ``--split-above``, ``--max-per-class`` (the mixture)."""
+    from fg_motioncomm.estimators.mixture import MixtureSettings
+
+    d = MixtureSettings()
+    g = p.add_argument_group("belief mixture (docs/estimators.md; none is a default: see docs/results.md)")
+    g.add_argument("--init-modes", type=int, default=1, help="most components per class at the start, one per local "
+                   "minimum of eq. 21 (default: 1, the paper's prior)")  # fmt: skip
+    g.add_argument("--init-split", type=int, default=0, help="split every start component this many times along its "
+                   "most informative direction, each split triples them (default: 0)")  # fmt: skip
+    g.add_argument("--init-tilt", type=float, default=None, metavar="DEG", help="condition the start on a level "
+                   "receiver, roll and pitch known to this many degrees (default: not at all)")  # fmt: skip
+    g.add_argument("--split-above", type=float, default=None, metavar="RATIO", help="manage the mixture after every "
+                   "step: prune, merge, and split a component whose curvature ratio exceeds this "
+                   "(default: no management)")  # fmt: skip
+    g.add_argument("--max-per-class", type=int, default=None, help="with --split-above: most components per class "
+                   f"(default: {d.max_per_class})")  # fmt: skip
+
+
+def mixture_from(args: argparse.Namespace) -> dict:
+    """``run_episode``'s ``init_modes``, ``init_split``, ``init_tilt_std`` (rad) and ``mixture``, checked."""
+    import math
+
+    from fg_motioncomm.errors import InputError
+    from fg_motioncomm.estimators.mixture import MixtureSettings
+
+    if args.init_modes < 1:
+        raise InputError(f"--init-modes: must be a whole number >= 1, got {args.init_modes}")
+    if not 0 <= args.init_split <= 3:
+        raise InputError(f"--init-split: must be a whole number from 0 to 3 (27 pieces each), got {args.init_split}")
+    tilt = args.init_tilt
+    if tilt is not None and not (math.isfinite(tilt) and tilt > 0):
+        raise InputError(f"--init-tilt: must be a positive number of degrees, got {tilt}")
+    if args.max_per_class is not None and args.split_above is None:
+        raise InputError("--max-per-class: applies to --split-above (mixture management), which is not given")
+    mixture = None
+    if args.split_above is not None:
+        given = {"split_above": args.split_above}
+        if args.max_per_class is not None:
+            given["max_per_class"] = args.max_per_class
+        mixture = MixtureSettings(**given)  # checked by its __post_init__; the CLI names the flag
+    return {
+        "init_modes": args.init_modes,
+        "init_split": args.init_split,
+        "init_tilt_std": None if tilt is None else math.radians(tilt),
+        "mixture": mixture,
+    }
+
+
 def add_isam2_options(p: argparse.ArgumentParser) -> None:
     """``--isam2-preset``, ``--isam2-lag``, ``--isam2-chart``, ``--isam2-relinearize`` (the isam2 estimator)."""
     from fg_motioncomm.estimators.isam2 import ISAM2_PRESET_NAMES, ISAM2Settings

@@ -17,6 +17,7 @@ def add_episode_arguments(p: argparse.ArgumentParser, world_default: str) -> Non
         add_estimator_option,
         add_isam2_options,
         add_mcts_options,
+        add_mixture_options,
         add_threshold_option,
     )
 
@@ -29,6 +30,7 @@ def add_episode_arguments(p: argparse.ArgumentParser, world_default: str) -> Non
     add_threshold_option(p)
     add_mcts_options(p)
     add_isam2_options(p)
+    add_mixture_options(p)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -48,7 +50,7 @@ def check_episode_arguments(args: argparse.Namespace):
 
     Options that do not apply to the chosen policy or estimator are refused, alike.
     """
-    from fg_motioncomm.cli.options import MCTS_FLAGS, check_seed, isam2_settings_from, refuse_unused
+    from fg_motioncomm.cli.options import MCTS_FLAGS, check_seed, isam2_settings_from, mixture_from, refuse_unused
     from fg_motioncomm.errors import InputError
     from fg_motioncomm.running.replay import check_estimator
     from fg_motioncomm.running.verdict import check_threshold
@@ -63,6 +65,7 @@ def check_episode_arguments(args: argparse.Namespace):
         raise InputError(f"--iterations: must be at least 1, got {args.iterations}")
     if args.max_time is not None and not (math.isfinite(args.max_time) and args.max_time > 0):
         raise InputError(f"--max-time: must be a positive number of seconds, got {args.max_time}")
+    mixture_from(args)  # refuses impossible values before any work
     return isam2_settings_from(args, args.estimator == "isam2")
 
 

@@ -64,21 +64,26 @@ class StepPrediction:
         Predicted camera depth (m); ``<= min_depth`` = behind the camera.
     S : ndarray, shape (M, 2, 2) or None
         Innovation covariance (px^2); ``None`` for the prior (k = 0).
+    classes : ndarray of int, shape (M,), optional
+        The class of each predicted component (of the belief the prediction was made from,
+        which need not have the components of the step's belief when the mixture is managed);
+        ``None``: one component per class.
     """
 
     z_hat: Array
     depth: Array
     S: Array | None
+    classes: Array | None = None
 
 
 def predictions(log: EpisodeLog, beliefs: list[GaussianMixtureBelief]) -> list[StepPrediction]:
     """Per-hypothesis predicted projections for ``k = 0..K`` (see the module docstring)."""
     ekf = MultiHypothesisEKF(np.asarray(log.codebook.waypoints), camera=log.camera, Q=log.Q, R=log.R, backend="numpy")
     z0, d0 = observe(beliefs[0].mean, log.camera)
-    out = [StepPrediction(z0, d0, None)]
+    out = [StepPrediction(z0, d0, None, beliefs[0].classes)]
     for k, u in enumerate(log.controls):
         pred = ekf.predict(beliefs[k], u)
-        out.append(StepPrediction(pred.z_hat, pred.depth, pred.S))
+        out.append(StepPrediction(pred.z_hat, pred.depth, pred.S, beliefs[k].classes))
     return out
 
 
@@ -166,7 +171,7 @@ def annotate_frame(
     img = image.copy()
     names = log.codebook.class_names
     colours = weight_colours(belief.weights)  # per class
-    cls = belief.classes  # component -> class
+    cls = belief.classes if pred.classes is None else pred.classes  # predicted component -> class
     weights = belief.weights[cls]  # each component drawn with its class's probability
     font = cv2.FONT_HERSHEY_SIMPLEX
     drawn: list[tuple[int, tuple[int, int]]] = []
