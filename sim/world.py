@@ -33,7 +33,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from fg_motioncomm.geometry import Array
-from fg_motioncomm.models import Camera, paper_camera, waypoint_index
+from fg_motioncomm.models import Camera, message_via, paper_camera, waypoint_index
 from fg_motioncomm.scenario import paper_Q, perturbed_start
 from sim.camera import Background, Frame, FrameRenderer, RenderParams
 from sim.detect import DetectorParams, detect
@@ -88,6 +88,12 @@ class PhysicsWorld:
         :class:`~sim.detect.DetectorParams`.
     start : array-like, shape (6,), optional
         True start pose ``(omega, t)``; drawn with ``perturbed_start`` if omitted.
+    message : tuple of int, optional
+        A symbol stream: the class index of each symbol (the first is ``true_class``, flown in the
+        stationary execution); step ``k`` flies :func:`fg_motioncomm.models.message_via`'s segment
+        in the vertical plane of all the message's classes. ``None``: ``true_class`` repeated.
+    steps_per_symbol : int
+        ``R n``, steps per symbol of ``message`` (unused without one).
     keep_frames : bool
         Keep every rendered :class:`~sim.camera.Frame` in :attr:`frames` (memory: 0.9 MB each);
         the last one is always in :attr:`last_frame`.
@@ -126,6 +132,8 @@ class PhysicsWorld:
     render: RenderParams = field(default_factory=RenderParams)
     detector: DetectorParams = field(default_factory=DetectorParams)
     start: ArrayLike | None = None
+    message: tuple[int, ...] | None = None
+    steps_per_symbol: int = 0
     keep_frames: bool = False
     k: int = field(init=False, default=0)
     last_frame: Frame | None = field(init=False, default=None)
@@ -145,7 +153,8 @@ class PhysicsWorld:
         self.Q = np.array(self.Q, dtype=float)
         self.R = np.array(self.R, dtype=float)
         self._w = w[self.true_class]
-        self._plane = TrajectoryPlane.from_points(self._w)
+        flown = self._w if self.message is None else w[sorted(set(self.message))]
+        self._plane = TrajectoryPlane.from_points(flown)
         self._quad = PlanarQuadrotor(self._plane, self.sender, self.wind)
         self._robot = TopDownReceiver(self.receiver)
         self._renderer: FrameRenderer | None = None
@@ -184,7 +193,11 @@ class PhysicsWorld:
         """
         if self._renderer is None:
             raise ValueError("PhysicsWorld.step: call reset(rng) first")
-        self.segments.append(self._quad.fly(segment_via(self._w, self.k), rng))
+        if self.message is None:
+            via = segment_via(self._w, self.k)
+        else:
+            via = message_via(self.waypoints, self.message, self.steps_per_symbol, self.k)
+        self.segments.append(self._quad.fly(via, rng))
         self.executed.append(self._robot.execute(u, rng))
         self.k += 1
         return self._observe(rng)

@@ -12,6 +12,11 @@ Readings of points the spec leaves open, chosen here:
   (k = 0, the state the prior describes) and after every step.
 - ``truth`` needs ``class``; ``states`` may be left out (a real recording knows the message sent but
   not the receiver's exact poses).
+- ``schedule`` (optional, a symbol stream: ``{"executions_per_symbol": R, "symbols": L}``) says
+  that the steps fly ``L`` symbols of ``R`` executions (``R n`` steps) each, the first symbol
+  being the class of the stationary execution (``docs/messages.md``); at most ``L R n`` steps
+  (a recording may stop early). ``truth.message`` (optional, needs ``schedule``) lists the ``L``
+  classes sent; ``truth.class`` is then its first. Logs without them are single-class episodes.
 - Unknown keys are refused at every level, so that a misspelt optional key cannot silently change
   what the log means; ``null`` is not accepted in place of an optional object.
 """
@@ -65,6 +70,36 @@ def _pixel_or_none(value: Any, field: str) -> Array | None:
     return read_only(finite_array(value, field, (2,), what="null or [u, v] finite numbers (px)"))
 
 
+@dataclass(frozen=True)
+class Schedule:
+    """How the steps of a log fly a symbol stream (the optional ``schedule`` of ``fgmc-episode/1``).
+
+    Parameters
+    ----------
+    executions_per_symbol : int
+        ``R >= 1``: executions of each symbol's class (``R n`` steps).
+    symbols : int
+        ``L >= 1``: symbols of the message.
+    """
+
+    executions_per_symbol: int
+    symbols: int
+
+    def __post_init__(self) -> None:
+        for name in ("executions_per_symbol", "symbols"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
+                raise InputError(f"schedule.{name}: expected a positive integer, got {short_repr(value)}")
+
+    def steps_per_symbol(self, n: int) -> int:
+        """``R n``: steps per symbol for a codebook with ``n + 1`` waypoints per class."""
+        return int(self.executions_per_symbol) * int(n)
+
+    def to_dict(self) -> dict[str, int]:
+        """The ``schedule`` object of the log."""
+        return {"executions_per_symbol": int(self.executions_per_symbol), "symbols": int(self.symbols)}
+
+
 @dataclass(frozen=True, eq=False)
 class EpisodeLog:
     """One recorded episode, validated.
@@ -92,6 +127,10 @@ class EpisodeLog:
         The class actually sent (never read by an estimator).
     truth_states : ndarray, shape (K + 1, 9), or None
         True joint state at k = 0 and after each step (needs ``truth_class``).
+    schedule : Schedule or None
+        The steps fly a symbol stream (``None``: one class, repeated).
+    truth_message : tuple of str, or None
+        The classes sent, one per symbol (needs ``schedule`` and ``truth_class == truth_message[0]``).
 
     Raises
     ------
@@ -109,6 +148,8 @@ class EpisodeLog:
     observations: tuple[Array | None, ...]
     truth_class: str | None = None
     truth_states: Array | None = None
+    schedule: Schedule | None = None
+    truth_message: tuple[str, ...] | None = None
 
     def __post_init__(self) -> None:
         cb, cam = self.codebook, self.camera
@@ -173,6 +214,36 @@ class EpisodeLog:
                 )
             S = finite_array(rows, "truth.states", (K + 1, STATE_DIM))
             object.__setattr__(self, "truth_states", read_only(S))
+        self._check_message(K)
+
+    def _check_message(self, K: int) -> None:
+        cb, sched = self.codebook, self.schedule
+        if sched is not None:
+            if not isinstance(sched, Schedule):
+                raise InputError(f"schedule: expected a Schedule, got {type(sched).__name__}")
+            if K > sched.symbols * sched.steps_per_symbol(cb.n):
+                raise InputError(
+                    f"steps: {K} steps are more than the schedule's {sched.symbols} symbols x "
+                    f"{sched.steps_per_symbol(cb.n)} steps"
+                )
+        if self.truth_message is None:
+            return
+        if sched is None:
+            raise InputError("truth.message: given without a schedule")
+        msg = tuple(self.truth_message)
+        if len(msg) != sched.symbols:
+            raise InputError(f"truth.message: expected {sched.symbols} classes (schedule.symbols), got {len(msg)}")
+        for i, c in enumerate(msg):
+            if c not in cb.class_names:
+                raise InputError(
+                    f"truth.message[{i}]: {short_repr(c)} is not a class of codebook {cb.name!r} "
+                    f"({join_list(cb.class_names)})"
+                )
+        if self.truth_class != msg[0]:
+            raise InputError(
+                f"truth.class: {short_repr(self.truth_class)} is not the message's first class {msg[0]!r}"
+            )
+        object.__setattr__(self, "truth_message", msg)
 
     def _check_prior(self, prior: GaussianMixtureBelief) -> None:
         cb = self.codebook
@@ -254,7 +325,10 @@ def episode_from_dict(d: Any) -> EpisodeLog:
     d = expect_object(d, "episode")
     check_format(d, "episode", EPISODE_FORMAT)
     check_keys(
-        d, "episode", ("format", "codebook", "camera", "noise", "steps"), ("prior", "init_observations", "truth")
+        d,
+        "episode",
+        ("format", "codebook", "camera", "noise", "steps"),
+        ("prior", "init_observations", "truth", "schedule"),
     )
     codebook = codebook_from_dict(d["codebook"], "codebook")
     camera = _camera_from_dict(d["camera"])
@@ -280,15 +354,30 @@ def episode_from_dict(d: Any) -> EpisodeLog:
         observations.append(_pixel_or_none(step["z"], f"steps[{k}].z"))
     U = np.stack(controls) if controls else np.zeros((0, CONTROL_DIM))
 
-    truth_class = truth_states = None
+    schedule = None
+    if "schedule" in d:
+        sd = expect_object(d["schedule"], "schedule")
+        check_keys(sd, "schedule", ("executions_per_symbol", "symbols"))
+        schedule = Schedule(
+            positive_int(sd["executions_per_symbol"], "schedule.executions_per_symbol"),
+            positive_int(sd["symbols"], "schedule.symbols"),
+        )
+
+    truth_class = truth_states = truth_message = None
     if "truth" in d:
         truth = expect_object(d["truth"], "truth")
-        check_keys(truth, "truth", ("class",), ("states",))
+        check_keys(truth, "truth", ("class",), ("states", "message"))
         if not isinstance(truth["class"], str):
             raise InputError(f"truth.class: expected a class name, got {short_repr(truth['class'])}")
         truth_class = truth["class"]
         if "states" in truth:
             truth_states = truth["states"]  # checked against the number of steps by EpisodeLog
+        if "message" in truth:
+            entries = expect_list(truth["message"], "truth.message", what="class names")
+            for i, c in enumerate(entries):
+                if not isinstance(c, str):
+                    raise InputError(f"truth.message[{i}]: expected a class name, got {short_repr(c)}")
+            truth_message = tuple(entries)
 
     return EpisodeLog(
         codebook=codebook,
@@ -301,6 +390,8 @@ def episode_from_dict(d: Any) -> EpisodeLog:
         observations=tuple(observations),
         truth_class=truth_class,
         truth_states=truth_states,
+        schedule=schedule,
+        truth_message=truth_message,
     )
 
 
@@ -330,6 +421,8 @@ def episode_to_dict(log: EpisodeLog) -> dict[str, Any]:
         }
     if log.init_observations is not None:
         d["init_observations"] = [_pixel_to_json(z) for z in log.init_observations]
+    if log.schedule is not None:
+        d["schedule"] = log.schedule.to_dict()
     d["steps"] = [
         {"u": u.tolist(), "z": _pixel_to_json(z)} for u, z in zip(log.controls, log.observations, strict=True)
     ]
@@ -337,6 +430,8 @@ def episode_to_dict(log: EpisodeLog) -> dict[str, Any]:
         truth: dict[str, Any] = {"class": log.truth_class}
         if log.truth_states is not None:
             truth["states"] = log.truth_states.tolist()
+        if log.truth_message is not None:
+            truth["message"] = list(log.truth_message)
         d["truth"] = truth
     return d
 

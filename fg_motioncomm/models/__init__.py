@@ -12,13 +12,14 @@ from fg_motioncomm.models.joint import (
     transition_jacobian,
 )
 from fg_motioncomm.models.receiver import receiver_step, receiver_step_jacobian
-from fg_motioncomm.models.sender import sender_displacement, waypoint_index
+from fg_motioncomm.models.sender import message_via, sender_displacement, waypoint_index
 
 __all__ = [
     "STATE_DIM",
     "Camera",
     "observe",
     "observe_jacobian",
+    "message_via",
     "paper_camera",
     "receiver_step",
     "receiver_step_jacobian",

@@ -15,7 +15,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from fg_motioncomm.geometry import Array, wrap_rotvec
-from fg_motioncomm.models import Camera, observe, paper_camera, sender_displacement, transition
+from fg_motioncomm.models import Camera, message_via, observe, paper_camera, sender_displacement, transition
 from fg_motioncomm.scenario import paper_Q, paper_R, perturbed_start
 
 
@@ -49,6 +49,12 @@ class ModelWorld:
         Pixel noise (px^2).
     start : ndarray, shape (6,), optional
         True start pose; drawn with :func:`~fg_motioncomm.scenario.perturbed_start` if omitted.
+    message : tuple of int, optional
+        A symbol stream: the class index of each symbol, the first being ``true_class`` (the class
+        of the stationary execution); step ``k`` then follows
+        :func:`~fg_motioncomm.models.sender.message_via`. ``None``: ``true_class`` repeated.
+    steps_per_symbol : int
+        ``R n``, steps per symbol of ``message`` (unused without one).
     """
 
     waypoints: Array
@@ -57,6 +63,8 @@ class ModelWorld:
     Q: Array = field(default_factory=paper_Q)
     R: Array = field(default_factory=paper_R)
     start: Array | None = None
+    message: tuple[int, ...] | None = None
+    steps_per_symbol: int = 0
     k: int = 0
     state: Array = field(default_factory=lambda: np.zeros(9))
 
@@ -80,7 +88,11 @@ class ModelWorld:
 
     def step(self, u: ArrayLike, rng: np.random.Generator) -> Array | None:
         """Apply ``u`` with process noise, then observe (the step order of Sec. II-B)."""
-        d = sender_displacement(self.waypoints, self.k)[self.true_class]
+        if self.message is None:
+            d = sender_displacement(self.waypoints, self.k)[self.true_class]
+        else:
+            via = message_via(self.waypoints, self.message, self.steps_per_symbol, self.k)
+            d = via[-1] - via[0]
         s = transition(self.state, u, d) + rng.multivariate_normal(np.zeros(9), np.asarray(self.Q, dtype=float))
         s[0:3] = wrap_rotvec(s[0:3])[0]
         self.state = s

@@ -93,6 +93,10 @@ class ReplayResult:
         Decoded or undecided, from the final belief (:mod:`~fg_motioncomm.running.verdict`).
     restarts : tuple of (step, hypothesis, message)
         Graphs the estimator restarted after a numerical failure (iSAM2 only).
+    symbols : tuple of SymbolDecoding, or None
+        A message log's (one with ``schedule``) per-symbol decisions
+        (:mod:`~fg_motioncomm.running.message`); ``None`` for a single-class log. The verdict is
+        then the last symbol's.
     """
 
     estimator: str
@@ -105,6 +109,7 @@ class ReplayResult:
     final: GaussianMixtureBelief
     verdict: Verdict
     restarts: tuple[tuple[int, int, str], ...] = ()
+    symbols: tuple | None = None
 
     @property
     def weights(self) -> np.ndarray:
@@ -213,6 +218,8 @@ def replay(
         if source is None:
             raise
         raise InputError(f"{source}: {err}") from None
+    if log.schedule is not None:
+        return _replay_message(log, estimator, isam2_settings, prior, threshold, on_step, keep_beliefs)
     from fg_motioncomm.running.receiver import Receiver
 
     receiver = Receiver(
@@ -243,3 +250,39 @@ def replay(
     verdict = episode_verdict(log, np.exp(log_w), prior, b, restarts, threshold)
     names = tuple(log.codebook.class_names)
     return ReplayResult(estimator, names, beliefs, times, log_w, map_means, prior, b, verdict, restarts)
+
+
+def _replay_message(
+    log: EpisodeLog,
+    estimator: str,
+    isam2_settings: ISAM2Settings | None,
+    prior: GaussianMixtureBelief,
+    threshold: float,
+    on_step: Callable[[GaussianMixtureBelief], None] | None,
+    keep_beliefs: bool,
+) -> ReplayResult:
+    """:func:`replay` of a message log: symbol by symbol (:func:`~fg_motioncomm.running.message.replay_message`)."""
+    import dataclasses
+
+    from fg_motioncomm.running.message import replay_message
+
+    symbols, beliefs, seconds, restarts = replay_message(
+        log, estimator, isam2_settings, threshold=threshold, prior=prior, on_step=on_step
+    )
+    log_w = np.array([b.class_log_weights for b in beliefs])
+    map_means = np.array([b.mean[b.map_component] for b in beliefs])
+    names = tuple(log.codebook.class_names)
+    last = log.truth_message[len(symbols) - 1] if log.truth_message is not None and symbols else log.truth_class
+    first = symbols[-1].first_step if symbols else 0
+    view = dataclasses.replace(
+        log, controls=log.controls[first:], observations=log.observations[first:], truth_class=last,
+        truth_states=None if log.truth_states is None else log.truth_states[first:], schedule=None,
+        truth_message=None,
+    )  # fmt: skip
+    weights = np.exp(log_w[first:])
+    verdict = episode_verdict(view, weights, beliefs[first], beliefs[-1], restarts, threshold)
+    kept = beliefs if keep_beliefs else []
+    return ReplayResult(
+        estimator, names, kept, np.array(seconds), log_w, map_means, prior, beliefs[-1], verdict, restarts,
+        tuple(symbols),
+    )  # fmt: skip

@@ -75,6 +75,8 @@ def make_world(
     camera: Camera | None = None,
     Q: ArrayLike | None = None,
     R: ArrayLike | None = None,
+    message: tuple[int, ...] | None = None,
+    steps_per_symbol: int = 0,
 ) -> World:
     """Build the named world for a codebook and the class its sender flies.
 
@@ -92,6 +94,11 @@ def make_world(
     R : array-like, shape (2, 2), optional
         Observation noise (px^2): sampled by the model world, only declared by the physics
         world. :func:`default_R` of the world by default.
+    message : tuple of int, optional
+        A symbol stream to fly instead of repeating one class: the class index of each symbol,
+        ``message[0] == true_class_index`` (:func:`~fg_motioncomm.models.sender.message_via`).
+    steps_per_symbol : int
+        ``R n``, steps per symbol of ``message``.
 
     Returns
     -------
@@ -112,12 +119,21 @@ def make_world(
     Q = paper_Q() if Q is None else np.asarray(Q, dtype=float)
     R = default_R(name) if R is None else np.asarray(R, dtype=float)
     waypoints = np.asarray(codebook.waypoints)
+    if message is not None:
+        message = tuple(int(c) for c in message)
+        if not message or message[0] != int(true_class_index) or not all(0 <= c < codebook.M for c in message):
+            raise InputError(f"message: expected class indices in 0..{codebook.M - 1} starting with "
+                             f"{true_class_index}, got {list(message)}")  # fmt: skip
+        if steps_per_symbol < 1 or steps_per_symbol % codebook.n:
+            raise InputError(f"steps_per_symbol: expected a positive multiple of n = {codebook.n}, got {steps_per_symbol}")
+    flown = {"message": message, "steps_per_symbol": int(steps_per_symbol)}
     if name == "model":
-        return ModelWorld(waypoints, int(true_class_index), camera=camera, Q=Q, R=R)
+        return ModelWorld(waypoints, int(true_class_index), camera=camera, Q=Q, R=R, **flown)
     from sim.world import PhysicsWorld
 
     try:
-        return PhysicsWorld(waypoints, int(true_class_index), camera=camera, Q=Q, R=R)
+        return PhysicsWorld(waypoints, int(true_class_index), camera=camera, Q=Q, R=R, **flown)
     except ValueError as err:
         cls = codebook.class_names[int(true_class_index)]
-        raise InputError(f"world: physics: codebook {codebook.name!r}, class {cls!r}: {err}") from None
+        what = f"class {cls!r}" if message is None else "the message's classes"
+        raise InputError(f"world: physics: codebook {codebook.name!r}, {what}: {err}") from None

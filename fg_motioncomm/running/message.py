@@ -1,0 +1,781 @@
+"""Messages: symbol streams decoded symbol by symbol, carrying the pose across (``docs/messages.md``).
+
+A *message* is a sequence of codebook classes (symbols). After one stationary execution (the
+initialisation of Sec. IV, flown with the first symbol's class) the sender flies every symbol for
+``R`` executions (``S = R n`` steps); the first step of each later symbol goes from the finished
+class's ``w[n]`` through the shared first waypoint ``w[0]`` to the new class's ``w[1]``
+(:func:`~fg_motioncomm.models.sender.message_via`).
+
+The receiver (:class:`MessageReceiver`) decodes one symbol at a time with the ordinary
+:class:`~fg_motioncomm.running.receiver.Receiver` and, at each symbol boundary, turns the
+finished symbol's belief into the next symbol's prior (:func:`next_symbol_prior`):
+
+1. **shift**: every component of class ``c`` has its sender at ``w_c[n]``; moving its sender mean
+   by ``w[0] - w_c[n]`` (exact: the waypoints are known) makes every component describe the
+   sender at the shared waypoint, where all classes pass;
+2. **collapse**: components are merged by moment matching per pose mode (greedy, heaviest first,
+   a component joins a mode when its Mahalanobis distance under the summed covariances is below
+   :data:`MERGE_GATE`); at most ``max_modes`` modes are kept and modes below
+   :data:`DROP_WEIGHT` are dropped;
+3. **re-expand**: every mode is given every class, with its weight split equally, at ``k = 0``
+   of the next symbol's schedule (sender at ``w[0]``, next step to ``w[1]``).
+
+The estimator is rebuilt from that prior (for iSAM2: new graphs started from the belief, as a
+restart does; the EKF just takes the belief). The planner keeps planning on the current belief.
+
+**Decision rule per symbol.** A symbol is *decided* at the first of its steps (``0 .. S``; 0 is
+its prior) at which its most probable class's probability exceeds the threshold; the decision is
+kept (the receiver commits) even if the probability later drops. A symbol whose probability never
+exceeds the threshold by its last step is an *erasure*. The sender cannot know when the receiver
+decided, so every symbol is flown for its full ``R`` executions regardless.
+
+**Text.** :func:`text_to_symbols` sends the UTF-8 bytes of a text, each byte as
+:func:`digits_per_byte` base-``C`` digits, most significant first, digit ``d`` being the ``d``-th
+class of the codebook; the receiver is told the number of symbols (no header, no checksum).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from fg_motioncomm.belief import GaussianMixtureBelief, normalize_log_weights
+from fg_motioncomm.errors import InputError
+from fg_motioncomm.estimators import DEFAULT_ESTIMATOR
+from fg_motioncomm.formats.codebook import Codebook
+from fg_motioncomm.formats.episode import EpisodeLog, Schedule
+from fg_motioncomm.formats.jsonio import join_list, short_repr
+from fg_motioncomm.geometry import Array
+from fg_motioncomm.metrics import DECISION_THRESHOLD, Decision
+from fg_motioncomm.models.camera import Camera
+from fg_motioncomm.planners.base import PlanInfo, Policy
+from fg_motioncomm.running.receiver import Receiver, make_receiver_policy
+from fg_motioncomm.running.verdict import check_threshold
+
+if TYPE_CHECKING:
+    from fg_motioncomm.estimators.isam2 import ISAM2Settings
+    from fg_motioncomm.planners import DPWParams
+    from fg_motioncomm.running.closed_loop import StepRecord
+    from fg_motioncomm.running.world import World
+
+#: Squared Mahalanobis distance (9 dof) under which a component joins a pose mode: the 99 % quantile.
+MERGE_GATE = 21.67
+#: Modes lighter than this (after normalisation) are dropped at a symbol boundary.
+DROP_WEIGHT = 1e-3
+#: Default most pose modes kept across a symbol boundary.
+MAX_MODES = 2
+#: Seconds per step (one waypoint segment), for the bit rate.
+STEP_SECONDS = 7.0
+
+
+# ----------------------------------------------------------------------------- text <-> symbols
+
+
+def digits_per_byte(n_classes: int) -> int:
+    """Base-``C`` digits needed for one byte: the smallest ``D`` with ``C ** D >= 256``."""
+    C = int(n_classes)
+    if C < 2:
+        raise InputError(f"classes: a message needs at least 2 classes, got {C}")
+    D = 1
+    while C**D < 256:
+        D += 1
+    return D
+
+
+def text_to_symbols(text: str, n_classes: int) -> tuple[int, ...]:
+    """The symbols (class indices) that send ``text``: its UTF-8 bytes in base ``C``, most significant digit first.
+
+    Raises
+    ------
+    InputError
+        An empty text, or fewer than 2 classes.
+    """
+    if not isinstance(text, str) or not text:
+        raise InputError(f"text: expected a non-empty text, got {short_repr(text)}")
+    C, D = int(n_classes), digits_per_byte(n_classes)
+    out: list[int] = []
+    for byte in text.encode("utf-8"):
+        out += [(byte // C ** (D - 1 - i)) % C for i in range(D)]
+    return tuple(out)
+
+
+def bytes_from_symbols(symbols: Sequence[int | None], n_classes: int) -> list[int | None]:
+    """The bytes of decoded symbols (``None`` = erased); a byte with an erased digit, or above 255, is ``None``.
+
+    Trailing symbols that do not fill a byte are ignored.
+    """
+    C, D = int(n_classes), digits_per_byte(n_classes)
+    out: list[int | None] = []
+    for i in range(0, len(symbols) - D + 1, D):
+        group = symbols[i : i + D]
+        if any(s is None for s in group):
+            out.append(None)
+            continue
+        value = sum(int(s) * C ** (D - 1 - j) for j, s in enumerate(group))  # type: ignore[arg-type]
+        out.append(value if value < 256 else None)
+    return out
+
+
+def text_from_symbols(symbols: Sequence[int | None], n_classes: int) -> str:
+    """The text of decoded symbols: UTF-8 with every unknown byte (erased or out of range) as U+FFFD."""
+    parts: list[str] = []
+    run = bytearray()
+    for b in bytes_from_symbols(symbols, n_classes):
+        if b is None:
+            parts.append(run.decode("utf-8", errors="replace"))
+            run = bytearray()
+            parts.append("\ufffd")
+        else:
+            run.append(b)
+    parts.append(run.decode("utf-8", errors="replace"))
+    return "".join(parts)
+
+
+def parse_message(value: str, codebook: Codebook) -> tuple[int, ...]:
+    """Class indices of ``"CLASS,CLASS,..."`` (``fgmc run --message``).
+
+    Raises
+    ------
+    InputError
+        ``message: ...`` naming an empty entry or a class not in the codebook.
+    """
+    names = [v.strip() for v in str(value).split(",")]
+    out = []
+    for i, name in enumerate(names):
+        if not name:
+            raise InputError(f"message: entry {i} of {short_repr(value)} is empty (expected CLASS,CLASS,...)")
+        if name not in codebook.class_names:
+            raise InputError(
+                f"message: {name!r} (entry {i}) is not a class of codebook {codebook.name!r} "
+                f"({join_list(codebook.class_names)})"
+            )
+        out.append(codebook.class_names.index(name))
+    return tuple(out)
+
+
+def check_executions_per_symbol(R: int) -> int:
+    """``R`` if it is a positive integer, else ``InputError`` (``executions_per_symbol: ...``)."""
+    if isinstance(R, bool) or not isinstance(R, int | np.integer) or R < 1:
+        raise InputError(f"executions_per_symbol: must be a positive integer, got {short_repr(R)}")
+    return int(R)
+
+
+# ----------------------------------------------------------------------------- the symbol boundary
+
+
+def _moment_match(w: Array, mean: Array, cov: Array) -> tuple[Array, Array]:
+    """Mean (9,) and covariance (9, 9) of the mixture ``sum_i w_i N(mean_i, cov_i)`` (``w`` sums to 1)."""
+    mu = w @ mean
+    d = mean - mu
+    P = np.einsum("i,ijk->jk", w, cov) + np.einsum("i,ij,ik->jk", w, d, d)
+    return mu, 0.5 * (P + P.T)
+
+
+def collapse_modes(
+    belief: GaussianMixtureBelief,
+    waypoints: ArrayLike,
+    max_modes: int = MAX_MODES,
+    gate: float = MERGE_GATE,
+    drop: float = DROP_WEIGHT,
+) -> tuple[Array, Array, Array]:
+    """Steps 1-2 of the boundary: shift every sender to ``w[0]``, merge components into pose modes.
+
+    Parameters
+    ----------
+    belief : GaussianMixtureBelief
+        The finished symbol's belief after its last step (component ``i``'s sender at
+        ``w[classes[i], n]``).
+    waypoints : array-like, shape (M, n + 1, 3)
+        Codebook waypoints (m).
+    max_modes : int
+        Most modes kept (``>= 1``).
+    gate : float
+        Squared Mahalanobis distance under ``cov_head + cov_i`` below which component ``i`` joins
+        the mode of the heaviest unassigned component ``head``.
+    drop : float
+        Modes with less normalised weight are dropped (the heaviest is always kept).
+
+    Returns
+    -------
+    mean : ndarray, shape (P, 9)
+    cov : ndarray, shape (P, 9, 9)
+    log_weights : ndarray, shape (P,)
+        Normalised; heaviest mode first.
+    """
+    if int(max_modes) < 1:
+        raise InputError(f"max_modes: must be at least 1, got {max_modes}")
+    w = np.asarray(waypoints, dtype=float)
+    n = w.shape[1] - 1
+    mean = np.array(belief.mean, dtype=float)
+    mean[:, 6:9] += w[0, 0] - w[np.asarray(belief.classes), n]
+    cov = np.asarray(belief.cov, dtype=float)
+    lw = np.asarray(belief.log_weights, dtype=float)
+    weights = np.exp(lw - lw.max())
+    weights /= weights.sum()
+    left = list(np.argsort(-weights, kind="stable"))
+    modes = []
+    while left and len(modes) < int(max_modes):
+        head = left[0]
+        members = []
+        for i in left:
+            d = mean[i] - mean[head]
+            if i == head or (
+                np.linalg.norm(d[0:3]) < math.pi and d @ np.linalg.solve(cov[head] + cov[i], d) < gate
+            ):
+                members.append(i)
+        left = [i for i in left if i not in members]
+        wm = weights[members]
+        total = float(wm.sum())
+        if modes and total < drop:
+            break
+        mu, P = _moment_match(wm / total, mean[members], cov[members])
+        modes.append((total, mu, P))
+    tot = np.array([m[0] for m in modes])
+    return np.stack([m[1] for m in modes]), np.stack([m[2] for m in modes]), normalize_log_weights(np.log(tot))
+
+
+def next_symbol_prior(
+    belief: GaussianMixtureBelief, waypoints: ArrayLike, max_modes: int = MAX_MODES
+) -> GaussianMixtureBelief:
+    """The next symbol's prior: :func:`collapse_modes`, then every mode re-expanded over every class.
+
+    Returns
+    -------
+    GaussianMixtureBelief
+        ``P x M`` components at ``k = 0``, mode-major (component ``p M + m`` is mode ``p`` with class
+        ``m``), weights ``w_p / M``; with one mode, one component per class (the paper's layout).
+    """
+    M = int(np.asarray(waypoints).shape[0])
+    mean, cov, lw = collapse_modes(belief, waypoints, max_modes)
+    P = mean.shape[0]
+    classes = np.tile(np.arange(M), P)
+    return GaussianMixtureBelief(
+        np.repeat(mean, M, axis=0),
+        np.repeat(cov, M, axis=0),
+        normalize_log_weights(np.repeat(lw, M) - math.log(M)),
+        0,
+        classes,
+        M,
+    )
+
+
+# ----------------------------------------------------------------------------- the receiver
+
+
+@dataclass(frozen=True)
+class SymbolDecoding:
+    """What the receiver made of one symbol.
+
+    Attributes
+    ----------
+    index : int
+        Position in the message (0-based).
+    first_step : int
+        Steps of the message before this symbol's first (global step count).
+    steps : int
+        Steps of this symbol taken (``S``, fewer only if the run stopped inside it).
+    posterior : ndarray, shape (M,)
+        Class probabilities after the symbol's last step.
+    decision : Decision or None
+        The first crossing of the threshold: class, its probability then, and the symbol's step
+        (``0 .. S``) at which it happened; ``None`` = erasure.
+    """
+
+    index: int
+    first_step: int
+    steps: int
+    posterior: Array
+    decision: Decision | None
+
+    @property
+    def decoded(self) -> int | None:
+        """The decided class index, ``None`` for an erasure."""
+        return None if self.decision is None else self.decision.class_index
+
+    def to_dict(self, class_names: Sequence[str], sent: int | None = None) -> dict:
+        """``{"position", "decided", "p", "step", "steps", "posterior"}`` (and ``"class"``: the one sent)."""
+        d = self.decision
+        out = {
+            "position": self.index,
+            "decided": None if d is None else d.class_name,
+            "p": None if d is None else float(d.probability),
+            "step": None if d is None else int(d.step),
+            "steps": int(self.steps),
+            "posterior": [float(p) for p in self.posterior],
+        }
+        if sent is not None:
+            out = {"class": class_names[sent], **out}
+        return out
+
+
+class MessageReceiver:
+    """An online decoder of a symbol stream: a :class:`Receiver` per symbol, the pose carried across.
+
+    Parameters
+    ----------
+    codebook : Codebook
+    camera : Camera
+    executions_per_symbol : int
+        ``R``: executions per symbol (``S = R n`` steps).
+    symbols : int, optional
+        ``L``, the message length the receiver was told; after ``L`` symbols :meth:`step` is
+        refused. ``None``: symbols go on until the caller stops.
+    max_modes : int
+        Most pose modes carried across a boundary (:func:`next_symbol_prior`).
+    policy : str or Policy or None
+        As for :class:`Receiver`; one policy (and one random stream ``rng``) serves every symbol.
+    rng : numpy.random.Generator or int or None
+    threshold : float
+        Per-symbol decision threshold (module docstring).
+    prior : GaussianMixtureBelief, optional
+        Start the first symbol from this belief instead of the stationary execution.
+    **receiver_options
+        ``Q``, ``R``, ``estimator``, ``params``, ``isam2_settings``, ``init_modes``, ``init_split``,
+        ``init_tilt_std`` of :class:`Receiver`.
+
+    Examples
+    --------
+    >>> rx = MessageReceiver(load_codebook("paper"), paper_camera(), symbols=4)   # doctest: +SKIP
+    >>> for z in views: rx.observe_stationary(z)
+    >>> while not rx.done:
+    ...     u = rx.plan(); rx.step(u, z_after(u))
+    >>> [s.decoded for s in rx.symbols]
+    """
+
+    def __init__(
+        self,
+        codebook: Codebook,
+        camera: Camera,
+        *,
+        executions_per_symbol: int = 1,
+        symbols: int | None = None,
+        max_modes: int = MAX_MODES,
+        policy: str | Policy | None = "mcts",
+        params: DPWParams | None = None,
+        rng: np.random.Generator | int | None = None,
+        threshold: float = DECISION_THRESHOLD,
+        prior: GaussianMixtureBelief | None = None,
+        **receiver_options: object,
+    ) -> None:
+        self.codebook = codebook
+        self.camera = camera
+        self.executions_per_symbol = check_executions_per_symbol(executions_per_symbol)
+        if symbols is not None and (isinstance(symbols, bool) or int(symbols) < 1):
+            raise InputError(f"symbols: must be a positive integer, got {short_repr(symbols)}")
+        self.n_symbols = None if symbols is None else int(symbols)
+        if int(max_modes) < 1:
+            raise InputError(f"max_modes: must be at least 1, got {max_modes}")
+        self.max_modes = int(max_modes)
+        self.threshold = check_threshold(threshold)
+        self.steps_per_symbol = self.executions_per_symbol * codebook.n
+        self.rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
+        self._options = dict(receiver_options)
+        self._rx = Receiver(
+            codebook, camera, policy=None, rng=self.rng, threshold=self.threshold, prior=prior, **self._options
+        )  # type: ignore[arg-type]
+        if isinstance(policy, str):
+            policy = make_receiver_policy(policy, codebook, camera, self._rx.Q, self._rx.R, params)
+        self.policy: Policy | None = policy
+        self._rx.policy = policy
+        self._first = self._rx
+        self.symbols: list[SymbolDecoding] = []
+        self._first_step = 0
+        self._decision: Decision | None = None
+        self._restarts: list[tuple[int, int, str]] = []
+        if prior is not None:
+            self._check_decision(self._rx.belief)
+
+    # ------------------------------------------------------------------ feeding
+
+    def observe_stationary(self, z: ArrayLike | None) -> GaussianMixtureBelief | None:
+        """The next view of the stationary execution (:meth:`Receiver.observe_stationary`)."""
+        b = self._rx.observe_stationary(z)
+        if b is not None:
+            self._check_decision(b)
+        return b
+
+    def plan(self) -> Array:
+        """The control to apply next, planned on the current symbol's belief (:meth:`Receiver.plan`)."""
+        self._check_open()
+        return self._rx.plan()
+
+    def step(self, u: ArrayLike, z: ArrayLike | None) -> GaussianMixtureBelief:
+        """Apply ``u``, take ``z`` (:meth:`Receiver.step`); at a symbol's last step, close it and start the next.
+
+        Returns
+        -------
+        GaussianMixtureBelief
+            The belief after the step, its ``k`` the global step count (at a symbol's last step:
+            the finished symbol's, before the boundary; :attr:`belief`, whose ``k`` counts the
+            symbol's steps as the planner needs, is then already the next symbol's prior).
+
+        Raises
+        ------
+        InputError
+            The message's ``symbols`` are all decoded, or as :meth:`Receiver.step`.
+        """
+        self._check_open()
+        offset = self._first_step
+        b = self._rx.step(u, z)
+        self._check_decision(b)
+        if self._rx.k == self.steps_per_symbol:
+            self._close_symbol()
+        if offset == 0:
+            return b
+        return GaussianMixtureBelief.trusted(b.mean, b.cov, b.log_weights, offset + b.k, b.classes, b.n_classes)
+
+    def _check_open(self) -> None:
+        if self.done:
+            raise InputError(f"receiver: the message's {self.n_symbols} symbols are all decoded")
+
+    def _check_decision(self, b: GaussianMixtureBelief) -> None:
+        if self._decision is None:
+            w = b.weights
+            m = int(np.argmax(w))
+            if w[m] > self.threshold:
+                self._decision = Decision(self.codebook.class_names[m], m, float(w[m]), int(self._rx.k))
+
+    def _close_symbol(self) -> None:
+        rx = self._rx
+        b = rx.belief
+        self._restarts += [(self._first_step + k, h, msg) for k, h, msg in rx.restarts]
+        self.symbols.append(SymbolDecoding(len(self.symbols), self._first_step, rx.k, b.weights.copy(), self._decision))
+        self._first_step += rx.k
+        self._decision = None
+        if self.done:
+            return
+        prior = next_symbol_prior(b, np.asarray(self.codebook.waypoints), self.max_modes)
+        self._rx = Receiver(
+            self.codebook, self.camera, policy=self.policy, rng=self.rng, threshold=self.threshold, prior=prior,
+            **self._options,
+        )  # type: ignore[arg-type]  # fmt: skip
+        self._prev = rx
+
+    # ------------------------------------------------------------------ reading
+
+    @property
+    def done(self) -> bool:
+        """Whether all ``symbols`` (when the length is known) are closed."""
+        return self.n_symbols is not None and len(self.symbols) >= self.n_symbols
+
+    @property
+    def initialised(self) -> bool:
+        """Whether the first symbol's belief exists."""
+        return self._rx.initialised
+
+    @property
+    def belief(self) -> GaussianMixtureBelief:
+        """The current symbol's belief (after a boundary: the next symbol's prior)."""
+        return self._rx.belief
+
+    @property
+    def symbol(self) -> int:
+        """Position of the symbol being decoded (``len(symbols)``)."""
+        return len(self.symbols)
+
+    @property
+    def k(self) -> int:
+        """Steps taken since initialisation, all symbols."""
+        return self._first_step + (0 if self.done else self._rx.k)
+
+    @property
+    def posterior(self) -> Array:
+        """The current symbol's class probabilities, shape (M,)."""
+        return self._rx.posterior
+
+    @property
+    def decision(self) -> Decision | None:
+        """The current symbol's decision so far (first crossing), ``None`` while undecided."""
+        return self._decision
+
+    @property
+    def decoded(self) -> list[int | None]:
+        """Decided class index of every closed symbol, ``None`` for an erasure."""
+        return [s.decoded for s in self.symbols]
+
+    @property
+    def last_plan(self) -> PlanInfo | None:
+        """The policy's info record of the last :meth:`plan`."""
+        return self._rx.last_plan if self._rx.last_plan is not None else getattr(self, "_prev", self._rx).last_plan
+
+    @property
+    def last_step_seconds(self) -> float:
+        """Estimator time of the last step (s)."""
+        rx = self._rx if self._rx.k else getattr(self, "_prev", self._rx)
+        return rx.last_step_seconds
+
+    @property
+    def restarts(self) -> tuple[tuple[int, int, str], ...]:
+        """Restarted estimator graphs, with global step numbers."""
+        current = [] if self.done else [(self._first_step + k, h, m) for k, h, m in self._rx.restarts]
+        return tuple(self._restarts + current)
+
+    @property
+    def estimator(self) -> str:
+        """The estimator's name."""
+        return self._rx.estimator
+
+    @property
+    def first_receiver(self) -> Receiver:
+        """The first symbol's :class:`Receiver` (holds the initialisation and the noise model)."""
+        return self._first
+
+
+# ----------------------------------------------------------------------------- closed loop
+
+
+@dataclass(frozen=True)
+class MessageResult:
+    """A closed-loop message episode.
+
+    Attributes
+    ----------
+    log : EpisodeLog
+        With ``schedule`` and ``truth.message``.
+    message : tuple of int
+        The classes sent.
+    symbols : list of SymbolDecoding
+    beliefs : list of GaussianMixtureBelief
+        After 0, 1, ..., K global steps (at a symbol's last step: that symbol's final belief).
+    steps : list of StepRecord
+        ``k`` is the global step.
+    policy, estimator : str
+    restarts : tuple of (step, hypothesis, message)
+    """
+
+    log: EpisodeLog
+    message: tuple[int, ...]
+    symbols: list[SymbolDecoding]
+    beliefs: list[GaussianMixtureBelief]
+    steps: list[StepRecord]
+    policy: str
+    estimator: str
+    restarts: tuple[tuple[int, int, str], ...] = ()
+
+    @property
+    def decoded(self) -> list[int | None]:
+        """Decided class per symbol (``None`` = erasure)."""
+        return [s.decoded for s in self.symbols]
+
+    @property
+    def symbols_correct(self) -> int:
+        """Symbols decided to the class sent."""
+        return sum(d == m for d, m in zip(self.decoded, self.message, strict=True))
+
+    @property
+    def erasures(self) -> int:
+        """Symbols without a decision."""
+        return sum(d is None for d in self.decoded)
+
+    @property
+    def plan_seconds(self) -> Array:
+        """Planning time of each step (s), shape (K,)."""
+        return np.array([s.plan.search_time_s for s in self.steps])
+
+
+def run_message(
+    codebook: Codebook,
+    world: World,
+    policy: Policy | str,
+    message: Sequence[int],
+    *,
+    executions_per_symbol: int = 1,
+    estimator: str = DEFAULT_ESTIMATOR,
+    seed: int | np.random.SeedSequence = 0,
+    Q: Array | None = None,
+    R: Array | None = None,
+    max_modes: int = MAX_MODES,
+    threshold: float = DECISION_THRESHOLD,
+    isam2_settings: ISAM2Settings | None = None,
+    params: DPWParams | None = None,
+    on_init: Callable[[GaussianMixtureBelief], None] | None = None,
+    on_step: Callable[[StepRecord], None] | None = None,
+    on_symbol: Callable[[SymbolDecoding], None] | None = None,
+) -> MessageResult:
+    """Run one closed-loop message episode in ``world`` (which must fly ``message``) and record it.
+
+    The random streams are those of :func:`~fg_motioncomm.running.closed_loop.run_closed_loop`
+    (world reset ``(0, 0)``, world step ``k`` ``(0, k + 1)``, policy ``(1,)``), so a one-symbol
+    message is the single-class episode of ``R n`` steps, bit for bit.
+
+    Parameters
+    ----------
+    codebook : Codebook
+    world : World
+        Built for the message (:func:`~fg_motioncomm.running.world.make_world` with ``message``).
+    policy : Policy or str
+    message : sequence of int
+        Class index per symbol.
+    executions_per_symbol : int
+        ``R``.
+    estimator, seed, Q, R, threshold, isam2_settings, params, on_init, on_step
+        As for ``run_closed_loop``.
+    max_modes : int
+        Pose modes carried across a boundary.
+    on_symbol : callable, optional
+        Called with each :class:`SymbolDecoding` as soon as the symbol is closed.
+
+    Returns
+    -------
+    MessageResult
+
+    Raises
+    ------
+    InputError
+        An empty message, a class index outside the codebook, a bad ``R`` or threshold.
+    """
+    from fg_motioncomm.running.closed_loop import StepRecord, episode_header, seed_sequence
+
+    msg = tuple(int(c) for c in message)
+    if not msg or not all(0 <= c < codebook.M for c in msg):
+        raise InputError(f"message: expected class indices in 0..{codebook.M - 1}, got {list(message)}")
+    R_exec = check_executions_per_symbol(executions_per_symbol)
+    Q = np.asarray(world.Q if Q is None else Q, dtype=float)
+    R = np.asarray(world.R if R is None else R, dtype=float)
+    if isinstance(policy, str):
+        policy = make_receiver_policy(policy, codebook, world.camera, world.Q, world.R, params)
+    init_obs = world.reset(np.random.default_rng(seed_sequence(seed, 0, 0)))
+    rx = MessageReceiver(
+        codebook, world.camera, executions_per_symbol=R_exec, symbols=len(msg), max_modes=max_modes, policy=policy,
+        rng=np.random.default_rng(seed_sequence(seed, 1)), threshold=threshold, Q=Q, R=R, estimator=estimator,
+        isam2_settings=isam2_settings,
+    )  # fmt: skip
+    for z in init_obs:
+        rx.observe_stationary(z)
+    header = episode_header(codebook, world, Q, R, init_obs)
+    beliefs = [rx.belief]
+    states = [world.true_state()]
+    records: list[StepRecord] = []
+    if on_init is not None:
+        on_init(rx.belief)
+    K = len(msg) * R_exec * codebook.n
+    for k in range(K):
+        u = rx.plan()
+        z = world.step(u, np.random.default_rng(seed_sequence(seed, 0, k + 1)))
+        closed = len(rx.symbols)
+        b = rx.step(u, z)
+        beliefs.append(b)
+        states.append(world.true_state())
+        assert rx.last_plan is not None
+        rec = StepRecord(k + 1, u, z, b, rx.last_plan, rx.last_step_seconds)
+        records.append(rec)
+        if on_step is not None:
+            on_step(rec)
+        if on_symbol is not None and len(rx.symbols) > closed:
+            on_symbol(rx.symbols[-1])
+    names = codebook.class_names
+    log = dataclasses.replace(
+        header,
+        controls=np.array([r.u for r in records]),
+        observations=tuple(r.z for r in records),
+        truth_class=names[msg[0]],
+        truth_states=np.array(states),
+        schedule=Schedule(R_exec, len(msg)),
+        truth_message=tuple(names[c] for c in msg),
+    )
+    return MessageResult(log, msg, list(rx.symbols), beliefs, records, policy.name, rx.estimator, rx.restarts)
+
+
+def message_episode(
+    codebook: Codebook,
+    message: Sequence[int],
+    *,
+    world: str = "model",
+    policy: str = "mcts",
+    estimator: str = DEFAULT_ESTIMATOR,
+    executions_per_symbol: int = 1,
+    seed: int | np.random.SeedSequence = 0,
+    camera: Camera | None = None,
+    **options: object,
+) -> MessageResult:
+    """One closed-loop message episode assembled from names (the message twin of ``run_episode``).
+
+    Parameters
+    ----------
+    codebook : Codebook
+    message : sequence of int
+        Class index per symbol.
+    world : {"model", "physics"}
+    policy : {"mcts", "greedy", "random", "stay"}
+    estimator : {"isam2", "ekf"}
+    executions_per_symbol : int
+    seed : int or SeedSequence
+    camera : Camera, optional
+    **options
+        ``max_modes``, ``threshold``, ``isam2_settings``, ``params``, ``on_init``, ``on_step``,
+        ``on_symbol`` of :func:`run_message`.
+
+    Raises
+    ------
+    InputError
+        An unknown name, a bad message or ``R``, a codebook the world cannot fly.
+    """
+    from fg_motioncomm.running.world import make_world
+
+    msg = tuple(int(c) for c in message)
+    if not msg or not all(0 <= c < codebook.M for c in msg):
+        raise InputError(f"message: expected class indices in 0..{codebook.M - 1}, got {list(message)}")
+    R_exec = check_executions_per_symbol(executions_per_symbol)
+    w = make_world(world, codebook, msg[0], camera=camera, message=msg, steps_per_symbol=R_exec * codebook.n)
+    return run_message(
+        codebook, w, policy, msg, executions_per_symbol=R_exec, estimator=estimator, seed=seed, **options
+    )  # type: ignore[arg-type]
+
+
+# ----------------------------------------------------------------------------- replay
+
+
+def replay_message(
+    log: EpisodeLog,
+    estimator: str = DEFAULT_ESTIMATOR,
+    isam2_settings: ISAM2Settings | None = None,
+    *,
+    threshold: float = DECISION_THRESHOLD,
+    max_modes: int = MAX_MODES,
+    prior: GaussianMixtureBelief | None = None,
+    on_step: Callable[[GaussianMixtureBelief], None] | None = None,
+) -> tuple[list[SymbolDecoding], list[GaussianMixtureBelief], list[float], tuple[tuple[int, int, str], ...]]:
+    """Decode a message log (one with ``schedule``) symbol by symbol, as the closed loop did.
+
+    Returns
+    -------
+    symbols : list of SymbolDecoding
+        Closed symbols (the last may be partial when the log stops inside it; it is then closed
+        with the steps it has).
+    beliefs : list of GaussianMixtureBelief
+        After 0, 1, ..., K global steps.
+    step_seconds : list of float
+    restarts : tuple of (step, hypothesis, message)
+    """
+    if log.schedule is None:
+        raise InputError("schedule: the log is not a message (no schedule)")
+    from fg_motioncomm.running.replay import initial_belief
+
+    start = initial_belief(log) if prior is None else prior
+    rx = MessageReceiver(
+        log.codebook, log.camera, executions_per_symbol=log.schedule.executions_per_symbol,
+        symbols=log.schedule.symbols, max_modes=max_modes, policy=None, threshold=threshold, prior=start, Q=log.Q,
+        R=log.R, estimator=estimator, isam2_settings=isam2_settings,
+    )  # fmt: skip
+    beliefs = [rx.belief]
+    if on_step is not None:
+        on_step(rx.belief)
+    seconds = []
+    for u, z in zip(log.controls, log.observations, strict=True):
+        b = rx.step(u, z)
+        beliefs.append(b)
+        seconds.append(rx.last_step_seconds)
+        if on_step is not None:
+            on_step(b)
+    symbols = list(rx.symbols)
+    if not rx.done and rx.k > len(symbols) * rx.steps_per_symbol:  # stopped inside a symbol
+        cur = rx._rx
+        symbols.append(SymbolDecoding(len(symbols), rx._first_step, cur.k, cur.belief.weights.copy(), rx.decision))
+    return symbols, beliefs, seconds, rx.restarts
+
