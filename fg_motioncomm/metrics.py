@@ -476,3 +476,79 @@ def arm_metrics(
         "decided_shares": {key: d.decided for key, d in at.items()},
         "wrong_decision_shares": {key: d.wrong for key, d in at.items()},
     }
+
+
+def channel_metrics(
+    sent: ArrayLike,
+    decided: ArrayLike,
+    decision_steps: ArrayLike,
+    sender_steps: int,
+    n_classes: int,
+    step_seconds: float = 7.0,
+) -> dict[str, Any]:
+    """The motion channel's figures over the symbols of ``N`` message episodes (``docs/messages.md``).
+
+    Parameters
+    ----------
+    sent : array-like of int, shape (N, L)
+        Class sent per episode and symbol position.
+    decided : array-like of int, shape (N, L)
+        Class decided, ``-1`` for an erasure.
+    decision_steps : array-like, shape (N, L)
+        Steps of the symbol to its decision (``0 .. S``), ``nan`` for an erasure.
+    sender_steps : int
+        Steps flown after the initialisations, all episodes and symbols (``N L S``).
+    n_classes : int
+        ``C``: ``log2 C`` bits per correct symbol.
+    step_seconds : float
+        Duration of a step (s), 7 in the paper's scenario.
+
+    Returns
+    -------
+    dict
+        ``symbols``, ``symbols_correct``, ``symbol_error_rate`` (wrong decisions / symbols),
+        ``erasure_rate`` (erasures / symbols), ``sender_steps``, ``bits_per_minute``
+        (``symbols_correct log2(C) / (sender_steps step_seconds / 60)``), and ``by_position``: per
+        position ``i`` ``{position, symbols, correct, erasures, wrong, steps_median,
+        steps_median_decided}``, where ``steps_median`` counts an erasure as never (``None`` when
+        more than half are erased) and ``steps_median_decided`` is over the decided symbols
+        (``None`` when none).
+    """
+    s = np.asarray(sent, dtype=int)
+    d = np.asarray(decided, dtype=int)
+    st = np.asarray(decision_steps, dtype=float)
+    if s.shape != d.shape or s.shape != st.shape or s.ndim != 2:
+        raise ValueError(
+            f"sent, decided, decision_steps: expected one (N, L) shape, got {s.shape}, {d.shape}, {st.shape}"
+        )
+    total = int(s.size)
+    correct = int(np.sum(d == s))
+    erased = int(np.sum(d < 0))
+    wrong = total - correct - erased
+    minutes = sender_steps * step_seconds / 60.0
+    by_position = []
+    for i in range(s.shape[1]):
+        col = st[:, i]
+        inf = np.where(np.isnan(col), np.inf, col)
+        med = float(np.median(inf)) if col.size else float("inf")
+        dec = col[~np.isnan(col)]
+        by_position.append(
+            {
+                "position": i,
+                "symbols": int(col.size),
+                "correct": int(np.sum(d[:, i] == s[:, i])),
+                "erasures": int(np.sum(d[:, i] < 0)),
+                "wrong": int(np.sum((d[:, i] >= 0) & (d[:, i] != s[:, i]))),
+                "steps_median": None if not np.isfinite(med) else med,
+                "steps_median_decided": float(np.median(dec)) if dec.size else None,
+            }
+        )
+    return {
+        "symbols": total,
+        "symbols_correct": correct,
+        "symbol_error_rate": wrong / total if total else 0.0,
+        "erasure_rate": erased / total if total else 0.0,
+        "sender_steps": int(sender_steps),
+        "bits_per_minute": correct * float(np.log2(n_classes)) / minutes if minutes > 0 else 0.0,
+        "by_position": by_position,
+    }

@@ -42,7 +42,20 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--world", default="model", help=f"world, or comma-separated worlds, from {','.join(WORLDS)} (default: model)"
     )
-    p.add_argument("--steps", type=int, default=30, help="steps after initialisation (default: 30)")
+    p.add_argument("--steps", type=int, default=None, help="steps after initialisation (default: 30)")
+    p.add_argument(
+        "--message-length",
+        type=int,
+        default=None,
+        help="send messages of L symbols (L R n steps) and add the channel metrics to the summary "
+        "(docs/messages.md) (default: none, one class per episode)",
+    )
+    p.add_argument(
+        "--executions-per-symbol",
+        type=int,
+        default=None,
+        help="executions per symbol R of a message run (default: 1)",
+    )
     p.add_argument("--seed", type=int, default=0, help="run seed; episode e uses child e of it (default: 0)")
     p.add_argument(
         "--workers",
@@ -78,6 +91,19 @@ def _names(value: str, option: str, allowed: tuple[str, ...]) -> tuple[str, ...]
 def _check(args: argparse.Namespace) -> None:
     from fg_motioncomm.errors import InputError
 
+    if args.message_length is None:
+        if args.executions_per_symbol is not None:
+            raise InputError("--executions-per-symbol: applies to a message run (--message-length), which this "
+                             "command does not run")  # fmt: skip
+        args.steps = 30 if args.steps is None else args.steps
+    else:
+        if args.steps is not None:
+            raise InputError("--steps: does not apply with --message-length (a message run has L R n steps)")
+        if args.message_length < 1:
+            raise InputError(f"--message-length: must be at least 1, got {args.message_length}")
+        if args.executions_per_symbol is not None and args.executions_per_symbol < 1:
+            raise InputError(f"--executions-per-symbol: must be at least 1, got {args.executions_per_symbol}")
+        args.steps = 1  # replaced by L R n once the codebook is read
     for opt, value, low in (("--episodes", args.episodes, 1), ("--steps", args.steps, 1)):
         if value < low:
             raise InputError(f"{opt}: must be at least {low}, got {value}")
@@ -112,14 +138,20 @@ def run(args: argparse.Namespace) -> int:
     from fg_motioncomm.running.experiment import ExperimentConfig, run_experiment
 
     codebook, _ = load_checked_codebook(args.codebook)
+    R = args.executions_per_symbol or 1
+    if args.message_length is not None:
+        args.steps = args.message_length * R * codebook.n
     if "physics" in worlds:  # refuse a codebook the physics world cannot fly before any work
         from fg_motioncomm.running.world import make_world
 
         for m in range(codebook.M):
             make_world("physics", codebook, m)
+        if args.message_length is not None:  # a message flies every class in one plane
+            make_world("physics", codebook, 0, message=tuple(range(codebook.M)), steps_per_symbol=R * codebook.n)
     config = ExperimentConfig(
         codebook=codebook, episodes=args.episodes, policies=policies, estimators=estimators, worlds=worlds,
         steps=args.steps, seed=args.seed, iterations=args.iterations, codebook_spec=str(args.codebook),
+        message_length=args.message_length, executions_per_symbol=R,
     )  # fmt: skip
     err = sys.stderr
     progress = Progress(err)
@@ -171,6 +203,11 @@ def run(args: argparse.Namespace) -> int:
     progress.close()
     summary = summarise_run(args.out)
     print(format_table(headline_rows(summary)))
+    for arm in summary["arms"]:
+        if "channel" in arm:
+            from fg_motioncomm.reporting.tables import channel_line
+
+            print(channel_line(arm))
     if summary["skipped"]:
         n = len(summary["skipped"])
         print(f"skipped (initialisation or estimator failed): {n} arm episodes, listed in summary.json")

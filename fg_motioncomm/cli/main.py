@@ -21,6 +21,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "compare": ("compare_cmd", "replay episode logs with several estimators and compare them"),
     "codebook": ("codebook_cmd", "check a trajectory codebook (can the model decode it?) or show it"),
     "run": ("run_cmd", "run one closed-loop episode (plan, act, observe, update) and write a fgmc-episode/1 log"),
+    "send": ("send_cmd", "send a text as a symbol stream in one closed-loop episode and print what was decoded"),
     "bench": ("bench_cmd", "benchmark belief updates (median of repeated runs)"),
     "render": ("render_cmd", "draw an episode log: camera view per step (GIF/MP4) and a top-down plot (PNG)"),
     "experiment": ("experiment_cmd", "paired evaluation: episodes x policies x estimators x worlds (resumable)"),

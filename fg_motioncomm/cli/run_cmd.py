@@ -34,8 +34,17 @@ def add_episode_arguments(p: argparse.ArgumentParser, world_default: str) -> Non
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``fgmc run``."""
     from fg_motioncomm.cli.camera_file import add_camera_option
+    from fg_motioncomm.cli.send_cmd import add_message_options
 
     add_episode_arguments(p, "model")
+    p.set_defaults(steps=None)  # 30, or L R n with --message (the help says 30)
+    p.add_argument(
+        "--message",
+        default=None,
+        help="send this list of classes, CLASS,CLASS,..., one symbol each, instead of one class for --steps "
+        "(docs/messages.md) (default: none)",
+    )
+    add_message_options(p)
     add_camera_option(p, "the paper's camera")
     p.add_argument(
         "--out", default=None, help="write the episode as a fgmc-episode/1 log (JSON) (default: not written)"
@@ -54,6 +63,8 @@ def check_episode_arguments(args: argparse.Namespace):
     from fg_motioncomm.running.verdict import check_threshold
 
     check_seed(args.seed)
+    if args.steps is None:
+        args.steps = 30
     if args.steps < 1:
         raise InputError(f"--steps: must be at least 1, got {args.steps}")
     check_estimator(args.estimator)
@@ -66,8 +77,32 @@ def check_episode_arguments(args: argparse.Namespace):
     return isam2_settings_from(args, args.estimator == "isam2")
 
 
+def run_message(args: argparse.Namespace) -> int:
+    """``fgmc run --message``: the message episode of ``fgmc send``, for a list of classes."""
+    from fg_motioncomm.cli.send_cmd import check_flyable, check_message_arguments, finish, prepare, run_message_live
+    from fg_motioncomm.errors import InputError
+    from fg_motioncomm.running.message import parse_message
+
+    for dest, flag in (("steps", "--steps"), ("true_class", "--class")):
+        if getattr(args, dest) is not None:
+            raise InputError(f"{flag}: does not apply with --message (the message sets the classes and the steps)")
+    settings = check_message_arguments(args)
+    codebook, camera = prepare(args)
+    message = parse_message(args.message, codebook)
+    check_flyable(args, codebook, message)
+    result = run_message_live(args, codebook, message, sys.stdout, settings, camera)
+    finish(args, result, codebook, sys.stdout)
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     """Run the episode; prints one table row per step as it is taken, then a summary."""
+    if args.message is not None:
+        return run_message(args)
+    if args.executions_per_symbol is not None:
+        from fg_motioncomm.errors import InputError
+
+        raise InputError("--executions-per-symbol: applies to a message (--message), which this command does not run")
     settings = check_episode_arguments(args)
     import time
 

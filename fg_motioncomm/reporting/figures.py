@@ -35,6 +35,7 @@ LOG_LOSS_FILE = "log_loss.png"
 PLAN_TIME_FILE = "plan_time_table.png"
 FIG8_FILE = "fig8_long_episode.png"
 TABLES_FILE = "tables.md"
+SYMBOL_STEPS_FILE = "symbol_steps.png"
 
 
 def _figure(**kwargs: Any):
@@ -324,7 +325,47 @@ def draw_all(run_dir: str | os.PathLike[str], out_dir: str | os.PathLike[str] | 
         ]
         if records:
             written.append(plot_long_episode(records, dst / FIG8_FILE))
+    if any("channel" in a for a in summary["arms"]):
+        written.append(plot_symbol_steps(summary, dst / SYMBOL_STEPS_FILE))
     return written
+
+
+def plot_symbol_steps(summary: dict[str, Any], path: str | os.PathLike[str]) -> Path:
+    """Per-symbol steps to a decision by position in the message, and the erasure and error shares (message runs).
+
+    Left: the median steps to the decision of the symbols decided at each position (solid) and
+    the median with an erasure counted as never (dashed, drawn where at most half are erased).
+    Right: the share of the symbols at each position that are erased and that are wrong.
+    """
+    fig = _figure(figsize=(10, 3.8))
+    ax1, ax2 = fig.subplots(1, 2)
+    arms = [a for a in summary["arms"] if "channel" in a]
+    for k, arm in enumerate(arms):
+        rows = arm["channel"]["by_position"]
+        x = np.array([r["position"] + 1 for r in rows])
+        style = _style(arm, k)
+        label = f"{_label(arm, summary)} ({arm['world']})" if len(_worlds(summary)) > 1 else _label(arm, summary)
+        med = [np.nan if r["steps_median_decided"] is None else r["steps_median_decided"] for r in rows]
+        allm = [np.nan if r["steps_median"] is None else r["steps_median"] for r in rows]
+        ax1.plot(x, med, marker="o", label=f"{label}: decided", **style)
+        ax1.plot(x, allm, marker="x", color=style["color"], ls="--", alpha=0.6, label=f"{label}: erasure = never")
+        n = np.array([max(r["symbols"], 1) for r in rows])
+        ax2.plot(x, np.array([r["erasures"] for r in rows]) / n, marker="o", label=f"{label}: erased", **style)
+        ax2.plot(x, np.array([r["wrong"] for r in rows]) / n, marker="s", color=style["color"], ls=":",
+                 label=f"{label}: wrong")  # fmt: skip
+    ch = arms[0]["channel"] if arms else {}
+    S = summary["steps"] // max(1, ch.get("message_length", 1))
+    ax1.set_xlabel("symbol position in the message")
+    ax1.set_ylabel("steps to P > 0.95 (median)")
+    ax1.set_ylim(-0.2, S + 0.5)
+    ax1.set_title(f"steps to a decision ({S} steps per symbol)")
+    ax1.legend(fontsize=7)
+    ax2.set_xlabel("symbol position in the message")
+    ax2.set_ylabel("share of the symbols")
+    ax2.set_ylim(-0.02, 1.02)
+    ax2.set_title("erasures and wrong decisions")
+    ax2.legend(fontsize=7)
+    return _save(fig, path)
 
 
 def plot_paired_differences(results: Sequence[LogComparison], path: str | os.PathLike[str]) -> Path:

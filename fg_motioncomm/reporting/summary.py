@@ -21,7 +21,7 @@ from fg_motioncomm.formats.results import (
     read_results,
     write_summary,
 )
-from fg_motioncomm.metrics import arm_metrics, mean_sem
+from fg_motioncomm.metrics import arm_metrics, channel_metrics, mean_sem
 
 if TYPE_CHECKING:
     from fg_motioncomm.running.compare import LogComparison
@@ -42,7 +42,16 @@ def arm_records(
 
 
 def summarise_arm(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
-    """The ``fgmc-summary/1`` fields of one arm from its records (all with the same ``steps``)."""
+    """The ``fgmc-summary/1`` fields of one arm from its records (all with the same ``steps``).
+
+    Records of a message run (with ``message``) add ``channel`` (:func:`channel_summary`); their
+    per-step metrics describe the first symbol (its ``S + 1`` beliefs, whose true class is the
+    record's ``class``), so that they keep their meaning.
+    """
+    if "message" in records[0]:
+        channel = channel_summary(records)
+        S = records[0]["steps"] // len(records[0]["message"])
+        return {**summarise_arm([first_symbol(r, S) for r in records]), "channel": channel}
     r0 = records[0]
     m = [r["classes"].index(r["class"]) for r in records]
     metrics = arm_metrics(
@@ -64,6 +73,30 @@ def summarise_arm(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
         "iterations": r0.get("iterations"),
         "episode_ids": [r["episode"] for r in records],
     }
+
+
+def first_symbol(record: dict[str, Any], S: int) -> dict[str, Any]:
+    """A message record cut to its first symbol (``S`` steps): a single-class record."""
+    out = {k: v for k, v in record.items() if k not in ("message", "symbols", "executions_per_symbol")}
+    out["steps"] = S
+    for key in ("weights", "entropy", "attitude_error_deg", "position_error"):
+        out[key] = record[key][: S + 1]
+    for key in ("observed", "plan_time_s", "estimator_time_s"):
+        out[key] = record[key][:S]
+    return out
+
+
+def channel_summary(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """The ``channel`` block of a message arm (:func:`~fg_motioncomm.metrics.channel_metrics`)."""
+    names = records[0]["classes"]
+    sent = [[names.index(c) for c in r["message"]] for r in records]
+    decided = [[-1 if s["decided"] is None else names.index(s["decided"]) for s in r["symbols"]] for r in records]
+    steps = [[np.nan if s["step"] is None else s["step"] for s in r["symbols"]] for r in records]
+    flown = sum(s["steps"] for r in records for s in r["symbols"])
+    out = channel_metrics(sent, decided, steps, flown, len(names))
+    out["executions_per_symbol"] = records[0]["executions_per_symbol"]
+    out["message_length"] = len(records[0]["message"])
+    return out
 
 
 def build_summary(config: dict[str, Any], records: Sequence[dict[str, Any]]) -> dict[str, Any]:
@@ -118,6 +151,11 @@ def build_summary(config: dict[str, Any], records: Sequence[dict[str, Any]]) -> 
         "complete": len(inside) == expected,
         "skipped": skipped,
         "classes": list(config["codebook"]["classes"]),
+        **(
+            {"message_length": config["message_length"], "executions_per_symbol": config["executions_per_symbol"]}
+            if config.get("message_length") is not None
+            else {}
+        ),
         "arms": arms,
     }
 

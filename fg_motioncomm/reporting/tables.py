@@ -387,3 +387,17 @@ def closed_loop_summary(result: ClosedLoopResult, elapsed_s: float) -> str:
         f"observation; planning {1e3 * float(np.median(result.plan_seconds)):.2f} ms per step (median), "
         f"episode {elapsed_s:.1f} s"
     )
+
+
+def channel_line(arm: dict[str, Any]) -> str:
+    """One line of a message arm's channel: errors, erasures, goodput and steps to a decision by position."""
+    ch = arm["channel"]
+    pos = ", ".join(
+        "-" if r["steps_median_decided"] is None else f"{r['steps_median_decided']:g}" for r in ch["by_position"]
+    )
+    return (
+        f"channel {arm['policy']}/{arm['estimator']}/{arm['world']}: {ch['symbols']} symbols, "
+        f"{ch['symbols_correct']} right, symbol error rate {100 * ch['symbol_error_rate']:.1f} %, erasures "
+        f"{100 * ch['erasure_rate']:.1f} %, {ch['bits_per_minute']:.2f} bits/minute over {ch['sender_steps']} steps; "
+        f"median steps to a decision by position: {pos}"
+    )

@@ -68,6 +68,13 @@ class ExperimentConfig:
         MCTS iterations per action (default: the paper's 400).
     codebook_spec : str
         How the codebook was given (``"paper"`` or a path); recorded in the summary.
+    message_length : int, optional
+        Send messages of this many symbols instead of one class per episode
+        (:mod:`~fg_motioncomm.running.message`); ``steps`` must then be ``L R n``. Episode ``e``'s
+        message starts with class ``e % M`` (balanced first symbols), the others drawn uniformly
+        from ``seed_sequence(seed, e, 2)``: the same message in every arm.
+    executions_per_symbol : int
+        ``R`` of a message run.
     """
 
     codebook: Codebook
@@ -79,6 +86,18 @@ class ExperimentConfig:
     seed: int = 0
     iterations: int | None = None
     codebook_spec: str = ""
+    message_length: int | None = None
+    executions_per_symbol: int = 1
+
+    def __post_init__(self) -> None:
+        if self.message_length is not None:
+            L, R = int(self.message_length), int(self.executions_per_symbol)
+            if L < 1:
+                raise InputError(f"message_length: must be at least 1, got {self.message_length}")
+            if R < 1:
+                raise InputError(f"executions_per_symbol: must be at least 1, got {self.executions_per_symbol}")
+            if self.steps != L * R * self.codebook.n:
+                raise InputError(f"steps: a message run has L R n = {L * R * self.codebook.n} steps, got {self.steps}")
 
     def to_dict(self) -> dict[str, Any]:
         """Settings as stored in ``experiment.json`` (without its ``format`` tag)."""
@@ -93,6 +112,11 @@ class ExperimentConfig:
             "steps": self.steps,
             "seed": self.seed,
             "iterations": self.iterations,
+            **(
+                {}
+                if self.message_length is None
+                else {"message_length": self.message_length, "executions_per_symbol": self.executions_per_symbol}
+            ),
         }
 
     @classmethod
@@ -108,6 +132,8 @@ class ExperimentConfig:
             seed=int(d["seed"]),
             iterations=d.get("iterations"),
             codebook_spec=str(d.get("codebook_spec", "")),
+            message_length=d.get("message_length"),
+            executions_per_symbol=int(d.get("executions_per_symbol", 1)),
         )
 
     def jobs(self) -> list[ArmJob]:
@@ -116,7 +142,10 @@ class ExperimentConfig:
         Episode-major order keeps an interrupted run's finished episodes paired across arms.
         """
         return [
-            ArmJob(self.codebook, e, p, est, w, self.steps, self.seed, self.iterations)
+            ArmJob(
+                self.codebook, e, p, est, w, self.steps, self.seed, self.iterations, self.message_length,
+                self.executions_per_symbol,
+            )  # fmt: skip
             for e in range(self.episodes)
             for w in self.worlds
             for est in self.estimators
@@ -136,6 +165,8 @@ class ArmJob:
     steps: int
     seed: int
     iterations: int | None = None
+    message_length: int | None = None
+    executions_per_symbol: int = 1
 
     @property
     def key(self) -> ResultKey:
@@ -146,6 +177,21 @@ class ArmJob:
     def class_index(self) -> int:
         """True class of the episode: ``episode % M``."""
         return self.episode % self.codebook.M
+
+    @property
+    def message(self) -> tuple[int, ...] | None:
+        """The episode's message (class indices), ``None`` for a single-class run.
+
+        Symbol 0 is :attr:`class_index`; the others are uniform draws from child ``(e, 2)`` of the
+        run seed (the closed loop uses children ``(e, 0, ...)`` and ``(e, 1)``).
+        """
+        if self.message_length is None:
+            return None
+        from fg_motioncomm.running.closed_loop import seed_sequence
+
+        rng = np.random.default_rng(seed_sequence(self.seed, self.episode, 2))
+        rest = rng.integers(self.codebook.M, size=int(self.message_length) - 1)
+        return (self.class_index, *(int(c) for c in rest))
 
 
 def run_arm_episode(job: ArmJob) -> dict[str, Any]:
@@ -187,11 +233,21 @@ def run_arm_episode(job: ArmJob) -> dict[str, Any]:
     }
     t0 = time.perf_counter()
     params = DPWParams() if job.iterations is None else dataclasses.replace(DPWParams(), iterations=job.iterations)
+    message = job.message
     try:
-        res = run_episode(
-            cb, cb.class_names[m], world=job.world, policy=job.policy, estimator=job.estimator, steps=job.steps,
-            seed=seed_sequence(job.seed, job.episode), params=params,
-        )  # fmt: skip
+        if message is None:
+            res = run_episode(
+                cb, cb.class_names[m], world=job.world, policy=job.policy, estimator=job.estimator, steps=job.steps,
+                seed=seed_sequence(job.seed, job.episode), params=params,
+            )  # fmt: skip
+        else:
+            from fg_motioncomm.running.message import message_episode
+
+            res = message_episode(
+                cb, message, world=job.world, policy=job.policy, estimator=job.estimator,
+                executions_per_symbol=job.executions_per_symbol, seed=seed_sequence(job.seed, job.episode),
+                params=params,
+            )  # fmt: skip
     except (InputError, RuntimeError, np.linalg.LinAlgError) as err:
         # A failed initialisation, or a numerical failure of an estimator: recorded (and counted
         # as skipped in the summary) rather than ending the whole run.
@@ -212,6 +268,10 @@ def run_arm_episode(job: ArmJob) -> dict[str, Any]:
         "episode_s": time.perf_counter() - t0,
         "log": log_relpath(job.key),
     }
+    if message is not None:
+        record["message"] = [cb.class_names[c] for c in message]
+        record["executions_per_symbol"] = job.executions_per_symbol
+        record["symbols"] = [s.to_dict(cb.class_names, c) for s, c in zip(res.symbols, message, strict=True)]
     return {"record": record, "log": episode_to_dict(res.log)}
 
 

@@ -225,9 +225,7 @@ def collapse_modes(
         members = []
         for i in left:
             d = mean[i] - mean[head]
-            if i == head or (
-                np.linalg.norm(d[0:3]) < math.pi and d @ np.linalg.solve(cov[head] + cov[i], d) < gate
-            ):
+            if i == head or (np.linalg.norm(d[0:3]) < math.pi and d @ np.linalg.solve(cov[head] + cov[i], d) < gate):
                 members.append(i)
         left = [i for i in left if i not in members]
         wm = weights[members]
@@ -778,4 +776,3 @@ def replay_message(
         cur = rx._rx
         symbols.append(SymbolDecoding(len(symbols), rx._first_step, cur.k, cur.belief.weights.copy(), rx.decision))
     return symbols, beliefs, seconds, rx.restarts
-

@@ -1,0 +1,232 @@
+"""``fgmc send "TEXT"``: send a text as a symbol stream in a closed-loop episode and print what was decoded.
+
+The text's UTF-8 bytes go out in base ``C`` (``C`` = the codebook's classes), each byte as a
+fixed number of digits, most significant first, digit ``d`` being the codebook's ``d``-th class
+(``docs/messages.md``). ``fgmc run --message`` runs the same episode for a list of classes;
+both print the step table, a line per symbol as it closes and the decoded message.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import TYPE_CHECKING, TextIO
+
+if TYPE_CHECKING:
+    from fg_motioncomm.estimators.isam2 import ISAM2Settings
+    from fg_motioncomm.formats.codebook import Codebook
+    from fg_motioncomm.models.camera import Camera
+    from fg_motioncomm.running.message import MessageResult
+
+#: Mark of an erased symbol in the printed message.
+ERASED = "_"
+
+
+def add_message_options(p: argparse.ArgumentParser) -> None:
+    """``--executions-per-symbol``: how long each symbol is flown."""
+    p.add_argument(
+        "--executions-per-symbol",
+        type=int,
+        default=None,
+        help="executions of the trajectory per symbol, R (R n steps per symbol) (default: 1)",
+    )
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Options of ``fgmc send``."""
+    from fg_motioncomm.cli.camera_file import add_camera_option
+    from fg_motioncomm.cli.options import add_estimator_option, add_isam2_options, add_mcts_options
+    from fg_motioncomm.cli.options import add_threshold_option as add_threshold
+    from fg_motioncomm.cli.run_cmd import POLICIES
+
+    p.add_argument("text", help="the text to send (its UTF-8 bytes in base C)")
+    p.add_argument("--world", choices=["model", "physics"], default="model", help="world (default: model)")
+    p.add_argument("--policy", choices=POLICIES, default="mcts", help="receiver policy (default: mcts)")
+    add_estimator_option(p, "running estimator")
+    p.add_argument(
+        "--codebook", default="paper", help="codebook file or built-in name: paper, separable (default: paper)"
+    )
+    add_message_options(p)
+    p.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
+    add_threshold(p)
+    add_mcts_options(p)
+    add_isam2_options(p)
+    add_camera_option(p, "the paper's camera")
+    p.add_argument(
+        "--out", default=None, help="write the episode as a fgmc-episode/1 log (JSON) (default: not written)"
+    )
+    p.add_argument("--quiet", action="store_true", help="print only the symbols and the decoded text")
+
+
+def executions_from(args: argparse.Namespace) -> int:
+    """``--executions-per-symbol``, checked (1 when not given)."""
+    from fg_motioncomm.errors import InputError
+
+    R = 1 if args.executions_per_symbol is None else args.executions_per_symbol
+    if R < 1:
+        raise InputError(f"--executions-per-symbol: must be at least 1, got {R}")
+    return R
+
+
+def symbol_line(codebook: Codebook, sym, sent: int | None) -> str:
+    """``symbol 3/12: sent narrow -> narrow at step 2 (P = 0.97), right`` or ``... -> erased (...)``."""
+    names = codebook.class_names
+    head = f"symbol {sym.index + 1}: "
+    head += "" if sent is None else f"sent {names[sent]} -> "
+    d = sym.decision
+    if d is None:
+        m = int(sym.posterior.argmax())
+        return head + f"erased (most probable {names[m]}, P = {sym.posterior[m]:.2f} at its end)"
+    verdict = "" if sent is None else (", right" if d.class_index == sent else ", WRONG")
+    return head + f"{d.class_name} at step {d.step} (P = {d.probability:.3f}){verdict}"
+
+
+def message_summary(codebook: Codebook, result: MessageResult) -> str:
+    """The decoded symbols (erasures ``_``), the counts and the goodput of the episode."""
+    import math
+
+    names = codebook.class_names
+    decoded = ",".join(ERASED if d is None else names[d] for d in result.decoded)
+    L, K = len(result.message), len(result.steps)
+    right = result.symbols_correct
+    wrong = L - right - result.erasures
+    minutes = K * 7.0 / 60.0
+    rate = right * math.log2(codebook.M) / minutes if minutes else 0.0
+    return (
+        f"decoded: {decoded}\n"
+        f"{L} symbols: {right} right, {wrong} wrong, {result.erasures} erased; {K} sender steps "
+        f"({K * 7} s): {rate:.2f} bits per minute"
+    )
+
+
+def run_message_live(
+    args: argparse.Namespace,
+    codebook: Codebook,
+    message: tuple[int, ...],
+    out: TextIO,
+    isam2_settings: ISAM2Settings | None,
+    camera: Camera | None,
+) -> MessageResult:
+    """Run the message episode of ``args``, printing the step table (unless ``--quiet``) and each symbol."""
+    from fg_motioncomm.cli.live import kernel_parts, params_from
+    from fg_motioncomm.cli.progress import announce_compilation
+    from fg_motioncomm.reporting.tables import StepTable
+    from fg_motioncomm.running.message import message_episode
+
+    R = executions_from(args)
+    S = R * codebook.n
+    table = StepTable(codebook.class_names, message[0])
+    announce_compilation(sys.stderr, *kernel_parts(args.policy, (args.estimator,)))
+    names = codebook.class_names
+    print(
+        f"policy {args.policy}, estimator {args.estimator}, world {args.world}, codebook {codebook.name}, "
+        f"{len(message)} symbols x {R} execution(s) = {len(message) * S} steps, seed {args.seed}",
+        file=out,
+    )
+    print(f"message: {','.join(names[c] for c in message)}", file=out, flush=True)
+    if not args.quiet:
+        head = table.header()
+        print(head, file=out)
+        print("-" * len(head), file=out, flush=True)
+
+    def on_init(b) -> None:
+        if not args.quiet:
+            print(table.row(0, None, None, b, None), file=out, flush=True)
+
+    def on_step(rec) -> None:
+        if not args.quiet:
+            print(table.row(rec.k, rec.u, rec.z, rec.belief, rec.plan.search_time_s), file=out, flush=True)
+
+    def on_symbol(sym) -> None:
+        print(symbol_line(codebook, sym, message[sym.index]), file=out, flush=True)
+        if sym.index + 1 < len(message):
+            table.true_index = message[sym.index + 1]
+
+    from fg_motioncomm.metrics import DECISION_THRESHOLD
+
+    return message_episode(
+        codebook, message, world=args.world, policy=args.policy, estimator=args.estimator,
+        executions_per_symbol=R, seed=args.seed, camera=camera, params=params_from(args), on_init=on_init,
+        on_step=on_step, on_symbol=on_symbol, isam2_settings=isam2_settings,
+        threshold=getattr(args, "threshold", DECISION_THRESHOLD),
+    )  # fmt: skip
+
+
+def check_message_arguments(args: argparse.Namespace):
+    """Checks shared by ``send`` and ``run --message``; returns the ``ISAM2Settings``."""
+    import math
+
+    from fg_motioncomm.cli.options import MCTS_FLAGS, check_seed, isam2_settings_from, refuse_unused
+    from fg_motioncomm.errors import InputError
+    from fg_motioncomm.running.replay import check_estimator
+    from fg_motioncomm.running.verdict import check_threshold
+
+    check_seed(args.seed)
+    executions_from(args)
+    check_estimator(args.estimator)
+    check_threshold(args.threshold)
+    refuse_unused(args, MCTS_FLAGS, args.policy == "mcts", "the mcts policy")
+    if args.iterations is not None and args.iterations < 1:
+        raise InputError(f"--iterations: must be at least 1, got {args.iterations}")
+    if args.max_time is not None and not (math.isfinite(args.max_time) and args.max_time > 0):
+        raise InputError(f"--max-time: must be a positive number of seconds, got {args.max_time}")
+    return isam2_settings_from(args, args.estimator == "isam2")
+
+
+def finish(args: argparse.Namespace, result: MessageResult, codebook: Codebook, out: TextIO) -> None:
+    """Print the summary and write ``--out``."""
+    print(message_summary(codebook, result), file=out)
+    if args.out:
+        from fg_motioncomm.formats.episode import save_episode
+
+        save_episode(result.log, args.out)
+        print(f"wrote {args.out}", file=out)
+
+
+def prepare(args: argparse.Namespace):
+    """Output path, camera and codebook of a message command (checked before any work)."""
+    from fg_motioncomm.cli.camera_file import calibration_from, note_distortion
+    from fg_motioncomm.formats.codebook_check import load_checked_codebook
+    from fg_motioncomm.formats.jsonio import check_output_path
+
+    if args.out is not None:
+        check_output_path(args.out, "out")
+    calibration = calibration_from(args)
+    codebook, _ = load_checked_codebook(args.codebook)
+    note_distortion(calibration, "the world simulates its ideal pinhole (pixels as undistorted detections)")
+    camera = None if calibration is None else calibration.camera()
+    return codebook, camera
+
+
+def check_flyable(args: argparse.Namespace, codebook: Codebook, message: tuple[int, ...]) -> None:
+    """Refuse, before any work, a message the world cannot fly (the physics world's one vertical plane)."""
+    from fg_motioncomm.running.world import make_world
+
+    make_world(args.world, codebook, message[0], message=message, steps_per_symbol=executions_from(args) * codebook.n)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Send the text; print the symbols as they are decoded, then the decoded text."""
+    settings = check_message_arguments(args)
+    from fg_motioncomm.errors import InputError
+    from fg_motioncomm.running.message import digits_per_byte, text_from_symbols, text_to_symbols
+
+    if not args.text:
+        raise InputError("text: expected a non-empty text, got ''")
+    codebook, camera = prepare(args)
+    message = text_to_symbols(args.text, codebook.M)
+    check_flyable(args, codebook, message)
+    out = sys.stdout
+    data = args.text.encode("utf-8")
+    D = digits_per_byte(codebook.M)
+    print(
+        f"text {args.text!r}: {len(data)} bytes ({' '.join(str(b) for b in data)}), {D} base-{codebook.M} digits per "
+        f"byte -> {len(message)} symbols",
+        file=out,
+    )
+    result = run_message_live(args, codebook, message, out, settings, camera)
+    text = text_from_symbols(result.decoded, codebook.M)
+    finish(args, result, codebook, out)
+    verdict = "right" if text == args.text else "NOT the text sent"
+    print(f"decoded text: {text!r} ({verdict}; U+FFFD marks a byte with an erased or impossible digit)", file=out)
+    return 0
