@@ -24,11 +24,97 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "scenario's start (docs/cli.md)",
     )
     check.add_argument("codebook", help=CODEBOOK_HELP)
+    analyze_help = "how distinguishable the classes are from where the receiver may stand: ambiguity map, confusions"
+    analyze = sub.add_parser("analyze", help=analyze_help, description=analyze_help + " (docs/messages.md)")
+    analyze.add_argument("codebook", help=CODEBOOK_HELP)
+    analyze.add_argument("--out", default=None, help="draw the ambiguity map to this PNG (default: not drawn)")
+    analyze.add_argument("--grid", type=int, default=9, help="viewpoints per side of the map's grid (default: 9)")
+    design_help = "design a codebook for messages: classes as distinguishable as possible from the start region"
+    design = sub.add_parser("design", help=design_help, description=design_help + " (docs/messages.md)")
+    design.add_argument("--classes", type=int, required=True, help="number of classes C (required)")
+    design.add_argument("--waypoints", type=int, required=True, help="waypoints per class, n + 1 >= 4 (required)")
+    design.add_argument(
+        "--extent", type=float, default=1.6, help="side of the square the waypoints stay in, metres (default: 1.6)"
+    )
+    design.add_argument("--seed", type=int, default=0, help="seed of the optimisation (default: 0)")
+    design.add_argument(
+        "--iterations", type=int, default=400, help="waypoint moves the optimisation tries (default: 400)"
+    )
+    design.add_argument("--out", required=True, help="the fgmc-codebook/1 file to write (required)")
+
+
+def run_analyze(args: argparse.Namespace) -> int:
+    """``fgmc codebook analyze``: the steps proxy at the nominal start, the confusions, the map."""
+    import numpy as np
+
+    from fg_motioncomm.errors import InputError
+    from fg_motioncomm.formats.codebook_check import load_checked_codebook
+    from fg_motioncomm.formats.jsonio import check_output_path
+
+    if args.grid < 2:
+        raise InputError(f"--grid: must be at least 2, got {args.grid}")
+    if args.out is not None:
+        check_output_path(args.out, "out")
+    cb, _ = load_checked_codebook(args.codebook)
+    from fg_motioncomm.running.design import analyze_codebook
+
+    amap = analyze_codebook(cb, grid=args.grid)
+    names = cb.class_names
+    print(f"codebook {cb.name}: {cb.M} classes, {cb.n + 1} waypoints each ({cb.n} steps per execution)")
+    print(f"expected steps to a 0.95 decision from the nominal start (proxy, median over classes): "
+          f"{amap.nominal_steps:.1f}")  # fmt: skip
+    E = amap.evidence
+    off = ~np.eye(cb.M, dtype=bool)
+    a, b = np.unravel_index(np.argmin(np.where(off, E, np.inf)), E.shape)
+    print(f"least evidence per execution: {names[a]} sent vs {names[b]}: {E[a, b]:.2f} nats")
+    width = max(6, *(len(n) + 1 for n in names))
+    print("confusion proxy softmax(-E) after one execution from the nominal start (row: sent, column: preferred):")
+    print(" " * width + "".join(f"{n:>{width}}" for n in names))
+    for i, n in enumerate(names):
+        print(f"{n:<{width}}" + "".join(f"{p:>{width}.3f}" for p in amap.confusion[i]))
+    finite = amap.steps[np.isfinite(amap.steps)]
+    if finite.size:
+        blind = int(np.sum(~np.isfinite(amap.steps)))
+        print(f"over the {args.grid} x {args.grid} viewpoints: proxy steps {finite.min():.1f} to {finite.max():.1f} "
+              f"(median {np.median(finite):.1f}); {blind} without evidence")  # fmt: skip
+    if args.out is not None:
+        from fg_motioncomm.reporting.plots import plot_ambiguity_map
+
+        plot_ambiguity_map(cb, amap, args.out)
+        print(f"wrote {args.out}")
+    return 0
+
+
+def run_design(args: argparse.Namespace) -> int:
+    """``fgmc codebook design``: optimise, check, write."""
+    from fg_motioncomm.cli.options import check_seed
+    from fg_motioncomm.formats.codebook import save_codebook
+    from fg_motioncomm.formats.jsonio import check_output_path
+
+    check_seed(args.seed)
+    check_output_path(args.out, "out")
+    from fg_motioncomm.running.design import design_codebook
+
+    result = design_codebook(
+        args.classes, args.waypoints, extent=args.extent, seed=args.seed, iterations=args.iterations
+    )
+    cb = result.codebook
+    save_codebook(cb, args.out)
+    print(f"codebook {cb.name}: {cb.M} classes, {cb.n + 1} waypoints each in the plane x = 0, within "
+          f"{args.extent:g} m; union bound on the symbol error {result.union_bound:.3g}, least evidence "
+          f"{result.min_evidence:.2f} nats per execution ({result.iterations} moves tried)")  # fmt: skip
+    print(f"wrote {args.out}")
+    return 0
 
 
 def run(args: argparse.Namespace) -> int:
     """Check the codebook; ``show`` then prints the waypoint table and writes the drawing."""
     from fg_motioncomm.formats.codebook_check import load_checked_codebook
+
+    if args.action == "analyze":
+        return run_analyze(args)
+    if args.action == "design":
+        return run_design(args)
 
     if args.action == "check":
         cb, report = load_checked_codebook(args.codebook)

@@ -90,6 +90,15 @@ def run(args: argparse.Namespace) -> int:
                 result = run_replay()
     finally:
         progress.close()
+    if result.symbols is not None:  # a message log: the per-symbol decisions, then the verdict on the last
+        from fg_motioncomm.cli.send_cmd import symbol_line
+
+        sent = [log.codebook.index(c) for c in log.truth_message] if log.truth_message is not None else None
+        for sym in result.symbols:
+            print(symbol_line(log.codebook, sym, None if sent is None else sent[sym.index]), file=table_stream)
+        names = log.codebook.class_names
+        decoded = ",".join("_" if s.decoded is None else names[s.decoded] for s in result.symbols)
+        print(f"decoded: {decoded}", file=table_stream)
     print(replay_summary(result) if args.quiet else replay_table(log, result), file=table_stream)
     if writer is not None and not to_stdout:
         print(f"wrote {args.out} ({size_text(writer.bytes_written)})", file=table_stream)

@@ -233,3 +233,43 @@ def plot_probabilities(
     ax2.set_ylim(bottom=0)
     ax2.grid(alpha=0.3)
     return save_figure(fig, path, dpi=110)
+
+
+def plot_ambiguity_map(codebook, amap, path: str | os.PathLike[str]) -> Path:
+    """Draw :class:`~fg_motioncomm.running.design.AmbiguityMap`: the steps proxy over viewpoints, and the confusions.
+
+    Left: expected steps to a 0.95 decision (proxy) from each viewpoint of the grid (top view,
+    trajectory frame; the codebook's plane is the line ``x = 0``), the nominal start marked.
+    Right: the confusion proxy at the nominal start.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib.colors import LogNorm
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(11, 4.5), dpi=110, layout="constrained")
+    ax1, ax2 = fig.subplots(1, 2)
+    steps = np.where(np.isfinite(amap.steps), amap.steps, np.nan)
+    finite = steps[np.isfinite(steps)]
+    norm = LogNorm(vmin=max(float(finite.min()), 0.5), vmax=max(float(finite.max()), 1.0)) if finite.size else None
+    im = ax1.pcolormesh(amap.xs, amap.ys, steps, shading="nearest", cmap="viridis_r", norm=norm)
+    fig.colorbar(im, ax=ax1, label="steps to P > 0.95 (proxy)")
+    W = np.asarray(codebook.waypoints)
+    ax1.plot(W[..., 0].ravel(), W[..., 1].ravel(), "k.", ms=3)
+    c = W.reshape(-1, 3).mean(axis=0)
+    ax1.plot([c[0] - 4.2], [c[1]], "r*", ms=12, label="nominal start")
+    ax1.set_xlabel("x (m)")
+    ax1.set_ylabel("y (m)")
+    ax1.set_aspect("equal")
+    ax1.set_title(f"{codebook.name}: where the classes are hard to tell apart")
+    ax1.legend(loc="lower right", fontsize=8)
+    names = codebook.class_names
+    im2 = ax2.imshow(amap.confusion, cmap="magma_r", vmin=0, vmax=1)
+    ax2.set_xticks(range(len(names)), names, rotation=90, fontsize=7)
+    ax2.set_yticks(range(len(names)), names, fontsize=7)
+    ax2.set_xlabel("preferred")
+    ax2.set_ylabel("sent")
+    ax2.set_title("confusion proxy after one execution (nominal start)")
+    fig.colorbar(im2, ax=ax2)
+    return save_figure(fig, path)

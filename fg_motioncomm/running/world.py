@@ -125,7 +125,9 @@ def make_world(
             raise InputError(f"message: expected class indices in 0..{codebook.M - 1} starting with "
                              f"{true_class_index}, got {list(message)}")  # fmt: skip
         if steps_per_symbol < 1 or steps_per_symbol % codebook.n:
-            raise InputError(f"steps_per_symbol: expected a positive multiple of n = {codebook.n}, got {steps_per_symbol}")
+            raise InputError(
+                f"steps_per_symbol: expected a positive multiple of n = {codebook.n}, got {steps_per_symbol}"
+            )
     flown = {"message": message, "steps_per_symbol": int(steps_per_symbol)}
     if name == "model":
         return ModelWorld(waypoints, int(true_class_index), camera=camera, Q=Q, R=R, **flown)
