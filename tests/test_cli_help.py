@@ -112,7 +112,7 @@ def doc_rows() -> dict[str, str]:
     """``{"demo": "fgmc demo [--out fgmc-demo] ...", "codebook show": ..., "import rosbag": ...}`` from docs/cli.md."""
     rows = {}
     for line in DOCS.read_text().splitlines():
-        m = re.match(r"\| `fgmc ([a-z]+(?: (?:show|check|rosbag))?)(?: |`)(.*?)` \|", line)
+        m = re.match(r"\| `fgmc ([a-z]+(?: (?:show|check|analyze|design|rosbag))?)(?: |`)(.*?)` \|", line)
         if m:
             rows[m.group(1)] = m.group(2).replace("\\|", "|")
     return rows

@@ -1,0 +1,277 @@
+"""Messages (issue 15): symbol streams, the boundary collapse, text <-> symbols, channel metrics, design."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fg_motioncomm.belief import GaussianMixtureBelief
+from fg_motioncomm.cli.main import main
+from fg_motioncomm.errors import InputError
+from fg_motioncomm.formats.codebook import Codebook, load_codebook
+from fg_motioncomm.formats.episode import Schedule, episode_from_dict, episode_to_dict, load_episode
+from fg_motioncomm.metrics import channel_metrics
+from fg_motioncomm.models import message_via
+from fg_motioncomm.running.message import (
+    collapse_modes,
+    message_episode,
+    next_symbol_prior,
+    parse_message,
+    run_message,
+    text_from_symbols,
+    text_to_symbols,
+)
+from fg_motioncomm.running.world import make_world
+from fg_motioncomm.scenario import paper_Q
+
+#: Two classes of 4 waypoints (n = 3), written out so that expected paths need no code under test.
+W2 = np.array(
+    [
+        [[0, 0, 0], [0, 1, 0], [0, 1, 1], [0, 0, 2]],
+        [[0, 0, 0], [0, -1, 0], [0, -1, -1], [0, 0, -2]],
+    ],
+    dtype=float,
+)
+
+
+def test_message_via_crosses_the_shared_waypoint_between_symbols() -> None:
+    msg, S = (0, 1), 6  # R = 2 executions of n = 3 steps
+    via = [message_via(W2, msg, S, k) for k in range(12)]
+    assert [p.tolist() for p in via[0]] == [[0, 0, 0], [0, 1, 0]]
+    assert [p.tolist() for p in via[3]] == [[0, 0, 2], [0, 0, 0], [0, 1, 0]]  # repeated execution, through w[0]
+    assert [p.tolist() for p in via[6]] == [[0, 0, 2], [0, 0, 0], [0, -1, 0]]  # symbol boundary: class 0 -> class 1
+    assert [p.tolist() for p in via[11]] == [[0, -1, -1], [0, 0, -2]]
+    with pytest.raises(ValueError, match="outside the message"):
+        message_via(W2, msg, S, 12)
+
+
+def test_a_one_symbol_message_is_the_single_class_episode_bit_for_bit() -> None:
+    from fg_motioncomm.running.closed_loop import run_episode
+
+    cb = load_codebook("paper")
+    a = message_episode(cb, (1,), estimator="ekf", executions_per_symbol=2, seed=4)
+    b = run_episode(cb, "narrow", estimator="ekf", steps=10, seed=4)
+    assert len(a.beliefs) == len(b.beliefs) == 11
+    for x, y in zip(a.beliefs, b.beliefs, strict=True):
+        assert np.array_equal(x.mean, y.mean) and np.array_equal(x.log_weights, y.log_weights)
+    assert np.array_equal(a.log.controls, b.log.controls)
+
+
+def _belief(means: list[list[float]], var: float, weights: list[float], classes: list[int]) -> GaussianMixtureBelief:
+    mean = np.array(means, dtype=float)
+    cov = np.tile(np.eye(9) * var, (len(means), 1, 1))
+    return GaussianMixtureBelief(mean, cov, np.log(np.array(weights)), 3, np.array(classes), 2)
+
+
+def test_collapse_shifts_every_sender_to_the_shared_waypoint_and_moment_matches() -> None:
+    # class 0 ends at (0, 0, 2), class 1 at (0, 0, -2); both senders 0.1 m above their class's end
+    pose_a = [0.0, 0.0, 0.1, -4.0, 0.0, 0.0]
+    pose_b = [0.0, 0.0, 0.1, -4.0, 0.2, 0.0]
+    b = _belief([pose_a + [0, 0, 2.1], pose_b + [0, 0, -1.9]], 1.0, [0.25, 0.75], [0, 1])
+    mean, cov, lw = collapse_modes(b, W2)
+    assert mean.shape == (1, 9)
+    # by hand: y of the receiver 0.25 * 0 + 0.75 * 0.2 = 0.15; senders both at (0, 0, 0.1)
+    assert mean[0, 4] == pytest.approx(0.15)
+    assert mean[0, 6:9] == pytest.approx([0.0, 0.0, 0.1])
+    # variance of y: 1 + 0.25 * 0.15^2 + 0.75 * 0.05^2 = 1.0075
+    assert cov[0, 4, 4] == pytest.approx(1.0075)
+    assert cov[0, 8, 8] == pytest.approx(1.0)
+    assert np.exp(lw) == pytest.approx([1.0])
+
+
+def test_collapse_keeps_poses_that_differ_and_drops_negligible_ones() -> None:
+    near = [0.0, 0.0, 0.0, -4.0, 0.0, 0.0]
+    far = [0.0, 0.0, 0.0, -4.0, 30.0, 0.0]  # 30 sigma away
+    b = _belief([near + [0, 0, 2], far + [0, 0, -2]], 1.0, [0.6, 0.4], [0, 1])
+    mean, _, lw = collapse_modes(b, W2, max_modes=2)
+    assert mean.shape == (2, 9) and np.exp(lw) == pytest.approx([0.6, 0.4])
+    assert collapse_modes(b, W2, max_modes=1)[0].shape == (1, 9)
+    tiny = _belief([near + [0, 0, 2], far + [0, 0, -2]], 1.0, [1 - 1e-6, 1e-6], [0, 1])
+    assert collapse_modes(tiny, W2, max_modes=2)[0].shape == (1, 9)
+
+
+def test_the_next_prior_gives_every_mode_every_class_at_k_0() -> None:
+    near = [0.0, 0.0, 0.0, -4.0, 0.0, 0.0]
+    far = [0.0, 0.0, 0.0, -4.0, 30.0, 0.0]
+    b = _belief([near + [0, 0, 2], far + [0, 0, -2]], 1.0, [0.6, 0.4], [0, 1])
+    p = next_symbol_prior(b, W2, max_modes=2)
+    assert p.k == 0 and p.n_hypotheses == 4
+    assert p.classes.tolist() == [0, 1, 0, 1]
+    assert np.exp(p.log_weights) == pytest.approx([0.3, 0.3, 0.2, 0.2])
+    assert p.weights == pytest.approx([0.5, 0.5])
+
+
+@pytest.mark.parametrize("estimator", ["ekf", "isam2"])
+def test_later_symbols_decode_when_the_world_is_nearly_noise_free(estimator: str) -> None:
+    """With 1 % of the paper's noise the sent classes are plain; a wrong shift at the boundary would show."""
+    cb = load_codebook("paper")
+    msg = (0, 2, 1, 1, 0)
+    Q = paper_Q() * 0.01
+    w = make_world("model", cb, msg[0], Q=Q, message=msg, steps_per_symbol=2 * cb.n)
+    r = run_message(cb, w, "stay", msg, executions_per_symbol=2, estimator=estimator, seed=1, Q=Q)
+    assert r.decoded[1:] == list(msg[1:])
+    assert len(r.log.controls) == 5 * 2 * cb.n
+
+
+def test_replay_of_a_message_log_reproduces_the_per_symbol_decisions(tmp_path: Path) -> None:
+    from fg_motioncomm.formats.episode import save_episode
+    from fg_motioncomm.running.replay import replay
+
+    cb = load_codebook("paper")
+    r = message_episode(cb, (0, 1, 2), executions_per_symbol=2, seed=2)
+    save_episode(r.log, tmp_path / "m.json")
+    log = load_episode(tmp_path / "m.json")
+    assert log.schedule == Schedule(2, 3) and log.truth_message == ("wide", "narrow", "tilted")
+    rr = replay(log)
+    assert [s.decision for s in rr.symbols] == [s.decision for s in r.symbols]
+    for a, b in zip(rr.symbols, r.symbols, strict=True):
+        assert np.array_equal(a.posterior, b.posterior)
+
+
+def _log_dict() -> dict:
+    cb = load_codebook("paper")
+    r = message_episode(cb, (0, 1), estimator="ekf", seed=0, policy="stay")
+    return episode_to_dict(r.log)
+
+
+def test_message_keys_are_optional_and_checked() -> None:
+    d = _log_dict()
+    assert d["schedule"] == {"executions_per_symbol": 1, "symbols": 2}
+    assert d["truth"]["message"] == ["wide", "narrow"]
+    old = json.loads(json.dumps(d))
+    del old["schedule"], old["truth"]["message"]
+    assert episode_from_dict(old).schedule is None  # a log without them is a single-class log
+    cases = [
+        (lambda x: x.pop("schedule"), "truth.message: given without a schedule"),
+        (lambda x: x["truth"].__setitem__("message", ["wide", "square"]), "truth.message[1]: 'square' is not a class"),
+        (lambda x: x["truth"].__setitem__("message", ["wide"]), "truth.message: expected 2 classes"),
+        (lambda x: x["schedule"].__setitem__("symbols", 1), "steps: 10 steps are more than the schedule's 1 symbols"),
+        (lambda x: x["schedule"].__setitem__("symbols", 0), "schedule.symbols: expected a positive integer, got 0"),
+        (lambda x: x["schedule"].__setitem__("speed", 1), "schedule"),
+        (lambda x: x["truth"].__setitem__("class", "narrow"), "truth.class: 'narrow' is not the message's first"),
+    ]
+    for change, message in cases:
+        bad = json.loads(json.dumps(d))
+        change(bad)
+        with pytest.raises(InputError, match=message.replace("[", r"\[").replace("]", r"\]")):
+            episode_from_dict(bad)
+
+
+def test_text_goes_out_in_base_C_most_significant_digit_first() -> None:
+    # 'H' = 72 = 2 * 27 + 2 * 9, 'I' = 73 = 72 + 1; six base-3 digits per byte (3^5 = 243 < 256 <= 729)
+    assert text_to_symbols("HI", 3) == (0, 0, 2, 2, 0, 0, 0, 0, 2, 2, 0, 1)
+    assert text_to_symbols("HI", 16) == (4, 8, 4, 9)
+    assert text_from_symbols([4, 8, 4, 9], 16) == "HI"
+    assert text_from_symbols([4, None, 4, 9], 16) == "\ufffdI"
+    assert text_from_symbols(list(text_to_symbols("né", 8)), 8) == "né"
+    with pytest.raises(InputError, match="text: expected a non-empty text"):
+        text_to_symbols("", 3)
+
+
+def test_parse_message_names_the_entry_at_fault() -> None:
+    cb = load_codebook("paper")
+    assert parse_message("wide, tilted,wide", cb) == (0, 2, 0)
+    with pytest.raises(InputError, match=r"message: 'square' \(entry 1\) is not a class of codebook"):
+        parse_message("wide,square", cb)
+    with pytest.raises(InputError, match="message: entry 1 of 'wide,,narrow' is empty"):
+        parse_message("wide,,narrow", cb)
+
+
+def test_channel_metrics_count_by_hand() -> None:
+    sent = [[0, 1, 2], [3, 3, 0]]
+    decided = [[0, 1, -1], [3, 2, 0]]  # 4 right, 1 wrong, 1 erased
+    steps = [[4, 2, np.nan], [1, 3, 2]]
+    ch = channel_metrics(sent, decided, steps, sender_steps=30, n_classes=4)
+    assert (ch["symbols"], ch["symbols_correct"]) == (6, 4)
+    assert ch["symbol_error_rate"] == pytest.approx(1 / 6)
+    assert ch["erasure_rate"] == pytest.approx(1 / 6)
+    assert ch["bits_per_minute"] == pytest.approx(4 * 2 / (30 * 7 / 60))  # 2.29 bits per minute
+    pos = ch["by_position"]
+    assert pos[0]["steps_median_decided"] == 2.5 and pos[2]["steps_median_decided"] == 2.0
+    assert pos[2]["steps_median"] is None and pos[2]["erasures"] == 1  # half erased: never
+    assert pos[1]["wrong"] == 1
+
+
+def test_a_message_experiment_summary_has_the_channel(tmp_path: Path) -> None:
+    from fg_motioncomm.reporting.summary import summarise_run
+    from fg_motioncomm.running.experiment import ExperimentConfig, run_experiment
+
+    cb = load_codebook("paper")
+    cfg = ExperimentConfig(cb, 3, ("stay",), ("ekf",), steps=2 * cb.n, message_length=2)
+    run_experiment(cfg, tmp_path / "e", workers=1)
+    s = summarise_run(tmp_path / "e")
+    ch = s["arms"][0]["channel"]
+    assert ch["symbols"] == 6 and ch["sender_steps"] == 30
+    assert len(s["arms"][0]["steps"]) == cb.n + 1  # the per-step metrics are the first symbol's
+    records = [json.loads(line) for line in (tmp_path / "e" / "results.jsonl").read_text().splitlines()]
+    assert [r["message"][0] for r in sorted(records, key=lambda r: r["episode"])] == ["wide", "narrow", "tilted"]
+    with pytest.raises(InputError, match="steps: a message run has L R n = 10 steps"):
+        ExperimentConfig(cb, 3, ("stay",), ("ekf",), steps=30, message_length=2)
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["run", "--message", "wide,square"], "--message: 'square' (entry 1) is not a class"),
+        (["run", "--message", "wide", "--steps", "5"], "--steps: does not apply with --message"),
+        (["run", "--message", "wide", "--class", "wide"], "--class: does not apply with --message"),
+        (["run", "--executions-per-symbol", "2"], "--executions-per-symbol: applies to a message"),
+        (["send", "", "--out", "{tmp}/x.json"], "text: expected a non-empty text"),
+        (["send", "A", "--executions-per-symbol", "0", "--out", "{tmp}/x.json"], "--executions-per-symbol: must be"),
+        (["experiment", "--message-length", "2", "--steps", "9", "--out", "{tmp}/e"], "--steps: does not apply"),
+        (["experiment", "--message-length", "0", "--out", "{tmp}/e"], "--message-length: must be at least 1"),
+        (["codebook", "design", "--classes", "1", "--waypoints", "5", "--out", "{tmp}/c.json"], "--classes: must be"),
+    ],
+)
+def test_bad_message_input_is_one_line_and_writes_nothing(
+    argv: list[str], message: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main([a.replace("{tmp}", str(tmp_path)) for a in argv]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0], err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_send_then_replay_prints_the_same_symbols(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    log = tmp_path / "send.json"
+    argv = ["send", "A", "--codebook", "separable", "--estimator", "ekf", "--policy", "stay", "--quiet"]
+    assert main(argv + ["--out", str(log)]) == 0
+    sent = capsys.readouterr().out
+    assert "text 'A': 1 bytes (65)" in sent and "decoded text:" in sent
+    assert main(["replay", str(log), "--estimator", "ekf", "--quiet"]) == 0
+    replayed = capsys.readouterr().out
+    symbol_lines = [line for line in sent.splitlines() if line.startswith(("symbol ", "decoded: "))]
+    assert symbol_lines and symbol_lines == [
+        line for line in replayed.splitlines() if line.startswith(("symbol ", "decoded: "))
+    ]
+
+
+def test_design_is_seeded_valid_and_better_than_its_start() -> None:
+    from fg_motioncomm.formats.codebook_check import check_codebook
+    from fg_motioncomm.running.design import design_codebook
+
+    a = design_codebook(4, 4, extent=1.2, seed=3, iterations=40)
+    b = design_codebook(4, 4, extent=1.2, seed=3, iterations=40)
+    start = design_codebook(4, 4, extent=1.2, seed=3, iterations=0)
+    W = np.asarray(a.codebook.waypoints)
+    assert np.array_equal(W, np.asarray(b.codebook.waypoints))
+    assert isinstance(a.codebook, Codebook) and check_codebook(a.codebook)
+    assert np.all(W[:, 0] == 0.0) and np.all(W[..., 0] == 0.0)  # shared first waypoint, one vertical plane
+    assert np.max(np.abs(W)) <= 0.6 + 1e-12
+    assert a.union_bound < start.union_bound
+    make_world("physics", a.codebook, 0, message=(0, 1, 2, 3), steps_per_symbol=3)  # flyable in the physics world
+
+
+def test_analyze_orders_a_separable_codebook_before_a_look_alike_one() -> None:
+    """The proxy must say that the look-alike paper codebook needs more steps than the separable one."""
+    from fg_motioncomm.running.design import analyze_codebook
+
+    paper = analyze_codebook(load_codebook("paper"), grid=2)
+    separable = analyze_codebook(load_codebook("separable"), grid=2)
+    assert separable.nominal_steps < paper.nominal_steps
+    assert paper.confusion.sum(axis=1) == pytest.approx(np.ones(3))
+    assert math.isfinite(paper.nominal_steps)
