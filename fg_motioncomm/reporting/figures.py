@@ -334,7 +334,7 @@ def plot_symbol_steps(summary: dict[str, Any], path: str | os.PathLike[str]) -> 
     """Per-symbol steps to a decision by position in the message, and the erasure and error shares (message runs).
 
     Left: the median steps to the decision of the symbols decided at each position (solid) and
-    the median with an erasure counted as never (dashed, drawn where at most half are erased).
+    the median with an erasure counted as never (dotted, drawn where at most half are erased).
     Right: the share of the symbols at each position that are erased and that are wrong.
     """
     fig = _figure(figsize=(10, 3.8))
@@ -347,12 +347,16 @@ def plot_symbol_steps(summary: dict[str, Any], path: str | os.PathLike[str]) -> 
         label = f"{_label(arm, summary)} ({arm['world']})" if len(_worlds(summary)) > 1 else _label(arm, summary)
         med = [np.nan if r["steps_median_decided"] is None else r["steps_median_decided"] for r in rows]
         allm = [np.nan if r["steps_median"] is None else r["steps_median"] for r in rows]
-        ax1.plot(x, med, marker="o", label=f"{label}: decided", **style)
-        ax1.plot(x, allm, marker="x", color=style["color"], ls="--", alpha=0.6, label=f"{label}: erasure = never")
+        color = style["color"]
+        ax1.plot(x, med, marker="o", color=color, ls="-", label=f"{label}: decided symbols")
+        ax1.plot(x, allm, marker="x", color=color, ls=":", alpha=0.7, label=f"{label}: erasure counted as never")
         n = np.array([max(r["symbols"], 1) for r in rows])
-        ax2.plot(x, np.array([r["erasures"] for r in rows]) / n, marker="o", label=f"{label}: erased", **style)
-        ax2.plot(x, np.array([r["wrong"] for r in rows]) / n, marker="s", color=style["color"], ls=":",
+        ax2.plot(x, np.array([r["erasures"] for r in rows]) / n, marker="o", color=color, ls="-",
+                 label=f"{label}: erased")  # fmt: skip
+        ax2.plot(x, np.array([r["wrong"] for r in rows]) / n, marker="s", color=color, ls=":",
                  label=f"{label}: wrong")  # fmt: skip
+        ax1.set_xticks(x)
+        ax2.set_xticks(x)
     ch = arms[0]["channel"] if arms else {}
     S = summary["steps"] // max(1, ch.get("message_length", 1))
     ax1.set_xlabel("symbol position in the message")

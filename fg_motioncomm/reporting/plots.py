@@ -240,7 +240,8 @@ def plot_ambiguity_map(codebook, amap, path: str | os.PathLike[str]) -> Path:
 
     Left: expected steps to a 0.95 decision (proxy) from each viewpoint of the grid (top view,
     trajectory frame; the codebook's plane is the line ``x = 0``), the nominal start marked.
-    Right: the confusion proxy at the nominal start.
+    Right: the pairwise evidence ``E[a, b]`` per execution at the nominal start (dark: easily
+    confused; the confusion proxy is ``softmax_b(-E[a, b])``).
     """
     import matplotlib
 
@@ -265,11 +266,12 @@ def plot_ambiguity_map(codebook, amap, path: str | os.PathLike[str]) -> Path:
     ax1.set_title(f"{codebook.name}: where the classes are hard to tell apart")
     ax1.legend(loc="lower right", fontsize=8)
     names = codebook.class_names
-    im2 = ax2.imshow(amap.confusion, cmap="magma_r", vmin=0, vmax=1)
+    E = np.where(np.eye(len(names), dtype=bool), np.nan, np.maximum(amap.evidence, 1e-3))
+    im2 = ax2.imshow(E, cmap="magma", norm=LogNorm(vmin=max(np.nanmin(E), 1e-3), vmax=max(np.nanmax(E), 1e-2)))
     ax2.set_xticks(range(len(names)), names, rotation=90, fontsize=7)
     ax2.set_yticks(range(len(names)), names, fontsize=7)
-    ax2.set_xlabel("preferred")
+    ax2.set_xlabel("confused with")
     ax2.set_ylabel("sent")
-    ax2.set_title("confusion proxy after one execution (nominal start)")
+    ax2.set_title("pairwise evidence per execution at the nominal start (nats)")
     fig.colorbar(im2, ax=ax2)
     return save_figure(fig, path)

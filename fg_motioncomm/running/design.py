@@ -21,9 +21,10 @@ facing the start (the physics world's sender flies one vertical plane), inside a
 shrinking geometrically). The result is judged by simulation (``fgmc experiment``), not by ``U``.
 
 **The analysis** maps ``E`` over a grid of viewpoints: the expected steps to a 0.95 decision
-proxy ``n * l* / min_{b != a} E[a, b]`` (``l* = ln(0.95 / 0.05) + ln(M - 1)``, the evidence a
-decision needs against the closest class), the median over the sent classes, and the pairwise
-confusion proxy ``softmax_b(-E[a, b])`` at the nominal start.
+proxy, the step at which the evidence against the closest class reaches
+``l* = ln(0.95 / 0.05) + ln(M - 1)`` (the evidence a decision needs; beyond one execution,
+extrapolated at its mean rate), the median over the sent classes (:func:`steps_proxy`), and the
+pairwise confusion proxy ``softmax_b(-E[a, b])`` at the nominal start.
 """
 
 from __future__ import annotations
@@ -100,8 +101,11 @@ def symbol_evidence(
     camera: Camera | None = None,
     Q: ArrayLike | None = None,
     R: ArrayLike | None = None,
+    per_step: bool = False,
 ) -> Array:
     """``E[a, b]`` (M, M), nats: the evidence one execution of class ``a`` gives over ``b`` (module docstring).
+
+    With ``per_step``, the evidence after each of the execution's steps, shape (n, M, M).
 
     Parameters
     ----------
@@ -125,14 +129,14 @@ def symbol_evidence(
     mean = np.tile(np.concatenate([r0, W[0, 0]]), (M, 1))
     cov = np.tile(np.asarray(P0, dtype=float), (M, 1, 1))
     u = np.zeros(6)
-    E = np.zeros((M, M))
+    E = np.zeros((n, M, M))
     for a in range(M):
         b = GaussianMixtureBelief(mean, cov, np.full(M, -math.log(M)), 0)
         for k in range(n):
             z, depth = observe(np.concatenate([r0, W[a, k + 1]]), camera)
             b = ekf.step(b, u, z if camera.inside(z, depth) else None)
-        E[a] = b.log_weights[a] - b.log_weights
-    return E
+            E[k, a] = b.log_weights[a] - b.log_weights
+    return E if per_step else E[-1]
 
 
 def union_bound(E: ArrayLike) -> float:
@@ -276,16 +280,29 @@ class AmbiguityMap:
     nominal_steps: float
 
 
-def steps_proxy(E: ArrayLike, n: int, threshold: float = PROXY_THRESHOLD) -> float:
-    """``median_a n l* / min_{b != a} E[a, b]``: expected steps to a ``threshold`` decision from ``E`` (M, M)."""
-    E = np.asarray(E, dtype=float)
-    M = E.shape[0]
+def steps_proxy(E_steps: ArrayLike, threshold: float = PROXY_THRESHOLD) -> float:
+    """Expected steps to a ``threshold`` decision from the per-step evidence ``E_steps`` (n, M, M).
+
+    For each class sent, the first step (fractional, linear between steps, extrapolated at the
+    execution's mean rate beyond it) at which the evidence against its closest class reaches
+    ``l* = ln(threshold / (1 - threshold)) + ln(M - 1)``; the median over the classes.
+    """
+    E = np.asarray(E_steps, dtype=float)
+    n, M = E.shape[0], E.shape[1]
     need = math.log(threshold / (1.0 - threshold)) + math.log(max(M - 1, 1))
-    off = np.where(np.eye(M, dtype=bool), np.inf, E)
-    worst = off.min(axis=1)
-    with np.errstate(divide="ignore"):
-        steps = np.where(worst > 0, n * need / np.maximum(worst, 1e-300), np.inf)
-    return float(np.median(steps))
+    worst = np.where(np.eye(M, dtype=bool)[None], np.inf, E).min(axis=2)  # (n, M)
+    out = []
+    for a in range(M):
+        curve = np.concatenate([[0.0], worst[:, a]])
+        hit = np.flatnonzero(curve >= need)
+        if hit.size:
+            k = int(hit[0])
+            out.append(k - 1 + (need - curve[k - 1]) / (curve[k] - curve[k - 1]))
+        elif curve[-1] > 0:
+            out.append(n * need / curve[-1])
+        else:
+            out.append(math.inf)
+    return float(np.median(out))
 
 
 def analyze_codebook(
@@ -295,7 +312,8 @@ def analyze_codebook(
 
     The grid spans ``x`` from 1.5 to ``1.5 + 2 half_width`` m in front of the centroid (along -x)
     and ``y`` within ``+- half_width`` m; every viewpoint faces the centroid and starts with the
-    initialisation's covariance at the nominal start.
+    covariance the initialisation leaves there (:func:`init_pose_cov`); where it cannot start,
+    the map is ``inf``.
     """
     if grid < 2:
         raise InputError(f"grid: must be at least 2, got {grid}")
@@ -312,9 +330,15 @@ def analyze_codebook(
             d = np.array([x, y, c[2]]) - c
             yaw = math.atan2(-d[1], -d[0])
             r = np.concatenate([so3_log(so3_exp([0.0, 0.0, yaw])), [x, y, c[2]]])
-            steps[iy, ix] = steps_proxy(symbol_evidence(W, r, P0, camera), codebook.n)
-    E = symbol_evidence(W, nominal, P0, camera)
+            try:
+                P = init_pose_cov(W, r, camera)
+            except InputError:  # the initialisation cannot start from here (the sender not seen)
+                steps[iy, ix] = np.inf
+                continue
+            steps[iy, ix] = steps_proxy(symbol_evidence(W, r, P, camera, per_step=True))
+    E_steps = symbol_evidence(W, nominal, P0, camera, per_step=True)
+    E = E_steps[-1]
     logits = -np.where(np.eye(W.shape[0], dtype=bool), 0.0, E)
     conf = np.exp(logits - logits.max(axis=1, keepdims=True))
     conf /= conf.sum(axis=1, keepdims=True)
-    return AmbiguityMap(xs, ys, steps, E, conf, steps_proxy(E, codebook.n))
+    return AmbiguityMap(xs, ys, steps, E, conf, steps_proxy(E_steps))
