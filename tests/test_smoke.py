@@ -174,3 +174,36 @@ def test_every_command_is_smoke_tested() -> None:
 
     called = set(re.findall(r'fgmc\(\s*"([a-z]+)"', Path(__file__).read_text()))
     assert set(COMMANDS) <= called, f"commands without a smoke test: {sorted(set(COMMANDS) - called)}"
+
+
+DESIGNED = Path(__file__).resolve().parents[1] / "examples" / "codebooks" / "designed-C4-N5.json"
+
+
+@pytest.mark.parametrize("world", ["model", "physics"])
+def test_send_and_run_message(world: str, work: Path) -> None:
+    out = work / f"send-{world}.json"
+    fgmc("send", "A", "--world", world, "--codebook", str(DESIGNED), "--quiet", "--out", str(out))
+    log = episode(out)
+    assert log.schedule is not None and log.schedule.symbols == 4  # 'A' = 65 = 1 0 0 1 in base 4
+    assert log.truth_message == ("s1", "s0", "s0", "s1") and log.K == 4 * 4
+    out2 = work / f"run-message-{world}.json"
+    fgmc("run", "--world", world, "--message", "s2,s3", "--executions-per-symbol", "2", "--codebook", str(DESIGNED),
+         "--estimator", "ekf", "--quiet", "--out", str(out2))  # fmt: skip
+    assert episode(out2).K == 2 * 2 * 4
+    fgmc("replay", str(out2), "--estimator", "ekf", "--quiet")
+
+
+def test_message_experiment_and_codebook_design(work: Path) -> None:
+    run = work / "exp-message"
+    fgmc("experiment", "--codebook", str(DESIGNED), "--episodes", "2", "--policies", "stay", "--estimators", "ekf",
+         "--message-length", "2", "--workers", "1", "--out", str(run), "--quiet")  # fmt: skip
+    summary = validate_summary(json.loads((run / "summary.json").read_text()))
+    assert summary["arms"][0]["channel"]["symbols"] == 4
+    assert is_png(run / "symbol_steps.png")
+    records = read_results(run / "results.jsonl")
+    assert all(len(r["symbols"]) == 2 for r in records)
+    designed = work / "designed.json"
+    fgmc("codebook", "design", "--classes", "3", "--waypoints", "4", "--iterations", "10", "--out", str(designed))
+    fgmc("codebook", "check", str(designed))
+    fgmc("codebook", "analyze", str(designed), "--grid", "2", "--out", str(work / "amap.png"))
+    assert is_png(work / "amap.png")
