@@ -275,3 +275,11 @@ def test_analyze_orders_a_separable_codebook_before_a_look_alike_one() -> None:
     assert separable.nominal_steps < paper.nominal_steps
     assert paper.confusion.sum(axis=1) == pytest.approx(np.ones(3))
     assert math.isfinite(paper.nominal_steps)
+
+
+def test_a_seed_reproduces_a_message_run_bit_for_bit() -> None:
+    cb = load_codebook("paper")
+    a, b = (episode_to_dict(message_episode(cb, (2, 0, 1), estimator="ekf", seed=7).log) for _ in range(2))
+    assert json.dumps(a) == json.dumps(b)
+    c = episode_to_dict(message_episode(cb, (2, 0, 1), estimator="ekf", seed=8).log)
+    assert json.dumps(c) != json.dumps(a)

@@ -190,7 +190,11 @@ def test_send_and_run_message(world: str, work: Path) -> None:
     fgmc("run", "--world", world, "--message", "s2,s3", "--executions-per-symbol", "2", "--codebook", str(DESIGNED),
          "--estimator", "ekf", "--quiet", "--out", str(out2))  # fmt: skip
     assert episode(out2).K == 2 * 2 * 4
-    fgmc("replay", str(out2), "--estimator", "ekf", "--quiet")
+    trace = work / f"trace-message-{world}.json"
+    fgmc("replay", str(out2), "--estimator", "ekf", "--quiet", "--out", str(trace))
+    assert len(trace_from_dict(json.loads(trace.read_text())).beliefs) == 2 * 2 * 4 + 1
+    if world == "model":
+        fgmc("render", str(out2), "--out", str(work / "message.gif"), "--estimator", "ekf")
 
 
 def test_message_experiment_and_codebook_design(work: Path) -> None:

@@ -85,7 +85,10 @@ def run(args: argparse.Namespace) -> int:
         if args.out is None:
             result = run_replay()
         else:
-            with TraceWriter(sys.stdout if to_stdout else args.out, args.estimator, log.codebook.class_names) as w:
+            message = True if log.schedule is not None else None  # symbols may change their layout: trace/2
+            with TraceWriter(
+                sys.stdout if to_stdout else args.out, args.estimator, log.codebook.class_names, message
+            ) as w:
                 writer = w
                 result = run_replay()
     finally:

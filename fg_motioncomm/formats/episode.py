@@ -240,9 +240,7 @@ class EpisodeLog:
                     f"({join_list(cb.class_names)})"
                 )
         if self.truth_class != msg[0]:
-            raise InputError(
-                f"truth.class: {short_repr(self.truth_class)} is not the message's first class {msg[0]!r}"
-            )
+            raise InputError(f"truth.class: {short_repr(self.truth_class)} is not the message's first class {msg[0]!r}")
         object.__setattr__(self, "truth_message", msg)
 
     def _check_prior(self, prior: GaussianMixtureBelief) -> None:

@@ -117,8 +117,11 @@ def trace_to_dict(
     return {"format": fmt, "estimator": str(estimator), "classes": names, "steps": steps}
 
 
-def trace_step(i: int, belief: GaussianMixtureBelief, names: Sequence[str]) -> dict[str, Any]:
+def trace_step(i: int, belief: GaussianMixtureBelief, names: Sequence[str], components: bool = False) -> dict[str, Any]:
     """``steps[i]`` of a ``fgmc-trace/1`` object: the belief after ``i`` steps (see :func:`trace_to_dict`).
+
+    ``components`` writes the ``fgmc-trace/2`` table of components even for one component per
+    class (a message's symbols may change between one and several).
 
     Raises
     ------
@@ -144,7 +147,7 @@ def trace_step(i: int, belief: GaussianMixtureBelief, names: Sequence[str]) -> d
         "mean": {c: mean[m].tolist() for m, c in enumerate(names)},
         "cov": {c: cov[m].tolist() for m, c in enumerate(names)},
     }
-    if not belief.one_per_class:
+    if components or not belief.one_per_class:
         cw = np.exp(belief.log_weights)
         step["components"] = [
             {
@@ -200,8 +203,16 @@ class TraceWriter:
     ...     replay(log, on_step=trace.write, keep_beliefs=False)
     """
 
-    def __init__(self, path: str | os.PathLike[str] | TextIO, estimator: str, class_names: Sequence[str]) -> None:
+    def __init__(
+        self,
+        path: str | os.PathLike[str] | TextIO,
+        estimator: str,
+        class_names: Sequence[str],
+        components: bool | None = None,
+    ) -> None:
         self.path = path if hasattr(path, "write") else Path(path)
+        #: ``True``: always ``fgmc-trace/2`` (a message log); ``None``: the first belief decides
+        self.force_components = components
         self.estimator = str(estimator)
         self.names = [str(c) for c in class_names]
         self.steps = 0
@@ -230,9 +241,10 @@ class TraceWriter:
         """Append the belief after ``self.steps`` steps (``belief.k`` must equal it).
 
         The first belief fixes the format: ``fgmc-trace/1`` for one component per class,
-        ``fgmc-trace/2`` otherwise; every later belief must be of the same kind.
+        ``fgmc-trace/2`` otherwise (or always, with ``components=True``); every later belief
+        must be of the same kind.
         """
-        step = trace_step(self.steps, belief, self.names)
+        step = trace_step(self.steps, belief, self.names, bool(self.force_components))
         if self.steps == 0:
             self._components = "components" in step
             self._head(TRACE_FORMAT_COMPONENTS if self._components else TRACE_FORMAT)

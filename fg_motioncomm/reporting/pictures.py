@@ -63,11 +63,15 @@ class StepPrediction:
         Predicted camera depth (m); ``<= min_depth`` = behind the camera.
     S : ndarray, shape (M, 2, 2) or None
         Innovation covariance (px^2); ``None`` for the prior (k = 0).
+    classes : ndarray of int, shape (M,), or None
+        Class of each predicted component (that of the belief predicted from; after a message's
+        symbol boundary it differs from the next belief's); ``None``: the drawn belief's.
     """
 
     z_hat: Array
     depth: Array
     S: Array | None
+    classes: Array | None = None
 
 
 def predictions(log: EpisodeLog, beliefs: list[GaussianMixtureBelief]) -> list[StepPrediction]:
@@ -77,7 +81,7 @@ def predictions(log: EpisodeLog, beliefs: list[GaussianMixtureBelief]) -> list[S
     out = [StepPrediction(z0, d0, None)]
     for k, u in enumerate(log.controls):
         pred = ekf.predict(beliefs[k], u)
-        out.append(StepPrediction(pred.z_hat, pred.depth, pred.S))
+        out.append(StepPrediction(pred.z_hat, pred.depth, pred.S, beliefs[k].classes))
     return out
 
 
@@ -165,7 +169,7 @@ def annotate_frame(
     img = image.copy()
     names = log.codebook.class_names
     colours = weight_colours(belief.weights)  # per class
-    cls = belief.classes  # component -> class
+    cls = belief.classes if pred.classes is None else pred.classes  # component -> class
     weights = belief.weights[cls]  # each component drawn with its class's probability
     font = cv2.FONT_HERSHEY_SIMPLEX
     drawn: list[tuple[int, tuple[int, int]]] = []

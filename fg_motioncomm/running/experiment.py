@@ -136,16 +136,17 @@ class ExperimentConfig:
             executions_per_symbol=int(d.get("executions_per_symbol", 1)),
         )
 
+    @property
+    def _message(self) -> tuple[int | None, int]:
+        return self.message_length, self.executions_per_symbol
+
     def jobs(self) -> list[ArmJob]:
         """Every arm episode, episode-major (all arms of episode 0 first), then world, estimator, policy.
 
         Episode-major order keeps an interrupted run's finished episodes paired across arms.
         """
         return [
-            ArmJob(
-                self.codebook, e, p, est, w, self.steps, self.seed, self.iterations, self.message_length,
-                self.executions_per_symbol,
-            )  # fmt: skip
+            ArmJob(self.codebook, e, p, est, w, self.steps, self.seed, self.iterations, *self._message)
             for e in range(self.episodes)
             for w in self.worlds
             for est in self.estimators
