@@ -283,3 +283,19 @@ def test_a_seed_reproduces_a_message_run_bit_for_bit() -> None:
     assert json.dumps(a) == json.dumps(b)
     c = episode_to_dict(message_episode(cb, (2, 0, 1), estimator="ekf", seed=8).log)
     assert json.dumps(c) != json.dumps(a)
+
+
+def test_a_log_that_stops_inside_a_symbol_replays_the_partial_symbol() -> None:
+    import dataclasses
+
+    from fg_motioncomm.running.replay import replay
+
+    cb = load_codebook("paper")
+    r = message_episode(cb, (0, 1, 2), estimator="ekf", seed=3, policy="stay")
+    cut = dataclasses.replace(
+        r.log, controls=r.log.controls[:7], observations=r.log.observations[:7], truth_states=r.log.truth_states[:8]
+    )
+    rr = replay(cut, "ekf")
+    assert [s.steps for s in rr.symbols] == [5, 2]
+    assert rr.symbols[0].decision == r.symbols[0].decision
+    assert np.array_equal(rr.symbols[0].posterior, r.symbols[0].posterior)

@@ -254,6 +254,17 @@ def tables_markdown(summary: dict[str, Any]) -> str:
             format_table(decisions, markdown=True),
             "",
         ]
+    channels = [a for a in summary["arms"] if "channel" in a]
+    if channels:
+        lines += [
+            "Message channel (`docs/messages.md`): the rows above describe the first symbol; per arm, symbol "
+            "error rate = wrong decisions / symbols, erasures = undecided symbols, goodput = symbols_correct "
+            "x log2(C) / (sender steps x 7 s / 60), and the median steps to a decision of the decided symbols "
+            "by position in the message:",
+            "",
+            *[f"- {channel_line(a)}" for a in channels],
+            "",
+        ]
     lines += [
         "Planning time per action (the paper's times from an Intel Core i7-6700HQ):",
         "",
