@@ -36,7 +36,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from fg_motioncomm.geometry import Array, so3_exp, so3_log
-from fg_motioncomm.models import Camera, paper_camera, waypoint_index
+from fg_motioncomm.models import Camera, message_via, paper_camera, waypoint_index
 from fg_motioncomm.scenario import (
     START_DISTANCE,
     START_DISTANCE_SD,
@@ -173,6 +173,12 @@ class PhysicsWorld:
         True start pose ``(omega, t)``; drawn with :func:`ambiguous_start` if omitted.
     start_params : StartParams
         The start distribution when ``start`` is omitted.
+    message : tuple of int, optional
+        A symbol stream: the class index of each symbol (the first is ``true_class``, flown in the
+        stationary execution); step ``k`` flies :func:`fg_motioncomm.models.message_via`'s segment
+        in the vertical plane of all the message's classes. ``None``: ``true_class`` repeated.
+    steps_per_symbol : int
+        ``R n``, steps per symbol of ``message`` (unused without one).
     keep_frames : bool
         Keep every rendered :class:`~sim.camera.Frame` in :attr:`frames` (memory: 0.9 MB each);
         the last one is always in :attr:`last_frame`.
@@ -212,6 +218,8 @@ class PhysicsWorld:
     detector: DetectorParams = field(default_factory=DetectorParams)
     start: ArrayLike | None = None
     start_params: StartParams = field(default_factory=StartParams)
+    message: tuple[int, ...] | None = None
+    steps_per_symbol: int = 0
     keep_frames: bool = False
     k: int = field(init=False, default=0)
     last_frame: Frame | None = field(init=False, default=None)
@@ -231,7 +239,8 @@ class PhysicsWorld:
         self.Q = np.array(self.Q, dtype=float)
         self.R = np.array(self.R, dtype=float)
         self._w = w[self.true_class]
-        self._plane = TrajectoryPlane.from_points(self._w)
+        flown = self._w if self.message is None else w[sorted(set(self.message))]
+        self._plane = TrajectoryPlane.from_points(flown)
         self._quad = PlanarQuadrotor(self._plane, self.sender, self.wind)
         self._robot = TopDownReceiver(self.receiver)
         self._renderer: FrameRenderer | None = None
@@ -274,7 +283,11 @@ class PhysicsWorld:
         """
         if self._renderer is None:
             raise ValueError("PhysicsWorld.step: call reset(rng) first")
-        self.segments.append(self._quad.fly(segment_via(self._w, self.k), rng))
+        if self.message is None:
+            via = segment_via(self._w, self.k)
+        else:
+            via = message_via(self.waypoints, self.message, self.steps_per_symbol, self.k)
+        self.segments.append(self._quad.fly(via, rng))
         self.executed.append(self._robot.execute(u, rng))
         self.k += 1
         return self._observe(rng)

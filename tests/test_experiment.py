@@ -649,9 +649,10 @@ def test_summaries_with_and_without_the_scores_validate() -> None:
     validate_summary(SCORED_EXAMPLE)
     validate_summary(SPEC_EXAMPLE)  # an older summary
     root = Path(__file__).resolve().parents[1] / "docs" / "results"
-    for run in ("paper-model", "paper-physics"):  # files written before the scores existed
-        if (root / run / "summary.json").exists():
-            assert "ece" not in load_summary(root / run)["arms"][0]
+    found = sorted(root.glob("*/summary.json"))  # the documented runs, written with and without the scores
+    assert found
+    for path in found:
+        assert load_summary(path.parent)["arms"]  # loading validates
 
 
 @pytest.mark.parametrize(
