@@ -284,3 +284,11 @@ def test_impossible_mixture_options_are_refused_in_one_line(
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and message in err[0], err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_mixture_options_are_refused_with_a_message(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A message episode has its own symbol-boundary mixture: the single-episode mixture options are not ignored."""
+    assert main(["run", "--message", "wide,narrow", "--init-split", "1", "--out", str(tmp_path / "l.json")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--init-split: applies to a single-class episode" in err[0], err
+    assert list(tmp_path.iterdir()) == []

@@ -111,6 +111,10 @@ def add_mixture_options(p: argparse.ArgumentParser) -> None:
                    f"(default: {d.max_per_class})")  # fmt: skip
 
 
+#: The defaults of the belief-mixture options (given: not the default).
+MIXTURE_DEFAULTS = {"init_modes": 1, "init_split": 0, "init_tilt": None, "split_above": None, "max_per_class": None}
+
+
 def mixture_from(args: argparse.Namespace) -> dict:
     """``run_episode``'s ``init_modes``, ``init_split``, ``init_tilt_std`` (rad) and ``mixture``, checked."""
     import math
@@ -139,6 +143,23 @@ def mixture_from(args: argparse.Namespace) -> dict:
         "init_tilt_std": None if tilt is None else math.radians(tilt),
         "mixture": mixture,
     }
+
+
+def check_decoding_arguments(args: argparse.Namespace) -> None:
+    """The checks ``run``, ``demo`` and ``send`` share: estimator, threshold and the mcts options, one line each."""
+    import math
+
+    from fg_motioncomm.errors import InputError
+    from fg_motioncomm.running.replay import check_estimator
+    from fg_motioncomm.running.verdict import check_threshold
+
+    check_estimator(args.estimator)
+    check_threshold(args.threshold)
+    refuse_unused(args, MCTS_FLAGS, args.policy == "mcts", "the mcts policy")
+    if args.iterations is not None and args.iterations < 1:
+        raise InputError(f"--iterations: must be at least 1, got {args.iterations}")
+    if args.max_time is not None and not (math.isfinite(args.max_time) and args.max_time > 0):
+        raise InputError(f"--max-time: must be a positive number of seconds, got {args.max_time}")
 
 
 def add_isam2_options(p: argparse.ArgumentParser) -> None:

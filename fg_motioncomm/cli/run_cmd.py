@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 
 #: The policies of ``fg_motioncomm.planners.POLICIES`` (repeated here so --help stays fast).
@@ -33,6 +32,16 @@ def add_episode_arguments(p: argparse.ArgumentParser, world_default: str) -> Non
     add_mixture_options(p)
 
 
+#: Destination -> flag of the belief-mixture options (``options.add_mixture_options``).
+MIXTURE_FLAGS = {
+    "init_modes": "--init-modes",
+    "init_split": "--init-split",
+    "init_tilt": "--init-tilt",
+    "split_above": "--split-above",
+    "max_per_class": "--max-per-class",
+}
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``fgmc run``."""
     from fg_motioncomm.cli.camera_file import add_camera_option
@@ -59,23 +68,15 @@ def check_episode_arguments(args: argparse.Namespace):
 
     Options that do not apply to the chosen policy or estimator are refused, alike.
     """
-    from fg_motioncomm.cli.options import MCTS_FLAGS, check_seed, isam2_settings_from, mixture_from, refuse_unused
+    from fg_motioncomm.cli.options import check_decoding_arguments, check_seed, isam2_settings_from, mixture_from
     from fg_motioncomm.errors import InputError
-    from fg_motioncomm.running.replay import check_estimator
-    from fg_motioncomm.running.verdict import check_threshold
 
     check_seed(args.seed)
     if args.steps is None:
         args.steps = 30
     if args.steps < 1:
         raise InputError(f"--steps: must be at least 1, got {args.steps}")
-    check_estimator(args.estimator)
-    check_threshold(args.threshold)
-    refuse_unused(args, MCTS_FLAGS, args.policy == "mcts", "the mcts policy")
-    if args.iterations is not None and args.iterations < 1:
-        raise InputError(f"--iterations: must be at least 1, got {args.iterations}")
-    if args.max_time is not None and not (math.isfinite(args.max_time) and args.max_time > 0):
-        raise InputError(f"--max-time: must be a positive number of seconds, got {args.max_time}")
+    check_decoding_arguments(args)
     mixture_from(args)  # refuses impossible values before any work
     return isam2_settings_from(args, args.estimator == "isam2")
 
@@ -101,6 +102,10 @@ def run_message(args: argparse.Namespace) -> int:
 def run(args: argparse.Namespace) -> int:
     """Run the episode; prints one table row per step as it is taken, then a summary."""
     if args.message is not None:
+        from fg_motioncomm.cli.options import MIXTURE_DEFAULTS, refuse_unused
+
+        given = {dest: flag for dest, flag in MIXTURE_FLAGS.items() if getattr(args, dest) != MIXTURE_DEFAULTS[dest]}
+        refuse_unused(argparse.Namespace(**{d: True for d in given}), given, False, "a single-class episode")
         return run_message(args)
     if args.executions_per_symbol is not None:
         from fg_motioncomm.errors import InputError

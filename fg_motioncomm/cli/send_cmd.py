@@ -154,22 +154,12 @@ def run_message_live(
 
 def check_message_arguments(args: argparse.Namespace):
     """Checks shared by ``send`` and ``run --message``; returns the ``ISAM2Settings``."""
-    import math
 
-    from fg_motioncomm.cli.options import MCTS_FLAGS, check_seed, isam2_settings_from, refuse_unused
-    from fg_motioncomm.errors import InputError
-    from fg_motioncomm.running.replay import check_estimator
-    from fg_motioncomm.running.verdict import check_threshold
+    from fg_motioncomm.cli.options import check_decoding_arguments, check_seed, isam2_settings_from
 
     check_seed(args.seed)
     executions_from(args)
-    check_estimator(args.estimator)
-    check_threshold(args.threshold)
-    refuse_unused(args, MCTS_FLAGS, args.policy == "mcts", "the mcts policy")
-    if args.iterations is not None and args.iterations < 1:
-        raise InputError(f"--iterations: must be at least 1, got {args.iterations}")
-    if args.max_time is not None and not (math.isfinite(args.max_time) and args.max_time > 0):
-        raise InputError(f"--max-time: must be a positive number of seconds, got {args.max_time}")
+    check_decoding_arguments(args)
     return isam2_settings_from(args, args.estimator == "isam2")
 
 
