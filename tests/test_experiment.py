@@ -207,7 +207,7 @@ def test_sigint_to_a_multiprocess_run(tmp_path: Path) -> None:
         "fg_motioncomm.cli.main",
         "experiment",
         "--episodes",
-        "40",
+        "400",  # far more than can finish before the signal (40 once finished first on a fast machine)
         "--steps",
         "30",
         "--policies",
@@ -234,7 +234,7 @@ def test_sigint_to_a_multiprocess_run(tmp_path: Path) -> None:
             proc.kill()
     assert proc.returncode == 130, err
     text = (out / RESULTS_FILE).read_text()
-    assert text.endswith("\n") and 2 <= text.count("\n") < 40
+    assert text.endswith("\n") and 2 <= text.count("\n") < 400
     summary = load_summary(out)
     assert summary["arms"][0]["episodes"] == len(read_results(out / RESULTS_FILE))
 
