@@ -260,6 +260,15 @@ def predict_kernel(mean, cov, u, disp, Q, Kcam, R_cb, t_cb, Rz, mean_bar, cov_ba
                 S[m, i, j] += Rz[i, j]
 
 
+@kernel(inline="always")
+def _keep_prediction(m: int, pmean: np.ndarray, pcov: np.ndarray, mean: np.ndarray, cov: np.ndarray) -> None:
+    """Hypothesis ``m`` keeps its prediction (no observation it can use): ``mean[m], cov[m] = pmean[m], pcov[m]``."""
+    for i in range(9):
+        mean[m, i] = pmean[m, i]
+        for j in range(9):
+            cov[m, i, j] = pcov[m, i, j]
+
+
 @kernel
 def update_kernel(pmean, pcov, z_hat, depth, G, S, logw, z, Rz, min_depth, clutter, gate, mean, cov, logw_out):
     """Lines 7-12 of Algorithm 1 (Joseph form, log weights) into ``mean, cov, logw_out``.
@@ -277,10 +286,7 @@ def update_kernel(pmean, pcov, z_hat, depth, G, S, logw, z, Rz, min_depth, clutt
     ll = np.empty(M)
     for m in range(M):
         if depth[m] <= min_depth:
-            for i in range(9):
-                mean[m, i] = pmean[m, i]
-                for j in range(9):
-                    cov[m, i, j] = pcov[m, i, j]
+            _keep_prediction(m, pmean, pcov, mean, cov)
             ll[m] = clutter
             continue
         s00 = S[m, 0, 0]
@@ -297,10 +303,7 @@ def update_kernel(pmean, pcov, z_hat, depth, G, S, logw, z, Rz, min_depth, clutt
         maha = n0 * (i00 * n0 + i01 * n1) + n1 * (i10 * n0 + i11 * n1)
         ll[m] = -0.5 * (maha + math.log(det)) - LOG_2PI
         if gate and ll[m] < clutter:
-            for i in range(9):
-                mean[m, i] = pmean[m, i]
-                for j in range(9):
-                    cov[m, i, j] = pcov[m, i, j]
+            _keep_prediction(m, pmean, pcov, mean, cov)
             ll[m] = clutter
             continue
         for i in range(9):
