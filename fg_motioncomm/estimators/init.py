@@ -505,6 +505,7 @@ def fit_pose(
     idx, points, pixels, R, factor, attitude_std_floor = _fit_inputs(
         waypoints, observations, R, cov_inflation, attitude_std_floor
     )
+    sender = _sender_cov(sender_cov)  # checked before the work
 
     solver, candidates = _linear_candidates(points, pixels, camera)
     best: tuple[Array, Array, float, int] | None = None
@@ -518,9 +519,7 @@ def fit_pose(
     if best is None:
         raise InputError("init_observations: no pose puts every observed waypoint in front of the camera")
     omega, t, cost, i = best
-    cov = inflate_covariance(
-        _gauss_newton_cov(omega, t, points, camera, R, _sender_cov(sender_cov)), factor, attitude_std_floor
-    )
+    cov = inflate_covariance(_gauss_newton_cov(omega, t, points, camera, R, sender), factor, attitude_std_floor)
     method = f"{solver}{'-alt' if i > 0 else ''}+lm"
     return PoseFit(omega=omega, t=t, cov=cov, residual_sq=cost, n_used=int(len(idx)), method=method)
 
@@ -555,6 +554,7 @@ def fit_pose_modes(
     idx, points, pixels, R, factor, attitude_std_floor = _fit_inputs(
         waypoints, observations, R, cov_inflation, attitude_std_floor
     )
+    sender = _sender_cov(sender_cov)  # checked before the work
     solver, candidates = _linear_candidates(points, pixels, camera)
     found: list[tuple[Array, Array, float, str]] = []
 
@@ -580,9 +580,7 @@ def fit_pose_modes(
     fits = []
     for omega, t, cost, method in sorted(found, key=lambda f: f[2]):
         try:
-            cov = inflate_covariance(
-                _gauss_newton_cov(omega, t, points, camera, R, _sender_cov(sender_cov)), factor, attitude_std_floor
-            )
+            cov = inflate_covariance(_gauss_newton_cov(omega, t, points, camera, R, sender), factor, attitude_std_floor)
         except InputError:
             continue  # a degenerate minimum (pose not observable there) is no component
         fits.append(PoseFit(omega=omega, t=t, cov=cov, residual_sq=cost, n_used=int(len(idx)), method=method))
