@@ -124,3 +124,13 @@ def test_wrong_decisions_reports_each_deciding_log(tmp_path: Path) -> None:
     for r in deciding:
         assert r["nees"] >= r["nees_pose"] >= 0.0 and r["att_std_deg"] > 0.0
         assert ("reference_p_true_at_decision" in r) == (not r["right"])
+
+
+def test_physics_ablation_runs_its_variants(tmp_path: Path) -> None:
+    text = run(
+        "physics_ablation.py", "--variants", "base,no-clutter", "--episodes", "2", "--steps", "3", "--workers", "1",
+        cwd=tmp_path,
+    )  # fmt: skip
+    lines = text.strip().splitlines()
+    assert [line.split(":")[0] for line in lines] == ["base", "no-clutter"]
+    assert all(" episodes, accuracy " in line and " decided, " in line for line in lines)
