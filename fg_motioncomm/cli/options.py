@@ -92,27 +92,49 @@ def refuse_unused(args: argparse.Namespace, options: dict[str, str], used: bool,
             raise InputError(f"{flag}: applies to {applies_to}, which this command does not run")
 
 
+#: Destination -> (flag, default) of the belief-mixture options.
+MIXTURE_OPTIONS = {
+    "init_modes": ("--init-modes", 1),
+    "init_split": ("--init-split", 0),
+    "init_tilt": ("--init-tilt", None),
+    "split_above": ("--split-above", None),
+    "max_per_class": ("--max-per-class", None),
+}
+
+
 def add_mixture_options(p: argparse.ArgumentParser) -> None:
     """``--init-modes``, ``--init-split``, ``--init-tilt``, ``--split-above``, ``--max-per-class`` (the mixture)."""
     from fg_motioncomm.estimators.mixture import MixtureSettings
 
     d = MixtureSettings()
     g = p.add_argument_group("belief mixture (docs/estimators.md; none is a default: see docs/results.md)")
-    g.add_argument("--init-modes", type=int, default=1, help="most components per class at the start, one per local "
-                   "minimum of eq. 21 (default: 1, the paper's prior)")  # fmt: skip
-    g.add_argument("--init-split", type=int, default=0, help="split every start component this many times along its "
-                   "most informative direction, each split triples them (default: 0)")  # fmt: skip
-    g.add_argument("--init-tilt", type=float, default=None, metavar="DEG", help="condition the start on a level "
-                   "receiver, roll and pitch known to this many degrees (default: not at all)")  # fmt: skip
-    g.add_argument("--split-above", type=float, default=None, metavar="RATIO", help="manage the mixture after every "
-                   "step: prune, merge, and split a component whose curvature ratio exceeds this "
-                   "(default: no management)")  # fmt: skip
-    g.add_argument("--max-per-class", type=int, default=None, help="with --split-above: most components per class "
-                   f"(default: {d.max_per_class})")  # fmt: skip
+    default = {dest: value for dest, (_, value) in MIXTURE_OPTIONS.items()}
+    g.add_argument(
+        "--init-modes", type=int, default=default["init_modes"],
+        help="most components per class at the start, one per local minimum of eq. 21 (default: 1, the paper's prior)",
+    )  # fmt: skip
+    g.add_argument(
+        "--init-split", type=int, default=default["init_split"],
+        help="split every start component this many times along its most informative direction, each split triples "
+        "them (default: 0)",
+    )  # fmt: skip
+    g.add_argument(
+        "--init-tilt", type=float, default=default["init_tilt"], metavar="DEG",
+        help="condition the start on a level receiver, roll and pitch known to this many degrees (default: not at all)",
+    )  # fmt: skip
+    g.add_argument(
+        "--split-above", type=float, default=default["split_above"], metavar="RATIO",
+        help="manage the mixture after every step: prune, merge, and split a component whose curvature ratio exceeds "
+        "this (default: no management)",
+    )  # fmt: skip
+    g.add_argument(
+        "--max-per-class", type=int, default=default["max_per_class"],
+        help=f"with --split-above: most components per class (default: {d.max_per_class})",
+    )  # fmt: skip
 
-
-#: The defaults of the belief-mixture options (given: not the default).
-MIXTURE_DEFAULTS = {"init_modes": 1, "init_split": 0, "init_tilt": None, "split_above": None, "max_per_class": None}
+def given_mixture_flags(args: argparse.Namespace) -> list[str]:
+    """The belief-mixture options given on the command line (set to anything but their defaults)."""
+    return [flag for dest, (flag, default) in MIXTURE_OPTIONS.items() if getattr(args, dest) != default]
 
 
 def mixture_from(args: argparse.Namespace) -> dict:

@@ -32,16 +32,6 @@ def add_episode_arguments(p: argparse.ArgumentParser, world_default: str) -> Non
     add_mixture_options(p)
 
 
-#: Destination -> flag of the belief-mixture options (``options.add_mixture_options``).
-MIXTURE_FLAGS = {
-    "init_modes": "--init-modes",
-    "init_split": "--init-split",
-    "init_tilt": "--init-tilt",
-    "split_above": "--split-above",
-    "max_per_class": "--max-per-class",
-}
-
-
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``fgmc run``."""
     from fg_motioncomm.cli.camera_file import add_camera_option
@@ -102,10 +92,12 @@ def run_message(args: argparse.Namespace) -> int:
 def run(args: argparse.Namespace) -> int:
     """Run the episode; prints one table row per step as it is taken, then a summary."""
     if args.message is not None:
-        from fg_motioncomm.cli.options import MIXTURE_DEFAULTS, refuse_unused
+        from fg_motioncomm.cli.options import given_mixture_flags
+        from fg_motioncomm.errors import InputError
 
-        given = {dest: flag for dest, flag in MIXTURE_FLAGS.items() if getattr(args, dest) != MIXTURE_DEFAULTS[dest]}
-        refuse_unused(argparse.Namespace(**{d: True for d in given}), given, False, "a single-class episode")
+        given = given_mixture_flags(args)
+        if given:
+            raise InputError(f"{given[0]}: applies to a single-class episode, which this command does not run")
         return run_message(args)
     if args.executions_per_symbol is not None:
         from fg_motioncomm.errors import InputError
