@@ -679,3 +679,35 @@ def test_bad_episode_or_trace_is_refused_naming_the_field(valid, validate, mutat
     d = valid()
     mutate(d)
     assert_refused(validate, d, fragments)
+
+
+def _hold(walk_diag, jitter_diag) -> dict:
+    return {"walk": diag(walk_diag), "jitter": diag(jitter_diag)}
+
+
+def test_the_hold_noise_is_optional_and_round_trips():
+    assert episode_from_dict(valid_episode()).Q_hold is None  # a log without it: the receiver held exactly
+    d = valid_episode()
+    d["noise"]["Q_hold"] = _hold([0, 0, 6.2e-4, 1.3e-3, 1.9e-3, 0], [5.4e-4, 5.5e-4, 0, 4.6e-4, 0, 8.9e-4])
+    log = episode_from_dict(d)
+    assert log.Q_hold.shape == (2, 6, 6)
+    assert log.Q_hold[0, 2, 2] == 6.2e-4 and log.Q_hold[1, 5, 5] == 8.9e-4  # walk first, then jitter
+    again = episode_to_dict(log)
+    assert again["noise"]["Q_hold"] == d["noise"]["Q_hold"]
+    assert episode_from_dict(json.loads(json.dumps(again))).Q_hold.tolist() == log.Q_hold.tolist()
+
+
+@pytest.mark.parametrize(
+    ("hold", "fragments"),
+    [
+        ({"walk": diag([1e-3] * 6)}, ["noise.Q_hold", "jitter"]),
+        ({"walk": diag([1e-3] * 6), "jitter": diag([1e-3] * 6), "drift": 1}, ["noise.Q_hold", "drift"]),
+        (_hold([1e-3] * 6, [-1e-3] + [0] * 5), ["noise.Q_hold.jitter", "positive semi-definite"]),
+        ({"walk": [[1.0] * 6] * 5, "jitter": diag([0] * 6)}, ["noise.Q_hold.walk"]),
+        ({"walk": diag([NAN] + [0] * 5), "jitter": diag([0] * 6)}, ["noise.Q_hold.walk"]),
+    ],
+)
+def test_a_bad_hold_noise_is_refused_in_one_line_naming_it(hold, fragments):
+    d = valid_episode()
+    d["noise"]["Q_hold"] = hold
+    assert_refused(episode_from_dict, d, fragments, prefix="noise.Q_hold")

@@ -124,8 +124,9 @@ def test_opencv_solution_converted_recovers_the_body_pose() -> None:
     camera = mounted_camera()
     r0 = perturbed_start(PAPER, np.random.default_rng(5))
     z = np.array(noiseless(PAPER[0], r0, camera))
-    ok, rvec, tvec = cv2.solvePnP(PAPER[0].reshape(-1, 1, 3), z.reshape(-1, 1, 2), camera.K, None,
-                                  flags=cv2.SOLVEPNP_SQPNP)
+    ok, rvec, tvec = cv2.solvePnP(
+        PAPER[0].reshape(-1, 1, 3), z.reshape(-1, 1, 2), camera.K, None, flags=cv2.SOLVEPNP_SQPNP
+    )
     assert ok
     omega, t = body_pose_from_camera_pose(rvec, tvec, camera)
     assert rotation_angle_between(r0[:3], omega) < 1e-6
@@ -317,8 +318,9 @@ def test_ippe_mirror_candidate_is_refined_and_the_lower_residual_kept(monkeypatc
         return n, rvecs[::-1], tvecs[::-1], err[::-1]
 
     name, candidates = init_mod._linear_candidates(PAPER[0], np.array(obs), CAMERA)
-    mirror = init_mod._levenberg_marquardt(*body_pose_from_camera_pose(*candidates[1], CAMERA), PAPER[0],
-                                           np.array(obs), CAMERA)
+    mirror = init_mod._levenberg_marquardt(
+        *body_pose_from_camera_pose(*candidates[1], CAMERA), PAPER[0], np.array(obs), CAMERA
+    )
     assert name == "ippe" and mirror[2] > 100.0  # the second candidate alone ends in the mirror minimum
     monkeypatch.setattr(init_mod.cv2, "solvePnPGeneric", swapped)
     fit = fit_pose(PAPER[0], obs, CAMERA, R)
@@ -401,3 +403,67 @@ def test_a_bad_sender_covariance_is_refused() -> None:
     obs = ModelWorld(PAPER, 0, start=oblique_start(-15.0)).reset(np.random.default_rng(0))
     with pytest.raises(InputError, match="^sender_cov: expected a finite positive semi-definite 3x3"):
         fit_pose(PAPER[0], obs, CAMERA, R, sender_cov=-np.eye(3))
+
+
+def _hovering_views(rng: np.random.Generator, walk: np.ndarray, jitter: np.ndarray, R: np.ndarray):
+    """One stationary execution of class 0 seen by a receiver that drifts and jitters while it holds.
+
+    Returns the true pose at k = 0 (6,) and the n + 1 pixels: view j is n + 1 - j periods of the
+    walk before k = 0, and every capture (the views' and k = 0's) has its own jitter.
+    """
+    cb = paper_codebook()
+    W = np.asarray(cb.waypoints)[0]
+    n1 = W.shape[0]
+    base = np.array([0.0, 0.0, 0.3, -3.6, -1.5, 0.2])
+    steps = rng.multivariate_normal(np.zeros(6), walk, size=n1)  # the periods after each view
+    jit = rng.multivariate_normal(np.zeros(6), jitter, size=n1 + 1)  # views 0..n, then k = 0
+    p0 = base + jit[n1]
+    views = []
+    for j in range(n1):
+        p = base + jit[j] - steps[j:].sum(axis=0)
+        z, _ = observe(np.concatenate([p, W[j]]), paper_camera())
+        views.append(z + rng.multivariate_normal(np.zeros(2), R))
+    return cb, p0, views
+
+
+def test_the_hold_noise_makes_the_pose_covariance_consistent_with_a_hovering_receiver() -> None:
+    """NEES of the eq. 21 fit against the pose at k = 0, over 300 hovering stationary executions.
+
+    The receiver walks (yaw 0.44 deg, 1.3 cm a period) and jitters (roll and pitch 0.4 deg,
+    height 1 cm a capture) while it holds, against 0.7 px of pixel noise. With ``hold_cov =
+    (walk, jitter)`` the raw Gauss-Newton covariance (no inflation) must be consistent (median
+    NEES near chi2(6)'s 5.35); without it, the paper's stationary assumption, it is far too
+    confident. The sandwich is first order: at the physics world's 10 x larger drift the fit
+    itself is biased (the planar shape's depth valley) and the NEES median is 10 (docs/sim.md).
+    """
+    rng = np.random.default_rng(11)
+    walk = np.diag([0.0, 0.0, 6e-5, 1.6e-4, 1.6e-4, 0.0])
+    jitter = np.diag([5e-5, 5e-5, 0.0, 0.0, 0.0, 9e-5])
+    R = np.diag([0.5, 0.5])
+    with_hold, without = [], []
+    for _ in range(300):
+        cb, p0, views = _hovering_views(rng, walk, jitter, R)
+        W = np.asarray(cb.waypoints)[0]
+        for store, hold in ((with_hold, np.stack([walk, jitter])), (without, None)):
+            fit = fit_pose(W, views, paper_camera(), R, cov_inflation=1.0, attitude_std_floor=0.0, hold_cov=hold)
+            e = np.concatenate([fit.omega - p0[:3], fit.t - p0[3:]])  # small angles: additive as in Q
+            store.append(float(e @ np.linalg.solve(fit.cov, e)))
+    assert 4.3 < np.median(with_hold) < 6.5, np.median(with_hold)  # chi2(6): 5.35
+    assert np.median(without) > 20.0, np.median(without)
+
+
+def test_a_walk_alone_is_one_matrix_and_a_bad_hold_noise_is_refused() -> None:
+    cb = paper_codebook()
+    rng = np.random.default_rng(3)
+    walk = np.diag([0.0, 0.0, 6e-4, 1.6e-3, 1.6e-3, 0.0])
+    _, _, views = _hovering_views(rng, walk, np.zeros((6, 6)), np.eye(2))
+    W = np.asarray(cb.waypoints)[0]
+    one = fit_pose(W, views, paper_camera(), np.eye(2), hold_cov=walk)
+    two = fit_pose(W, views, paper_camera(), np.eye(2), hold_cov=np.stack([walk, np.zeros((6, 6))]))
+    np.testing.assert_array_equal(one.cov, two.cov)
+    bigger = fit_pose(W, views, paper_camera(), np.eye(2), hold_cov=2.0 * walk)
+    assert np.all(np.linalg.eigvalsh(bigger.cov - one.cov) > -1e-12)  # more drift, never more confidence
+    with pytest.raises(InputError, match="hold_cov.jitter: must be positive semi-definite"):
+        fit_pose(W, views, paper_camera(), np.eye(2), hold_cov=np.stack([walk, -np.eye(6)]))
+    with pytest.raises(InputError, match=r"hold_cov: expected \(walk, jitter\)"):
+        fit_pose(W, views, paper_camera(), np.eye(2), hold_cov=np.zeros((3, 3)))

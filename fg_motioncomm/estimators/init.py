@@ -40,6 +40,7 @@ from numpy.typing import ArrayLike
 
 from fg_motioncomm.belief import GaussianMixtureBelief, normalize_log_weights
 from fg_motioncomm.errors import InputError
+from fg_motioncomm.formats.episode import check_hold
 from fg_motioncomm.geometry import Array, right_jacobian_inv, rotation_angle_between, rotvec_compose, so3_exp, so3_log
 from fg_motioncomm.models import Camera, observe, observe_jacobian
 from fg_motioncomm.scenario import INIT_SIGMA
@@ -198,6 +199,25 @@ def _sender_cov(sender_cov: ArrayLike | None) -> Array | None:
     if S.shape != (3, 3) or not np.all(np.isfinite(S)) or np.linalg.eigvalsh(0.5 * (S + S.T))[0] < 0.0:
         raise InputError(f"sender_cov: expected a finite positive semi-definite 3x3 matrix (m^2), got {S.tolist()}")
     return 0.5 * (S + S.T)
+
+
+def _hold_cov(hold_cov: ArrayLike | None) -> Array | None:
+    """The checked receiver hold noise of :func:`fit_pose` as ``(walk, jitter)``, shape (2, 6, 6), or ``None``.
+
+    A single (6, 6) matrix is a walk without jitter. The checks are the log's ``noise.Q_hold``
+    (:func:`~fg_motioncomm.formats.episode.check_hold`).
+    """
+    if hold_cov is None:
+        return None
+    try:
+        H = np.array(hold_cov, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError(f"hold_cov: expected 6x6 matrices of numbers (rad^2, m^2), got {hold_cov!r}") from None
+    if H.shape == (6, 6):
+        H = np.stack([H, np.zeros((6, 6))])
+    if H.shape != (2, 6, 6):
+        raise InputError(f"hold_cov: expected (walk, jitter), two 6x6 matrices (rad^2, m^2), got shape {H.shape}")
+    return check_hold(H, "hold_cov")
 
 
 def _check_R(R: ArrayLike) -> Array:
@@ -370,27 +390,49 @@ def _levenberg_marquardt(
 
 
 def _gauss_newton_cov(
-    omega: Array, t: Array, points: Array, camera: Camera, R: Array, sender_cov: Array | None = None
+    omega: Array,
+    t: Array,
+    points: Array,
+    camera: Camera,
+    R: Array,
+    sender_cov: Array | None = None,
+    hold_cov: Array | None = None,
+    holds: Array | None = None,
 ) -> Array:
     """Covariance of the eq. 21 estimate of ``(omega, t)`` to first order, shape (6, 6).
 
-    Eq. 21 is an unweighted least-squares problem, so for pixel noise ``R`` the first-order
-    covariance is the sandwich ``A^-1 (sum_k G_k^T R_k G_k) A^-1`` with ``A = sum_k G_k^T G_k``,
-    ``G_k`` the first six columns of ``observe_jacobian`` at waypoint ``k``, and ``R_k = R`` or,
-    with ``sender_cov`` (the sender's position error at a waypoint, m^2, (3, 3)), ``R_k = R +
-    X_k sender_cov X_k^T`` with ``X_k`` the Jacobian in the sender position: the pixel error a
-    sender off its waypoint adds to that view (the stationary execution's sender is where its
-    controller put it, not on the codebook's point). For an isotropic ``R = r I`` and no sender
-    error this is exactly ``(J^T R^-1 J)^-1``.
+    Eq. 21 is an unweighted least-squares problem, so for pixel errors ``e`` of covariance
+    ``Sigma`` (2N x 2N) the first-order covariance is the sandwich ``A^-1 G^T Sigma G A^-1`` with
+    ``A = G^T G``, ``G`` (2N x 6) the stacked first six columns of ``observe_jacobian`` at the N
+    used waypoints. ``Sigma`` is block-diagonal with blocks ``R_k = R`` or, with ``sender_cov``
+    (the sender's position error at a waypoint, m^2, (3, 3)), ``R_k = R + X_k sender_cov X_k^T``
+    with ``X_k`` the Jacobian in the sender position: the pixel error a sender off its waypoint
+    adds to that view (the stationary execution's sender is where its controller put it, not on
+    the codebook's point). With ``hold_cov = (W, J)`` (2, 6, 6) and ``holds`` (N,), the receiver
+    moved while it held (a hovering robot is not fixed): the pose at view ``k`` differs from the
+    pose at ``k = 0`` (the one the prior describes, ``holds[k]`` periods later) by a random walk of
+    ``W`` per period and by the capture jitter ``J`` of both instants (roll, pitch and height of a
+    hover are bounded, not a walk): ``Sigma_kl += G_k (min(holds_k, holds_l) W + (1 + delta_kl) J)
+    G_l^T``. For an isotropic ``R = r I`` and none of these errors this is exactly
+    ``(G^T R^-1 G)^-1``.
     """
     full = observe_jacobian(_states(omega, t, points), camera)
     G = full[:, :, :6]
+    N = G.shape[0]
     A = np.einsum("kia,kib->ab", G, G)
-    Rk = np.broadcast_to(R, (G.shape[0], 2, 2))
+    Rk = np.broadcast_to(R, (N, 2, 2))
     if sender_cov is not None:
         X = full[:, :, 6:9]
         Rk = Rk + X @ sender_cov @ np.swapaxes(X, 1, 2)
     B = np.einsum("kia,kij,kjb->ab", G, Rk, G)
+    if hold_cov is not None and holds is not None:
+        walk, jitter = hold_cov
+        GtG = np.einsum("kia,kib->kab", G, G)  # (N, 6, 6)
+        # the random-walk periods two views share (those after the later one) ...
+        shared = np.minimum.outer(np.asarray(holds, dtype=float), np.asarray(holds, dtype=float))
+        B = B + np.einsum("kl,kab,bc,lcd->ad", shared, GtG, walk, GtG)
+        # ... and the jitter: each view's own, and that of k = 0, common to all views
+        B = B + A @ jitter @ A + np.einsum("kab,bc,kcd->ad", GtG, jitter, GtG)
     try:
         A_inv = np.linalg.inv(A)
     except np.linalg.LinAlgError as err:
@@ -461,6 +503,7 @@ def fit_pose(
     cov_inflation: float | None = None,
     attitude_std_floor: float | None = None,
     sender_cov: ArrayLike | None = None,
+    hold_cov: ArrayLike | None = None,
 ) -> PoseFit:
     """Receiver pose that best explains the observations of one class's waypoints (eq. 21).
 
@@ -485,6 +528,12 @@ def fit_pose(
         The sender's position error at each waypoint (m^2): its pixel effect is added to ``R``
         per view in the covariance (:func:`_gauss_newton_cov`); ``None``: the sender is exactly
         on its waypoints.
+    hold_cov : array-like, shape (2, 6, 6) or (6, 6), optional
+        How the receiver moves while it holds during the stationary execution (rad^2, m^2):
+        ``(walk, jitter)``, a random walk per period ``P`` (view ``j`` is ``n + 1 - j`` periods
+        before ``k = 0``, the pose the fit estimates) and an independent pose error at each
+        capture (:func:`_gauss_newton_cov`); one matrix is a walk without jitter. ``None``: the
+        receiver holds exactly (the paper's assumption).
 
     Returns
     -------
@@ -506,6 +555,8 @@ def fit_pose(
         waypoints, observations, R, cov_inflation, attitude_std_floor
     )
     sender = _sender_cov(sender_cov)  # checked before the work
+    hold = _hold_cov(hold_cov)
+    holds = len(observations) - idx
 
     solver, candidates = _linear_candidates(points, pixels, camera)
     best: tuple[Array, Array, float, int] | None = None
@@ -519,7 +570,9 @@ def fit_pose(
     if best is None:
         raise InputError("init_observations: no pose puts every observed waypoint in front of the camera")
     omega, t, cost, i = best
-    cov = inflate_covariance(_gauss_newton_cov(omega, t, points, camera, R, sender), factor, attitude_std_floor)
+    cov = inflate_covariance(
+        _gauss_newton_cov(omega, t, points, camera, R, sender, hold, holds), factor, attitude_std_floor
+    )
     method = f"{solver}{'-alt' if i > 0 else ''}+lm"
     return PoseFit(omega=omega, t=t, cov=cov, residual_sq=cost, n_used=int(len(idx)), method=method)
 
@@ -533,6 +586,7 @@ def fit_pose_modes(
     cov_inflation: float | None = None,
     attitude_std_floor: float | None = None,
     sender_cov: ArrayLike | None = None,
+    hold_cov: ArrayLike | None = None,
 ) -> list[PoseFit]:
     """Every distinct local minimum of eq. 21 that the stationary execution leaves plausible, best first.
 
@@ -555,6 +609,8 @@ def fit_pose_modes(
         waypoints, observations, R, cov_inflation, attitude_std_floor
     )
     sender = _sender_cov(sender_cov)  # checked before the work
+    hold = _hold_cov(hold_cov)
+    holds = len(observations) - idx
     solver, candidates = _linear_candidates(points, pixels, camera)
     found: list[tuple[Array, Array, float, str]] = []
 
@@ -580,7 +636,9 @@ def fit_pose_modes(
     fits = []
     for omega, t, cost, method in sorted(found, key=lambda f: f[2]):
         try:
-            cov = inflate_covariance(_gauss_newton_cov(omega, t, points, camera, R, sender), factor, attitude_std_floor)
+            cov = inflate_covariance(
+                _gauss_newton_cov(omega, t, points, camera, R, sender, hold, holds), factor, attitude_std_floor
+            )
         except InputError:
             continue  # a degenerate minimum (pose not observable there) is no component
         fits.append(PoseFit(omega=omega, t=t, cov=cov, residual_sq=cost, n_used=int(len(idx)), method=method))
@@ -602,6 +660,7 @@ def initialise_belief(
     class_names: Sequence[str] | None = None,
     modes: int = 1,
     sender_noise: bool = True,
+    hold_cov: ArrayLike | None = None,
 ) -> GaussianMixtureBelief:
     """Prior belief of Sec. IV-B from one stationary execution, ``k = 0``.
 
@@ -635,6 +694,11 @@ def initialise_belief(
         is where its controller put it, ``fit_pose``'s ``sender_cov``); ``False``: ``R`` alone,
         the paper's (with ``cov_inflation=4.5``, the inflation measured for it, the prior of
         the releases before this one).
+    hold_cov : array-like, shape (2, 6, 6) or (6, 6), optional
+        The receiver's motion while it holds during the stationary execution, ``(walk,
+        jitter)`` (rad^2, m^2; :func:`fit_pose`); ``None`` (default): it holds exactly, the paper's
+        assumption and the model world's truth. The physics world declares its measured drift
+        (``sim.world.PHYSICS_Q_HOLD``).
 
     Returns
     -------
@@ -674,9 +738,10 @@ def initialise_belief(
     if int(modes) != modes or modes < 1:
         raise InputError(f"modes: must be a whole number >= 1, got {modes!r}")
     _usable_observations(observations, W.shape[1])  # the same for every class: one clear message
+    hold = _hold_cov(hold_cov)
     if modes > 1:
         return _multimodal_belief(W, observations, camera, R, Qx, sigma, cov_inflation, attitude_std_floor,
-                                  class_names, int(modes), sender_noise)  # fmt: skip
+                                  class_names, int(modes), sender_noise, hold)  # fmt: skip
     M = W.shape[0]
     mean = np.zeros((M, 9))
     cov = np.zeros((M, 9, 9))
@@ -684,8 +749,18 @@ def initialise_belief(
     failed: dict[int, str] = {}
     for m in range(M):
         fit = _fit_class(
-            fit_pose, W, m, observations, camera, R, cov_inflation, attitude_std_floor, class_names, failed,
+            fit_pose,
+            W,
+            m,
+            observations,
+            camera,
+            R,
+            cov_inflation,
+            attitude_std_floor,
+            class_names,
+            failed,
             Qx if sender_noise else None,
+            hold,
         )
         if fit is None:
             continue
@@ -719,6 +794,7 @@ def _fit_class(
     class_names: Sequence[str] | None,
     failed: dict[int, str],
     sender_cov: Array | None = None,
+    hold_cov: Array | None = None,
 ) -> Any:
     """``fitter`` (:func:`fit_pose` or :func:`fit_pose_modes`) on class ``m``, or ``None`` if no pose fits it.
 
@@ -729,7 +805,7 @@ def _fit_class(
     try:
         return fitter(
             W[m], observations, camera, R, cov_inflation=cov_inflation, attitude_std_floor=attitude_std_floor,
-            sender_cov=sender_cov,
+            sender_cov=sender_cov, hold_cov=hold_cov,
         )  # fmt: skip
     except InputError as err:
         if "in front of the camera" not in str(err):
@@ -751,14 +827,25 @@ def _multimodal_belief(
     class_names: Sequence[str] | None,
     modes: int,
     sender_noise: bool,
+    hold: Array | None = None,
 ) -> GaussianMixtureBelief:
     """The prior of :func:`initialise_belief` with up to ``modes`` components per class."""
     means, covs, log_w, classes = [], [], [], []
     failed: dict[int, str] = {}
     for m in range(W.shape[0]):
         fits = _fit_class(
-            fit_pose_modes, W, m, observations, camera, R, cov_inflation, attitude_std_floor, class_names, failed,
+            fit_pose_modes,
+            W,
+            m,
+            observations,
+            camera,
+            R,
+            cov_inflation,
+            attitude_std_floor,
+            class_names,
+            failed,
             Qx if sender_noise else None,
+            hold,
         )
         if fits is None:
             continue  # no pose fits: the class gets no component (probability 0)

@@ -17,6 +17,11 @@ Readings of points the spec leaves open, chosen here:
   being the class of the stationary execution (``docs/messages.md``); at most ``L R n`` steps
   (a recording may stop early). ``truth.message`` (optional, needs ``schedule``) lists the ``L``
   classes sent; ``truth.class`` is then its first. Logs without them are single-class episodes.
+- ``noise.Q_hold`` (optional, ``{"walk": [[6x6]], "jitter": [[6x6]]}``, rad^2 and m^2) says how the
+  receiver moved while it held during the stationary execution: a random walk of ``walk`` per
+  period on ``(omega, t)`` and an independent pose error ``jitter`` at each capture: a hovering
+  robot is not fixed (``docs/initialisation.md``). Without it the receiver held exactly, the
+  paper's assumption (``init_observations`` "taken at the starting pose").
 - Unknown keys are refused at every level, so that a misspelt optional key cannot silently change
   what the log means; ``null`` is not accepted in place of an optional object.
 """
@@ -131,6 +136,10 @@ class EpisodeLog:
         The steps fly a symbol stream (``None``: one class, repeated).
     truth_message : tuple of str, or None
         The classes sent, one per symbol (needs ``schedule`` and ``truth_class == truth_message[0]``).
+    Q_hold : ndarray, shape (2, 6, 6), or None
+        ``(walk, jitter)``: the receiver's pose drift per period and its pose error at each capture
+        during the stationary execution (rad^2, m^2), each symmetric positive semi-definite;
+        ``None``: it held exactly.
 
     Raises
     ------
@@ -150,6 +159,7 @@ class EpisodeLog:
     truth_states: Array | None = None
     schedule: Schedule | None = None
     truth_message: tuple[str, ...] | None = None
+    Q_hold: Array | None = None
 
     def __post_init__(self) -> None:
         cb, cam = self.codebook, self.camera
@@ -163,6 +173,8 @@ class EpisodeLog:
         check_spd(R, "noise.R")
         object.__setattr__(self, "Q", read_only(Q))
         object.__setattr__(self, "R", read_only(R))
+        if self.Q_hold is not None:
+            object.__setattr__(self, "Q_hold", read_only(check_hold(self.Q_hold, "noise.Q_hold")))
 
         if self.prior is None and self.init_observations is None:
             raise InputError("episode: needs a prior or init_observations, has neither")
@@ -331,11 +343,12 @@ def episode_from_dict(d: Any) -> EpisodeLog:
     codebook = codebook_from_dict(d["codebook"], "codebook")
     camera = _camera_from_dict(d["camera"])
     noise = expect_object(d["noise"], "noise")
-    check_keys(noise, "noise", ("Q", "R"))
+    check_keys(noise, "noise", ("Q", "R"), ("Q_hold",))
     Q = finite_array(noise["Q"], "noise.Q", (STATE_DIM, STATE_DIM))
     R = finite_array(noise["R"], "noise.R", (2, 2))
     check_spd(Q, "noise.Q")
     check_spd(R, "noise.R")
+    Q_hold = check_hold(noise["Q_hold"], "noise.Q_hold") if "Q_hold" in noise else None
 
     prior = _prior_from_dict(d["prior"], codebook) if "prior" in d else None
     init_obs = None
@@ -390,7 +403,28 @@ def episode_from_dict(d: Any) -> EpisodeLog:
         truth_states=truth_states,
         schedule=schedule,
         truth_message=truth_message,
+        Q_hold=Q_hold,
     )
+
+
+def check_hold(value: Any, field: str) -> Array:
+    """Receiver hold noise ``(walk, jitter)``, shape (2, 6, 6): each finite, symmetric, positive semi-definite.
+
+    ``value`` is ``{"walk": [[6x6]], "jitter": [[6x6]]}`` as in a log, or an array (2, 6, 6).
+    """
+    if isinstance(value, dict):
+        check_keys(value, field, ("walk", "jitter"))
+        parts = [finite_array(value[k], f"{field}.{k}", (6, 6)) for k in ("walk", "jitter")]
+    else:
+        H = finite_array(value, field, (2, 6, 6))
+        parts = [H[0], H[1]]
+    for k, M in zip(("walk", "jitter"), parts, strict=True):
+        if not np.allclose(M, M.T, rtol=1e-9, atol=1e-12):
+            raise InputError(f"{field}.{k}: must be symmetric")
+        low = float(np.linalg.eigvalsh(M)[0])
+        if low < -1e-12 * max(1.0, float(np.abs(M).max())):
+            raise InputError(f"{field}.{k}: must be positive semi-definite, smallest eigenvalue {low:.3g}")
+    return np.stack(parts)
 
 
 def _pixel_to_json(z: Array | None) -> list[float] | None:
@@ -410,6 +444,8 @@ def episode_to_dict(log: EpisodeLog) -> dict[str, Any]:
         "camera": log.camera.to_dict(),
         "noise": {"Q": log.Q.tolist(), "R": log.R.tolist()},
     }
+    if log.Q_hold is not None:
+        d["noise"]["Q_hold"] = {"walk": log.Q_hold[0].tolist(), "jitter": log.Q_hold[1].tolist()}
     if log.prior is not None:
         w = log.prior.weights
         d["prior"] = {
