@@ -588,3 +588,41 @@ def test_custom_projection_factor_inside_the_estimator_equals_the_builtin(chart:
         if f is not None
     }
     assert "CustomFactor" in kinds and "GenericProjectionFactorCal3_S2" not in kinds
+
+
+def test_a_component_whose_graph_fails_twice_is_dropped_when_its_class_has_another(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """With several components per class, one whose restarted graph fails again gets weight 0.
+
+    Its class keeps its other component, so the episode goes on (it used to end with an
+    EstimatorError); a class left with no live component is still an error (see above).
+    """
+    cb = paper_codebook()
+    log = simulate_episode(cb, "wide", 4, np.random.default_rng(2))
+    prior = initial_belief(log)
+    # two components per class: each class's Gaussian twice, at half its weight
+    doubled = GaussianMixtureBelief(
+        np.repeat(prior.mean, 2, axis=0), np.repeat(prior.cov, 2, axis=0),
+        normalize_log_weights(np.repeat(prior.log_weights, 2)), k=0,
+        classes=np.repeat(np.arange(3), 2), n_classes=3,
+    )  # fmt: skip
+    est = ISAM2Estimator(cb.waypoints, doubled, log.camera, log.Q, log.R)
+    real = HypothesisSmoother.add
+
+    def component_3_fails(self, factors, values=None, new_step=False):
+        if self is est.graphs[3]:
+            raise RuntimeError("\nIndeterminate linear system detected while working near variable x1")
+        return real(self, factors, values, new_step)
+
+    monkeypatch.setattr(HypothesisSmoother, "add", component_3_fails)
+    b = est.step(log.controls[0], log.observations[0])
+    assert [(k, h) for k, h, _ in est.restarts] == [(0, 3), (0, 3)]
+    assert est.restarts[-1][2].startswith("dropped: ")
+    assert b.log_weights[3] == -np.inf and np.isfinite(b.log_weights[2])
+    for u, z in zip(log.controls[1:], log.observations[1:], strict=True):
+        b = est.step(u, z)
+    assert b.log_weights[3] == -np.inf
+    np.testing.assert_allclose(np.exp(b.class_log_weights).sum(), 1.0, rtol=1e-12)
+    # class 1 keeps its probability mass in component 2 alone: not ruled out
+    assert b.weights[1] > 0.0

@@ -400,6 +400,8 @@ class ISAM2Estimator:
         self._no_correction = np.zeros(9)
         #: (step, hypothesis, reason) of every graph restarted after a numerical failure
         self.restarts: list[tuple[int, int, str]] = []
+        #: components dropped after their graph failed twice (their class kept another component)
+        self._dropped: set[int] = set()
         M = prior.n_hypotheses
         self.graphs: list[HypothesisSmoother] = [None] * M  # type: ignore[list-item]
         self._pending: list[gtsam.NonlinearFactorGraph] = [None] * M  # type: ignore[list-item]
@@ -433,6 +435,9 @@ class ISAM2Estimator:
         mean = np.empty((M, 9))
         cov = np.empty((M, 9, 9))
         for m in range(M):
+            if m in self._dropped:  # a component whose graph failed twice: predicted nowhere, weight 0
+                mean[m], cov[m], loglik[m] = self._belief.mean[m], self._belief.cov[m], -np.inf
+                continue
             k_graph = self.graphs[m].k
             try:
                 loglik[m] = self._advance(m, u, delta, disp[m], z, mean[m], cov[m])
@@ -448,15 +453,29 @@ class ISAM2Estimator:
                     self._start_hypothesis(m, self._belief.mean[m], self._belief.cov[m], k_graph)
                     loglik[m] = self._advance(m, u, delta, disp[m], z, mean[m], cov[m])
                 except RuntimeError as again:
-                    raise EstimatorError(
-                        f"isam2: hypothesis {m} failed at step {self._k + 1} even after restarting its graph: "
-                        f"{first_line(again)}"
-                    ) from again
+                    if not self._can_drop(m):
+                        raise EstimatorError(
+                            f"isam2: hypothesis {m} failed at step {self._k + 1} even after restarting its graph: "
+                            f"{first_line(again)}"
+                        ) from again
+                    # one of several components of its class: drop it (weight 0) rather than the episode
+                    self._dropped.add(m)
+                    self.restarts.append((self._k, m, f"dropped: {first_line(again)}"))
+                    mean[m], cov[m], loglik[m] = self._belief.mean[m], self._belief.cov[m], -np.inf
         self._k += 1
+        if self._dropped:
+            self._log_w[list(self._dropped)] = -np.inf
         if z is not None:
             self._log_w = normalize_log_weights(self._log_w + loglik)
         self._belief = GaussianMixtureBelief.trusted(mean, cov, self._log_w.copy(), self._k, *self._tags)
         return self._belief
+
+    def _can_drop(self, m: int) -> bool:
+        """Whether component ``m`` may be dropped: its class keeps another live component of non-zero weight."""
+        if self._component_class is None:
+            return False  # one component per class: dropping it would silently rule its class out
+        same = np.flatnonzero(self._component_class == self._component_class[m])
+        return any(i != m and i not in self._dropped and np.isfinite(self._log_w[i]) for i in same)
 
     def _advance(
         self, m: int, u: Array, delta: gtsam.Pose3, disp: Array, z: Array | None, mean: Array, cov: Array
@@ -550,6 +569,7 @@ class ISAM2Estimator:
                 self.graphs[i], self._pending[i], self._lin_pose[i], self._posterior[i] = (x[o] for x in old)
             else:
                 self._start_hypothesis(i, belief.mean[i], belief.cov[i], self._k)
+        self._dropped = {i for i, o in enumerate(origin) if o >= 0 and int(o) in self._dropped}
         self._tags = (belief.classes, belief.n_classes)
         self._component_class = None if belief.one_per_class else np.asarray(belief.classes)
         self._log_w = np.array(belief.log_weights, dtype=float)
