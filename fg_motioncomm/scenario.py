@@ -20,6 +20,13 @@ Q_X = np.diag([1e-4, 1e-3, 1e-3])
 START_DISTANCE = 4.2
 #: Prior weight parameter sigma of eq. 22 (px).
 INIT_SIGMA = 100.0
+#: The start's components per class (local minima of eq. 21, ``estimators.init.fit_pose_modes``)
+#: and how often each is split along its most informative direction
+#: (``estimators.mixture.split_informative``), by default in ``run``, ``replay``, ``demo``,
+#: ``experiment`` and the library: the paper's prior, one Gaussian per class. ``docs/results.md``
+#: measures 4 modes split twice (``--init-modes 4 --init-split 2``) against it.
+DEFAULT_INIT_MODES = 1
+DEFAULT_INIT_SPLIT = 0
 #: Lateral steps (m) and yaw steps (deg) of the paper's control set.
 LATERAL_STEPS = (-1.0, -0.5, 0.0, 0.5, 1.0)
 YAW_STEPS_DEG = (-45.0, -25.0, -10.0, 0.0, 10.0, 25.0, 45.0)

@@ -57,6 +57,16 @@ PHYSICS_R = np.diag([0.55, 0.1])
 #: steps (``docs/sim.md``), rounded up to two digits. Against the paper's Q: roll and pitch alike
 #: (the hover tilt in wind), yaw 12x and receiver translation 24x smaller, sender 2x larger.
 PHYSICS_Q = np.diag([9.4e-4, 1.1e-3, 8.2e-4, 2.1e-3, 2.1e-3, 2.1e-3, 2.3e-4, 2.1e-3, 2.3e-3])
+#: How the receiver moves while it holds during the stationary execution, ``(walk, jitter)``, shape
+#: (2, 6, 6) (rad^2, m^2; ``noise.Q_hold`` of the log): yaw and horizontal position drift as a
+#: random walk per period (odometry drift), roll, pitch and height are an independent error at each
+#: capture (hover tilt in wind, altitude hold). Measured by ``examples/hold_study.py`` over 60
+#: stationary executions (the pose at each view against the pose at ``k = 0``), rounded up to two
+#: digits (``docs/sim.md``).
+PHYSICS_Q_HOLD = np.stack([
+    np.diag([0.0, 0.0, 6.2e-4, 1.3e-3, 1.9e-3, 0.0]),
+    np.diag([5.4e-4, 5.5e-4, 0.0, 4.6e-4, 0.0, 8.9e-4]),
+])  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -165,6 +175,9 @@ class PhysicsWorld:
     R : ndarray, shape (2, 2)
         Observation noise the world declares (px^2), :data:`PHYSICS_R` by default; no noise
         is added from it.
+    Q_hold : ndarray, shape (2, 6, 6), or None
+        The receiver's motion while it holds in the stationary execution that the world declares
+        (``(walk, jitter)``, :data:`PHYSICS_Q_HOLD` by default); the robot does not use it.
     sender, wind, receiver, render, detector : parameter records
         See :class:`~sim.sender.SenderParams`, :class:`~sim.sender.WindParams`,
         :class:`~sim.receiver.ReceiverParams`, :class:`~sim.camera.RenderParams`,
@@ -211,6 +224,7 @@ class PhysicsWorld:
     camera: Camera = field(default_factory=paper_camera)
     Q: Array = field(default_factory=lambda: PHYSICS_Q.copy())
     R: Array = field(default_factory=lambda: PHYSICS_R.copy())
+    Q_hold: Array | None = field(default_factory=lambda: PHYSICS_Q_HOLD.copy())
     sender: SenderParams = field(default_factory=SenderParams)
     wind: WindParams = field(default_factory=WindParams)
     receiver: ReceiverParams = field(default_factory=ReceiverParams)

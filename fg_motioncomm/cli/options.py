@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from typing import TYPE_CHECKING
 
+from fg_motioncomm.scenario import DEFAULT_INIT_MODES, DEFAULT_INIT_SPLIT
+
 if TYPE_CHECKING:
     from fg_motioncomm.estimators.isam2 import ISAM2Settings
 
@@ -94,8 +96,8 @@ def refuse_unused(args: argparse.Namespace, options: dict[str, str], used: bool,
 
 #: Destination -> (flag, default) of the belief-mixture options.
 MIXTURE_OPTIONS = {
-    "init_modes": ("--init-modes", 1),
-    "init_split": ("--init-split", 0),
+    "init_modes": ("--init-modes", DEFAULT_INIT_MODES),
+    "init_split": ("--init-split", DEFAULT_INIT_SPLIT),
     "init_tilt": ("--init-tilt", None),
     "split_above": ("--split-above", None),
     "max_per_class": ("--max-per-class", None),
@@ -107,16 +109,17 @@ def add_mixture_options(p: argparse.ArgumentParser) -> None:
     from fg_motioncomm.estimators.mixture import MixtureSettings
 
     d = MixtureSettings()
-    g = p.add_argument_group("belief mixture (docs/estimators.md; none is a default: see docs/results.md)")
+    g = p.add_argument_group("belief mixture (docs/estimators.md, measured in docs/results.md)")
     default = {dest: value for dest, (_, value) in MIXTURE_OPTIONS.items()}
     g.add_argument(
         "--init-modes", type=int, default=default["init_modes"],
-        help="most components per class at the start, one per local minimum of eq. 21 (default: 1, the paper's prior)",
+        help=f"most components per class at the start, one per local minimum of eq. 21 (default: {DEFAULT_INIT_MODES}; "
+        "1 is the paper's prior)",
     )  # fmt: skip
     g.add_argument(
         "--init-split", type=int, default=default["init_split"],
         help="split every start component this many times along its most informative direction, each split triples "
-        "them (default: 0)",
+        f"them (default: {DEFAULT_INIT_SPLIT}; 0: no split)",
     )  # fmt: skip
     g.add_argument(
         "--init-tilt", type=float, default=default["init_tilt"], metavar="DEG",
@@ -131,6 +134,7 @@ def add_mixture_options(p: argparse.ArgumentParser) -> None:
         "--max-per-class", type=int, default=default["max_per_class"],
         help=f"with --split-above: most components per class (default: {d.max_per_class})",
     )  # fmt: skip
+
 
 def given_mixture_flags(args: argparse.Namespace) -> list[str]:
     """The belief-mixture options given on the command line (set to anything but their defaults)."""

@@ -45,6 +45,7 @@ from fg_motioncomm.running.receiver import Receiver, make_receiver_policy
 from fg_motioncomm.running.replay import DEFAULT_ESTIMATOR
 from fg_motioncomm.running.verdict import Verdict, check_threshold, episode_verdict
 from fg_motioncomm.running.world import World, make_world
+from fg_motioncomm.scenario import DEFAULT_INIT_MODES, DEFAULT_INIT_SPLIT
 
 if TYPE_CHECKING:
     from fg_motioncomm.estimators.isam2 import ISAM2Settings
@@ -82,6 +83,7 @@ def episode_header(
         camera=world.camera,
         Q=np.asarray(Q, dtype=float),
         R=np.asarray(R, dtype=float),
+        Q_hold=getattr(world, "Q_hold", None),
         prior=None,
         init_observations=tuple(init_observations),
         controls=np.zeros((0, 6)),
@@ -173,8 +175,8 @@ def run_closed_loop(
     on_step: Callable[[StepRecord], None] | None = None,
     isam2_settings: ISAM2Settings | None = None,
     threshold: float = DECISION_THRESHOLD,
-    init_modes: int = 1,
-    init_split: int = 0,
+    init_modes: int = DEFAULT_INIT_MODES,
+    init_split: int = DEFAULT_INIT_SPLIT,
     init_tilt_std: float | None = None,
     mixture: MixtureSettings | None = None,
     params: DPWParams | None = None,
@@ -246,6 +248,7 @@ def run_closed_loop(
         codebook, world.camera, Q=Q, R=R, estimator=estimator, policy=policy,
         rng=np.random.default_rng(seed_sequence(seed, 1)), isam2_settings=isam2_settings, threshold=threshold,
         init_modes=init_modes, init_split=init_split, init_tilt_std=init_tilt_std, mixture=mixture,
+        Q_hold=getattr(world, "Q_hold", None),
     )  # fmt: skip
     for z in init_obs:
         receiver.observe_stationary(z)
@@ -293,8 +296,8 @@ def run_episode(
     on_init: Callable[[GaussianMixtureBelief], None] | None = None,
     on_step: Callable[[StepRecord], None] | None = None,
     threshold: float = DECISION_THRESHOLD,
-    init_modes: int = 1,
-    init_split: int = 0,
+    init_modes: int = DEFAULT_INIT_MODES,
+    init_split: int = DEFAULT_INIT_SPLIT,
     init_tilt_std: float | None = None,
     mixture: MixtureSettings | None = None,
     camera: Camera | None = None,

@@ -374,6 +374,9 @@ class MessageReceiver:
         self.steps_per_symbol = self.executions_per_symbol * codebook.n
         self.rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
         self._options = dict(receiver_options)
+        # a message starts from the paper's prior, one component per class (docs/messages.md)
+        self._options.setdefault("init_modes", 1)
+        self._options.setdefault("init_split", 0)
         self._rx = Receiver(
             codebook, camera, policy=None, rng=self.rng, threshold=self.threshold, prior=prior, **self._options
         )  # type: ignore[arg-type]
@@ -642,7 +645,7 @@ def run_message(
     rx = MessageReceiver(
         codebook, world.camera, executions_per_symbol=R_exec, symbols=len(msg), max_modes=max_modes, policy=policy,
         rng=np.random.default_rng(seed_sequence(seed, 1)), threshold=threshold, Q=Q, R=R, estimator=estimator,
-        isam2_settings=isam2_settings,
+        isam2_settings=isam2_settings, Q_hold=getattr(world, "Q_hold", None),
     )  # fmt: skip
     for z in init_obs:
         rx.observe_stationary(z)
@@ -755,11 +758,11 @@ def replay_message(
         raise InputError("schedule: the log is not a message (no schedule)")
     from fg_motioncomm.running.replay import initial_belief
 
-    start = initial_belief(log) if prior is None else prior
+    start = initial_belief(log, init_modes=1, init_split=0) if prior is None else prior
     rx = MessageReceiver(
         log.codebook, log.camera, executions_per_symbol=log.schedule.executions_per_symbol,
         symbols=log.schedule.symbols, max_modes=max_modes, policy=None, threshold=threshold, prior=start, Q=log.Q,
-        R=log.R, estimator=estimator, isam2_settings=isam2_settings,
+        R=log.R, estimator=estimator, isam2_settings=isam2_settings, Q_hold=log.Q_hold,
     )  # fmt: skip
     beliefs = [rx.belief]
     if on_step is not None:

@@ -62,6 +62,8 @@ class ModelWorld:
     camera: Camera = field(default_factory=paper_camera)
     Q: Array = field(default_factory=paper_Q)
     R: Array = field(default_factory=paper_R)
+    #: The receiver holds its start pose exactly in the stationary execution (:meth:`reset`).
+    Q_hold: Array | None = None
     start: Array | None = None
     message: tuple[int, ...] | None = None
     steps_per_symbol: int = 0

@@ -35,7 +35,7 @@ from fg_motioncomm.estimators import DEFAULT_ESTIMATOR
 from fg_motioncomm.estimators.base import Estimator
 from fg_motioncomm.estimators.mixture import MixtureSettings, manage_mixture
 from fg_motioncomm.formats.codebook import Codebook
-from fg_motioncomm.formats.episode import EpisodeLog
+from fg_motioncomm.formats.episode import EpisodeLog, check_hold
 from fg_motioncomm.formats.jsonio import check_spd, finite_array
 from fg_motioncomm.geometry import Array
 from fg_motioncomm.metrics import DECISION_THRESHOLD, Decision
@@ -43,7 +43,7 @@ from fg_motioncomm.models.camera import Camera
 from fg_motioncomm.planners.base import PlanInfo, Policy
 from fg_motioncomm.running.replay import build_estimator, check_estimator, initial_belief
 from fg_motioncomm.running.verdict import check_threshold
-from fg_motioncomm.scenario import paper_Q, paper_R
+from fg_motioncomm.scenario import DEFAULT_INIT_MODES, DEFAULT_INIT_SPLIT, paper_Q, paper_R
 
 if TYPE_CHECKING:
     from fg_motioncomm.estimators.isam2 import ISAM2Settings
@@ -146,6 +146,10 @@ class Receiver:
         Manage the components after every step (prune, merge, cap, split:
         :func:`~fg_motioncomm.estimators.mixture.manage_mixture`); ``None`` (default): the
         components stay those of the prior.
+    Q_hold : array-like, shape (2, 6, 6), optional
+        The receiver's pose drift per period while it holds during the stationary execution
+        (rad^2, m^2), which the initialisation counts (``noise.Q_hold`` of ``fgmc-episode/1``);
+        ``None`` (default): it holds exactly. Declare it for a hovering robot; shape (2, 6, 6), ``(walk, jitter)``.
 
     Raises
     ------
@@ -175,11 +179,12 @@ class Receiver:
         rng: np.random.Generator | int | None = None,
         isam2_settings: ISAM2Settings | None = None,
         threshold: float = DECISION_THRESHOLD,
-        init_modes: int = 1,
-        init_split: int = 0,
+        init_modes: int = DEFAULT_INIT_MODES,
+        init_split: int = DEFAULT_INIT_SPLIT,
         init_tilt_std: float | None = None,
         prior: GaussianMixtureBelief | None = None,
         mixture: MixtureSettings | None = None,
+        Q_hold: ArrayLike | None = None,
     ) -> None:
         self.codebook = codebook
         self.camera = camera
@@ -187,6 +192,7 @@ class Receiver:
         self.R = paper_R() if R is None else finite_array(R, "R", (2, 2))
         check_spd(self.Q, "Q")
         check_spd(self.R, "R")
+        self.Q_hold = None if Q_hold is None else check_hold(Q_hold, "Q_hold")
         self.estimator_name = check_estimator(estimator)
         self.threshold = check_threshold(threshold)
         self.isam2_settings = isam2_settings
@@ -245,6 +251,7 @@ class Receiver:
             camera=self.camera,
             Q=self.Q,
             R=self.R,
+            Q_hold=self.Q_hold,
             prior=None,
             init_observations=tuple(self._views),
             controls=np.zeros((0, 6)),
@@ -442,6 +449,7 @@ class Receiver:
             camera=self.camera,
             Q=self.Q,
             R=self.R,
+            Q_hold=self.Q_hold,
             prior=self._prior if h is None else None,
             init_observations=None if h is None else h.init_observations,
             controls=np.array(self._controls) if self._controls else np.zeros((0, 6)),

@@ -27,6 +27,7 @@ from fg_motioncomm.geometry import Array
 from fg_motioncomm.metrics import DECISION_THRESHOLD, Decision
 from fg_motioncomm.models.camera import Camera
 from fg_motioncomm.running.verdict import Verdict, check_threshold, episode_verdict
+from fg_motioncomm.scenario import DEFAULT_INIT_MODES, DEFAULT_INIT_SPLIT
 
 if TYPE_CHECKING:
     from fg_motioncomm.estimators.isam2 import ISAM2Settings
@@ -131,7 +132,10 @@ class ReplayResult:
 
 
 def initial_belief(
-    log: EpisodeLog, init_modes: int = 1, init_split: int = 0, init_tilt_std: float | None = None
+    log: EpisodeLog,
+    init_modes: int = DEFAULT_INIT_MODES,
+    init_split: int = DEFAULT_INIT_SPLIT,
+    init_tilt_std: float | None = None,
 ) -> GaussianMixtureBelief:
     """The log's prior, or the Sec. IV initialisation from its ``init_observations``.
 
@@ -150,7 +154,7 @@ def initial_belief(
     else:
         prior = initialise_belief(
             np.asarray(log.codebook.waypoints), log.init_observations, log.camera, log.R, log.Q,
-            class_names=log.codebook.class_names, modes=init_modes,
+            class_names=log.codebook.class_names, modes=init_modes, hold_cov=log.Q_hold,
         )  # fmt: skip
     if init_tilt_std is not None:
         from fg_motioncomm.estimators.tilt import condition_on_tilt
@@ -226,14 +230,14 @@ def replay(
         log.codebook, log.camera, Q=log.Q, R=log.R, estimator=estimator, policy=None, isam2_settings=isam2_settings,
         threshold=threshold, prior=prior,
     )  # fmt: skip
-    K, M = log.K, prior.n_hypotheses
+    K, M = log.K, prior.n_classes
     log_w = np.empty((K + 1, M))
     map_means = np.empty((K + 1, 9))
     times = np.empty(K)
     beliefs = [prior] if keep_beliefs else []
 
     def record(k: int, b: GaussianMixtureBelief) -> None:
-        log_w[k] = b.log_weights
+        log_w[k] = b.class_log_weights
         map_means[k] = b.mean[b.map_component]
         if on_step is not None:
             on_step(b)

@@ -33,11 +33,15 @@ class World(Protocol):
         estimator of this world should assume, and what its logs record.
     R : ndarray, shape (2, 2)
         Observation noise the world declares (px^2).
+    Q_hold : ndarray, shape (2, 6, 6), or None
+        How the receiver moves while it holds in the stationary execution, ``(walk, jitter)``
+        (``noise.Q_hold`` of ``fgmc-episode/1``); ``None``: it holds exactly.
     """
 
     camera: Camera
     Q: Array
     R: Array
+    Q_hold: Array | None
 
     def reset(self, rng: np.random.Generator) -> list[Array | None]:
         """Start an episode; return the ``n + 1`` observations of the stationary first execution."""
