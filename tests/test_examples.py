@@ -134,3 +134,27 @@ def test_physics_ablation_runs_its_variants(tmp_path: Path) -> None:
     lines = text.strip().splitlines()
     assert [line.split(":")[0] for line in lines] == ["base", "no-clutter"]
     assert all(" episodes, accuracy " in line and " decided, " in line for line in lines)
+
+
+def test_hold_study_separates_the_walk_from_the_jitter(tmp_path: Path) -> None:
+    import importlib.util
+
+    import numpy as np
+
+    spec = importlib.util.spec_from_file_location("hold_study", EXAMPLES / "hold_study.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    # synthetic views: yaw walks (4e-4 a period), roll jitters (3e-4 a capture), nothing else moves
+    rng = np.random.default_rng(0)
+    h, d = [], []
+    for _ in range(4000):
+        steps = rng.normal(0.0, 2e-2, size=6)  # yaw steps after views 0..5
+        jit = rng.normal(0.0, np.sqrt(3e-4), size=7)  # roll at views 0..5 and at k = 0
+        for j in range(6):
+            h.append(6 - j)
+            d.append([jit[j] - jit[6], 0, -steps[j:].sum(), 0, 0, 0])
+    W, J = mod.fit_walk_jitter(np.array(h, float), np.array(d))
+    np.testing.assert_allclose([W[2], J[0]], [4e-4, 3e-4], rtol=0.1)
+    assert W[0] < 3e-5 and J[2] < 3e-5 and mod.round_up(6.13e-4) == 6.2e-4
+    text = run("hold_study.py", "--episodes", "3", cwd=tmp_path)
+    assert "walk W per period: roll" in text and "jitter J per capture: roll" in text
