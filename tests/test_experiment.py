@@ -744,3 +744,47 @@ def test_an_older_summary_still_draws_without_the_scores(tmp_path: Path) -> None
     row = next(line for line in tables.splitlines() if line.startswith("| mcts"))
     assert "| - | - |" in row  # no final log loss, no ECE (no "predicted" in its calibration bins)
     assert "P > 0.9: decided" not in tables
+
+
+def test_the_start_mixture_is_part_of_the_run_and_reaches_every_arm(tmp_path):
+    """``--init-modes 4 --init-split 2``: recorded in experiment.json, a folder of the other start is refused,
+    and the arm decodes from that start (its weights are a replay's with it, not the paper prior's)."""
+    import dataclasses
+
+    from fg_motioncomm.running.experiment import ExperimentConfig, run_arm_episode
+
+    cfg = ExperimentConfig(
+        paper_codebook(), 1, ("stay",), ("ekf",), steps=4, seed=3, codebook_spec="paper", init_modes=4, init_split=2
+    )
+    d = cfg.to_dict()
+    assert (d["init_modes"], d["init_split"]) == (4, 2)
+    assert ExperimentConfig.from_dict(d) == cfg
+    assert "init_modes" not in dataclasses.replace(cfg, init_modes=1, init_split=0).to_dict()  # old folders stay valid
+    job = cfg.jobs()[0]
+    assert (job.init_modes, job.init_split) == (4, 2)
+    out = run_arm_episode(job)
+    from fg_motioncomm.formats.episode import episode_from_dict
+    from fg_motioncomm.running.receiver import Receiver
+
+    log = episode_from_dict(out["log"])
+
+    def decoded(modes: int, split: int) -> np.ndarray:
+        rx = Receiver(log.codebook, log.camera, Q=log.Q, R=log.R, estimator="ekf", policy=None,
+                      init_modes=modes, init_split=split)  # fmt: skip
+        for z in log.init_observations:
+            rx.observe_stationary(z)
+        W = [rx.posterior]
+        for u, z in zip(log.controls, log.observations, strict=True):
+            rx.step(u, z)
+            W.append(rx.posterior)
+        return np.array(W)
+
+    np.testing.assert_allclose(out["record"]["weights"], decoded(4, 2), rtol=1e-10, atol=1e-14)
+    assert np.abs(decoded(1, 0) - decoded(4, 2)).max() > 1e-3  # the start did change the decoding
+    with pytest.raises(InputError, match="a message run starts from the paper's prior"):
+        ExperimentConfig(paper_codebook(), 1, ("stay",), ("ekf",), steps=5, message_length=1, init_modes=4)
+    run = tmp_path / "run"
+    assert main(["experiment", "--episodes", "1", "--policies", "stay", "--estimators", "ekf", "--steps", "2",
+                 "--out", str(run), "--quiet", "--no-figures"]) == 0  # fmt: skip
+    assert main(["experiment", "--episodes", "1", "--policies", "stay", "--estimators", "ekf", "--steps", "2",
+                 "--init-modes", "4", "--out", str(run), "--quiet", "--no-figures"]) == 2  # fmt: skip

@@ -16,6 +16,7 @@ import time
 
 from fg_motioncomm.cli.progress import Progress
 from fg_motioncomm.estimators import DEFAULT_ESTIMATOR, ESTIMATORS  # light: names only
+from fg_motioncomm.scenario import DEFAULT_INIT_MODES, DEFAULT_INIT_SPLIT
 
 __all__ = ["Progress", "add_arguments", "run"]
 
@@ -56,6 +57,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=None,
         help="executions per symbol R of a message run (default: 1)",
     )
+    p.add_argument(
+        "--init-modes", type=int, default=DEFAULT_INIT_MODES,
+        help=f"most components per class at every arm's start, one per local minimum of eq. 21 (default: "
+        f"{DEFAULT_INIT_MODES}, the paper's prior)",
+    )  # fmt: skip
+    p.add_argument(
+        "--init-split", type=int, default=DEFAULT_INIT_SPLIT,
+        help=f"split every start component this many times, each split triples them (default: {DEFAULT_INIT_SPLIT})",
+    )  # fmt: skip
     p.add_argument("--seed", type=int, default=0, help="run seed; episode e uses child e of it (default: 0)")
     p.add_argument(
         "--workers",
@@ -107,6 +117,12 @@ def _check(args: argparse.Namespace) -> None:
     for opt, value, low in (("--episodes", args.episodes, 1), ("--steps", args.steps, 1)):
         if value < low:
             raise InputError(f"{opt}: must be at least {low}, got {value}")
+    if args.init_modes < 1:
+        raise InputError(f"--init-modes: must be a whole number >= 1, got {args.init_modes}")
+    if not 0 <= args.init_split <= 3:
+        raise InputError(f"--init-split: must be a whole number from 0 to 3, got {args.init_split}")
+    if args.message_length is not None and (args.init_modes, args.init_split) != (1, 0):
+        raise InputError("--init-modes, --init-split: a message run starts from the paper's prior (1 and 0)")
     if args.iterations is not None and args.iterations < 1:
         raise InputError(f"--iterations: must be at least 1, got {args.iterations}")
     if args.workers is not None and args.workers < 1:
@@ -151,7 +167,8 @@ def run(args: argparse.Namespace) -> int:
     config = ExperimentConfig(
         codebook=codebook, episodes=args.episodes, policies=policies, estimators=estimators, worlds=worlds,
         steps=args.steps, seed=args.seed, iterations=args.iterations, codebook_spec=str(args.codebook),
-        message_length=args.message_length, executions_per_symbol=R,
+        message_length=args.message_length, executions_per_symbol=R, init_modes=args.init_modes,
+        init_split=args.init_split,
     )  # fmt: skip
     err = sys.stderr
     progress = Progress(err)

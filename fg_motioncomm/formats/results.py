@@ -55,7 +55,7 @@ SUMMARY_FILE = "summary.json"
 #: Fields of a result record that are wall-clock measurements (differ between identical runs).
 TIMING_FIELDS = ("plan_time_s", "estimator_time_s", "episode_s")
 #: Settings of ``experiment.json`` that a resumed run must share with the stored one.
-RESULT_SETTINGS = ("codebook", "seed", "steps", "iterations")
+RESULT_SETTINGS = ("codebook", "seed", "steps", "iterations", "init_modes", "init_split")
 #: Per-step series of a summary arm.
 STEP_SERIES = ("class_error", "entropy", "attitude_error_deg", "position_error")
 #: Optional per-step scores of a summary arm (added after the first summaries) and the range of

@@ -44,6 +44,7 @@ from fg_motioncomm.formats.results import (
     result_key,
     write_config,
 )
+from fg_motioncomm.scenario import DEFAULT_INIT_MODES, DEFAULT_INIT_SPLIT
 
 #: Seconds to wait for a Dask scheduler to answer.
 DASK_CONNECT_TIMEOUT_S = 20.0
@@ -75,6 +76,10 @@ class ExperimentConfig:
         from ``seed_sequence(seed, e, 2)``: the same message in every arm.
     executions_per_symbol : int
         ``R`` of a message run.
+    init_modes, init_split : int
+        Components per class of every arm's start and how often each is split
+        (:func:`~fg_motioncomm.running.replay.initial_belief`; default 1 and 0, the paper's prior).
+        A message run keeps the paper's prior.
     """
 
     codebook: Codebook
@@ -88,8 +93,16 @@ class ExperimentConfig:
     codebook_spec: str = ""
     message_length: int | None = None
     executions_per_symbol: int = 1
+    init_modes: int = DEFAULT_INIT_MODES
+    init_split: int = DEFAULT_INIT_SPLIT
 
     def __post_init__(self) -> None:
+        if int(self.init_modes) < 1 or not 0 <= int(self.init_split) <= 3:
+            raise InputError(
+                f"init_modes, init_split: expected >= 1 and 0..3, got {self.init_modes}, {self.init_split}"
+            )
+        if self.message_length is not None and (self.init_modes, self.init_split) != (1, 0):
+            raise InputError("init_modes, init_split: a message run starts from the paper's prior (1 and 0)")
         if self.message_length is not None:
             L, R = int(self.message_length), int(self.executions_per_symbol)
             if L < 1:
@@ -114,6 +127,11 @@ class ExperimentConfig:
             "iterations": self.iterations,
             **(
                 {}
+                if (self.init_modes, self.init_split) == (1, 0)
+                else {"init_modes": self.init_modes, "init_split": self.init_split}
+            ),
+            **(
+                {}
                 if self.message_length is None
                 else {"message_length": self.message_length, "executions_per_symbol": self.executions_per_symbol}
             ),
@@ -134,6 +152,8 @@ class ExperimentConfig:
             codebook_spec=str(d.get("codebook_spec", "")),
             message_length=d.get("message_length"),
             executions_per_symbol=int(d.get("executions_per_symbol", 1)),
+            init_modes=int(d.get("init_modes", 1)),
+            init_split=int(d.get("init_split", 0)),
         )
 
     @property
@@ -146,7 +166,19 @@ class ExperimentConfig:
         Episode-major order keeps an interrupted run's finished episodes paired across arms.
         """
         return [
-            ArmJob(self.codebook, e, p, est, w, self.steps, self.seed, self.iterations, *self._message)
+            ArmJob(
+                self.codebook,
+                e,
+                p,
+                est,
+                w,
+                self.steps,
+                self.seed,
+                self.iterations,
+                *self._message,
+                self.init_modes,
+                self.init_split,
+            )  # fmt: skip
             for e in range(self.episodes)
             for w in self.worlds
             for est in self.estimators
@@ -168,6 +200,8 @@ class ArmJob:
     iterations: int | None = None
     message_length: int | None = None
     executions_per_symbol: int = 1
+    init_modes: int = DEFAULT_INIT_MODES
+    init_split: int = DEFAULT_INIT_SPLIT
 
     @property
     def key(self) -> ResultKey:
@@ -239,7 +273,8 @@ def run_arm_episode(job: ArmJob) -> dict[str, Any]:
         if message is None:
             res = run_episode(
                 cb, cb.class_names[m], world=job.world, policy=job.policy, estimator=job.estimator, steps=job.steps,
-                seed=seed_sequence(job.seed, job.episode), params=params,
+                seed=seed_sequence(job.seed, job.episode), params=params, init_modes=job.init_modes,
+                init_split=job.init_split,
             )  # fmt: skip
         else:
             from fg_motioncomm.running.message import message_episode
