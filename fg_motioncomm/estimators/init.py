@@ -749,19 +749,9 @@ def initialise_belief(
     failed: dict[int, str] = {}
     for m in range(M):
         fit = _fit_class(
-            fit_pose,
-            W,
-            m,
-            observations,
-            camera,
-            R,
-            cov_inflation,
-            attitude_std_floor,
-            class_names,
-            failed,
-            Qx if sender_noise else None,
-            hold,
-        )
+            fit_pose, W, m, observations, camera, R, cov_inflation, attitude_std_floor, class_names, failed,
+            Qx if sender_noise else None, hold,
+        )  # fmt: skip
         if fit is None:
             continue
         mean[m] = np.concatenate([fit.omega, fit.t, W[m, 0]])
@@ -834,19 +824,9 @@ def _multimodal_belief(
     failed: dict[int, str] = {}
     for m in range(W.shape[0]):
         fits = _fit_class(
-            fit_pose_modes,
-            W,
-            m,
-            observations,
-            camera,
-            R,
-            cov_inflation,
-            attitude_std_floor,
-            class_names,
-            failed,
-            Qx if sender_noise else None,
-            hold,
-        )
+            fit_pose_modes, W, m, observations, camera, R, cov_inflation, attitude_std_floor, class_names, failed,
+            Qx if sender_noise else None, hold,
+        )  # fmt: skip
         if fits is None:
             continue  # no pose fits: the class gets no component (probability 0)
         # the class's weight is eq. 22's (its best minimum); its minima share it by their Laplace evidence
