@@ -165,20 +165,9 @@ class ExperimentConfig:
 
         Episode-major order keeps an interrupted run's finished episodes paired across arms.
         """
+        extra = (*self._message, self.init_modes, self.init_split)
         return [
-            ArmJob(
-                self.codebook,
-                e,
-                p,
-                est,
-                w,
-                self.steps,
-                self.seed,
-                self.iterations,
-                *self._message,
-                self.init_modes,
-                self.init_split,
-            )  # fmt: skip
+            ArmJob(self.codebook, e, p, est, w, self.steps, self.seed, self.iterations, *extra)
             for e in range(self.episodes)
             for w in self.worlds
             for est in self.estimators
