@@ -52,11 +52,15 @@ from sim.sender import PlanarQuadrotor, SegmentRecord, SenderParams, TrajectoryP
 #: Default observation noise the physics world declares (px^2), from the detection study
 #: (``docs/sim.md``): detection error per axis over the scenario's observable frames.
 PHYSICS_R = np.diag([0.55, 0.1])
-#: Default process noise the physics world declares, shape (9, 9) (rad^2, m^2): the mean square
-#: process error per component measured by ``examples/consistency_study.py --paper-q`` over 900
-#: steps (``docs/sim.md``), rounded up to two digits. Against the paper's Q: roll and pitch alike
-#: (the hover tilt in wind), yaw 12x and receiver translation 24x smaller, sender 2x larger.
-PHYSICS_Q = np.diag([9.4e-4, 1.1e-3, 8.2e-4, 2.1e-3, 2.1e-3, 2.1e-3, 2.3e-4, 2.1e-3, 2.3e-3])
+#: Default process noise the physics world declares, shape (9, 9) (rad^2, m^2): per component the
+#: mean square process error of the steps the planners take (mcts, greedy, random, stay, 60
+#: episodes each of the 2026-12-15 physics run, ``docs/sim.md``), the largest of the four policies,
+#: rounded up to two digits. The first measurement (``examples/consistency_study.py --paper-q``,
+#: the keep-in-view policy's small steps: receiver translation 2.1e-3) was 1.3-1.7 x too small for
+#: the planners' 1 m steps (receiver NEES 7.4 for 6 dof under MCTS). Against the paper's Q: roll
+#: and pitch alike (the hover tilt in wind), yaw 11x and receiver translation 14x smaller, sender
+#: 2x larger.
+PHYSICS_Q = np.diag([1.2e-3, 1.2e-3, 9.0e-4, 3.7e-3, 3.7e-3, 2.7e-3, 2.3e-4, 2.1e-3, 2.3e-3])
 #: How the receiver moves while it holds during the stationary execution, ``(walk, jitter)``, shape
 #: (2, 6, 6) (rad^2, m^2; ``noise.Q_hold`` of the log): yaw and horizontal position drift as a
 #: random walk per period (odometry drift), roll, pitch and height are an independent error at each
