@@ -27,6 +27,9 @@ INIT_SIGMA = 100.0
 #: measures 4 modes split twice (``--init-modes 4 --init-split 2``) against it.
 DEFAULT_INIT_MODES = 1
 DEFAULT_INIT_SPLIT = 0
+#: ``(init_modes, init_split)`` of the paper's prior: what a message run and a run folder without
+#: these keys start from, whatever the defaults above become.
+PAPER_START = (1, 0)
 #: Lateral steps (m) and yaw steps (deg) of the paper's control set.
 LATERAL_STEPS = (-1.0, -0.5, 0.0, 0.5, 1.0)
 YAW_STEPS_DEG = (-45.0, -25.0, -10.0, 0.0, 10.0, 25.0, 45.0)

@@ -16,7 +16,7 @@ import time
 
 from fg_motioncomm.cli.progress import Progress
 from fg_motioncomm.estimators import DEFAULT_ESTIMATOR, ESTIMATORS  # light: names only
-from fg_motioncomm.scenario import DEFAULT_INIT_MODES, DEFAULT_INIT_SPLIT
+from fg_motioncomm.scenario import DEFAULT_INIT_MODES, DEFAULT_INIT_SPLIT, PAPER_START
 
 __all__ = ["Progress", "add_arguments", "run"]
 
@@ -121,7 +121,7 @@ def _check(args: argparse.Namespace) -> None:
         raise InputError(f"--init-modes: must be a whole number >= 1, got {args.init_modes}")
     if not 0 <= args.init_split <= 3:
         raise InputError(f"--init-split: must be a whole number from 0 to 3, got {args.init_split}")
-    if args.message_length is not None and (args.init_modes, args.init_split) != (1, 0):
+    if args.message_length is not None and (args.init_modes, args.init_split) != PAPER_START:
         raise InputError("--init-modes, --init-split: a message run starts from the paper's prior (1 and 0)")
     if args.iterations is not None and args.iterations < 1:
         raise InputError(f"--iterations: must be at least 1, got {args.iterations}")

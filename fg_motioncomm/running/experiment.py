@@ -44,7 +44,7 @@ from fg_motioncomm.formats.results import (
     result_key,
     write_config,
 )
-from fg_motioncomm.scenario import DEFAULT_INIT_MODES, DEFAULT_INIT_SPLIT
+from fg_motioncomm.scenario import DEFAULT_INIT_MODES, DEFAULT_INIT_SPLIT, PAPER_START
 
 #: Seconds to wait for a Dask scheduler to answer.
 DASK_CONNECT_TIMEOUT_S = 20.0
@@ -101,7 +101,7 @@ class ExperimentConfig:
             raise InputError(
                 f"init_modes, init_split: expected >= 1 and 0..3, got {self.init_modes}, {self.init_split}"
             )
-        if self.message_length is not None and (self.init_modes, self.init_split) != (1, 0):
+        if self.message_length is not None and (self.init_modes, self.init_split) != PAPER_START:
             raise InputError("init_modes, init_split: a message run starts from the paper's prior (1 and 0)")
         if self.message_length is not None:
             L, R = int(self.message_length), int(self.executions_per_symbol)
@@ -127,7 +127,7 @@ class ExperimentConfig:
             "iterations": self.iterations,
             **(
                 {}
-                if (self.init_modes, self.init_split) == (1, 0)
+                if (self.init_modes, self.init_split) == PAPER_START
                 else {"init_modes": self.init_modes, "init_split": self.init_split}
             ),
             **(
@@ -152,8 +152,8 @@ class ExperimentConfig:
             codebook_spec=str(d.get("codebook_spec", "")),
             message_length=d.get("message_length"),
             executions_per_symbol=int(d.get("executions_per_symbol", 1)),
-            init_modes=int(d.get("init_modes", 1)),
-            init_split=int(d.get("init_split", 0)),
+            init_modes=int(d.get("init_modes", PAPER_START[0])),
+            init_split=int(d.get("init_split", PAPER_START[1])),
         )
 
     @property
