@@ -18,7 +18,8 @@ Q_T = np.diag([5e-2, 5e-2, 1e-3])
 Q_X = np.diag([1e-4, 1e-3, 1e-3])
 #: Nominal start distance (m) from the waypoints' centroid, along -x of the trajectory frame.
 START_DISTANCE = 4.2
-#: Prior weight parameter sigma of eq. 22 (px).
+#: The paper's prior weight parameter sigma of eq. 22 (px); the initialisation's default is the
+#: pixel noise its residuals have instead (``estimators.init.noise_sigma``).
 INIT_SIGMA = 100.0
 #: The start's components per class (local minima of eq. 21, ``estimators.init.fit_pose_modes``)
 #: and how often each is split along its most informative direction

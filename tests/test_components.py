@@ -23,6 +23,7 @@ from fg_motioncomm.planners import BeliefMDP, make_policy
 from fg_motioncomm.running.closed_loop import run_episode, seed_sequence
 from fg_motioncomm.running.replay import initial_belief
 from fg_motioncomm.running.simulate import simulate_episode
+from fg_motioncomm.scenario import INIT_SIGMA
 
 CB = paper_codebook()
 
@@ -113,8 +114,9 @@ def test_mcts_plans_a_split_belief_as_the_unsplit_one(log) -> None:
 
 
 def test_multimodal_start_keeps_the_class_weights_and_finds_the_minima(log) -> None:
-    one = initialise_belief(CB.waypoints, log.init_observations, log.camera, log.R, log.Q)
-    many = initialise_belief(CB.waypoints, log.init_observations, log.camera, log.R, log.Q, modes=4)
+    # the paper's flat eq. 22 (sigma = 100 px) keeps every minimum; the default sigma keeps the plausible ones
+    one = initialise_belief(CB.waypoints, log.init_observations, log.camera, log.R, log.Q, sigma=INIT_SIGMA)
+    many = initialise_belief(CB.waypoints, log.init_observations, log.camera, log.R, log.Q, modes=4, sigma=INIT_SIGMA)
     np.testing.assert_allclose(many.weights, one.weights, atol=1e-12)  # eq. 22's class weights, unchanged
     assert many.n_hypotheses > one.n_hypotheses and many.n_classes == CB.M
     for m in range(CB.M):
@@ -141,7 +143,8 @@ def test_a_planar_start_has_both_poses_of_the_ambiguity() -> None:
 @pytest.mark.parametrize("estimator", ["ekf", "isam2"])
 def test_closed_loop_with_a_multimodal_start_runs_and_is_reproducible(estimator: str) -> None:
     runs = [
-        run_episode(CB, "narrow", policy="greedy", estimator=estimator, steps=8, seed=seed_sequence(7, 1), init_modes=3)
+        run_episode(CB, "narrow", policy="greedy", estimator=estimator, steps=8, seed=seed_sequence(7, 1), init_modes=3,
+                    init_split=1)
         for _ in range(2)
     ]
     assert runs[0].beliefs[0].n_hypotheses > CB.M

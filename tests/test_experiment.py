@@ -780,7 +780,7 @@ def test_the_start_mixture_is_part_of_the_run_and_reaches_every_arm(tmp_path):
         return np.array(W)
 
     np.testing.assert_allclose(out["record"]["weights"], decoded(4, 2), rtol=1e-10, atol=1e-14)
-    assert np.abs(decoded(1, 0) - decoded(4, 2)).max() > 1e-3  # the start did change the decoding
+    assert np.abs(np.log(decoded(1, 0)) - np.log(decoded(4, 2))).max() > 1e-3  # the start did change the decoding
     with pytest.raises(InputError, match="a message run starts from the paper's prior"):
         ExperimentConfig(paper_codebook(), 1, ("stay",), ("ekf",), steps=5, message_length=1, init_modes=4)
     run = tmp_path / "run"

@@ -18,6 +18,7 @@ from fg_motioncomm.estimators.init import (
     fit_pose,
     inflate_covariance,
     initialise_belief,
+    noise_sigma,
 )
 from fg_motioncomm.formats.codebook import paper_codebook
 from fg_motioncomm.geometry import rotation_angle_between, so3_exp, so3_log
@@ -331,21 +332,22 @@ def test_ippe_mirror_candidate_is_refined_and_the_lower_residual_kept(monkeypatc
 # --------------------------------------------------------------------------- (g) ambiguity of the paper codebook
 
 
-def test_oblique_view_gives_an_ambiguous_prior() -> None:
-    """From 30 deg off the plane's normal no class of the paper codebook gets more than 0.8."""
+def test_oblique_view_gives_an_ambiguous_paper_prior() -> None:
+    """With the paper's sigma = 100 px, from 30 deg off the plane's normal no paper class gets more than 0.8."""
     start = oblique_start(30.0)
     for m in range(3):
         world = ModelWorld(PAPER, m, start=start)
-        belief = initialise_belief(PAPER, world.reset(np.random.default_rng(2024 + m)), CAMERA, R, Q)
+        obs = world.reset(np.random.default_rng(2024 + m))
+        belief = initialise_belief(PAPER, obs, CAMERA, R, Q, sigma=INIT_SIGMA)
         assert np.max(belief.weights) <= 0.8, (m, belief.weights)
 
 
-def test_ambiguity_holds_for_most_seeded_starts() -> None:
+def test_ambiguity_of_the_paper_prior_holds_for_most_seeded_starts() -> None:
     ambiguous = 0
     for seed in range(20):
         rng = np.random.default_rng(seed)
         world = ModelWorld(PAPER, seed % 3)
-        belief = initialise_belief(PAPER, world.reset(rng), CAMERA, R, Q)
+        belief = initialise_belief(PAPER, world.reset(rng), CAMERA, R, Q, sigma=INIT_SIGMA)
         ambiguous += bool(np.max(belief.weights) <= 0.8)
     assert ambiguous > 10
 
@@ -356,9 +358,44 @@ def test_a_small_sigma_is_decisive_where_the_papers_is_not() -> None:
     world = ModelWorld(PAPER, 0, start=oblique_start(0.0))
     obs = world.reset(np.random.default_rng(8))
     sharp = initialise_belief(PAPER, obs, CAMERA, R, Q, sigma=math.sqrt(R[0, 0]))
-    flat = initialise_belief(PAPER, obs, CAMERA, R, Q)
+    flat = initialise_belief(PAPER, obs, CAMERA, R, Q, sigma=INIT_SIGMA)
     assert np.max(sharp.weights) > 0.8
     assert np.max(flat.weights) <= 0.8
+
+
+def test_noise_sigma_is_the_pixel_noise_without_sender_or_hold_errors() -> None:
+    """tr((I - P) r I) = r (2N - 6): with R = r I alone, eq. 22's sigma^2 is r, whatever the pose."""
+    rng = np.random.default_rng(5)
+    for r in (4.0, 10.0):
+        world = ModelWorld(PAPER, 1)
+        obs = world.reset(rng)
+        fits = [fit_pose(PAPER[m], obs, CAMERA, r * np.eye(2)) for m in range(3)]
+        for f in fits:
+            assert abs(f.residual_expected - r * (2 * f.n_used - 6)) < 1e-9 * r
+        assert abs(noise_sigma(fits) - math.sqrt(r)) < 1e-9
+
+
+def test_noise_sigma_prior_is_calibrated_and_the_papers_is_not() -> None:
+    """Over seeded starts of the model world (sender noise included), the true class's residual is
+    what ``residual_expected`` predicts (median ratio near 1; without the sender's error it would be
+    about 1.8), and the prior's P(MAP) matches how often its MAP class is right to within 0.12 with
+    the default sigma, while the paper's sigma = 100 px puts P(MAP) near 1/3 for a MAP right far more
+    often."""
+    rng = np.random.default_rng(2026)
+    ratio, right, p_map, p_map_paper = [], [], [], []
+    for e in range(120):
+        m = e % 3
+        world = ModelWorld(PAPER, m)
+        obs = world.reset(rng)
+        fit = fit_pose(PAPER[m], obs, CAMERA, R, sender_cov=Q[6:9, 6:9])
+        ratio.append(fit.residual_sq / fit.residual_expected)
+        belief = initialise_belief(PAPER, obs, CAMERA, R, Q)
+        right.append(belief.map_index == m)
+        p_map.append(np.max(belief.weights))
+        p_map_paper.append(np.max(initialise_belief(PAPER, obs, CAMERA, R, Q, sigma=INIT_SIGMA).weights))
+    assert 0.8 < np.median(ratio) < 1.3
+    assert abs(np.mean(p_map) - np.mean(right)) < 0.12
+    assert np.mean(right) - np.mean(p_map_paper) > 0.3
 
 
 def test_noisy_fit_is_close_to_the_truth() -> None:

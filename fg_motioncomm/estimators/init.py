@@ -17,7 +17,9 @@ least squares (eq. 21):
    measured with ``examples/init_study.py`` (see ``docs/initialisation.md``).
 
 The prior (Sec. IV-B) has ``mu_0 = (rho_m, w_m[0])``, ``Sigma_0 = blockdiag(pose cov, Q_x)`` and
-class weights from eq. 22, ``log phi_m = -residual_m / (2 sigma^2)`` normalised in log space.
+class weights from eq. 22, ``log phi_m = -residual_m / (2 sigma^2)`` normalised in log space, with
+``sigma`` the pixel noise the residuals have under the declared noise (:func:`noise_sigma`; the
+paper's 100 px on request).
 
 OpenCV camera pose vs. body pose: OpenCV's ``(rvec, tvec)`` maps trajectory-frame points to
 camera-frame points, ``p_cam = R_cw p + t_cw``. Our model (eqs. 8, 9) has
@@ -43,7 +45,6 @@ from fg_motioncomm.errors import InputError
 from fg_motioncomm.formats.episode import check_hold
 from fg_motioncomm.geometry import Array, right_jacobian_inv, rotation_angle_between, rotvec_compose, so3_exp, so3_log
 from fg_motioncomm.models import Camera, observe, observe_jacobian
-from fg_motioncomm.scenario import INIT_SIGMA
 
 #: Fewest usable observations a pose fit accepts (6 unknowns; IPPE and SQPnP need 4 points).
 MIN_OBSERVATIONS = 4
@@ -93,6 +94,12 @@ class PoseFit:
         the Gauss-Newton covariance at the optimum times the inflation factor.
     residual_sq : float
         Sum over the used observations of the squared pixel residuals of eq. 21 (px^2).
+    residual_expected : float
+        What ``residual_sq`` is expected to be at the true class under the declared noise, to
+        first order: ``tr((I - P) Sigma)`` with ``Sigma`` the stacked pixel-error covariance of
+        :func:`_gauss_newton_cov` and ``P = G A^-1 G^T`` the fit's projection (px^2). Divided by
+        the ``2 n_used - 6`` degrees of freedom it is the ``sigma^2`` of eq. 22 that
+        :func:`initialise_belief` uses by default (:func:`noise_sigma`).
     n_used : int
         Number of observations used (the non-``None`` ones).
     method : str
@@ -106,6 +113,7 @@ class PoseFit:
     residual_sq: float
     n_used: int
     method: str
+    residual_expected: float = math.nan
 
     def __post_init__(self) -> None:
         for name in ("omega", "t", "cov"):
@@ -389,6 +397,30 @@ def _levenberg_marquardt(
     return omega, t, cost
 
 
+def _pixel_error_cov(
+    G: Array, full: Array, R: Array, sender_cov: Array | None, hold_cov: Array | None, holds: Array | None
+) -> Array:
+    """Stacked covariance of the N used views' pixel errors around ``h`` at the fit, shape (2N, 2N) (px^2).
+
+    Block ``(k, l)``: ``delta_kl (R + X_k sender_cov X_k^T) + G_k (min(holds_k, holds_l) W +
+    (1 + delta_kl) J) G_l^T`` (:func:`_gauss_newton_cov` explains each term); ``G`` (N, 2, 6) and
+    ``full`` (N, 2, 9) are the pose and full observation Jacobians of the views.
+    """
+    N = G.shape[0]
+    Rk = np.broadcast_to(R, (N, 2, 2))
+    if sender_cov is not None:
+        X = full[:, :, 6:9]
+        Rk = Rk + X @ sender_cov @ np.swapaxes(X, 1, 2)
+    Sigma = np.zeros((N, 2, N, 2))
+    Sigma[np.arange(N), :, np.arange(N), :] = Rk
+    if hold_cov is not None and holds is not None:
+        walk, jitter = hold_cov
+        shared = np.minimum.outer(np.asarray(holds, dtype=float), np.asarray(holds, dtype=float))
+        cross = shared[:, :, None, None] * walk + jitter + np.eye(N)[:, :, None, None] * jitter  # (N, N, 6, 6)
+        Sigma += np.einsum("kia,klab,ljb->kilj", G, cross, G)
+    return Sigma.reshape(2 * N, 2 * N)
+
+
 def _gauss_newton_cov(
     omega: Array,
     t: Array,
@@ -398,8 +430,8 @@ def _gauss_newton_cov(
     sender_cov: Array | None = None,
     hold_cov: Array | None = None,
     holds: Array | None = None,
-) -> Array:
-    """Covariance of the eq. 21 estimate of ``(omega, t)`` to first order, shape (6, 6).
+) -> tuple[Array, float]:
+    """Covariance of the eq. 21 estimate of ``(omega, t)`` to first order, and the expected residual.
 
     Eq. 21 is an unweighted least-squares problem, so for pixel errors ``e`` of covariance
     ``Sigma`` (2N x 2N) the first-order covariance is the sandwich ``A^-1 G^T Sigma G A^-1`` with
@@ -415,30 +447,28 @@ def _gauss_newton_cov(
     hover are bounded, not a walk): ``Sigma_kl += G_k (min(holds_k, holds_l) W + (1 + delta_kl) J)
     G_l^T``. For an isotropic ``R = r I`` and none of these errors this is exactly
     ``(G^T R^-1 G)^-1``.
+
+    Returns
+    -------
+    cov : ndarray, shape (6, 6)
+        The sandwich (rad^2, m^2).
+    residual_expected : float
+        ``E[residual_sq] = tr((I - G A^-1 G^T) Sigma)`` to first order (px^2): the residual left
+        where the fit cannot absorb the errors (``PoseFit.residual_expected``).
     """
     full = observe_jacobian(_states(omega, t, points), camera)
     G = full[:, :, :6]
     N = G.shape[0]
-    A = np.einsum("kia,kib->ab", G, G)
-    Rk = np.broadcast_to(R, (N, 2, 2))
-    if sender_cov is not None:
-        X = full[:, :, 6:9]
-        Rk = Rk + X @ sender_cov @ np.swapaxes(X, 1, 2)
-    B = np.einsum("kia,kij,kjb->ab", G, Rk, G)
-    if hold_cov is not None and holds is not None:
-        walk, jitter = hold_cov
-        GtG = np.einsum("kia,kib->kab", G, G)  # (N, 6, 6)
-        # the random-walk periods two views share (those after the later one) ...
-        shared = np.minimum.outer(np.asarray(holds, dtype=float), np.asarray(holds, dtype=float))
-        B = B + np.einsum("kl,kab,bc,lcd->ad", shared, GtG, walk, GtG)
-        # ... and the jitter: each view's own, and that of k = 0, common to all views
-        B = B + A @ jitter @ A + np.einsum("kab,bc,kcd->ad", GtG, jitter, GtG)
+    Sigma = _pixel_error_cov(G, full, R, sender_cov, hold_cov, holds)
+    Gs = G.reshape(2 * N, 6)
+    A = Gs.T @ Gs
     try:
         A_inv = np.linalg.inv(A)
     except np.linalg.LinAlgError as err:
         raise InputError("init_observations: the pose is not observable from these observations") from err
-    cov = A_inv @ B @ A_inv
-    return 0.5 * (cov + cov.T)
+    cov = A_inv @ (Gs.T @ Sigma @ Gs) @ A_inv
+    residual_expected = float(np.trace(Sigma) - np.trace(Gs @ A_inv @ Gs.T @ Sigma))
+    return 0.5 * (cov + cov.T), residual_expected
 
 
 def inflate_covariance(cov: ArrayLike, cov_inflation: float, attitude_std_floor: float = 0.0) -> Array:
@@ -570,11 +600,11 @@ def fit_pose(
     if best is None:
         raise InputError("init_observations: no pose puts every observed waypoint in front of the camera")
     omega, t, cost, i = best
-    cov = inflate_covariance(
-        _gauss_newton_cov(omega, t, points, camera, R, sender, hold, holds), factor, attitude_std_floor
-    )
+    gn_cov, expected = _gauss_newton_cov(omega, t, points, camera, R, sender, hold, holds)
+    cov = inflate_covariance(gn_cov, factor, attitude_std_floor)
     method = f"{solver}{'-alt' if i > 0 else ''}+lm"
-    return PoseFit(omega=omega, t=t, cov=cov, residual_sq=cost, n_used=int(len(idx)), method=method)
+    return PoseFit(omega=omega, t=t, cov=cov, residual_sq=cost, n_used=int(len(idx)), method=method,
+                   residual_expected=expected)  # fmt: skip
 
 
 def fit_pose_modes(
@@ -636,12 +666,12 @@ def fit_pose_modes(
     fits = []
     for omega, t, cost, method in sorted(found, key=lambda f: f[2]):
         try:
-            cov = inflate_covariance(
-                _gauss_newton_cov(omega, t, points, camera, R, sender, hold, holds), factor, attitude_std_floor
-            )
+            gn_cov, expected = _gauss_newton_cov(omega, t, points, camera, R, sender, hold, holds)
         except InputError:
             continue  # a degenerate minimum (pose not observable there) is no component
-        fits.append(PoseFit(omega=omega, t=t, cov=cov, residual_sq=cost, n_used=int(len(idx)), method=method))
+        cov = inflate_covariance(gn_cov, factor, attitude_std_floor)
+        fits.append(PoseFit(omega=omega, t=t, cov=cov, residual_sq=cost, n_used=int(len(idx)), method=method,
+                            residual_expected=expected))  # fmt: skip
     if not fits:
         raise InputError("init_observations: the pose is not observable from these observations")
     return fits
@@ -653,7 +683,7 @@ def initialise_belief(
     camera: Camera,
     R: ArrayLike,
     Q: ArrayLike,
-    sigma: float = INIT_SIGMA,
+    sigma: float | None = None,
     cov_inflation: float | None = None,
     *,
     attitude_std_floor: float | None = None,
@@ -675,8 +705,11 @@ def initialise_belief(
         Pixel noise (px^2).
     Q : array-like, shape (9, 9)
         Process noise; its sender block ``Q[6:9, 6:9]`` is the prior covariance of ``x``.
-    sigma : float
-        The ``sigma`` of eq. 22 (px); the paper uses 100.
+    sigma : float, optional
+        The ``sigma`` of eq. 22 (px). ``None`` (default): the pixel noise the residuals actually
+        have under the declared ``R``, ``Q`` and ``hold_cov`` (:func:`noise_sigma`), so that the
+        weights are the likelihood of the stationary execution; the paper uses 100
+        (:data:`~fg_motioncomm.scenario.INIT_SIGMA`), which leaves the prior nearly flat.
     cov_inflation, attitude_std_floor : float, optional
         See :func:`fit_pose`.
     class_names : sequence of str, optional
@@ -728,12 +761,13 @@ def initialise_belief(
     Qx = 0.5 * (Q[6:9, 6:9] + Q[6:9, 6:9].T)
     if np.linalg.eigvalsh(Qx)[0] <= 0.0:
         raise InputError(f"Q: the sender block Q[6:9, 6:9] must be positive definite, got {Qx.tolist()}")
-    try:
-        sigma = float(sigma)
-    except (TypeError, ValueError) as err:
-        raise InputError(f"sigma: expected a positive number (px), got {sigma!r}") from err
-    if not np.isfinite(sigma) or sigma <= 0.0:
-        raise InputError(f"sigma: expected a positive number (px), got {sigma!r}")
+    if sigma is not None:
+        try:
+            sigma = float(sigma)
+        except (TypeError, ValueError) as err:
+            raise InputError(f"sigma: expected a positive number (px), got {sigma!r}") from err
+        if not np.isfinite(sigma) or sigma <= 0.0:
+            raise InputError(f"sigma: expected a positive number (px), got {sigma!r}")
 
     if int(modes) != modes or modes < 1:
         raise InputError(f"modes: must be a whole number >= 1, got {modes!r}")
@@ -747,20 +781,24 @@ def initialise_belief(
     cov = np.zeros((M, 9, 9))
     log_w = np.zeros(M)
     failed: dict[int, str] = {}
+    fits: dict[int, PoseFit] = {}
     for m in range(M):
         fit = _fit_class(
             fit_pose, W, m, observations, camera, R, cov_inflation, attitude_std_floor, class_names, failed,
             Qx if sender_noise else None, hold,
         )  # fmt: skip
-        if fit is None:
-            continue
+        if fit is not None:
+            fits[m] = fit
+    if len(failed) == M:
+        raise InputError(f"init_observations: no class fits: {failed[0]}")
+    if sigma is None:
+        sigma = noise_sigma(list(fits.values()))
+    for m, fit in fits.items():
         mean[m] = np.concatenate([fit.omega, fit.t, W[m, 0]])
         cov[m, :6, :6] = fit.cov
         cov[m, 6:, 6:] = Qx
         cov[m] = 0.5 * (cov[m] + cov[m].T)
         log_w[m] = -fit.residual_sq / (2.0 * sigma**2)
-    if len(failed) == M:
-        raise InputError(f"init_observations: no class fits: {failed[0]}")
     if failed:
         best = max((m for m in range(M) if m not in failed), key=lambda m: log_w[m])
         for m in failed:
@@ -770,6 +808,30 @@ def initialise_belief(
             cov[m] = cov[best]
             log_w[m] = -np.inf
     return GaussianMixtureBelief(mean, cov, normalize_log_weights(log_w), k=0)
+
+
+def noise_sigma(fits: Sequence[PoseFit]) -> float:
+    """The ``sigma`` of eq. 22 that the declared noise gives the residuals (px).
+
+    ``sigma^2`` is the mean over the classes' fits of ``residual_expected / (2 n_used - 6)``:
+    the residual per degree of freedom that the true class leaves, to first order, under the
+    pixel noise ``R``, the sender's position error and the receiver's hold (``PoseFit``). With
+    it, eq. 22's ``exp(-residual / (2 sigma^2))`` is the likelihood of the stationary execution
+    under each class's best pose instead of the paper's nearly flat ``sigma = 100`` px.
+    One ``sigma`` for all classes, so that the weights compare residuals alone, as eq. 22 does.
+
+    Parameters
+    ----------
+    fits : sequence of PoseFit
+        One fit per class that fits (at least one).
+
+    Returns
+    -------
+    float
+        ``sigma`` (px), positive.
+    """
+    per_dof = [f.residual_expected / max(2 * f.n_used - 6, 1) for f in fits]
+    return float(math.sqrt(max(float(np.mean(per_dof)), 1e-12)))
 
 
 def _fit_class(
@@ -811,7 +873,7 @@ def _multimodal_belief(
     camera: Camera,
     R: ArrayLike,
     Qx: Array,
-    sigma: float,
+    sigma: float | None,
     cov_inflation: float | None,
     attitude_std_floor: float | None,
     class_names: Sequence[str] | None,
@@ -822,13 +884,17 @@ def _multimodal_belief(
     """The prior of :func:`initialise_belief` with up to ``modes`` components per class."""
     means, covs, log_w, classes = [], [], [], []
     failed: dict[int, str] = {}
+    per_class: dict[int, list[PoseFit]] = {}
     for m in range(W.shape[0]):
         fits = _fit_class(
             fit_pose_modes, W, m, observations, camera, R, cov_inflation, attitude_std_floor, class_names, failed,
             Qx if sender_noise else None, hold,
         )  # fmt: skip
-        if fits is None:
-            continue  # no pose fits: the class gets no component (probability 0)
+        if fits is not None:  # no pose fits: the class gets no component (probability 0)
+            per_class[m] = fits
+    if sigma is None and per_class:
+        sigma = noise_sigma([fits[0] for fits in per_class.values()])
+    for m, fits in per_class.items():
         # the class's weight is eq. 22's (its best minimum); its minima share it by their Laplace evidence
         rel = np.array([-f.residual_sq / (2.0 * sigma**2) + 0.5 * np.linalg.slogdet(f.cov)[1] for f in fits])
         order = np.argsort(-rel, kind="stable")[:modes]
