@@ -21,6 +21,11 @@ START_DISTANCE = 4.2
 #: The paper's prior weight parameter sigma of eq. 22 (px); the initialisation's default is the
 #: pixel noise its residuals have instead (``estimators.init.noise_sigma``).
 INIT_SIGMA = 100.0
+#: Degrees of freedom of the Student-t innovation density that updates the mixture weights
+#: (``estimators.ekf.innovation_loglik``): a Gaussian whose scale is known only to within an
+#: inverse-gamma factor. ``None`` would be the paper's Gaussian eq. 15 (``docs/estimators.md``
+#: measures both).
+INNOVATION_DOF = 4.0
 #: The start's components per class (local minima of eq. 21, ``estimators.init.fit_pose_modes``)
 #: and how often each is split along its most informative direction
 #: (``estimators.mixture.split_informative``), by default in ``run``, ``replay``, ``demo``,

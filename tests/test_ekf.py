@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
 from fg_motioncomm.belief import GaussianMixtureBelief, normalize_log_weights
-from fg_motioncomm.estimators.ekf import MultiHypothesisEKF, kalman_update
+from fg_motioncomm.errors import InputError
+from fg_motioncomm.estimators.ekf import MultiHypothesisEKF, innovation_loglik, kalman_update
 from fg_motioncomm.models import observe, paper_camera
 
 ELLIPSES = np.array(
@@ -82,7 +85,7 @@ def test_linear_gaussian_equals_closed_form() -> None:
         z_hat = mean_bar @ C.T + c
         G = np.broadcast_to(C, (M, p, n))
         S = G @ cov_bar @ np.swapaxes(G, 1, 2) + R
-        mean, cov, ll = kalman_update(mean_bar, cov_bar, z_hat, G, S, R, z)
+        mean, cov, ll, _ = kalman_update(mean_bar, cov_bar, z_hat, G, S, R, z)
         log_w = normalize_log_weights(log_w + ll)
     expected_ll = []
     for m in range(M):
@@ -204,3 +207,64 @@ def test_thousand_steps_stay_finite_and_spd() -> None:
     assert seen > 500  # the policy kept the sender in view most of the time
     assert b.k == 1000
     assert np.exp(b.log_weights).sum() == pytest.approx(1.0, abs=1e-12)
+
+
+# --------------------------------------------------------------------------- Student-t weights
+
+
+def test_innovation_loglik_is_the_2d_student_t_density() -> None:
+    """Against the textbook density (its own Gamma normaliser), its integral over the plane, and the Gaussian limit."""
+    S = np.array([[9.0, 2.0], [2.0, 4.0]])
+    S_inv = np.linalg.inv(S)
+    for dof in (1.5, 4.0, 30.0):
+        rng = np.random.default_rng(3)
+        nu = rng.normal(size=(50, 2)) * 5.0
+        maha = np.einsum("mi,ij,mj->m", nu, S_inv, nu)
+        gauss = -0.5 * (maha + np.log(np.linalg.det(S))) - np.log(2.0 * np.pi)
+        textbook = (
+            math.lgamma((dof + 2.0) / 2.0) - math.lgamma(dof / 2.0) - np.log(dof * np.pi)
+            - 0.5 * np.log(np.linalg.det(S)) - 0.5 * (dof + 2.0) * np.log1p(maha / dof)
+        )  # fmt: skip
+        np.testing.assert_allclose(innovation_loglik(gauss, maha, dof), textbook, atol=1e-12)
+    # a density: it integrates to 1 (grid over +-400 px, the t's tails beyond hold < 1e-3 at dof = 4)
+    x = np.linspace(-400.0, 400.0, 1601)
+    X, Y = np.meshgrid(x, x)
+    d = np.stack([X.ravel(), Y.ravel()], axis=1)
+    maha = np.einsum("mi,ij,mj->m", d, S_inv, d)
+    gauss = -0.5 * (maha + np.log(np.linalg.det(S))) - np.log(2.0 * np.pi)
+    mass = np.exp(innovation_loglik(gauss, maha, 4.0)).sum() * (x[1] - x[0]) ** 2
+    assert abs(mass - 1.0) < 2e-3
+    # dof -> inf is eq. 15 (innovations within 25 px); None is eq. 15 exactly
+    near = maha < 50.0
+    np.testing.assert_allclose(innovation_loglik(gauss[near], maha[near], 1e9), gauss[near], atol=1e-5)
+    assert np.array_equal(innovation_loglik(gauss, maha, None), gauss)
+
+
+@pytest.mark.parametrize("backend", ["numba", "numpy"])
+def test_an_outlier_costs_a_hypothesis_logarithmically(backend: str) -> None:
+    """A detection 4 sigma off a hypothesis (inside the gate) costs it the t's 3 log(1 + 16 / 4) = 4.8
+    nats more than a perfect one at dof = 4, not the Gaussian's 8; the update's weights add exactly
+    these log-likelihoods, and the states take the same Kalman update as with eq. 15."""
+    b = random_belief(np.random.default_rng(11), M=2)
+    u = np.zeros(6)
+    ekf_t = MultiHypothesisEKF(ELLIPSES[:2], backend=backend)
+    ekf_g = MultiHypothesisEKF(ELLIPSES[:2], backend=backend, innovation_dof=None)
+    pred = ekf_t.predict(b, u)
+    z = pred.z_hat[0] + np.linalg.cholesky(pred.S[0]) @ np.array([4.0, 0.0])  # Mahalanobis 16 under hypothesis 0
+    base = -np.log(2.0 * np.pi) - 0.5 * np.log(np.linalg.det(pred.S[0]))
+    ll_t, ll_g = ekf_t.log_likelihood(pred, z), ekf_g.log_likelihood(pred, z)
+    assert ll_t[0] == pytest.approx(base - 3.0 * math.log1p(16.0 / 4.0), abs=1e-9)
+    assert ll_g[0] == pytest.approx(base - 8.0, abs=1e-9)
+    assert ll_g[0] > ekf_g.clutter_loglik  # inside the gate: the state takes the detection
+    assert not np.allclose(ekf_t.update(b, pred, z).mean[0], pred.mean[0])
+    for ekf, ll in ((ekf_t, ll_t), (ekf_g, ll_g)):
+        out = ekf.update(b, pred, z)
+        expected = normalize_log_weights(b.log_weights + np.maximum(ll, ekf.clutter_loglik))
+        np.testing.assert_allclose(out.log_weights, expected, atol=1e-10)
+        np.testing.assert_allclose(out.mean, ekf_g.update(b, pred, z).mean, atol=1e-12)
+
+
+@pytest.mark.parametrize("bad", [0.0, -2.0, float("nan"), float("inf"), True, "four"])
+def test_impossible_innovation_dof_is_refused(bad: object) -> None:
+    with pytest.raises(InputError, match="^innovation_dof: expected a positive number or None, got"):
+        MultiHypothesisEKF(ELLIPSES, innovation_dof=bad)  # type: ignore[arg-type]

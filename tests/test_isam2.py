@@ -73,7 +73,7 @@ def test_linear_gaussian_smoother_equals_kalman_filter(settings: ISAM2Settings) 
         if z is not None:
             G = np.broadcast_to(C, (M, 2, 3))
             S = G @ cov_bar @ np.swapaxes(G, 1, 2) + R
-            mean, cov, ll_kf = kalman_update(mean_bar, cov_bar, mean_bar @ C.T + c, G, S, R, z)
+            mean, cov, ll_kf, _ = kalman_update(mean_bar, cov_bar, mean_bar @ C.T + c, G, S, R, z)
             log_w_kf = normalize_log_weights(log_w_kf + ll_kf)
         else:
             mean, cov = mean_bar, cov_bar
@@ -94,7 +94,7 @@ def test_linear_gaussian_smoother_equals_kalman_filter(settings: ISAM2Settings) 
                 x_hat = g.estimate.atPoint3(keys[1])
             else:
                 factor = gtsam.CustomFactor(r_noise, keys, partial(_linear_obs, C, c, z))
-                ll_sm[m], d, tangent_cov = g.condition(factor, keys, R)
+                ll_sm[m], _, d, tangent_cov = g.condition(factor, keys, R)
                 x_hat = g.estimate.atPoint3(keys[1]) + d[6:9]
                 pending[m].add(factor)
             np.testing.assert_allclose(x_hat, mean[m], atol=1e-8)
@@ -546,11 +546,12 @@ def test_compiled_kernels_equal_their_numpy_definitions() -> None:
     Sigma = np.linalg.inv(H[:9, :9])
     R = np.array([[4.0, 1.0], [1.0, 3.0]])
     delta, post = np.empty(9), np.empty((9, 9))
-    ll = condition_kernel(A, b, Sigma, float(np.log(np.linalg.det(R))), delta, post)
+    ll, maha = condition_kernel(A, b, Sigma, float(np.log(np.linalg.det(R))), delta, post)
     S = A @ Sigma @ A.T + np.eye(2)
     ll_ref = -0.5 * (b @ np.linalg.solve(S, b) + np.log(np.linalg.det(S) * np.linalg.det(R)) + 2 * np.log(2 * np.pi))
     K = Sigma @ A.T @ np.linalg.inv(S)
     assert abs(ll - ll_ref) < 1e-12
+    assert abs(maha - b @ np.linalg.solve(S, b)) < 1e-12
     np.testing.assert_allclose(delta, K @ b, atol=1e-12)
     np.testing.assert_allclose(post, Sigma - K @ S @ K.T, atol=1e-12)  # the Joseph form's value
 

@@ -41,8 +41,8 @@ def _near_linear_episode(seed: int = 2, steps: int = 10):
 
 
 def _ekf_log_evidence(cb, log, prior) -> np.ndarray:
-    """Per-class cumulative innovation log-likelihoods of the EKF, shape (K + 1, M)."""
-    ekf = MultiHypothesisEKF(cb.waypoints, log.camera, log.Q, log.R)
+    """Per-class cumulative innovation log-likelihoods of the EKF (eq. 15's Gaussian), shape (K + 1, M)."""
+    ekf = MultiHypothesisEKF(cb.waypoints, log.camera, log.Q, log.R, innovation_dof=None)
     b, ev = prior, [np.zeros(cb.M)]
     for u, z in zip(log.controls, log.observations, strict=True):
         pred = ekf.predict(b, u)

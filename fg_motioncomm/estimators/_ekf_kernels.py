@@ -270,13 +270,26 @@ def _keep_prediction(m: int, pmean: np.ndarray, pcov: np.ndarray, mean: np.ndarr
 
 
 @kernel
-def update_kernel(pmean, pcov, z_hat, depth, G, S, logw, z, Rz, min_depth, clutter, gate, mean, cov, logw_out):
+def student_t_shift(maha: float, dof: float) -> float:
+    """``log t_dof(z; z_hat, S) - log N(z; z_hat, S)`` for a 2-D innovation of Mahalanobis ``maha``.
+
+    ``0`` for ``dof <= 0`` (the Gaussian); see ``ekf.innovation_loglik``.
+    """
+    if dof <= 0.0:
+        return 0.0
+    return 0.5 * maha - 0.5 * (dof + 2.0) * math.log1p(maha / dof)
+
+
+@kernel
+def update_kernel(pmean, pcov, z_hat, depth, G, S, logw, z, Rz, min_depth, clutter, gate, dof, mean, cov, logw_out):
     """Lines 7-12 of Algorithm 1 (Joseph form, log weights) into ``mean, cov, logw_out``.
 
     Hypotheses with ``depth <= min_depth`` are predicted only and get ``clutter`` as their
-    log-likelihood. With ``gate``, so is every hypothesis under which ``z`` is less likely than
-    clutter (``log N(z; z_hat, S) < clutter``: the outlier gate of ``MultiHypothesisEKF``).
-    Returns nothing; attitude wrapping is done by :func:`wrap_kernel`.
+    log-likelihood. With ``gate``, every hypothesis under which ``z`` is less likely than clutter
+    (``log N(z; z_hat, S) < clutter``: the outlier gate of ``MultiHypothesisEKF``) keeps its
+    prediction too. Weights take the Student-t innovation density of ``dof`` degrees of freedom
+    (``dof <= 0``: the Gaussian, eq. 15), floored at ``clutter`` with the gate. Returns nothing;
+    attitude wrapping is done by :func:`wrap_kernel`.
     """
     M = pmean.shape[0]
     Kg = np.empty((9, 2))
@@ -303,9 +316,12 @@ def update_kernel(pmean, pcov, z_hat, depth, G, S, logw, z, Rz, min_depth, clutt
         maha = n0 * (i00 * n0 + i01 * n1) + n1 * (i10 * n0 + i11 * n1)
         ll[m] = -0.5 * (maha + math.log(det)) - LOG_2PI
         if gate and ll[m] < clutter:
+            # an outlier for the state (chi-square gate on the Gaussian); its weight still takes
+            # the sender's density where that beats clutter (the max-mixture, continuous in z)
             _keep_prediction(m, pmean, pcov, mean, cov)
-            ll[m] = clutter
+            ll[m] = max(ll[m] + student_t_shift(maha, dof), clutter)
             continue
+        ll[m] += student_t_shift(maha, dof)
         for i in range(9):
             g0 = 0.0
             g1 = 0.0

@@ -130,10 +130,11 @@ def trailing_marginal_kernel(H: np.ndarray, d: int, out: np.ndarray) -> bool:
 @kernel
 def condition_kernel(
     A: np.ndarray, b: np.ndarray, Sigma: np.ndarray, logdet_R: float, delta: np.ndarray, cov: np.ndarray
-) -> float:
+) -> tuple[float, float]:
     """Predictive log-density of a whitened 2-D factor ``||A d - b||^2`` and the Kalman update.
 
-    ``S = A Sigma A^T + I``; returns ``log N(b; 0, S) - 0.5 log det R`` (eq. 15) and writes
+    ``S = A Sigma A^T + I``; returns ``log N(b; 0, S) - 0.5 log det R`` (eq. 15) and the
+    Mahalanobis distance ``b^T S^-1 b`` (that of the innovation in pixels), and writes
     ``delta = K b`` and the Joseph-form ``cov = (I - K A) Sigma (I - K A)^T + K K^T`` with
     ``K = Sigma A^T S^-1``.
     """
@@ -161,7 +162,7 @@ def condition_kernel(
     for i in range(n):
         for j in range(n):
             cov[i, j] += K[i, 0] * K[j, 0] + K[i, 1] * K[j, 1]
-    return -0.5 * (maha + math.log(det) + logdet_R + 2.0 * LOG_2PI)
+    return -0.5 * (maha + math.log(det) + logdet_R + 2.0 * LOG_2PI), maha
 
 
 @kernel

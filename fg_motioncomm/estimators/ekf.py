@@ -14,12 +14,22 @@ over the image, see :attr:`MultiHypothesisEKF.clutter_loglik`) instead of eq. 15
 **Outliers** (``outlier_gate``, on by default): a detection that a hypothesis explains less
 well than clutter, ``N(z; h(mu_bar), H) < exp(clutter_loglik)``, is treated by that hypothesis
 as clutter in the same way: no update of its mean and covariance, log-likelihood
-``clutter_loglik``. This is the max-mixture of the sender's Gaussian and a uniform clutter
-density (:func:`gate_outliers`), a chi-square gate on the normalised innovation
+``clutter_loglik`` (or the Student-t weight below, where that is larger). This is the
+max-mixture of the sender's Gaussian and a uniform clutter density (:func:`gate_outliers`), a
+chi-square gate on the normalised innovation
 ``nu^T H^-1 nu > -2 clutter_loglik - log det(2 pi H)`` (for the default clutter density and
 ``H = diag(100, 100)`` px^2: 25.1, a 2-dof tail probability of 3.5e-6). A detection far from
 every hypothesis leaves the weights unchanged; none can be pushed down by more than
 ``clutter_loglik`` against the best one by a single false detection.
+
+**Weights** (``innovation_dof``, default :data:`~fg_motioncomm.scenario.INNOVATION_DOF`): a
+hypothesis scores the detection with the Student-t density of the innovation,
+``log t_nu(z; h(mu_bar), H) = -log 2 pi - 1/2 log det H - (nu + 2)/2 log(1 + nu^T H^-1 nu / nu)``
+(:func:`innovation_loglik`), instead of eq. 15's Gaussian; the mean and covariance take the
+Kalman update as before. The t is the Gaussian with its scale known only to within an
+inverse-gamma factor: a linearised ``H`` is too narrow where ``h`` bends, and a 5-sigma
+innovation then costs a class ``~ 3 log(1 + 25 / nu)`` nats instead of 12.5. ``None`` is eq. 15
+itself (the paper's).
 """
 
 from __future__ import annotations
@@ -31,6 +41,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from fg_motioncomm.belief import GaussianMixtureBelief, normalize_log_weights
+from fg_motioncomm.errors import InputError
 from fg_motioncomm.estimators import _ekf_kernels as _k
 from fg_motioncomm.geometry import Array, wrap_rotvec
 from fg_motioncomm.models import (
@@ -43,7 +54,7 @@ from fg_motioncomm.models import (
     transition_jacobian,
     waypoint_index,
 )
-from fg_motioncomm.scenario import paper_Q, paper_R
+from fg_motioncomm.scenario import INNOVATION_DOF, paper_Q, paper_R
 
 _LOG_2PI = math.log(2.0 * math.pi)
 
@@ -104,6 +115,9 @@ class MultiHypothesisEKF:
     outlier_gate : bool
         Treat a detection as clutter under every hypothesis that explains it less well than
         clutter (module docstring); default on.
+    innovation_dof : float or None
+        Degrees of freedom of the Student-t innovation density of the weights (module
+        docstring); ``None`` = the Gaussian eq. 15.
     backend : {"numba", "numpy"}
         ``"numba"`` runs the compiled kernels of :mod:`._ekf_kernels` (the fast path used by
         planners); ``"numpy"`` the vectorised reference below. They agree to 1e-10.
@@ -115,6 +129,7 @@ class MultiHypothesisEKF:
     R: Array = field(default_factory=paper_R)
     clutter_loglik: float | None = None
     outlier_gate: bool = True
+    innovation_dof: float | None = INNOVATION_DOF
     backend: str = "numba"
     _displacements: Array = field(init=False, repr=False)
 
@@ -138,6 +153,7 @@ class MultiHypothesisEKF:
             raise ValueError(f"backend: expected 'numba' or 'numpy', got {self.backend!r}")
         if self.clutter_loglik is None:
             object.__setattr__(self, "clutter_loglik", self.camera.clutter_log_density())
+        object.__setattr__(self, "innovation_dof", check_innovation_dof(self.innovation_dof))
 
     @property
     def n_hypotheses(self) -> int:
@@ -211,24 +227,37 @@ class MultiHypothesisEKF:
             mean, cov, log_w = np.empty((M, 9)), np.empty((M, 9, 9)), np.empty(M)
             _k.update_kernel(
                 pred.mean, pred.cov, pred.z_hat, pred.depth, pred.G, pred.S, belief.log_weights, z, self.R,
-                self.camera.min_depth, self.clutter_loglik, self.outlier_gate, mean, cov, log_w,
+                self.camera.min_depth, self.clutter_loglik, self.outlier_gate, kernel_dof(self.innovation_dof),
+                mean, cov, log_w,
             )  # fmt: skip
             _k.wrap_kernel(mean, cov)
             return GaussianMixtureBelief.trusted(mean, cov, log_w, belief.k + 1, *tags)
-        mean, cov, loglik = kalman_update(pred.mean, pred.cov, pred.z_hat, pred.G, pred.S, self.R, z)
+        mean, cov, gauss, maha = kalman_update(pred.mean, pred.cov, pred.z_hat, pred.G, pred.S, self.R, z)
         behind = pred.depth <= self.camera.min_depth
+        loglik = innovation_loglik(gauss, maha, self.innovation_dof)
         if self.outlier_gate:
-            behind = behind | ~gate_outliers(loglik, self.clutter_loglik)
-        if np.any(behind):
-            mean = np.where(behind[:, None], pred.mean, mean)
-            cov = np.where(behind[:, None, None], pred.cov, cov)
-            loglik = np.where(behind, self.clutter_loglik, loglik)
+            # the state gate is eq. 15's; the weight is the max-mixture of the sender's density and clutter
+            outlier = ~gate_outliers(gauss, self.clutter_loglik)
+            loglik = np.where(outlier, np.maximum(loglik, self.clutter_loglik), loglik)
+            behind_or_out = behind | outlier
+        else:
+            behind_or_out = behind
+        loglik = np.where(behind, self.clutter_loglik, loglik)
+        if np.any(behind_or_out):
+            mean = np.where(behind_or_out[:, None], pred.mean, mean)
+            cov = np.where(behind_or_out[:, None, None], pred.cov, cov)
         log_w = normalize_log_weights(belief.log_weights + loglik)  # line 12
         return GaussianMixtureBelief.trusted(*_wrap(mean, cov), log_w, belief.k + 1, *tags)
 
     def log_likelihood(self, pred: Prediction, z: ArrayLike) -> Array:
-        """Innovation log-likelihood ``log N(z; h(mu_bar), H)`` per hypothesis (eq. 15), shape (M,)."""
-        return kalman_update(pred.mean, pred.cov, pred.z_hat, pred.G, pred.S, self.R, np.asarray(z, dtype=float))[2]
+        """Innovation log-likelihood of the weights per hypothesis, shape (M,).
+
+        ``log N(z; h(mu_bar), H)`` (eq. 15) with ``innovation_dof=None``, else the Student-t's
+        (:func:`innovation_loglik`); no gate.
+        """
+        z = np.asarray(z, dtype=float)
+        _, _, loglik, maha = kalman_update(pred.mean, pred.cov, pred.z_hat, pred.G, pred.S, self.R, z)
+        return innovation_loglik(loglik, maha, self.innovation_dof)
 
     def run(self, prior: GaussianMixtureBelief, controls: ArrayLike, observations) -> list[GaussianMixtureBelief]:
         """Filter a whole episode; returns the beliefs after 0, 1, ..., K steps."""
@@ -236,6 +265,50 @@ class MultiHypothesisEKF:
         for u, z in zip(np.asarray(controls, dtype=float), observations, strict=True):
             beliefs.append(self.step(beliefs[-1], u, z))
         return beliefs
+
+
+def check_innovation_dof(dof: object) -> float | None:
+    """``innovation_dof`` as a float, ``None`` kept; anything but a positive finite number is an ``InputError``."""
+    if dof is None:
+        return None
+    try:
+        value = float(dof)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        value = math.nan
+    if not (math.isfinite(value) and value > 0.0) or isinstance(dof, bool):
+        raise InputError(f"innovation_dof: expected a positive number or None, got {dof!r}")
+    return value
+
+
+def kernel_dof(dof: float | None) -> float:
+    """``innovation_dof`` as the compiled kernels take it: ``0.0`` for the Gaussian (``None``)."""
+    return 0.0 if dof is None else float(dof)
+
+
+def innovation_loglik(gauss_loglik: ArrayLike, maha: ArrayLike, dof: float | None) -> Array:
+    """The weights' innovation log-density from eq. 15's Gaussian one.
+
+    Parameters
+    ----------
+    gauss_loglik : array-like, shape (M,)
+        ``log N(z; z_hat, H)`` (eq. 15).
+    maha : array-like, shape (M,)
+        ``nu^T H^-1 nu`` of the same innovations (2-D).
+    dof : float or None
+        Degrees of freedom ``n`` of the Student-t; ``None`` returns ``gauss_loglik``.
+
+    Returns
+    -------
+    ndarray, shape (M,)
+        ``log t_n(z; z_hat, H) = gauss_loglik + maha / 2 - (n + 2) / 2 log(1 + maha / n)``: the
+        2-D t with scale ``H`` (``Gamma((n + 2) / 2) / Gamma(n / 2) = n / 2``), which tends to
+        the Gaussian as ``n -> inf``.
+    """
+    ll = np.asarray(gauss_loglik, dtype=float)
+    if dof is None:
+        return ll
+    d = np.asarray(maha, dtype=float)
+    return ll + 0.5 * d - 0.5 * (dof + 2.0) * np.log1p(d / dof)
 
 
 def gate_outliers(loglik: ArrayLike, clutter_loglik: float) -> Array:
@@ -262,7 +335,7 @@ def gate_outliers(loglik: ArrayLike, clutter_loglik: float) -> Array:
 
 def kalman_update(
     mean_bar: Array, cov_bar: Array, z_hat: Array, G: Array, S: Array, R: Array, z: Array
-) -> tuple[Array, Array, Array]:
+) -> tuple[Array, Array, Array, Array]:
     """Batched Kalman measurement update, lines 7-10 of Algorithm 1, for any dimensions.
 
     Parameters
@@ -287,6 +360,8 @@ def kalman_update(
         Joseph form ``(I - K G) Sigma_bar (I - K G)^T + K R K^T``, symmetrised.
     loglik : ndarray, shape (M,)
         ``log N(z; z_hat, S)`` (eq. 15).
+    maha : ndarray, shape (M,)
+        ``nu^T S^-1 nu``, the innovations' Mahalanobis distances.
     """
     S_inv = np.linalg.inv(S)
     nu = z - z_hat  # innovation
@@ -299,7 +374,7 @@ def kalman_update(
     _, logdet = np.linalg.slogdet(S)
     maha = np.einsum("mi,mij,mj->m", nu, S_inv, nu)
     loglik = -0.5 * (maha + logdet + z_hat.shape[1] * _LOG_2PI)  # eq. 15, line 10 in log space
-    return mean, cov, loglik
+    return mean, cov, loglik, maha
 
 
 def _wrap(mean: Array, cov: Array) -> tuple[Array, Array]:

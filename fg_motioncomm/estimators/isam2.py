@@ -40,7 +40,7 @@ from fg_motioncomm.estimators._smoother_kernels import (
     params_cov_kernel,
     trailing_marginal_kernel,
 )
-from fg_motioncomm.estimators.ekf import gate_outliers
+from fg_motioncomm.estimators.ekf import check_innovation_dof, gate_outliers, innovation_loglik
 from fg_motioncomm.estimators.factors import (
     body_P_sensor,
     calibration,
@@ -55,7 +55,7 @@ from fg_motioncomm.estimators.factors import (
 )
 from fg_motioncomm.geometry import Array
 from fg_motioncomm.models import Camera, paper_camera, sender_displacement
-from fg_motioncomm.scenario import paper_Q, paper_R
+from fg_motioncomm.scenario import INNOVATION_DOF, paper_Q, paper_R
 
 
 def pose_key(k: int) -> int:
@@ -241,7 +241,9 @@ class HypothesisSmoother:
             raise RuntimeError(f"the smoother's window is not positive definite at step {self.k}")
         return cov
 
-    def condition(self, factor: gtsam.NonlinearFactor, keys: list[int], R: Array) -> tuple[float, Array, Array]:
+    def condition(
+        self, factor: gtsam.NonlinearFactor, keys: list[int], R: Array
+    ) -> tuple[float, float, Array, Array]:
         """Predictive log-density of a not-yet-added factor, and the state conditioned on it.
 
         ``G`` and ``e = h(s_hat) - z`` come from linearising ``factor`` at the current estimate
@@ -261,6 +263,9 @@ class HypothesisSmoother:
         Returns
         -------
         loglik : float
+            ``log N(e; 0, G Sigma G^T + R)`` (eq. 15).
+        maha : float
+            The innovation's Mahalanobis distance ``b^T (A Sigma A^T + I)^-1 b``.
         delta : ndarray, shape (d,)
             Tangent-space correction of ``keys`` (d = sum of their dimensions).
         cov : ndarray, shape (d, d)
@@ -276,8 +281,8 @@ class HypothesisSmoother:
         delta = np.empty(Sigma.shape[0])
         cov = np.empty_like(Sigma)
         logdet_R = math.log(R[0, 0] * R[1, 1] - R[0, 1] * R[1, 0])
-        loglik = condition_kernel(A, b, Sigma, logdet_R, delta, cov)
-        return loglik, delta, cov
+        loglik, maha = condition_kernel(A, b, Sigma, logdet_R, delta, cov)
+        return loglik, maha, delta, cov
 
 
 _POSE_CHR = ord("p")
@@ -353,6 +358,9 @@ class ISAM2Estimator:
     outlier_gate : bool
         The EKF's outlier rule (``ekf.gate_outliers``): a hypothesis under which the detection
         is less likely than clutter adds no projection factor and scores ``clutter_loglik``.
+    innovation_dof : float or None
+        As in the EKF: the weights score a detection with the Student-t innovation density of
+        this many degrees of freedom (``ekf.innovation_loglik``); ``None`` = eq. 15's Gaussian.
     """
 
     name = "isam2"
@@ -367,6 +375,7 @@ class ISAM2Estimator:
         settings: ISAM2Settings | None = None,
         clutter_loglik: float | None = None,
         outlier_gate: bool = True,
+        innovation_dof: float | None = INNOVATION_DOF,
     ) -> None:
         self.waypoints = np.asarray(waypoints, dtype=float)
         self.camera = paper_camera() if camera is None else camera
@@ -384,6 +393,7 @@ class ISAM2Estimator:
             clutter_loglik = self.camera.clutter_log_density()
         self.clutter_loglik = clutter_loglik
         self.outlier_gate = bool(outlier_gate)
+        self.innovation_dof = check_innovation_dof(innovation_dof)
         self._k = prior.k
         self._log_w = np.array(prior.log_weights, dtype=float)
         self._r_noise = gtsam.noiseModel.Gaussian.Covariance(self.R)
@@ -521,9 +531,12 @@ class ISAM2Estimator:
             else:
                 make = projection_factor if self.settings.projection == "builtin" else projection_custom_factor
                 pending = make(z, self._r_noise, keys[0], keys[1], self.camera, self._camera_cache)
-                loglik, d, tangent_cov = g.condition(pending, keys, self.R)
-                if self.outlier_gate and not gate_outliers([loglik], self.clutter_loglik)[0]:
-                    loglik, d, tangent_cov, pending = self.clutter_loglik, self._no_correction, None, None
+                gauss, maha, d, tangent_cov = g.condition(pending, keys, self.R)
+                loglik = float(innovation_loglik([gauss], [maha], self.innovation_dof)[0])
+                if self.outlier_gate and not gate_outliers([gauss], self.clutter_loglik)[0]:
+                    # the EKF's rule: no factor; the weight is the max-mixture of sender and clutter
+                    loglik = max(loglik, self.clutter_loglik)
+                    d, tangent_cov, pending = self._no_correction, None, None
         if tangent_cov is None:
             tangent_cov = g.joint_marginal(keys)
         if pending is not None:

@@ -61,6 +61,7 @@ class BeliefModel(NamedTuple):
     min_depth: float  #: camera depth at or below which a sender is behind the camera (m)
     clutter_loglik: float  #: log-density of a detection under a hypothesis behind its camera (or gating it out)
     outlier_gate: bool  #: hypotheses treat a detection less likely than clutter as clutter (the EKF's rule)
+    innovation_dof: float  #: Student-t degrees of freedom of the weights' innovation density (0: Gaussian)
     width: float  #: image width (px)
     height: float  #: image height (px)
     entropy_floor: float  #: floor (nats) on both entropies of eq. 27
@@ -218,7 +219,7 @@ def belief_step(model, store, parent: int, a: int, child: int, u_hyp: float, n0:
         seen = 0.0 <= z[0] < width and 0.0 <= z[1] < height
     if seen:
         update_kernel(
-            pmean, pcov, z_hat, depth, G, Sz, lw, z, R, min_depth, clutter, model.outlier_gate,
+            pmean, pcov, z_hat, depth, G, Sz, lw, z, R, min_depth, clutter, model.outlier_gate, model.innovation_dof,
             mean[child], cov[child], logw[child],
         )
     else:

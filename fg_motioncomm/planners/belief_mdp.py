@@ -30,7 +30,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from fg_motioncomm.belief import ENTROPY_FLOOR, GaussianMixtureBelief
-from fg_motioncomm.estimators.ekf import MultiHypothesisEKF, empty_prediction
+from fg_motioncomm.estimators.ekf import MultiHypothesisEKF, empty_prediction, kernel_dof
 from fg_motioncomm.geometry import Array
 from fg_motioncomm.planners import _kernels
 from fg_motioncomm.planners.base import action_table
@@ -122,6 +122,7 @@ class BeliefMDP:
             min_depth=float(cam.min_depth),
             clutter_loglik=float(ekf.clutter_loglik),
             outlier_gate=bool(ekf.outlier_gate),
+            innovation_dof=kernel_dof(ekf.innovation_dof),
             width=float(cam.width),
             height=float(cam.height),
             entropy_floor=float(self.entropy_floor),
