@@ -29,9 +29,11 @@ INNOVATION_DOF = 4.0
 #: The start's components per class (local minima of eq. 21, ``estimators.init.fit_pose_modes``)
 #: and how often each is split along its most informative direction
 #: (``estimators.mixture.split_informative``), by default in ``run``, ``replay``, ``demo``,
-#: ``experiment`` and the library: the paper's prior, one Gaussian per class. ``docs/results.md``
-#: measures 4 modes split twice (``--init-modes 4 --init-split 2``) against it.
-DEFAULT_INIT_MODES = 1
+#: ``experiment`` and the ``Receiver``: up to 4 minima per class, those eq. 22 (with the noise's
+#: ``sigma``) leaves plausible, unsplit. ``docs/results.md`` measures it against the paper's prior
+#: (``PAPER_START``, one Gaussian per class): neutral in the model world, the physics world's
+#: wrong decisions 10.5 % -> 3.6 % on the same logs.
+DEFAULT_INIT_MODES = 4
 DEFAULT_INIT_SPLIT = 0
 #: ``(init_modes, init_split)`` of the paper's prior: what a message run and a run folder without
 #: these keys start from, whatever the defaults above become.

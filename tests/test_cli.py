@@ -257,9 +257,10 @@ def test_the_ekf_twin_preset_is_the_old_default_and_options_override_it(episode:
 
 
 def test_the_mixture_options_reach_the_belief(tmp_path: Path) -> None:
-    """--init-split 1 starts from 9 components; --split-above manages them; the trace says so (fgmc-trace/2)."""
+    """--init-modes 1 --init-split 1 starts from 9 components; --split-above manages them; the trace says so."""
     out = tmp_path / "demo"
-    argv = ["demo", "--world", "model", "--steps", "3", "--seed", "2", "--out", str(out), "--init-split", "1"]
+    argv = ["demo", "--world", "model", "--steps", "3", "--seed", "2", "--out", str(out), "--init-modes", "1",
+            "--init-split", "1"]  # fmt: skip
     assert main([*argv, "--split-above", "2", "--max-per-class", "4"]) == 0
     trace = json.loads((out / "trace.json").read_text())
     assert trace["format"] == "fgmc-trace/2"

@@ -36,6 +36,7 @@ from fg_motioncomm.formats.results import (
 from fg_motioncomm.reporting.summary import build_summary, summarise_run
 from fg_motioncomm.running.experiment import ExperimentConfig, run_arm_episode, run_experiment
 from fg_motioncomm.running.replay import replay
+from fg_motioncomm.scenario import DEFAULT_INIT_MODES
 
 CB = paper_codebook()
 CONFIG = ExperimentConfig(
@@ -787,4 +788,5 @@ def test_the_start_mixture_is_part_of_the_run_and_reaches_every_arm(tmp_path):
     assert main(["experiment", "--episodes", "1", "--policies", "stay", "--estimators", "ekf", "--steps", "2",
                  "--out", str(run), "--quiet", "--no-figures"]) == 0  # fmt: skip
     assert main(["experiment", "--episodes", "1", "--policies", "stay", "--estimators", "ekf", "--steps", "2",
-                 "--init-modes", "4", "--out", str(run), "--quiet", "--no-figures"]) == 2  # fmt: skip
+                 "--init-modes", "1", "--out", str(run), "--quiet", "--no-figures"]) == 2  # fmt: skip
+    assert json.loads((run / "experiment.json").read_text())["init_modes"] == DEFAULT_INIT_MODES  # the default start

@@ -20,7 +20,7 @@ from fg_motioncomm.estimators.isam2 import (
 from fg_motioncomm.formats.codebook import paper_codebook, separable_codebook
 from fg_motioncomm.running.replay import initial_belief
 from fg_motioncomm.running.simulate import simulate_episode
-from fg_motioncomm.scenario import paper_Q, paper_R
+from fg_motioncomm.scenario import INIT_SIGMA, PAPER_START, paper_Q, paper_R
 
 
 def _linear_obs(C, c, z, this, values, H):
@@ -112,7 +112,7 @@ def _low_noise_episode(seed: int, scale: float, true_class: str = "narrow"):
     cb = paper_codebook()
     rng = np.random.default_rng(seed)
     log = simulate_episode(cb, true_class, 30, rng, Q=paper_Q() * scale, R=paper_R() * scale)
-    prior = initial_belief(log)
+    prior = initial_belief(log, *PAPER_START)
     cov = prior.cov * scale  # an initialisation as precise as the scaled noise
     mean = prior.mean.copy()
     for m in range(cb.M):
@@ -206,7 +206,7 @@ def _nominal_comparison(codebook, seeds, settings: ISAM2Settings):
     err = {"ekf": [], "isam2": []}
     for seed in seeds:
         log = _simulate_like_cli(codebook, seed)
-        prior = initial_belief(log)
+        prior = initial_belief(log, *PAPER_START)
         est = ISAM2Estimator(codebook.waypoints, prior, log.camera, log.Q, log.R, settings=settings)
         ekf = MultiHypothesisEKF(codebook.waypoints, log.camera, log.Q, log.R)
         b_ekf = prior
@@ -260,7 +260,7 @@ def test_first_estimate_motion_factor_equals_the_custom_factor_in_the_graph() ->
     """
     cb = paper_codebook()
     log = simulate_episode(cb, "tilted", 25, np.random.default_rng(11))
-    prior = initial_belief(log)
+    prior = initial_belief(log, *PAPER_START)
     fast = ISAM2Estimator(cb.waypoints, prior, log.camera, log.Q, log.R, settings=ISAM2Settings.ekf_twin())
     never = ISAM2Settings.ekf_twin(relinearize=True, relinearize_threshold=1e9)
     callbacks = ISAM2Estimator(cb.waypoints, prior, log.camera, log.Q, log.R, settings=never)
@@ -277,7 +277,8 @@ def test_pose3_chart_decodes_the_separable_codebook(settings: ISAM2Settings) -> 
     cb = separable_codebook()
     for seed in range(3):
         log = _simulate_like_cli(cb, seed)
-        est = ISAM2Estimator(cb.waypoints, initial_belief(log), log.camera, log.Q, log.R, settings=settings)
+        prior = initial_belief(log, *PAPER_START)
+        est = ISAM2Estimator(cb.waypoints, prior, log.camera, log.Q, log.R, settings=settings)
         for u, z in zip(log.controls, log.observations, strict=True):
             b = est.step(u, z)
             assert np.all(np.linalg.eigvalsh(b.cov) > 0)
@@ -287,7 +288,7 @@ def test_pose3_chart_decodes_the_separable_codebook(settings: ISAM2Settings) -> 
 def test_missing_observation_and_behind_camera() -> None:
     cb = paper_codebook()
     log = simulate_episode(cb, "wide", 3, np.random.default_rng(5))
-    prior = initial_belief(log)
+    prior = initial_belief(log, *PAPER_START)
     est = ISAM2Estimator(cb.waypoints, prior, log.camera, log.Q, log.R)
     b1 = est.step(log.controls[0], None)
     np.testing.assert_array_equal(b1.log_weights, prior.log_weights)  # predict only
@@ -310,10 +311,12 @@ def test_bounded_graph_over_a_long_episode() -> None:
     cb = paper_codebook()
     log = simulate_episode(cb, "tilted", 150, np.random.default_rng(9))
     ests = [
-        ISAM2Estimator(cb.waypoints, initial_belief(log), log.camera, log.Q, log.R, settings=ISAM2Settings(lag=8.0)),
+        ISAM2Estimator(
+            cb.waypoints, initial_belief(log, *PAPER_START), log.camera, log.Q, log.R, settings=ISAM2Settings(lag=8.0)
+        ),
         ISAM2Estimator(
             cb.waypoints,
-            initial_belief(log),
+            initial_belief(log, *PAPER_START),
             log.camera,
             log.Q,
             log.R,
@@ -342,9 +345,9 @@ def test_settings_are_checked() -> None:
     from fg_motioncomm.errors import InputError
 
     with pytest.raises(InputError, match="chart"):
-        ISAM2Estimator(cb.waypoints, initial_belief(log), settings=ISAM2Settings(chart="se3"))
+        ISAM2Estimator(cb.waypoints, initial_belief(log, *PAPER_START), settings=ISAM2Settings(chart="se3"))
     with pytest.raises(InputError, match="lag"):
-        ISAM2Estimator(cb.waypoints, initial_belief(log), settings=ISAM2Settings(lag=0.5))
+        ISAM2Estimator(cb.waypoints, initial_belief(log, *PAPER_START), settings=ISAM2Settings(lag=0.5))
     with pytest.raises(InputError, match="relinearize: expected True or False, got 'off'"):
         ISAM2Settings(relinearize="off")  # type: ignore[arg-type]
     with pytest.raises(InputError, match="preset: expected one of relinearising, ekf-twin, got 'ekf'"):
@@ -354,7 +357,7 @@ def test_settings_are_checked() -> None:
     Q = paper_Q()
     Q[0, 6] = Q[6, 0] = 1e-4
     with pytest.raises(InputError, match="noise.Q"):
-        ISAM2Estimator(cb.waypoints, initial_belief(log), Q=Q)
+        ISAM2Estimator(cb.waypoints, initial_belief(log, *PAPER_START), Q=Q)
 
 
 def _arm_episode_estimator(episode: int, monkeypatch: pytest.MonkeyPatch) -> tuple[dict, list[ISAM2Estimator]]:
@@ -376,13 +379,18 @@ def _arm_episode_estimator(episode: int, monkeypatch: pytest.MonkeyPatch) -> tup
         made.append(self)
 
     monkeypatch.setattr(ISAM2Estimator, "__init__", init)
-    # ... and with the prior of that time, from R alone with the 4.5 inflation
+    # ... and with the prior of that time: the paper's one Gaussian per class, from R alone with the
+    # 4.5 inflation and eq. 22's sigma = 100 px
     from functools import partial
 
     import fg_motioncomm.running.replay as replay_mod
 
-    monkeypatch.setattr(replay_mod, "initialise_belief", partial(replay_mod.initialise_belief, sender_noise=False))
-    out = run_arm_episode(ArmJob(paper_codebook(), episode, "random", "isam2", "model", 30, 0))
+    monkeypatch.setattr(
+        replay_mod, "initialise_belief", partial(replay_mod.initialise_belief, sender_noise=False, sigma=INIT_SIGMA)
+    )
+    modes, split = PAPER_START
+    out = run_arm_episode(ArmJob(paper_codebook(), episode, "random", "isam2", "model", 30, 0, init_modes=modes,
+                                 init_split=split))  # fmt: skip
     assert len(made) == 1
     return out["record"], made
 
@@ -414,7 +422,7 @@ def test_a_restart_that_fails_too_is_an_estimator_error(monkeypatch: pytest.Monk
 def test_marginal_falls_back_to_the_bayes_tree(monkeypatch: pytest.MonkeyPatch) -> None:
     cb = paper_codebook()
     log = simulate_episode(cb, "wide", 6, np.random.default_rng(4))
-    est = ISAM2Estimator(cb.waypoints, initial_belief(log), log.camera, log.Q, log.R)
+    est = ISAM2Estimator(cb.waypoints, initial_belief(log, *PAPER_START), log.camera, log.Q, log.R)
     for u, z in zip(log.controls, log.observations, strict=True):
         est.step(u, z)
     g = est.graphs[2]
@@ -433,7 +441,7 @@ def test_only_gtsams_indeterminate_error_restarts_and_only_once(monkeypatch: pyt
 
     cb = paper_codebook()
     log = simulate_episode(cb, "wide", 3, np.random.default_rng(2))
-    est = ISAM2Estimator(cb.waypoints, initial_belief(log), log.camera, log.Q, log.R)
+    est = ISAM2Estimator(cb.waypoints, initial_belief(log, *PAPER_START), log.camera, log.Q, log.R)
 
     def other(self, factors, values=None, new_step=False):
         raise RuntimeError("factor keys differ")
@@ -447,7 +455,7 @@ def test_only_gtsams_indeterminate_error_restarts_and_only_once(monkeypatch: pyt
         raise RuntimeError("\nIndeterminate linear system detected while working near variable x1")
 
     monkeypatch.setattr(HypothesisSmoother, "add", always)
-    est = ISAM2Estimator(cb.waypoints, initial_belief(log), log.camera, log.Q, log.R)
+    est = ISAM2Estimator(cb.waypoints, initial_belief(log, *PAPER_START), log.camera, log.Q, log.R)
     with pytest.raises(EstimatorError, match=r"hypothesis 0 failed at step 1 even after restarting"):
         est.step(log.controls[0], log.observations[0])
     assert len(est.restarts) == 1
@@ -456,7 +464,7 @@ def test_only_gtsams_indeterminate_error_restarts_and_only_once(monkeypatch: pyt
 def test_a_failing_graph_is_restarted_from_its_belief(monkeypatch: pytest.MonkeyPatch) -> None:
     cb = paper_codebook()
     log = simulate_episode(cb, "wide", 8, np.random.default_rng(2))
-    prior = initial_belief(log)
+    prior = initial_belief(log, *PAPER_START)
     est = ISAM2Estimator(cb.waypoints, prior, log.camera, log.Q, log.R)
     ref = ISAM2Estimator(cb.waypoints, prior, log.camera, log.Q, log.R)
     for u, z in zip(log.controls[:4], log.observations[:4], strict=True):
@@ -490,7 +498,7 @@ def test_a_failing_graph_is_restarted_from_its_belief(monkeypatch: pytest.Monkey
 def test_window_marginal_equals_isam2_bayes_tree_marginal() -> None:
     cb = paper_codebook()
     log = simulate_episode(cb, "wide", 12, np.random.default_rng(3))
-    est = ISAM2Estimator(cb.waypoints, initial_belief(log), log.camera, log.Q, log.R)
+    est = ISAM2Estimator(cb.waypoints, initial_belief(log, *PAPER_START), log.camera, log.Q, log.R)
     for u, z in zip(log.controls, log.observations, strict=True):
         est.step(u, z)
         for g in est.graphs:
@@ -565,7 +573,7 @@ def test_custom_projection_factor_inside_the_estimator_equals_the_builtin(chart:
     """
     cb = paper_codebook()
     log = simulate_episode(cb, "narrow", 15, np.random.default_rng(21))
-    prior = initial_belief(log)
+    prior = initial_belief(log, *PAPER_START)
     ests = {
         p: ISAM2Estimator(
             cb.waypoints, prior, log.camera, log.Q, log.R, settings=ISAM2Settings(chart=chart, projection=p)
@@ -601,7 +609,7 @@ def test_a_component_whose_graph_fails_twice_is_dropped_when_its_class_has_anoth
     """
     cb = paper_codebook()
     log = simulate_episode(cb, "wide", 4, np.random.default_rng(2))
-    prior = initial_belief(log)
+    prior = initial_belief(log, *PAPER_START)
     # two components per class: each class's Gaussian twice, at half its weight
     doubled = GaussianMixtureBelief(
         np.repeat(prior.mean, 2, axis=0), np.repeat(prior.cov, 2, axis=0),

@@ -21,13 +21,14 @@ from fg_motioncomm.estimators.mixture import (
 from fg_motioncomm.formats.codebook import paper_codebook
 from fg_motioncomm.running.replay import initial_belief
 from fg_motioncomm.running.simulate import simulate_episode
+from fg_motioncomm.scenario import PAPER_START
 
 
 @pytest.fixture(scope="module")
 def episode():
     cb = paper_codebook()
     log = simulate_episode(cb, "tilted", 12, np.random.default_rng(3))
-    return cb, log, initial_belief(log)
+    return cb, log, initial_belief(log, *PAPER_START)
 
 
 def _class_moments(b: GaussianMixtureBelief, c: int) -> tuple[np.ndarray, np.ndarray]:
@@ -175,7 +176,7 @@ def test_a_managed_receiver_splits_and_merges_and_its_classes_stay_normalised(es
 
     cb = paper_codebook()
     mix = MixtureSettings(max_per_class=3, split_above=1.0)
-    res = run_episode(cb, "wide", policy="greedy", estimator=estimator, steps=8, seed=2, mixture=mix)
+    res = run_episode(cb, "wide", policy="greedy", estimator=estimator, steps=8, seed=2, mixture=mix, init_modes=1)
     counts = [b.n_hypotheses for b in res.beliefs]
     assert counts[0] == 3 and max(counts) > 3 and max(counts) <= 9
     for b in res.beliefs:

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from fg_motioncomm.cli.main import main
+from fg_motioncomm.scenario import PAPER_START
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -104,7 +105,7 @@ def test_the_side_panel_scales_to_40_classes() -> None:
     cam = paper_camera()
     log = EpisodeLog(cb, cam, paper_Q(), paper_R(), None, tuple(np.full(2, 300.0) + j for j in range(6)),
                      np.zeros((0, 6)), (), truth_class="e03")  # fmt: skip
-    belief = initial_belief(log)
+    belief = initial_belief(log, *PAPER_START)
     pred = StepPrediction(np.full((40, 2), 320.0), np.full(40, 4.0), None)
     frame = annotate_frame(np.zeros((480, 640, 3), np.uint8), 0, log, pred, belief)
     assert frame.shape == (480, 640 + PANEL_WIDTH, 3)

@@ -33,7 +33,7 @@ from fg_motioncomm.planners.mcts_dpw import CHUNK, choose_action, grow_tree
 from fg_motioncomm.planners.reward import entropy_reward, log_entropy_reward
 from fg_motioncomm.running.replay import initial_belief
 from fg_motioncomm.running.simulate import simulate_episode
-from fg_motioncomm.scenario import paper_actions
+from fg_motioncomm.scenario import PAPER_START, paper_actions
 
 CB = paper_codebook()
 W = np.asarray(CB.waypoints)
@@ -55,7 +55,7 @@ def beliefs(ekf: MultiHypothesisEKF) -> list[GaussianMixtureBelief]:
     out = []
     for seed, cls in ((0, "wide"), (1, "narrow"), (2, "tilted")):
         log = simulate_episode(CB, cls, 12, np.random.default_rng(seed))
-        out += ekf.run(initial_belief(log), log.controls, log.observations)[::4]
+        out += ekf.run(initial_belief(log, *PAPER_START), log.controls, log.observations)[::4]
     return out
 
 

@@ -14,6 +14,7 @@ from fg_motioncomm.models import paper_camera
 from fg_motioncomm.running.closed_loop import run_episode
 from fg_motioncomm.running.model_world import ModelWorld
 from fg_motioncomm.running.replay import build_estimator, replay
+from fg_motioncomm.scenario import DEFAULT_INIT_MODES
 
 CB = load_codebook("paper")
 W = np.asarray(CB.waypoints)
@@ -35,7 +36,8 @@ def test_driven_by_hand_it_decodes_as_the_estimator_wired_directly(estimator: st
     for j, z in enumerate(views):
         b0 = rx.observe_stationary(z)
         assert (b0 is None) == (j < CB.n) and rx.initialised == (j == CB.n)
-    prior = initialise_belief(W, views, paper_camera(), rx.R, rx.Q, class_names=CB.class_names)
+    prior = initialise_belief(W, views, paper_camera(), rx.R, rx.Q, class_names=CB.class_names,
+                              modes=DEFAULT_INIT_MODES)  # fmt: skip
     est = build_estimator(estimator, CB, paper_camera(), rx.Q, rx.R, prior)
     np.testing.assert_array_equal(rx.belief.mean, prior.mean)
     for _ in range(6):

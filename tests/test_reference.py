@@ -21,7 +21,7 @@ from fg_motioncomm.running.reference import (
 )
 from fg_motioncomm.running.replay import initial_belief, replay
 from fg_motioncomm.running.simulate import simulate_episode
-from fg_motioncomm.scenario import paper_Q, paper_R
+from fg_motioncomm.scenario import PAPER_START, paper_Q, paper_R
 
 
 def _near_linear_episode(seed: int = 2, steps: int = 10):
@@ -32,7 +32,7 @@ def _near_linear_episode(seed: int = 2, steps: int = 10):
     cb = paper_codebook()
     rng = np.random.default_rng(seed)
     log = simulate_episode(cb, "narrow", steps, rng, Q=paper_Q() * scale, R=paper_R() * scale)
-    prior = initial_belief(log)
+    prior = initial_belief(log, *PAPER_START)
     cov = prior.cov * scale
     mean = prior.mean.copy()
     for m in range(cb.M):
@@ -75,7 +75,7 @@ def test_decodable_log_matches_the_ekf_and_the_truth() -> None:
     log = simulate_episode(cb, cb.class_names[1], 8, np.random.default_rng(1))
     ref = reference_posterior(log, np.random.default_rng(0), particles=1000)
     assert ref.probabilities[-1, 1] > 0.99
-    ekf = np.array([b.log_weights for b in replay(log, "ekf").beliefs])
+    ekf = np.array([b.class_log_weights for b in replay(log, "ekf").beliefs])
     assert kl_from_reference(ref.probabilities[1:], ekf[1:]).mean() < 0.05
     assert map_agreement(ref.probabilities[-3:], ekf[-3:]).all()
 
@@ -132,7 +132,9 @@ def test_same_seed_same_bits() -> None:
         np.testing.assert_array_equal(getattr(a, field), getattr(b, field))
     assert not np.array_equal(a.log_evidence, c.log_evidence)
     assert a.log_posterior.shape == (6, cb.M) and np.allclose(np.exp(a.log_posterior).sum(axis=1), 1.0)
-    assert np.all(a.ess > 0) and np.all(a.ess <= 1) and a.stages[0].sum() == 0
+    live = np.isfinite(a.log_evidence[-1])  # a class no pose fits has no sampler (ESS 0, evidence -inf)
+    assert live.any() and np.all(a.ess[:, live] > 0) and np.all(a.ess <= 1) and a.stages[0].sum() == 0
+    assert np.all(a.ess[:, ~live] == 0) and np.all(np.exp(a.log_posterior[:, ~live]) == 0)
 
 
 @pytest.mark.parametrize(("kwargs", "needle"), [
@@ -198,7 +200,7 @@ def test_compare_with_reference(small_log, tmp_path, capsys: pytest.CaptureFixtu
     assert [r[0] for r in rows[-2:]] == ["ekf", "isam2"]
     logs = json.loads(out.read_text())["logs"]
     assert set(logs[0]["reference"]["kl"]) == {"ekf", "isam2"} and logs[0]["reference"]["particles"] == 300
-    assert logs[0]["reference"] == logs[1]["reference"] or logs[0]["reference"]["kl"] != logs[1]["reference"]["kl"]
+    assert all(math.isfinite(v) and v >= 0.0 for log in logs for v in log["reference"]["kl"].values())
     plain = tmp_path / "p.json"
     assert main(["compare", str(small_log), "--json", str(plain)]) == 0
     assert "reference" not in json.loads(plain.read_text())["logs"][0]  # unchanged without the option
@@ -215,3 +217,28 @@ def test_compare_reference_bad_options(small_log, extra, needle, capsys: pytest.
     assert main(["compare", str(small_log), *extra]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and needle in err[0]
+
+
+def test_a_class_of_several_components_is_sampled_from_its_mixture() -> None:
+    """MixtureDensity: its log-density is the weighted sum of its Gaussians', and its draws have the
+    mixture's mean and covariance (within 5 standard errors over 40 000 draws)."""
+    from fg_motioncomm.running.reference import MixtureDensity
+
+    means = np.array([[0.0, 0.0], [3.0, -1.0]])
+    covs = np.array([[[1.0, 0.3], [0.3, 0.5]], [[0.2, 0.0], [0.0, 2.0]]])
+    lw = np.log([0.3, 0.7])
+    mix = MixtureDensity(means, covs, lw)
+    x = np.array([[0.5, 0.1], [2.0, -3.0], [10.0, 10.0]])
+
+    def gauss(x, mu, C):
+        e = x - mu
+        return -0.5 * (np.einsum("ij,jk,ik->i", e, np.linalg.inv(C), e) + np.log(np.linalg.det(2 * np.pi * C)))
+
+    expected = np.logaddexp(lw[0] + gauss(x, means[0], covs[0]), lw[1] + gauss(x, means[1], covs[1]))
+    np.testing.assert_allclose(mix.log_pdf(x), expected, atol=1e-12)
+    n = 40_000
+    d = mix.draw(n, np.random.default_rng(3))
+    mu = 0.3 * means[0] + 0.7 * means[1]
+    C = sum(w * (c + np.outer(m - mu, m - mu)) for w, m, c in zip([0.3, 0.7], means, covs, strict=True))
+    assert np.all(np.abs(d.mean(axis=0) - mu) < 5 * np.sqrt(np.diag(C) / n))
+    assert np.all(np.abs(np.cov(d.T) - C) < 5 * np.sqrt((np.outer(np.diag(C), np.diag(C)) + C**2) / n))

@@ -232,10 +232,12 @@ def test_an_exported_bag_lists_its_topics_with_their_types(storage: str, source:
                 markers.append(msg.markers)
     np.testing.assert_allclose(np.array(probs), trace.weights, rtol=0, atol=1e-12)
     np.testing.assert_allclose(np.array(poses), trace.map_means[:, 3:6], rtol=0, atol=1e-12)
-    assert all(len(m) == CB.M + 1 and m[0].action == 3 for m in markers)  # DELETEALL, then one sphere each
-    # step 1's spheres: each class's sender predicted from the initial belief, x + w[1] - w[0]
+    assert all(m[0].action == 3 for m in markers)  # DELETEALL, then one sphere per component
+    # step 1's spheres: each component's sender predicted from the initial belief, x + w[1] - w[0] of its class
+    b0 = trace.beliefs[0]
+    assert len(markers[1]) == b0.n_hypotheses + 1
     W = np.asarray(CB.waypoints)
-    x0 = trace.beliefs[0].mean[:, 6:9] + W[:, 1] - W[:, 0]
+    x0 = b0.mean[:, 6:9] + (W[:, 1] - W[:, 0])[b0.classes]
     np.testing.assert_allclose([[s.pose.position.x, s.pose.position.y, s.pose.position.z] for s in markers[1][1:]],
                                x0, rtol=0, atol=1e-12)  # fmt: skip
     if storage == "mcap":

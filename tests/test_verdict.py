@@ -90,9 +90,9 @@ def test_a_restarted_estimator_is_named(log) -> None:
     res = replay(log, "ekf")
     w = np.full((log.K + 1, 3), 1 / 3)
     v = episode_verdict(log, w, res.prior, res.final, restarts=[(3, 2, "Indeterminate"), (5, 0, "x")])
-    assert (
-        v.reason
-        == "the estimator restarted the graph of 'tilted' at step 4 and 1 more time(s) after a numerical failure"
+    name = log.codebook.class_names[res.final.classes[2]]  # hypothesis 2 is a component; its class is named
+    assert v.reason == (
+        f"the estimator restarted the graph of '{name}' at step 4 and 1 more time(s) after a numerical failure"
     )
 
 
@@ -100,7 +100,8 @@ def test_a_diverged_estimate_is_named(log) -> None:
     res = replay(log, "ekf")
     cov = np.array(res.final.cov)
     cov[:, 3:6, 3:6] = np.eye(3) * 100.0  # 10 m standard deviation, the robots are about 4 m apart
-    wide = GaussianMixtureBelief(res.final.mean, cov, np.log([0.4, 0.3, 0.3]), res.final.k)
+    n = res.final.n_hypotheses
+    wide = GaussianMixtureBelief(res.final.mean, cov, np.full(n, -np.log(n)), res.final.k, res.final.classes, 3)
     reason = undecided_reason(log, res.prior, wide)
     assert reason.startswith("the estimate diverged: the receiver position is uncertain by 10.0 m")
     assert undecided_reason(log, res.prior, res.final) is None  # a normal run: no reason invented

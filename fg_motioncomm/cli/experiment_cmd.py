@@ -58,12 +58,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="executions per symbol R of a message run (default: 1)",
     )
     p.add_argument(
-        "--init-modes", type=int, default=DEFAULT_INIT_MODES,
+        "--init-modes", type=int, default=None,
         help=f"most components per class at every arm's start, one per local minimum of eq. 21 (default: "
-        f"{DEFAULT_INIT_MODES}, the paper's prior)",
+        f"{DEFAULT_INIT_MODES}; 1 is the paper's prior, which a message run keeps)",
     )  # fmt: skip
     p.add_argument(
-        "--init-split", type=int, default=DEFAULT_INIT_SPLIT,
+        "--init-split", type=int, default=None,
         help=f"split every start component this many times, each split triples them (default: {DEFAULT_INIT_SPLIT})",
     )  # fmt: skip
     p.add_argument("--seed", type=int, default=0, help="run seed; episode e uses child e of it (default: 0)")
@@ -117,12 +117,16 @@ def _check(args: argparse.Namespace) -> None:
     for opt, value, low in (("--episodes", args.episodes, 1), ("--steps", args.steps, 1)):
         if value < low:
             raise InputError(f"{opt}: must be at least {low}, got {value}")
-    if args.init_modes < 1:
+    if args.init_modes is not None and args.init_modes < 1:
         raise InputError(f"--init-modes: must be a whole number >= 1, got {args.init_modes}")
-    if not 0 <= args.init_split <= 3:
+    if args.init_split is not None and not 0 <= args.init_split <= 3:
         raise InputError(f"--init-split: must be a whole number from 0 to 3, got {args.init_split}")
-    if args.message_length is not None and (args.init_modes, args.init_split) != PAPER_START:
+    given = (args.init_modes, args.init_split)
+    if args.message_length is not None and given != (None, None) and given != PAPER_START:
         raise InputError("--init-modes, --init-split: a message run starts from the paper's prior (1 and 0)")
+    start = PAPER_START if args.message_length is not None else (DEFAULT_INIT_MODES, DEFAULT_INIT_SPLIT)
+    args.init_modes = start[0] if args.init_modes is None else args.init_modes
+    args.init_split = start[1] if args.init_split is None else args.init_split
     if args.iterations is not None and args.iterations < 1:
         raise InputError(f"--iterations: must be at least 1, got {args.iterations}")
     if args.workers is not None and args.workers < 1:

@@ -76,10 +76,11 @@ class ExperimentConfig:
         from ``seed_sequence(seed, e, 2)``: the same message in every arm.
     executions_per_symbol : int
         ``R`` of a message run.
-    init_modes, init_split : int
+    init_modes, init_split : int, optional
         Components per class of every arm's start and how often each is split
-        (:func:`~fg_motioncomm.running.replay.initial_belief`; default 1 and 0, the paper's prior).
-        A message run keeps the paper's prior.
+        (:func:`~fg_motioncomm.running.replay.initial_belief`; default
+        ``scenario.DEFAULT_INIT_MODES`` and ``DEFAULT_INIT_SPLIT``). A message run keeps the
+        paper's prior (``scenario.PAPER_START``, its default; anything else is refused).
     """
 
     codebook: Codebook
@@ -93,10 +94,15 @@ class ExperimentConfig:
     codebook_spec: str = ""
     message_length: int | None = None
     executions_per_symbol: int = 1
-    init_modes: int = DEFAULT_INIT_MODES
-    init_split: int = DEFAULT_INIT_SPLIT
+    init_modes: int | None = None
+    init_split: int | None = None
 
     def __post_init__(self) -> None:
+        start = PAPER_START if self.message_length is not None else (DEFAULT_INIT_MODES, DEFAULT_INIT_SPLIT)
+        if self.init_modes is None:
+            object.__setattr__(self, "init_modes", start[0])
+        if self.init_split is None:
+            object.__setattr__(self, "init_split", start[1])
         if int(self.init_modes) < 1 or not 0 <= int(self.init_split) <= 3:
             raise InputError(
                 f"init_modes, init_split: expected >= 1 and 0..3, got {self.init_modes}, {self.init_split}"

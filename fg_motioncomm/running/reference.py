@@ -2,7 +2,8 @@
 
 **Target.** For class ``m`` the package's own model, exactly as the estimators state it (Sec. II):
 ``s_0 ~ N(mu_m, Sigma_m)`` (the prior of :func:`~fg_motioncomm.running.replay.initial_belief`: the
-log's ``prior`` or the Sec. IV initialisation), ``s_k+1 = g(s_k, u_k, m) + w_k`` with
+log's ``prior`` or the Sec. IV initialisation; with several components per class, the class's
+Gaussian mixture, :class:`MixtureDensity`), ``s_k+1 = g(s_k, u_k, m) + w_k`` with
 ``w_k ~ N(0, Q)`` additive on ``(omega, t, x)`` (``transition``, ``sender_displacement``), and
 ``p(z | s) = N(z; h(s), R)`` (eq. 10, ``observe``), the camera's clutter density
 ``1e-3 / (W H)`` for a detection of a sender behind the camera, ``1`` for a missing detection.
@@ -193,6 +194,37 @@ class GaussianDensity:
         return rng.standard_normal((n, self.cov.shape[0])) @ self.chol.T
 
 
+class MixtureDensity:
+    """A Gaussian mixture's log-density and draws: one class's components of the prior.
+
+    Parameters
+    ----------
+    means : ndarray, shape (C, n)
+    covs : ndarray, shape (C, n, n)
+        Symmetric positive definite.
+    log_weights : ndarray, shape (C,)
+        Normalised within the class (log-sum-exp 0).
+    """
+
+    def __init__(self, means: Array, covs: Array, log_weights: Array) -> None:
+        self.means = np.asarray(means, dtype=float)
+        self.parts = [GaussianDensity(c) for c in np.asarray(covs, dtype=float)]
+        self.log_weights = np.asarray(log_weights, dtype=float)
+
+    def log_pdf(self, x: Array) -> Array:
+        """Log-density per row of ``x`` (N, n); shape (N,)."""
+        terms = [lw + g.log_pdf(x, mu) for lw, g, mu in zip(self.log_weights, self.parts, self.means, strict=True)]
+        return terms[0] if len(terms) == 1 else np.logaddexp.reduce(np.stack(terms), axis=0)
+
+    def draw(self, n: int, rng: np.random.Generator) -> Array:
+        """``n`` draws, shape (n, dim): a component by its weight, then its Gaussian (one component: no pick)."""
+        if len(self.parts) == 1:
+            return self.means[0] + self.parts[0].draw(n, rng)
+        pick = rng.choice(len(self.parts), size=n, p=np.exp(self.log_weights - np.logaddexp.reduce(self.log_weights)))
+        eps = np.stack([g.draw(n, rng) for g in self.parts], axis=1)  # (n, C, dim)
+        return self.means[pick] + eps[np.arange(n), pick]
+
+
 def pixel_log_likelihood(s: Array, z: Array, camera: Camera, pixel: GaussianDensity) -> Array:
     """``log p(z | s)`` per state ``s`` (N, 9): ``N(z; h(s), R)`` in front of the camera, clutter behind; (N,)."""
     zh, depth = observe(s, camera)
@@ -303,12 +335,16 @@ class _ClassSampler:
         self.disp = [sender_displacement(waypoints, k)[m] for k in range(log.K)]
         self.u = [np.asarray(u, dtype=float) for u in log.controls]
         self.z = [None if z is None else np.asarray(z, dtype=float) for z in log.observations]
-        self.prior_mean = np.asarray(prior.mean[m], dtype=float)
-        self.prior = GaussianDensity(np.asarray(prior.cov[m], dtype=float))
-        wide_cov = self.prior.cov.copy()
-        wide_cov[:6, :] *= defensive_scale
-        wide_cov[:, :6] *= defensive_scale  # pose block x scale^2, pose-sender cross terms x scale
-        self.wide = GaussianDensity(wide_cov)
+        idx = prior.components_of(m)  # the class's components (one with the paper's prior)
+        lw = np.asarray(prior.log_weights, dtype=float)[idx]
+        lw = lw - np.logaddexp.reduce(lw)
+        covs = np.asarray(prior.cov, dtype=float)[idx]
+        wide_covs = covs.copy()
+        wide_covs[:, :6, :] *= defensive_scale
+        wide_covs[:, :, :6] *= defensive_scale  # pose block x scale^2, pose-sender cross terms x scale
+        means = np.asarray(prior.mean, dtype=float)[idx]
+        self.prior = MixtureDensity(means, covs, lw)
+        self.wide = MixtureDensity(means, wide_covs, lw)
         self.defensive_share = defensive_share
         K = log.K
         self.S = np.zeros((n, K + 1, 9))
@@ -335,13 +371,12 @@ class _ClassSampler:
         """Draw ``s_0`` from the defensive mixture; returns the log importance weights' ESS / N."""
         n, rng = self.n, self.rng
         wide = rng.random(n) < self.defensive_share
-        eps = np.where(wide[:, None], self.wide.draw(n, rng), self.prior.draw(n, rng))
-        s0 = self.prior_mean + eps
-        log_p = self.prior.log_pdf(s0, self.prior_mean)
+        s0 = np.where(wide[:, None], self.wide.draw(n, rng), self.prior.draw(n, rng))
+        log_p = self.prior.log_pdf(s0)
         if self.defensive_share > 0.0:
             log_q = np.logaddexp(
                 math.log1p(-self.defensive_share) + log_p,
-                math.log(self.defensive_share) + self.wide.log_pdf(s0, self.prior_mean),
+                math.log(self.defensive_share) + self.wide.log_pdf(s0),
             )
         else:
             log_q = log_p
@@ -420,7 +455,7 @@ class _ClassSampler:
         (N,) the proposal's log-density of the newest state (read only when ``phi < 1``). The
         newest state enters as ``q^(1 - phi) (N(s_k; g, Q) p(z_k | s_k))^phi``.
         """
-        left = self.prior.log_pdf(X[:, 0], self.prior_mean) if lo == 0 else self.q.log_pdf(X[:, 0], Gx[:, 0])
+        left = self.prior.log_pdf(X[:, 0]) if lo == 0 else self.q.log_pdf(X[:, 0], Gx[:, 0])
         trans = [self.q.log_pdf(X[:, i], Gx[:, i]) for i in range(1, X.shape[1])]
         out = left + sum(trans) + np.sum(Lx[:, :-1], axis=1) + phi * Lx[:, -1]
         if phi < 1.0:
@@ -626,17 +661,23 @@ def reference_posterior(
     if prior is None:
         prior = initial_belief(log)
     M = log.codebook.M
-    if prior.n_hypotheses != M:
-        raise InputError(f"prior: has {prior.n_hypotheses} hypotheses, the codebook {M} classes")
+    if prior.n_classes != M:
+        raise InputError(f"prior: has {prior.n_classes} classes, the codebook {M}")
     t0 = time.perf_counter()
     runs = []
+    class_lw = np.asarray(prior.class_log_weights, dtype=float)
     for m in range(M):
-        sampler = _ClassSampler(log, prior, m, n, window, moves, ess_target, defensive_share, defensive_scale, rng)
-        runs.append(sampler.run())
+        if not np.isfinite(class_lw[m]):
+            # no pose fits the class (the initialisation gave it no component, or weight 0): no sampler
+            K1 = log.K + 1
+            runs.append(_ClassRun(np.full(K1, -np.inf), np.zeros(K1), np.zeros(K1), np.zeros(K1)))
+        else:
+            sampler = _ClassSampler(log, prior, m, n, window, moves, ess_target, defensive_share, defensive_scale, rng)
+            runs.append(sampler.run())
         if progress is not None:
             progress(m, M)
     log_ev = np.stack([r.log_evidence for r in runs], axis=1)
-    lp = np.asarray(prior.log_weights, dtype=float)[None, :] + log_ev
+    lp = class_lw[None, :] + log_ev
     lp -= np.logaddexp.reduce(lp, axis=1, keepdims=True)
     return ReferencePosterior(
         log_posterior=lp,
