@@ -33,7 +33,7 @@ from fg_motioncomm.planners import BeliefMDP, _kernels
 
 A = np.array([[1.0, 0.5, 0.0], [0.0, 1.0, 0.25]])
 Sigma = np.diag([0.3, 0.2, 0.1])
-value = condition_kernel(A, np.array([0.2, -0.1]), Sigma, 0.0, np.empty(3), np.empty((3, 3)))
+value = condition_kernel(A, np.array([0.2, -0.1]), Sigma, 0.0, np.empty(3), np.empty((3, 3)))[0]  # the log-density
 W = np.array([[[4.0, 0.0, 0.0], [4.0, 0.5, 0.0], [4.0, 0.5, 0.5]],
               [[4.0, 0.0, 0.0], [4.0, -0.5, 0.0], [4.0, 0.0, 0.5]]])
 mean = np.zeros((2, 9))
