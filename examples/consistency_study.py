@@ -46,7 +46,7 @@ from fg_motioncomm.formats.codebook import load_codebook
 from fg_motioncomm.models import observe, sender_displacement, transition
 from fg_motioncomm.running.replay import initial_belief
 from fg_motioncomm.running.simulate import simulate_episode
-from fg_motioncomm.scenario import paper_Q
+from fg_motioncomm.scenario import PAPER_START, paper_Q
 from sim.world import PhysicsWorld
 
 NAMES = ("omega_x", "omega_y", "omega_z", "t_x", "t_y", "t_z", "x_x", "x_y", "x_z")
@@ -72,6 +72,7 @@ def run(episodes: int, steps: int, seed: int, Q: np.ndarray | None) -> dict:
     """Measure (module docstring); ``Q`` overrides the world's declared Q."""
     cb = load_codebook("paper")
     proc, det_nis, inn_on, inn_false, nees, nees_r, nees_x = [], [], [], [], [], [], []
+    nees_best_mode: list[float] = []  # the true class's closest component of the default start
     init_failures: list[int] = []
     inn_late: list[float] = []
     for e in range(episodes):
@@ -90,7 +91,9 @@ def run(episodes: int, steps: int, seed: int, Q: np.ndarray | None) -> dict:
         frames = world.frames[cb.n + 1 :]
         ekf = MultiHypothesisEKF(cb.waypoints, camera=log.camera, Q=log.Q, R=log.R)
         try:
-            b = initial_belief(log)
+            # the paper's layout (component m is class m) for the per-class prior and the NIS ...
+            b = initial_belief(log, *PAPER_START)
+            start = initial_belief(log)  # ... and the default start's components of the true class
         except InputError:  # a false detection in the stationary execution: no pose fits
             init_failures.append(e)
             continue
@@ -98,6 +101,12 @@ def run(episodes: int, steps: int, seed: int, Q: np.ndarray | None) -> dict:
         err = S[0] - mu
         err[0:3] = rotvec_diff(S[0, 0:3], mu[0:3])
         nees.append(float(err @ np.linalg.solve(cov, err)))
+        per_mode = []
+        for i in start.components_of(m):
+            e_i = S[0] - start.mean[i]
+            e_i[0:3] = rotvec_diff(S[0, 0:3], start.mean[i, 0:3])
+            per_mode.append(float(e_i @ np.linalg.solve(start.cov[i], e_i)))
+        nees_best_mode.append(min(per_mode))
         nees_r.append(float(err[:6] @ np.linalg.solve(cov[:6, :6], err[:6])))
         nees_x.append(float(err[6:] @ np.linalg.solve(cov[6:, 6:], err[6:])))
         for k, (u, z, frame) in enumerate(zip(log.controls, log.observations, frames, strict=True)):
@@ -152,7 +161,9 @@ def run(episodes: int, steps: int, seed: int, Q: np.ndarray | None) -> dict:
         "prior_nees": {"episodes": len(nees), "mean_9dof": round(float(np.mean(nees)), 2),
                        "median_9dof": round(float(np.median(nees)), 2),
                        "receiver_mean_6dof": round(float(np.mean(nees_r)), 2),
-                       "sender_mean_3dof": round(float(np.mean(nees_x)), 2)},  # fmt: skip
+                       "sender_mean_3dof": round(float(np.mean(nees_x)), 2),
+                       "default_start_best_mode_median_9dof": round(float(np.median(nees_best_mode)), 2),
+                       "default_start_best_mode_mean_9dof": round(float(np.mean(nees_best_mode)), 2)},  # fmt: skip
     }
 
 

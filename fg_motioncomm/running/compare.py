@@ -129,7 +129,7 @@ def compare_log(
             raise InputError(
                 f"reference: has shape {reference.probabilities.shape}, the log {(log.K + 1, log.codebook.M)}"
             )
-        lw = {e: np.array([b.log_weights for b in r.beliefs])[1:] for e, r in results.items()}
+        lw = {e: np.array([b.class_log_weights for b in r.beliefs])[1:] for e, r in results.items()}
         against = {
             "particles": reference.particles,
             "seconds": reference.seconds,
