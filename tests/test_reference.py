@@ -200,7 +200,7 @@ def test_compare_with_reference(small_log, tmp_path, capsys: pytest.CaptureFixtu
     assert [r[0] for r in rows[-2:]] == ["ekf", "isam2"]
     logs = json.loads(out.read_text())["logs"]
     assert set(logs[0]["reference"]["kl"]) == {"ekf", "isam2"} and logs[0]["reference"]["particles"] == 300
-    assert all(math.isfinite(v) and v >= 0.0 for log in logs for v in log["reference"]["kl"].values())
+    assert all(math.isfinite(v) and v >= -1e-12 for log in logs for v in log["reference"]["kl"].values())
     plain = tmp_path / "p.json"
     assert main(["compare", str(small_log), "--json", str(plain)]) == 0
     assert "reference" not in json.loads(plain.read_text())["logs"][0]  # unchanged without the option
@@ -242,3 +242,21 @@ def test_a_class_of_several_components_is_sampled_from_its_mixture() -> None:
     C = sum(w * (c + np.outer(m - mu, m - mu)) for w, m, c in zip([0.3, 0.7], means, covs, strict=True))
     assert np.all(np.abs(d.mean(axis=0) - mu) < 5 * np.sqrt(np.diag(C) / n))
     assert np.all(np.abs(np.cov(d.T) - C) < 5 * np.sqrt((np.outer(np.diag(C), np.diag(C)) + C**2) / n))
+
+
+def test_compare_scores_class_probabilities_when_components_are_not_classes() -> None:
+    """Regression: with a start whose components are not one per class (here class 1 keeps two
+    minima and no pose fits class 2) the comparison's KL is over the classes; it took the
+    component weights, misaligned with the classes and silently wrong when the counts agree."""
+    from fg_motioncomm.running.compare import compare_log
+    from fg_motioncomm.running.replay import initial_belief
+
+    cb = separable_codebook()
+    log = simulate_episode(cb, cb.class_names[1], 8, np.random.default_rng(1))
+    assert not initial_belief(log).one_per_class
+    ref = reference_posterior(log, np.random.default_rng(0), particles=300)
+    out = compare_log(log, ("ekf", "isam2"), reference=ref)
+    for e in ("ekf", "isam2"):
+        q = np.array([b.class_log_weights for b in replay(log, e).beliefs])[1:]
+        assert out.reference["kl"][e] == pytest.approx(float(kl_from_reference(ref.probabilities[1:], q).mean()))
+        assert math.isfinite(out.reference["kl"][e]) and out.reference["kl"][e] >= -1e-12
