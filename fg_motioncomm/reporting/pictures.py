@@ -224,7 +224,9 @@ PANEL_ROW = 22
 #: Height the panel keeps below the class rows (entropy, true class, legend, colour bar) (px).
 PANEL_FOOTER = 190
 #: The panel's legend of the drawing, in plain words.
-LEGEND = ("dot: predicted position of", "the sender, one per class", "ring: its 2-sigma spread", "cross: the detection")
+LEGEND = (
+    "dot: predicted position of", "the sender, one per hypothesis", "ring: its 2-sigma spread", "cross: the detection"
+)  # fmt: skip
 
 
 def panel_classes(weights: Array, true_index: int | None, rows: int) -> tuple[list[int], int]:
