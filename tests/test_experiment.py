@@ -790,3 +790,15 @@ def test_the_start_mixture_is_part_of_the_run_and_reaches_every_arm(tmp_path):
     assert main(["experiment", "--episodes", "1", "--policies", "stay", "--estimators", "ekf", "--steps", "2",
                  "--init-modes", "1", "--out", str(run), "--quiet", "--no-figures"]) == 2  # fmt: skip
     assert json.loads((run / "experiment.json").read_text())["init_modes"] == DEFAULT_INIT_MODES  # the default start
+
+
+def test_a_message_run_takes_the_papers_start_given_in_part_and_refuses_another(tmp_path, capsys) -> None:
+    """``--init-modes 1`` alone is the paper's prior (the split left to its message default); 4 is refused."""
+    base = ["experiment", "--message-length", "1", "--episodes", "1", "--policies", "stay", "--estimators", "ekf",
+            "--quiet", "--no-figures"]  # fmt: skip
+    assert main([*base, "--init-modes", "1", "--out", str(tmp_path / "a")]) == 0
+    cfg = json.loads((tmp_path / "a" / "experiment.json").read_text())
+    assert "init_modes" not in cfg and cfg["message_length"] == 1  # the paper's prior: no key, as old folders
+    assert main([*base, "--init-modes", "4", "--out", str(tmp_path / "b")]) == 2
+    assert "a message run starts from the paper's prior" in capsys.readouterr().err
+    assert not (tmp_path / "b" / "experiment.json").exists()

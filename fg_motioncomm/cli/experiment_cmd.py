@@ -121,12 +121,10 @@ def _check(args: argparse.Namespace) -> None:
         raise InputError(f"--init-modes: must be a whole number >= 1, got {args.init_modes}")
     if args.init_split is not None and not 0 <= args.init_split <= 3:
         raise InputError(f"--init-split: must be a whole number from 0 to 3, got {args.init_split}")
-    given = (args.init_modes, args.init_split)
-    if args.message_length is not None and given != (None, None) and given != PAPER_START:
+    # an option left out is resolved by ExperimentConfig (the paper's prior for a message run)
+    given = tuple(p if v is None else v for v, p in zip((args.init_modes, args.init_split), PAPER_START, strict=True))
+    if args.message_length is not None and given != PAPER_START:
         raise InputError("--init-modes, --init-split: a message run starts from the paper's prior (1 and 0)")
-    start = PAPER_START if args.message_length is not None else (DEFAULT_INIT_MODES, DEFAULT_INIT_SPLIT)
-    args.init_modes = start[0] if args.init_modes is None else args.init_modes
-    args.init_split = start[1] if args.init_split is None else args.init_split
     if args.iterations is not None and args.iterations < 1:
         raise InputError(f"--iterations: must be at least 1, got {args.iterations}")
     if args.workers is not None and args.workers < 1:
