@@ -221,8 +221,8 @@ class MixtureDensity:
         if len(self.parts) == 1:
             return self.means[0] + self.parts[0].draw(n, rng)
         pick = rng.choice(len(self.parts), size=n, p=np.exp(self.log_weights - np.logaddexp.reduce(self.log_weights)))
-        eps = np.stack([g.draw(n, rng) for g in self.parts], axis=1)  # (n, C, dim)
-        return self.means[pick] + eps[np.arange(n), pick]
+        chol = np.stack([g.chol for g in self.parts])[pick]  # (n, dim, dim): each draw's own component
+        return self.means[pick] + np.einsum("nij,nj->ni", chol, rng.standard_normal((n, self.means.shape[1])))
 
 
 def pixel_log_likelihood(s: Array, z: Array, camera: Camera, pixel: GaussianDensity) -> Array:
