@@ -158,3 +158,40 @@ def test_hold_study_separates_the_walk_from_the_jitter(tmp_path: Path) -> None:
     assert W[0] < 3e-5 and J[2] < 3e-5 and mod.round_up(6.13e-4) == 6.2e-4
     text = run("hold_study.py", "--episodes", "3", cwd=tmp_path)
     assert "walk W per period: roll" in text and "jitter J per capture: roll" in text
+
+
+def test_mode_nees_study_level_is_uniform_for_a_truth_drawn_from_the_mixture() -> None:
+    import importlib.util
+    import math
+
+    import numpy as np
+
+    from fg_motioncomm.belief import GaussianMixtureBelief
+
+    spec = importlib.util.spec_from_file_location("mode_nees_study", EXAMPLES / "mode_nees_study.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    rng = np.random.default_rng(3)
+    A = rng.standard_normal((2, 9, 9)) * 0.1
+    cov = np.einsum("nij,nkj->nik", A, A) + 0.01 * np.eye(9)
+    mean = np.zeros((2, 9))
+    mean[1, 3] = 1.0  # two modes 1 m apart, one class
+    b = GaussianMixtureBelief(mean, cov, np.log([0.7, 0.3]), classes=np.array([0, 0]), n_classes=1)
+    levels, own_right = [], 0
+    for _ in range(300):
+        j = int(rng.random() < 0.3)
+        truth = mean[j] + np.linalg.cholesky(cov[j]) @ rng.standard_normal(9)
+        r = mod.score(truth, b, 0, rng, 500)
+        levels.append(r["level"])
+        own_right += r["own_rank"] == j  # mode 0 is the heaviest
+    levels = np.array(levels)
+    for a in (0.5, 0.9):  # uniform: 300 draws, 4 sd of a binomial share
+        assert abs(np.mean(levels <= a) - a) < 4 * math.sqrt(a * (1 - a) / 300)
+    assert own_right >= 290  # the modes are far apart: the truth's own mode is found
+    # one Gaussian: the level is the chi2(9) cdf of the NEES; at NEES = 16.92 that is 0.95
+    one = GaussianMixtureBelief(mean[:1], np.eye(9)[None], np.zeros(1))
+    truth = np.zeros(9)
+    truth[4] = math.sqrt(16.919)
+    r = mod.score(truth, one, 0, rng, 20000)
+    assert r["own_nees"] == pytest.approx(16.919)
+    assert r["level"] == pytest.approx(0.95, abs=0.01)
