@@ -18,10 +18,13 @@ from fg_motioncomm.metrics import channel_metrics
 from fg_motioncomm.models import message_via
 from fg_motioncomm.running.message import (
     collapse_modes,
+    lookback_prior,
     message_episode,
     next_symbol_prior,
     parse_message,
+    replay_message,
     run_message,
+    symbol_events,
     text_from_symbols,
     text_to_symbols,
 )
@@ -103,6 +106,61 @@ def test_the_next_prior_gives_every_mode_every_class_at_k_0() -> None:
     assert p.classes.tolist() == [0, 1, 0, 1]
     assert np.exp(p.log_weights) == pytest.approx([0.3, 0.3, 0.2, 0.2])
     assert p.weights == pytest.approx([0.5, 0.5])
+
+
+def test_after_an_erasure_each_class_keeps_its_own_pose_mode_labelled_by_it() -> None:
+    pose = [0.0, 0.0, 0.0, -4.0, 0.0, 0.0]
+    b = _belief([pose + [0, 0, 2], pose + [0, 0, -2]], 1.0, [0.6, 0.4], [0, 1])  # one pose after the shift
+    assert collapse_modes(b, W2)[0].shape == (1, 9)  # the plain boundary merges them ...
+    prior, labels = lookback_prior(b, W2, np.zeros((2, 0, 2)), erased=True)
+    assert prior.n_hypotheses == 4  # ... an erasure keeps the classes' modes apart
+    assert labels.tolist() == [[[1.0, 0.0]], [[0.0, 1.0]]]  # heaviest mode first, labelled by its class
+    assert np.exp(prior.log_weights) == pytest.approx([0.3, 0.3, 0.2, 0.2])
+
+
+def test_modes_merge_only_when_they_agree_on_the_open_symbols_and_average_their_labels() -> None:
+    pose = [0.0, 0.0, 0.0, -4.0, 0.0, 0.0]
+    b = _belief([pose + [0, 0, 2], pose + [0, 0, -2]], 1.0, [0.6, 0.4], [0, 1])
+    agree = np.array([[[0.9, 0.1]], [[0.7, 0.3]]])
+    prior, labels = lookback_prior(b, W2, agree, erased=False)
+    assert prior.n_hypotheses == 2
+    assert labels[0, 0] == pytest.approx([0.6 * 0.9 + 0.4 * 0.7, 0.6 * 0.1 + 0.4 * 0.3])  # 0.82, 0.18
+    disagree = np.array([[[0.9, 0.1]], [[0.3, 0.7]]])
+    prior, labels = lookback_prior(b, W2, disagree, erased=False)
+    assert prior.n_hypotheses == 4 and labels[:, 0].tolist() == disagree[:, 0].tolist()
+
+
+def test_an_erased_symbol_is_decided_later_by_the_views_after_it() -> None:
+    """Symbol 1 is flown unseen (every view lost) from a flat prior: only the later views can name it.
+
+    The stationary execution flew symbol 1's class, so each class's start pose fits it; once the
+    views of symbol 2 pin the pose, the class whose pose they confirm is symbol 1's.
+    """
+    import dataclasses
+
+    from fg_motioncomm.estimators.init import initialise_belief
+    from fg_motioncomm.scenario import INIT_SIGMA
+
+    cb = load_codebook("paper")
+    msg = (1, 2, 0)
+    Q = paper_Q() * 0.01
+    w = make_world("model", cb, msg[0], Q=Q, message=msg, steps_per_symbol=cb.n)
+    r = run_message(cb, w, "stay", msg, estimator="ekf", seed=4, Q=Q)
+    blind = tuple(None if k < cb.n else z for k, z in enumerate(r.log.observations))
+    log = dataclasses.replace(r.log, observations=blind)
+    W = np.asarray(cb.waypoints)
+    flat = initialise_belief(W, log.init_observations, log.camera, log.R, log.Q, sigma=INIT_SIGMA)
+    assert flat.weights.max() < 0.8
+    plain, *_ = replay_message(log, "ekf", prior=flat, lookback=False)
+    assert plain[0].decision is None  # unseen, and an erasure is final
+    symbols, *_ = replay_message(log, "ekf", prior=flat)
+    first = symbols[0]
+    assert first.decision is not None and first.decision.class_index == msg[0]
+    assert first.decision.step > first.steps  # decided after its end
+    assert np.array_equal(first.posterior, plain[0].posterior)  # its own end is unchanged
+    events = symbol_events(symbols)  # reported as an erasure first, then decided
+    assert events[0].index == 0 and events[0].decision is None
+    assert [e.index for e in events].count(0) == 2
 
 
 @pytest.mark.parametrize("estimator", ["ekf", "isam2"])

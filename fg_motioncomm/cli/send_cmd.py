@@ -78,7 +78,9 @@ def symbol_line(codebook: Codebook, sym, sent: int | None) -> str:
         m = int(sym.posterior.argmax())
         return head + f"erased (most probable {names[m]}, P = {sym.posterior[m]:.2f} at its end)"
     verdict = "" if sent is None else (", right" if d.class_index == sent else ", WRONG")
-    return head + f"{d.class_name} at step {d.step} (P = {d.probability:.3f}){verdict}"
+    after = d.step - sym.steps
+    late = "" if after <= 0 else f", {after} step{'' if after == 1 else 's'} after its end, from the views after it"
+    return head + f"{d.class_name} at step {d.step} (P = {d.probability:.3f}{late}){verdict}"
 
 
 def message_summary(codebook: Codebook, result: MessageResult) -> str:

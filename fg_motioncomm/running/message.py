@@ -71,6 +71,12 @@ MERGE_GATE = 21.67
 DROP_WEIGHT = 1e-3
 #: Default most pose modes kept across a symbol boundary.
 MAX_MODES = 2
+#: Most pose modes carried across a boundary while erased symbols are open to later evidence
+#: (:func:`lookback_prior`).
+LOOKBACK_MAX_MODES = 6
+#: An open erased symbol is closed (stays erased) when no mode's class distribution for it differs
+#: from its marginal by more than this: later views can no longer tell its classes apart.
+LOOKBACK_SPREAD = 1e-3
 #: Seconds per step (one waypoint segment), for the bit rate.
 STEP_SECONDS = 7.0
 
@@ -178,6 +184,49 @@ def _moment_match(w: Array, mean: Array, cov: Array) -> tuple[Array, Array]:
     return mu, 0.5 * (P + P.T)
 
 
+def _group_modes(
+    mean: Array, cov: Array, weights: Array, groups: Array, max_modes: int, gate: float, drop: float
+) -> list[tuple[float, Array, Array, list[int]]]:
+    """Greedy pose modes, heaviest first: ``(weight, mean, cov, members)`` per mode.
+
+    A component joins the mode of the heaviest unassigned component ``head`` when it is in the
+    same ``group`` as ``head``, their attitudes differ by less than pi and their squared
+    Mahalanobis distance under ``cov_head + cov_i`` is below ``gate``. At most ``max_modes``
+    modes; a mode lighter than ``drop`` ends the list (the heaviest is always kept).
+    """
+    left = list(np.argsort(-weights, kind="stable"))
+    modes: list[tuple[float, Array, Array, list[int]]] = []
+    while left and len(modes) < int(max_modes):
+        head = left[0]
+        members = []
+        for i in left:
+            d = mean[i] - mean[head]
+            if i == head or (
+                groups[i] == groups[head]
+                and np.linalg.norm(d[0:3]) < math.pi
+                and d @ np.linalg.solve(cov[head] + cov[i], d) < gate
+            ):
+                members.append(i)
+        left = [i for i in left if i not in members]
+        wm = weights[members]
+        total = float(wm.sum())
+        if modes and total < drop:
+            break
+        mu, P = _moment_match(wm / total, mean[members], cov[members])
+        modes.append((total, mu, P, members))
+    return modes
+
+
+def _shifted(belief: GaussianMixtureBelief, waypoints: Array) -> tuple[Array, Array, Array]:
+    """Step 1 of the boundary: means with every sender moved to ``w[0]``, covariances, normalised weights."""
+    n = waypoints.shape[1] - 1
+    mean = np.array(belief.mean, dtype=float)
+    mean[:, 6:9] += waypoints[0, 0] - waypoints[np.asarray(belief.classes), n]
+    lw = np.asarray(belief.log_weights, dtype=float)
+    weights = np.exp(lw - lw.max())
+    return mean, np.asarray(belief.cov, dtype=float), weights / weights.sum()
+
+
 def collapse_modes(
     belief: GaussianMixtureBelief,
     waypoints: ArrayLike,
@@ -211,32 +260,23 @@ def collapse_modes(
     """
     if int(max_modes) < 1:
         raise InputError(f"max_modes: must be at least 1, got {max_modes}")
-    w = np.asarray(waypoints, dtype=float)
-    n = w.shape[1] - 1
-    mean = np.array(belief.mean, dtype=float)
-    mean[:, 6:9] += w[0, 0] - w[np.asarray(belief.classes), n]
-    cov = np.asarray(belief.cov, dtype=float)
-    lw = np.asarray(belief.log_weights, dtype=float)
-    weights = np.exp(lw - lw.max())
-    weights /= weights.sum()
-    left = list(np.argsort(-weights, kind="stable"))
-    modes = []
-    while left and len(modes) < int(max_modes):
-        head = left[0]
-        members = []
-        for i in left:
-            d = mean[i] - mean[head]
-            if i == head or (np.linalg.norm(d[0:3]) < math.pi and d @ np.linalg.solve(cov[head] + cov[i], d) < gate):
-                members.append(i)
-        left = [i for i in left if i not in members]
-        wm = weights[members]
-        total = float(wm.sum())
-        if modes and total < drop:
-            break
-        mu, P = _moment_match(wm / total, mean[members], cov[members])
-        modes.append((total, mu, P))
+    mean, cov, weights = _shifted(belief, np.asarray(waypoints, dtype=float))
+    modes = _group_modes(mean, cov, weights, np.zeros(len(weights), dtype=int), max_modes, gate, drop)
     tot = np.array([m[0] for m in modes])
     return np.stack([m[1] for m in modes]), np.stack([m[2] for m in modes]), normalize_log_weights(np.log(tot))
+
+
+def _expand(mean: Array, cov: Array, lw: Array, M: int) -> GaussianMixtureBelief:
+    """Step 3: every mode given every class, weights ``w_p / M``, mode-major, ``k = 0``."""
+    P = mean.shape[0]
+    return GaussianMixtureBelief(
+        np.repeat(mean, M, axis=0),
+        np.repeat(cov, M, axis=0),
+        normalize_log_weights(np.repeat(lw, M) - math.log(M)),
+        0,
+        np.tile(np.arange(M), P),
+        M,
+    )
 
 
 def next_symbol_prior(
@@ -251,17 +291,66 @@ def next_symbol_prior(
         ``m``), weights ``w_p / M``; with one mode, one component per class (the paper's layout).
     """
     M = int(np.asarray(waypoints).shape[0])
-    mean, cov, lw = collapse_modes(belief, waypoints, max_modes)
-    P = mean.shape[0]
-    classes = np.tile(np.arange(M), P)
-    return GaussianMixtureBelief(
-        np.repeat(mean, M, axis=0),
-        np.repeat(cov, M, axis=0),
-        normalize_log_weights(np.repeat(lw, M) - math.log(M)),
-        0,
-        classes,
-        M,
-    )
+    return _expand(*collapse_modes(belief, waypoints, max_modes), M)
+
+
+def lookback_prior(
+    belief: GaussianMixtureBelief,
+    waypoints: ArrayLike,
+    labels: Array,
+    erased: bool,
+    max_modes: int = MAX_MODES,
+    cap: int = LOOKBACK_MAX_MODES,
+) -> tuple[GaussianMixtureBelief, Array]:
+    """The next symbol's prior when erased symbols stay open to later evidence.
+
+    Like :func:`next_symbol_prior`, but every component carries, for each *open* erased symbol
+    ``j``, the distribution of that symbol's class given the component (``labels``), and the modes
+    carry the weighted average of their members' (moment matching of the joint of pose and those
+    classes). When the finished symbol is itself an erasure it becomes open: each component is
+    labelled by its own class, and components of different classes are not merged, so that the
+    pose each class implies stays a mode of its own and the next symbols' views can tell them
+    apart (``docs/messages.md``, "Erasures resolved later"). More generally, two components are
+    merged only when they agree on every open symbol's most probable class.
+
+    Parameters
+    ----------
+    belief : GaussianMixtureBelief
+        The finished symbol's belief (``N`` components).
+    waypoints : array-like, shape (M, n + 1, 3)
+    labels : ndarray, shape (N, J, M)
+        Per component, the class distribution of each of the ``J`` open symbols.
+    erased : bool
+        Whether the finished symbol is an erasure (it is then appended as open symbol ``J``).
+    max_modes : int
+        Modes kept when no symbol is open (as :func:`next_symbol_prior`).
+    cap : int
+        Modes kept while symbols are open (at least ``max_modes``).
+
+    Returns
+    -------
+    prior : GaussianMixtureBelief
+        ``P x M`` components, mode-major, at ``k = 0``.
+    mode_labels : ndarray, shape (P, J or J + 1, M)
+        The labels of the prior's modes (component ``p M + m`` has mode ``p``'s).
+    """
+    w = np.asarray(waypoints, dtype=float)
+    M = w.shape[0]
+    classes = np.asarray(belief.classes)
+    labels = np.asarray(labels, dtype=float).reshape(len(classes), -1, M)
+    if erased:
+        labels = np.concatenate([labels, np.eye(M)[classes][:, None, :]], axis=1)
+    mean, cov, weights = _shifted(belief, w)
+    # components that disagree on an open symbol's most probable class are never merged
+    _, groups = np.unique(np.argmax(labels, axis=2), axis=0, return_inverse=True) if labels.shape[1] else (
+        None, np.zeros(len(classes), dtype=int))  # fmt: skip
+    groups = np.asarray(groups).reshape(-1)
+    limit = max(int(max_modes), int(cap)) if labels.shape[1] else int(max_modes)
+    modes = _group_modes(mean, cov, weights, groups, limit, MERGE_GATE, DROP_WEIGHT)
+    tot = np.array([m[0] for m in modes])
+    mode_labels = np.stack([np.einsum("i,ijm->jm", weights[m[3]] / m[0], labels[m[3]]) for m in modes])
+    lw = normalize_log_weights(np.log(tot))
+    return _expand(np.stack([m[1] for m in modes]), np.stack([m[2] for m in modes]), lw, M), mode_labels
 
 
 # ----------------------------------------------------------------------------- the receiver
@@ -334,6 +423,11 @@ class MessageReceiver:
         Per-symbol decision threshold (module docstring).
     prior : GaussianMixtureBelief, optional
         Start the first symbol from this belief instead of the stationary execution.
+    lookback : bool
+        ``True`` (default): an erased symbol stays open to the evidence of the symbols after it
+        (:func:`lookback_prior`); it is decided, late, when its class probability given all views
+        so far exceeds the threshold (its decision's ``step`` then exceeds its ``steps``).
+        ``False``: an erasure is final at the symbol's end (:func:`next_symbol_prior`).
     **receiver_options
         ``Q``, ``R``, ``estimator``, ``params``, ``isam2_settings``, ``init_modes``, ``init_split``,
         ``init_tilt_std`` of :class:`Receiver`.
@@ -360,9 +454,11 @@ class MessageReceiver:
         rng: np.random.Generator | int | None = None,
         threshold: float = DECISION_THRESHOLD,
         prior: GaussianMixtureBelief | None = None,
+        lookback: bool = True,
         **receiver_options: object,
     ) -> None:
         self.codebook = codebook
+        self.lookback = bool(lookback)
         self.camera = camera
         self.executions_per_symbol = check_executions_per_symbol(executions_per_symbol)
         if symbols is not None and (isinstance(symbols, bool) or int(symbols) < 1):
@@ -390,6 +486,9 @@ class MessageReceiver:
         self._first_step = 0
         self._decision: Decision | None = None
         self._restarts: list[tuple[int, int, str]] = []
+        # open erased symbols and, per component of the current belief, their class given it (N, J, M)
+        self._open: list[int] = []
+        self._labels: Array | None = None
         if prior is not None:
             self._check_decision(self._rx.belief)
 
@@ -426,6 +525,7 @@ class MessageReceiver:
         offset = self._first_step
         b = self._rx.step(u, z)
         self._check_decision(b)
+        self._check_lookback(b)
         if self._rx.k == self.steps_per_symbol:
             self._close_symbol()
         if offset == 0:
@@ -443,16 +543,54 @@ class MessageReceiver:
             if w[m] > self.threshold:
                 self._decision = Decision(self.codebook.class_names[m], m, float(w[m]), int(self._rx.k))
 
+    def _check_lookback(self, b: GaussianMixtureBelief) -> None:
+        """Decide every open erased symbol whose class probability given all views passes the threshold."""
+        if not self._open:
+            return
+        labels = self._labels
+        if labels is None or labels.shape[0] != b.mean.shape[0]:  # the estimator changed the components
+            self._open, self._labels = [], None
+            return
+        w = np.exp(b.log_weights - b.log_weights.max())
+        p = np.einsum("i,ijm->jm", w / w.sum(), labels)
+        keep = []
+        for col, j in enumerate(self._open):
+            m = int(np.argmax(p[col]))
+            if p[col, m] > self.threshold:
+                sym = self.symbols[j]
+                step = self._first_step + self._rx.k - sym.first_step
+                decision = Decision(self.codebook.class_names[m], m, float(p[col, m]), step)
+                self.symbols[j] = dataclasses.replace(sym, decision=decision)
+            else:
+                keep.append(col)
+        self._open = [self._open[c] for c in keep]
+        self._labels = labels[:, keep] if self._open else None
+
     def _close_symbol(self) -> None:
         rx = self._rx
         b = rx.belief
         self._restarts += [(self._first_step + k, h, msg) for k, h, msg in rx.restarts]
+        erased = self._decision is None
         self.symbols.append(SymbolDecoding(len(self.symbols), self._first_step, rx.k, b.weights.copy(), self._decision))
         self._first_step += rx.k
         self._decision = None
         if self.done:
             return
-        prior = next_symbol_prior(b, np.asarray(self.codebook.waypoints), self.max_modes)
+        waypoints = np.asarray(self.codebook.waypoints)
+        if self.lookback and (erased or self._open):
+            M = self.codebook.M
+            labels = self._labels if self._labels is not None else np.zeros((b.mean.shape[0], 0, M))
+            prior, mode_labels = lookback_prior(b, waypoints, labels, erased, self.max_modes)
+            if erased:
+                self._open.append(len(self.symbols) - 1)
+            # a symbol whose classes every mode now weighs alike can no longer be told apart: closed
+            w_modes = np.exp(np.logaddexp.reduce(prior.log_weights.reshape(-1, M), axis=1))
+            marginal = np.einsum("p,pjm->jm", w_modes, mode_labels)
+            informative = np.abs(mode_labels - marginal).max(axis=(0, 2)) > LOOKBACK_SPREAD
+            self._open = [j for j, keep in zip(self._open, informative, strict=True) if keep]
+            self._labels = np.repeat(mode_labels[:, informative], M, axis=0) if self._open else None
+        else:
+            prior = next_symbol_prior(b, waypoints, self.max_modes)
         self._rx = Receiver(
             self.codebook, self.camera, policy=self.policy, rng=self.rng, threshold=self.threshold, prior=prior,
             **self._options,
@@ -529,6 +667,22 @@ class MessageReceiver:
         return self._first
 
 
+def symbol_events(symbols: Sequence[SymbolDecoding]) -> list[SymbolDecoding]:
+    """The symbols in the order the receiver reported them: each at its end, a late decision again when it came.
+
+    A symbol decided after its end (by later symbols' views, :class:`MessageReceiver`'s
+    ``lookback``) appears twice: first as the erasure it was at its end, then with its decision,
+    after the symbols closed before that step (at one step, a late decision comes before the close).
+    """
+    events = []
+    for s in symbols:
+        late = s.decision is not None and s.decision.step > s.steps
+        events.append((s.first_step + s.steps, 1, dataclasses.replace(s, decision=None) if late else s))
+        if late:
+            events.append((s.first_step + s.decision.step, 0, s))
+    return [e[2] for e in sorted(events, key=lambda e: (e[0], e[1]))]
+
+
 # ----------------------------------------------------------------------------- closed loop
 
 
@@ -596,6 +750,7 @@ def run_message(
     threshold: float = DECISION_THRESHOLD,
     isam2_settings: ISAM2Settings | None = None,
     params: DPWParams | None = None,
+    lookback: bool = True,
     on_init: Callable[[GaussianMixtureBelief], None] | None = None,
     on_step: Callable[[StepRecord], None] | None = None,
     on_symbol: Callable[[SymbolDecoding], None] | None = None,
@@ -620,8 +775,11 @@ def run_message(
         As for ``run_closed_loop``.
     max_modes : int
         Pose modes carried across a boundary.
+    lookback : bool
+        Erased symbols stay open to later evidence (:class:`MessageReceiver`).
     on_symbol : callable, optional
-        Called with each :class:`SymbolDecoding` as soon as the symbol is closed.
+        Called with each :class:`SymbolDecoding` as soon as the symbol is closed, and again when an
+        erased symbol is decided later (then its decision's ``step`` exceeds its ``steps``).
 
     Returns
     -------
@@ -646,7 +804,7 @@ def run_message(
     rx = MessageReceiver(
         codebook, world.camera, executions_per_symbol=R_exec, symbols=len(msg), max_modes=max_modes, policy=policy,
         rng=np.random.default_rng(seed_sequence(seed, 1)), threshold=threshold, Q=Q, R=R, estimator=estimator,
-        isam2_settings=isam2_settings, Q_hold=getattr(world, "Q_hold", None),
+        isam2_settings=isam2_settings, Q_hold=getattr(world, "Q_hold", None), lookback=lookback,
     )  # fmt: skip
     for z in init_obs:
         rx.observe_stationary(z)
@@ -661,6 +819,7 @@ def run_message(
         u = rx.plan()
         z = world.step(u, np.random.default_rng(seed_sequence(seed, 0, k + 1)))
         closed = len(rx.symbols)
+        before = [s.decision for s in rx.symbols]
         b = rx.step(u, z)
         beliefs.append(b)
         states.append(world.true_state())
@@ -669,8 +828,12 @@ def run_message(
         records.append(rec)
         if on_step is not None:
             on_step(rec)
-        if on_symbol is not None and len(rx.symbols) > closed:
-            on_symbol(rx.symbols[-1])
+        if on_symbol is not None:
+            for j, d in enumerate(before):  # erased symbols decided by this step's views
+                if rx.symbols[j].decision is not d:
+                    on_symbol(rx.symbols[j])
+            if len(rx.symbols) > closed:
+                on_symbol(rx.symbols[-1])
     names = codebook.class_names
     log = dataclasses.replace(
         header,
@@ -710,8 +873,8 @@ def message_episode(
     seed : int or SeedSequence
     camera : Camera, optional
     **options
-        ``max_modes``, ``threshold``, ``isam2_settings``, ``params``, ``on_init``, ``on_step``,
-        ``on_symbol`` of :func:`run_message`.
+        ``max_modes``, ``threshold``, ``isam2_settings``, ``params``, ``lookback``, ``on_init``,
+        ``on_step``, ``on_symbol`` of :func:`run_message`.
 
     Raises
     ------
@@ -741,6 +904,7 @@ def replay_message(
     threshold: float = DECISION_THRESHOLD,
     max_modes: int = MAX_MODES,
     prior: GaussianMixtureBelief | None = None,
+    lookback: bool = True,
     on_step: Callable[[GaussianMixtureBelief], None] | None = None,
 ) -> tuple[list[SymbolDecoding], list[GaussianMixtureBelief], list[float], tuple[tuple[int, int, str], ...]]:
     """Decode a message log (one with ``schedule``) symbol by symbol, as the closed loop did.
@@ -763,7 +927,7 @@ def replay_message(
     rx = MessageReceiver(
         log.codebook, log.camera, executions_per_symbol=log.schedule.executions_per_symbol,
         symbols=log.schedule.symbols, max_modes=max_modes, policy=None, threshold=threshold, prior=start, Q=log.Q,
-        R=log.R, estimator=estimator, isam2_settings=isam2_settings, Q_hold=log.Q_hold,
+        R=log.R, estimator=estimator, isam2_settings=isam2_settings, Q_hold=log.Q_hold, lookback=lookback,
     )  # fmt: skip
     beliefs = [rx.belief]
     if on_step is not None:
