@@ -130,7 +130,8 @@ def test_modes_merge_only_when_they_agree_on_the_open_symbols_and_average_their_
     assert prior.n_hypotheses == 4 and labels[:, 0].tolist() == disagree[:, 0].tolist()
 
 
-def test_an_erased_symbol_is_decided_later_by_the_views_after_it() -> None:
+@pytest.mark.parametrize("msg", [(1, 2, 0), (0, 1, 2), (2, 0, 1)])
+def test_an_erased_symbol_is_decided_later_by_the_views_after_it(msg: tuple[int, int, int]) -> None:
     """Symbol 1 is flown unseen (every view lost) from a flat prior: only the later views can name it.
 
     The stationary execution flew symbol 1's class, so each class's start pose fits it; once the
@@ -142,25 +143,25 @@ def test_an_erased_symbol_is_decided_later_by_the_views_after_it() -> None:
     from fg_motioncomm.scenario import INIT_SIGMA
 
     cb = load_codebook("paper")
-    msg = (1, 2, 0)
-    Q = paper_Q() * 0.01
-    w = make_world("model", cb, msg[0], Q=Q, message=msg, steps_per_symbol=cb.n)
-    r = run_message(cb, w, "stay", msg, estimator="ekf", seed=4, Q=Q)
-    blind = tuple(None if k < cb.n else z for k, z in enumerate(r.log.observations))
-    log = dataclasses.replace(r.log, observations=blind)
     W = np.asarray(cb.waypoints)
-    flat = initialise_belief(W, log.init_observations, log.camera, log.R, log.Q, sigma=INIT_SIGMA)
-    assert flat.weights.max() < 0.8
-    plain, *_ = replay_message(log, "ekf", prior=flat, lookback=False)
-    assert plain[0].decision is None  # unseen, and an erasure is final
-    symbols, *_ = replay_message(log, "ekf", prior=flat)
-    first = symbols[0]
-    assert first.decision is not None and first.decision.class_index == msg[0]
-    assert first.decision.step > first.steps  # decided after its end
-    assert np.array_equal(first.posterior, plain[0].posterior)  # its own end is unchanged
-    events = symbol_events(symbols)  # reported as an erasure first, then decided
-    assert events[0].index == 0 and events[0].decision is None
-    assert [e.index for e in events].count(0) == 2
+    Q = paper_Q() * 0.01
+    for seed in range(3):
+        w = make_world("model", cb, msg[0], Q=Q, message=msg, steps_per_symbol=cb.n)
+        r = run_message(cb, w, "stay", msg, estimator="ekf", seed=seed, Q=Q)
+        blind = tuple(None if k < cb.n else z for k, z in enumerate(r.log.observations))
+        log = dataclasses.replace(r.log, observations=blind)
+        flat = initialise_belief(W, log.init_observations, log.camera, log.R, log.Q, sigma=INIT_SIGMA)
+        assert flat.weights.max() < 0.8
+        plain, *_ = replay_message(log, "ekf", prior=flat, lookback=False)
+        assert plain[0].decision is None  # unseen, and an erasure is final
+        symbols, *_ = replay_message(log, "ekf", prior=flat)
+        first = symbols[0]
+        assert first.decision is not None and first.decision.class_index == msg[0]
+        assert first.decision.step > first.steps  # decided after its end
+        assert np.array_equal(first.posterior, plain[0].posterior)  # its own end is unchanged
+        events = symbol_events(symbols)  # reported as an erasure first, then decided
+        assert events[0].index == 0 and events[0].decision is None
+        assert [e.index for e in events].count(0) == 2
 
 
 @pytest.mark.parametrize("estimator", ["ekf", "isam2"])
@@ -306,6 +307,23 @@ def test_send_then_replay_prints_the_same_symbols(tmp_path: Path, capsys: pytest
     assert symbol_lines and symbol_lines == [
         line for line in replayed.splitlines() if line.startswith(("symbol ", "decoded: "))
     ]
+
+
+def test_a_late_decision_is_printed_when_it_comes_and_replay_prints_it_there_too(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    log = tmp_path / "send.json"
+    argv = ["send", "A", "--world", "physics", "--estimator", "ekf", "--seed", "1", "--quiet", "--out", str(log)]
+    assert main(argv) == 0
+    sent = capsys.readouterr().out
+    lines = [line for line in sent.splitlines() if line.startswith(("symbol ", "decoded: "))]
+    late = [i for i, line in enumerate(lines) if "after its end" in line]
+    assert late, "this run has no late decision; the test needs one"
+    head = lines[late[0]].split(" -> ")[0]
+    assert [line.split(" -> ")[0] for line in lines[: late[0]]].count(head) == 1  # its erasure came first
+    assert main(["replay", str(log), "--estimator", "ekf", "--quiet"]) == 0
+    replayed = capsys.readouterr().out
+    assert lines == [line for line in replayed.splitlines() if line.startswith(("symbol ", "decoded: "))]
 
 
 def test_design_is_seeded_valid_and_better_than_its_start() -> None:
