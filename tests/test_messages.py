@@ -112,7 +112,7 @@ def test_after_an_erasure_each_class_keeps_its_own_pose_mode_labelled_by_it() ->
     pose = [0.0, 0.0, 0.0, -4.0, 0.0, 0.0]
     b = _belief([pose + [0, 0, 2], pose + [0, 0, -2]], 1.0, [0.6, 0.4], [0, 1])  # one pose after the shift
     assert collapse_modes(b, W2)[0].shape == (1, 9)  # the plain boundary merges them ...
-    prior, labels = lookback_prior(b, W2, np.zeros((2, 0, 2)), erased=True)
+    prior, labels, _ = lookback_prior(b, W2, np.zeros((2, 0, 2)), erased=True)
     assert prior.n_hypotheses == 4  # ... an erasure keeps the classes' modes apart
     assert labels.tolist() == [[[1.0, 0.0]], [[0.0, 1.0]]]  # heaviest mode first, labelled by its class
     assert np.exp(prior.log_weights) == pytest.approx([0.3, 0.3, 0.2, 0.2])
@@ -122,11 +122,11 @@ def test_modes_merge_only_when_they_agree_on_the_open_symbols_and_average_their_
     pose = [0.0, 0.0, 0.0, -4.0, 0.0, 0.0]
     b = _belief([pose + [0, 0, 2], pose + [0, 0, -2]], 1.0, [0.6, 0.4], [0, 1])
     agree = np.array([[[0.9, 0.1]], [[0.7, 0.3]]])
-    prior, labels = lookback_prior(b, W2, agree, erased=False)
+    prior, labels, _ = lookback_prior(b, W2, agree, erased=False)
     assert prior.n_hypotheses == 2
     assert labels[0, 0] == pytest.approx([0.6 * 0.9 + 0.4 * 0.7, 0.6 * 0.1 + 0.4 * 0.3])  # 0.82, 0.18
     disagree = np.array([[[0.9, 0.1]], [[0.3, 0.7]]])
-    prior, labels = lookback_prior(b, W2, disagree, erased=False)
+    prior, labels, _ = lookback_prior(b, W2, disagree, erased=False)
     assert prior.n_hypotheses == 4 and labels[:, 0].tolist() == disagree[:, 0].tolist()
 
 
@@ -137,20 +137,8 @@ def test_an_erased_symbol_is_decided_later_by_the_views_after_it(msg: tuple[int,
     The stationary execution flew symbol 1's class, so each class's start pose fits it; once the
     views of symbol 2 pin the pose, the class whose pose they confirm is symbol 1's.
     """
-    import dataclasses
-
-    from fg_motioncomm.estimators.init import initialise_belief
-    from fg_motioncomm.scenario import INIT_SIGMA
-
-    cb = load_codebook("paper")
-    W = np.asarray(cb.waypoints)
-    Q = paper_Q() * 0.01
     for seed in range(3):
-        w = make_world("model", cb, msg[0], Q=Q, message=msg, steps_per_symbol=cb.n)
-        r = run_message(cb, w, "stay", msg, estimator="ekf", seed=seed, Q=Q)
-        blind = tuple(None if k < cb.n else z for k, z in enumerate(r.log.observations))
-        log = dataclasses.replace(r.log, observations=blind)
-        flat = initialise_belief(W, log.init_observations, log.camera, log.R, log.Q, sigma=INIT_SIGMA)
+        log, flat = _blind_first_symbol(msg, seed)
         assert flat.weights.max() < 0.8
         plain, *_ = replay_message(log, "ekf", prior=flat, lookback=False)
         assert plain[0].decision is None  # unseen, and an erasure is final
@@ -309,21 +297,38 @@ def test_send_then_replay_prints_the_same_symbols(tmp_path: Path, capsys: pytest
     ]
 
 
-def test_a_late_decision_is_printed_when_it_comes_and_replay_prints_it_there_too(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
-) -> None:
-    log = tmp_path / "send.json"
-    argv = ["send", "A", "--world", "physics", "--estimator", "ekf", "--seed", "1", "--quiet", "--out", str(log)]
-    assert main(argv) == 0
-    sent = capsys.readouterr().out
-    lines = [line for line in sent.splitlines() if line.startswith(("symbol ", "decoded: "))]
-    late = [i for i, line in enumerate(lines) if "after its end" in line]
-    assert late, "this run has no late decision; the test needs one"
-    head = lines[late[0]].split(" -> ")[0]
-    assert [line.split(" -> ")[0] for line in lines[: late[0]]].count(head) == 1  # its erasure came first
-    assert main(["replay", str(log), "--estimator", "ekf", "--quiet"]) == 0
-    replayed = capsys.readouterr().out
-    assert lines == [line for line in replayed.splitlines() if line.startswith(("symbol ", "decoded: "))]
+def _blind_first_symbol(msg: tuple[int, ...], seed: int):
+    """A 1 %-noise message log whose first symbol is flown unseen, and a flat prior for it."""
+    import dataclasses
+
+    from fg_motioncomm.estimators.init import initialise_belief
+    from fg_motioncomm.scenario import INIT_SIGMA
+
+    cb = load_codebook("paper")
+    Q = paper_Q() * 0.01
+    w = make_world("model", cb, msg[0], Q=Q, message=msg, steps_per_symbol=cb.n)
+    r = run_message(cb, w, "stay", msg, estimator="ekf", seed=seed, Q=Q)
+    blind = tuple(None if k < cb.n else z for k, z in enumerate(r.log.observations))
+    log = dataclasses.replace(r.log, observations=blind)
+    W = np.asarray(cb.waypoints)
+    return log, initialise_belief(W, log.init_observations, log.camera, log.R, log.Q, sigma=INIT_SIGMA)
+
+
+def test_symbol_events_are_the_order_in_which_the_receiver_reported() -> None:
+    """What ``fgmc replay`` prints (``symbol_events``) is what ``fgmc send`` printed step by step."""
+    from fg_motioncomm.running.message import MessageReceiver
+
+    log, flat = _blind_first_symbol((1, 2, 0, 2), 0)
+    rx = MessageReceiver(log.codebook, log.camera, symbols=4, policy=None, prior=flat, Q=log.Q, R=log.R,
+                         estimator="ekf")  # fmt: skip
+    reported = []
+    for u, z in zip(log.controls, log.observations, strict=True):  # as run_message reports
+        closed, before = len(rx.symbols), [s.decision for s in rx.symbols]
+        rx.step(u, z)
+        reported += [(j, rx.symbols[j].decision) for j, d in enumerate(before) if rx.symbols[j].decision is not d]
+        reported += [(s.index, s.decision) for s in rx.symbols[closed:]]
+    assert any(d is not None and d.step > rx.symbols[j].steps for j, d in reported)  # a late decision among them
+    assert [(s.index, s.decision) for s in symbol_events(rx.symbols)] == reported
 
 
 def test_design_is_seeded_valid_and_better_than_its_start() -> None:

@@ -333,6 +333,11 @@ def lookback_prior(
         ``P x M`` components, mode-major, at ``k = 0``.
     mode_labels : ndarray, shape (P, J or J + 1, M)
         The labels of the prior's modes (component ``p M + m`` has mode ``p``'s).
+    dropped : (float, ndarray of shape (J or J + 1, M) or None)
+        The share of the belief's weight in the modes left out (cap or :data:`DROP_WEIGHT`), and
+        its label average (``None`` when nothing was left out). The receiver keeps that share of
+        each open symbol's probability frozen at these labels (no later view can move it), so that
+        leaving modes out cannot make a late decision more confident than the evidence.
     """
     w = np.asarray(waypoints, dtype=float)
     M = w.shape[0]
@@ -349,8 +354,13 @@ def lookback_prior(
     modes = _group_modes(mean, cov, weights, groups, limit, MERGE_GATE, DROP_WEIGHT)
     tot = np.array([m[0] for m in modes])
     mode_labels = np.stack([np.einsum("i,ijm->jm", weights[m[3]] / m[0], labels[m[3]]) for m in modes])
+    dropped = np.ones(len(classes), dtype=bool)
+    dropped[[i for m in modes for i in m[3]]] = False
+    mass = float(weights[dropped].sum())
+    dropped_labels = np.einsum("i,ijm->jm", weights[dropped] / mass, labels[dropped]) if mass > 0 else None
     lw = normalize_log_weights(np.log(tot))
-    return _expand(np.stack([m[1] for m in modes]), np.stack([m[2] for m in modes]), lw, M), mode_labels
+    prior = _expand(np.stack([m[1] for m in modes]), np.stack([m[2] for m in modes]), lw, M)
+    return prior, mode_labels, (mass, dropped_labels)
 
 
 # ----------------------------------------------------------------------------- the receiver
@@ -489,6 +499,9 @@ class MessageReceiver:
         # open erased symbols and, per component of the current belief, their class given it (N, J, M)
         self._open: list[int] = []
         self._labels: Array | None = None
+        # per open symbol, the share of its probability frozen when modes were left out, and its value (J,), (J, M)
+        self._frozen_share = np.zeros(0)
+        self._frozen = np.zeros((0, codebook.M))
         if prior is not None:
             self._check_decision(self._rx.belief)
 
@@ -549,10 +562,12 @@ class MessageReceiver:
             return
         labels = self._labels
         if labels is None or labels.shape[0] != b.mean.shape[0]:  # the estimator changed the components
-            self._open, self._labels = [], None
+            self._keep_columns([])
+            self._labels = None
             return
         w = np.exp(b.log_weights - b.log_weights.max())
-        p = np.einsum("i,ijm->jm", w / w.sum(), labels)
+        live = np.einsum("i,ijm->jm", w / w.sum(), labels)
+        p = (1.0 - self._frozen_share)[:, None] * live + self._frozen_share[:, None] * self._frozen
         keep = []
         for col, j in enumerate(self._open):
             m = int(np.argmax(p[col]))
@@ -563,8 +578,15 @@ class MessageReceiver:
                 self.symbols[j] = dataclasses.replace(sym, decision=decision)
             else:
                 keep.append(col)
-        self._open = [self._open[c] for c in keep]
+        self._keep_columns(keep)
         self._labels = labels[:, keep] if self._open else None
+
+    def _keep_columns(self, keep: Sequence[int] | Array) -> None:
+        """Keep only the open symbols at these column indices (their frozen parts too)."""
+        keep = list(np.flatnonzero(keep) if isinstance(keep, np.ndarray) and keep.dtype == bool else keep)
+        self._open = [self._open[c] for c in keep]
+        self._frozen_share = self._frozen_share[keep]
+        self._frozen = self._frozen[keep]
 
     def _close_symbol(self) -> None:
         rx = self._rx
@@ -580,14 +602,21 @@ class MessageReceiver:
         if self.lookback and (erased or self._open):
             M = self.codebook.M
             labels = self._labels if self._labels is not None else np.zeros((b.mean.shape[0], 0, M))
-            prior, mode_labels = lookback_prior(b, waypoints, labels, erased, self.max_modes)
+            prior, mode_labels, (mass, dropped) = lookback_prior(b, waypoints, labels, erased, self.max_modes)
             if erased:
                 self._open.append(len(self.symbols) - 1)
+                self._frozen_share = np.append(self._frozen_share, 0.0)
+                self._frozen = np.vstack([self._frozen, np.zeros(M)])
+            if mass > 0:  # the left-out modes' share is frozen at their labels
+                share = self._frozen_share + (1.0 - self._frozen_share) * mass
+                added = ((1.0 - self._frozen_share) * mass)[:, None] * dropped
+                frozen = self._frozen_share[:, None] * self._frozen + added
+                self._frozen_share, self._frozen = share, frozen / share[:, None]
             # a symbol whose classes every mode now weighs alike can no longer be told apart: closed
             w_modes = np.exp(np.logaddexp.reduce(prior.log_weights.reshape(-1, M), axis=1))
             marginal = np.einsum("p,pjm->jm", w_modes, mode_labels)
             informative = np.abs(mode_labels - marginal).max(axis=(0, 2)) > LOOKBACK_SPREAD
-            self._open = [j for j, keep in zip(self._open, informative, strict=True) if keep]
+            self._keep_columns(informative)
             self._labels = np.repeat(mode_labels[:, informative], M, axis=0) if self._open else None
         else:
             prior = next_symbol_prior(b, waypoints, self.max_modes)
