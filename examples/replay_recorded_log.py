@@ -6,9 +6,11 @@ python examples/replay_recorded_log.py episode.json
 
 from __future__ import annotations
 
+import argparse
 import sys
 
 import fg_motioncomm
+from fg_motioncomm.errors import InputError
 from fg_motioncomm.formats.episode import load_episode
 from fg_motioncomm.formats.trace import save_trace, trace_from_dict
 
@@ -26,6 +28,10 @@ def main(path: str) -> None:
 
 
 if __name__ == "__main__":
-    if len(sys.argv) != 2:
-        sys.exit(__doc__)
-    main(sys.argv[1])
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0], epilog=__doc__.split("\n\n", 1)[1])
+    ap.add_argument("log", help="a fgmc-episode/1 log (JSON), e.g. from fgmc simulate --out")
+    args = ap.parse_args()
+    try:
+        main(args.log)
+    except (InputError, OSError) as err:  # a user's file: one line, no traceback
+        sys.exit(f"replay_recorded_log: {str(err).splitlines()[0]}")
