@@ -113,18 +113,22 @@ def test_mcts_plans_a_split_belief_as_the_unsplit_one(log) -> None:
     np.testing.assert_array_equal(uc, ua)
 
 
-def test_multimodal_start_keeps_the_class_weights_and_finds_the_minima(log) -> None:
+def test_multimodal_start_weighs_each_class_by_its_laplace_evidence_and_finds_the_minima(log) -> None:
     # the paper's flat eq. 22 (sigma = 100 px) keeps every minimum; the default sigma keeps the plausible ones
     one = initialise_belief(CB.waypoints, log.init_observations, log.camera, log.R, log.Q, sigma=INIT_SIGMA)
     many = initialise_belief(CB.waypoints, log.init_observations, log.camera, log.R, log.Q, modes=4, sigma=INIT_SIGMA)
-    np.testing.assert_allclose(many.weights, one.weights, atol=1e-12)  # eq. 22's class weights, unchanged
     assert many.n_hypotheses > one.n_hypotheses and many.n_classes == CB.M
+    evidence = []
     for m in range(CB.M):
-        fits = fit_pose_modes(CB.waypoints[m], log.init_observations, log.camera, log.R)
+        fits = fit_pose_modes(CB.waypoints[m], log.init_observations, log.camera, log.R, sender_cov=log.Q[6:9, 6:9])
         best = fit_pose(CB.waypoints[m], log.init_observations, log.camera, log.R)
         assert fits[0].residual_sq <= best.residual_sq * (1 + 1e-9) + 1e-9
         assert [f.residual_sq for f in fits] == sorted(f.residual_sq for f in fits)
         assert 1 <= many.components_of(m).size <= 4
+        # by hand: sum over the minima of exp(-r / (2 sigma^2)) sqrt(det Sigma)
+        laplace = [math.exp(-f.residual_sq / (2 * INIT_SIGMA**2)) * math.sqrt(np.linalg.det(f.cov)) for f in fits]
+        evidence.append(sum(laplace))
+    np.testing.assert_allclose(many.weights, np.array(evidence) / sum(evidence), rtol=1e-9)
     with pytest.raises(Exception, match="modes"):
         initialise_belief(CB.waypoints, log.init_observations, log.camera, log.R, log.Q, modes=0)
 

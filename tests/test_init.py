@@ -504,3 +504,35 @@ def test_a_walk_alone_is_one_matrix_and_a_bad_hold_noise_is_refused() -> None:
         fit_pose(W, views, paper_camera(), np.eye(2), hold_cov=np.stack([walk, -np.eye(6)]))
     with pytest.raises(InputError, match=r"hold_cov: expected \(walk, jitter\)"):
         fit_pose(W, views, paper_camera(), np.eye(2), hold_cov=np.zeros((3, 3)))
+
+
+def test_chi2_quantile_of_the_false_detection_gate_is_exact_for_even_dof() -> None:
+    # table values of the chi-square quantiles
+    assert init_mod._chi2_quantile(0.999, 6) == pytest.approx(22.458, abs=1e-3)
+    assert init_mod._chi2_quantile(0.95, 2) == pytest.approx(5.991, abs=1e-3)
+    assert init_mod._chi2_quantile(0.999, 10) == pytest.approx(29.588, abs=1e-3)
+
+
+@pytest.mark.parametrize("codebook", ["paper", "separable"])
+def test_a_false_detection_in_the_stationary_execution_is_found_and_left_out(codebook: str) -> None:
+    """A view far from where any class's sender could be is clutter; a view one class explains is not."""
+    from fg_motioncomm.estimators.init import find_false_detection
+    from fg_motioncomm.formats.codebook import load_codebook
+
+    cb = load_codebook(codebook)
+    W = np.asarray(cb.waypoints)
+    Q, R, cam = paper_Q(), paper_R(), paper_camera()
+    for e in range(8):
+        world = ModelWorld(W, e % cb.M)
+        obs = world.reset(np.random.default_rng(100 + e))
+        assert find_false_detection(W, obs, cam, R, Q[6:9, 6:9]) is None  # clean: every view is evidence
+        j = 1 + e % (len(obs) - 1)
+        bad = list(obs)
+        bad[j] = np.array([cam.width - 1.0, cam.height - 1.0]) - np.asarray(obs[j]) * 0.5  # far off, still in the image
+        assert find_false_detection(W, bad, cam, R, Q[6:9, 6:9]) == j
+        kept = initialise_belief(W, bad, cam, R, Q, modes=4)
+        dropped = initialise_belief(W, [None if i == j else z for i, z in enumerate(bad)], cam, R, Q, modes=4)
+        np.testing.assert_allclose(kept.weights, dropped.weights, atol=1e-12)  # as if the view were missing
+        raw = initialise_belief(W, bad, cam, R, Q, modes=4, reject_false_detection=False)
+        same = raw.n_hypotheses == kept.n_hypotheses and np.allclose(raw.mean, kept.mean, atol=1e-3)
+        assert not same  # the false detection would have bent the poses

@@ -73,6 +73,10 @@ MODE_MIN_RELATIVE_WEIGHT = 1e-3
 #: centroid (the receiver moved round it at the same distance and turned to face it): the valley
 #: of poses a near-planar trajectory seen face-on leaves plausible.
 MODE_START_YAWS = tuple(math.radians(a) for a in (-40.0, -20.0, 20.0, 40.0))
+#: False detections in the stationary execution (:func:`find_false_detection`): a fit is
+#: inconsistent with the declared noise when its eq. 21 residual exceeds the chi-square quantile
+#: at this probability of its ``2 N - 6`` degrees of freedom, scaled by ``residual_expected``.
+FALSE_DETECTION_PROBABILITY = 0.999
 #: Levenberg-Marquardt limits.
 LM_MAX_ITERATIONS = 200
 _LM_STEP_TOL = 1e-13
@@ -691,6 +695,7 @@ def initialise_belief(
     modes: int = 1,
     sender_noise: bool = True,
     hold_cov: ArrayLike | None = None,
+    reject_false_detection: bool = True,
 ) -> GaussianMixtureBelief:
     """Prior belief of Sec. IV-B from one stationary execution, ``k = 0``.
 
@@ -717,10 +722,11 @@ def initialise_belief(
     modes : int
         Most components per class. ``1`` (default): the paper's prior, one Gaussian per class at
         eq. 21's best minimum. ``> 1``: the plausible local minima of :func:`fit_pose_modes`
-        (up to ``modes``) are components of their class. The class keeps eq. 22's weight (that
-        of its best minimum, as with one mode); its minima share it in proportion to their
-        Laplace evidence ``exp(-residual_j / (2 sigma^2)) det(Sigma_j)^(1/2)``; minima below
-        :data:`MODE_MIN_RELATIVE_WEIGHT` of their class's best are dropped.
+        (up to ``modes``) are components of their class, weighted by their Laplace evidence
+        ``exp(-residual_j / (2 sigma^2)) det(Sigma_j)^(1/2)``: the class's weight is the sum over
+        all its minima (the marginal likelihood of the stationary execution under the class, to
+        second order about each minimum), its components share it in proportion to their own;
+        minima below :data:`MODE_MIN_RELATIVE_WEIGHT` of their class's best are dropped.
     sender_noise : bool
         ``True`` (default): each view's pixel noise in the pose covariance is ``R`` plus the
         projection of the sender's position error ``Q[6:9, 6:9]`` at that waypoint (the sender
@@ -732,13 +738,20 @@ def initialise_belief(
         jitter)`` (rad^2, m^2; :func:`fit_pose`); ``None`` (default): it holds exactly, the paper's
         assumption and the model world's truth. The physics world declares its measured drift
         (``sim.world.PHYSICS_Q_HOLD``).
+    reject_false_detection : bool
+        ``True`` (default): a view that no class's pose can explain under the declared noise is
+        left out of every class's fit (:func:`find_false_detection`; at most one). It never
+        triggers on views that a class explains, so without false detections (the model world)
+        the prior is unchanged.
 
     Returns
     -------
     GaussianMixtureBelief
         With ``modes = 1``: ``mean[m] = (omega_m, t_m, w_m[0])``, ``cov[m] = blockdiag(PoseFit.cov,
         Q[6:9, 6:9])``, ``log_weights[m] = -residual_m / (2 sigma^2)`` normalised (eq. 22), ``k = 0``;
-        with ``modes > 1`` such components, several per class, ``classes`` telling whose.
+        with ``modes > 1`` such components, several per class, ``classes`` telling whose, and each
+        class weighted by its Laplace evidence (the sum over its minima ``j`` of
+        ``exp(-residual_j / (2 sigma^2)) det(Sigma_j)^(1/2)``, eq. 22 with the volume of each basin).
 
     Raises
     ------
@@ -773,6 +786,10 @@ def initialise_belief(
         raise InputError(f"modes: must be a whole number >= 1, got {modes!r}")
     _usable_observations(observations, W.shape[1])  # the same for every class: one clear message
     hold = _hold_cov(hold_cov)
+    if reject_false_detection:
+        j = find_false_detection(W, observations, camera, R, Qx if sender_noise else None, hold)
+        if j is not None:
+            observations = [None if i == j else z for i, z in enumerate(observations)]
     if modes > 1:
         return _multimodal_belief(W, observations, camera, R, Qx, sigma, cov_inflation, attitude_std_floor,
                                   class_names, int(modes), sender_noise, hold)  # fmt: skip
@@ -808,6 +825,98 @@ def initialise_belief(
             cov[m] = cov[best]
             log_w[m] = -np.inf
     return GaussianMixtureBelief(mean, cov, normalize_log_weights(log_w), k=0)
+
+
+def _chi2_quantile(p: float, dof: int) -> float:
+    """Chi-square quantile for an even ``dof`` (``2 N - 6`` always is): bisection on the exact cdf.
+
+    For ``dof = 2 k`` the cdf is ``1 - exp(-x / 2) sum_{i < k} (x / 2)^i / i!``.
+    """
+    k = dof // 2
+
+    def cdf(x: float) -> float:
+        term, total = 1.0, 1.0
+        for i in range(1, k):
+            term *= 0.5 * x / i
+            total += term
+        return 1.0 - math.exp(-0.5 * x) * total
+
+    lo, hi = 0.0, 10.0 * dof + 50.0
+    for _ in range(100):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if cdf(mid) < p else (lo, mid)
+    return 0.5 * (lo + hi)
+
+
+def _consistency(
+    W: Array, observations: Sequence[ArrayLike | None], camera: Camera, R: ArrayLike,
+    sender_cov: Array | None, hold_cov: Array | None,
+) -> float:  # fmt: skip
+    """The smallest over the classes of ``residual / (residual_expected q / dof)``; ``inf`` if none fits.
+
+    ``q`` is the chi-square quantile at :data:`FALSE_DETECTION_PROBABILITY` of ``dof = 2 N - 6``:
+    a value above 1 says that no class's best pose explains the views under the declared noise.
+    """
+    best = math.inf
+    for m in range(W.shape[0]):
+        try:
+            f = fit_pose(W[m], observations, camera, R, sender_cov=sender_cov, hold_cov=hold_cov)
+        except InputError as err:
+            if "in front of the camera" in str(err) or "usable observations" in str(err):
+                continue
+            raise
+        dof = max(2 * f.n_used - 6, 2)
+        scale = max(f.residual_expected, 1e-12) * _chi2_quantile(FALSE_DETECTION_PROBABILITY, dof) / dof
+        best = min(best, f.residual_sq / scale)
+    return best
+
+
+def find_false_detection(
+    waypoints: ArrayLike,
+    observations: Sequence[ArrayLike | None],
+    camera: Camera,
+    R: ArrayLike,
+    sender_cov: ArrayLike | None = None,
+    hold_cov: ArrayLike | None = None,
+) -> int | None:
+    """The view of the stationary execution that no class can explain, if there is one.
+
+    A detector's false detection (clutter, a reflection) in the stationary execution bends every
+    class's fit (eq. 21 is unweighted least squares), and eq. 22 then weighs the classes by how
+    well they absorb it: a prior certain of a wrong class. The view is found by consistency with
+    the declared noise: if every class's best-pose residual is above the chi-square quantile at
+    :data:`FALSE_DETECTION_PROBABILITY` of its ``2 N - 6`` degrees of freedom (scaled by its
+    ``residual_expected``), or no class fits at all, each view is left out in turn, and the one
+    whose removal makes some class consistent (the most consistent, if several do) is the false
+    detection. Views that one class explains are never removed: they are evidence, not clutter.
+
+    Parameters
+    ----------
+    waypoints : array-like, shape (M, n + 1, 3)
+    observations : sequence of n + 1 entries, each ndarray (2,) or None
+    camera : Camera
+    R : array-like, shape (2, 2)
+    sender_cov, hold_cov : optional
+        As for :func:`fit_pose`.
+
+    Returns
+    -------
+    int or None
+        Index of the view to leave out (at most one), ``None`` when the views are consistent, too
+        few to leave one out, or no single removal makes them so.
+    """
+    W = _check_waypoints(waypoints, 3)
+    sender, hold = _sender_cov(sender_cov), _hold_cov(hold_cov)
+    used, _ = _usable_observations(observations, W.shape[1])
+    if len(used) <= MIN_OBSERVATIONS or _consistency(W, observations, camera, R, sender, hold) <= 1.0:
+        return None
+    best: tuple[float, int] | None = None
+    for j in used:
+        left = [None if i == j else z for i, z in enumerate(observations)]
+        c = _consistency(W, left, camera, R, sender, hold)
+        if c <= 1.0 and (best is None or c < best[0]):
+            best = (c, int(j))
+    return None if best is None else best[1]
 
 
 def noise_sigma(fits: Sequence[PoseFit]) -> float:
@@ -895,12 +1004,12 @@ def _multimodal_belief(
     if sigma is None and per_class:
         sigma = noise_sigma([fits[0] for fits in per_class.values()])
     for m, fits in per_class.items():
-        # the class's weight is eq. 22's (its best minimum); its minima share it by their Laplace evidence
+        # the class's weight is its Laplace evidence, summed over its minima; its kept minima share it
         rel = np.array([-f.residual_sq / (2.0 * sigma**2) + 0.5 * np.linalg.slogdet(f.cov)[1] for f in fits])
         order = np.argsort(-rel, kind="stable")[:modes]
         keep = [j for j in order if rel[j] >= rel.max() + math.log(MODE_MIN_RELATIVE_WEIGHT)]
         share = normalize_log_weights(rel[keep])
-        class_lw = -fits[0].residual_sq / (2.0 * sigma**2)
+        class_lw = float(np.logaddexp.reduce(rel))
         for j, s in zip(keep, share, strict=True):
             c = np.zeros((9, 9))
             c[:6, :6] = fits[j].cov
