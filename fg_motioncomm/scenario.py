@@ -35,8 +35,8 @@ INNOVATION_DOF = 4.0
 #: wrong decisions 10.5 % -> 3.6 % on the same logs.
 DEFAULT_INIT_MODES = 4
 DEFAULT_INIT_SPLIT = 0
-#: ``(init_modes, init_split)`` of the paper's prior: what a message run and a run folder without
-#: these keys start from, whatever the defaults above become.
+#: ``(init_modes, init_split)`` of the paper's prior: what a run folder without these keys started
+#: from (message runs did until 2026-12-19), whatever the defaults above become.
 PAPER_START = (1, 0)
 #: Lateral steps (m) and yaw steps (deg) of the paper's control set.
 LATERAL_STEPS = (-1.0, -0.5, 0.0, 0.5, 1.0)

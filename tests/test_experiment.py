@@ -782,8 +782,8 @@ def test_the_start_mixture_is_part_of_the_run_and_reaches_every_arm(tmp_path):
 
     np.testing.assert_allclose(out["record"]["weights"], decoded(4, 2), rtol=1e-10, atol=1e-14)
     assert np.abs(np.log(decoded(1, 0)) - np.log(decoded(4, 2))).max() > 1e-3  # the start did change the decoding
-    with pytest.raises(InputError, match="a message run starts from the paper's prior"):
-        ExperimentConfig(paper_codebook(), 1, ("stay",), ("ekf",), steps=5, message_length=1, init_modes=4)
+    msg = ExperimentConfig(paper_codebook(), 1, ("stay",), ("ekf",), steps=5, message_length=1)
+    assert (msg.init_modes, msg.init_split) == (4, 0)  # a message run starts from the default start too
     run = tmp_path / "run"
     assert main(["experiment", "--episodes", "1", "--policies", "stay", "--estimators", "ekf", "--steps", "2",
                  "--out", str(run), "--quiet", "--no-figures"]) == 0  # fmt: skip
@@ -792,13 +792,13 @@ def test_the_start_mixture_is_part_of_the_run_and_reaches_every_arm(tmp_path):
     assert json.loads((run / "experiment.json").read_text())["init_modes"] == DEFAULT_INIT_MODES  # the default start
 
 
-def test_a_message_run_takes_the_papers_start_given_in_part_and_refuses_another(tmp_path, capsys) -> None:
-    """``--init-modes 1`` alone is the paper's prior (the split left to its message default); 4 is refused."""
+def test_a_message_run_takes_any_start_and_an_old_folder_keeps_the_papers(tmp_path) -> None:
+    """``--init-modes 1`` is the paper's prior (no key, as old folders); unset is the default start, recorded."""
     base = ["experiment", "--message-length", "1", "--episodes", "1", "--policies", "stay", "--estimators", "ekf",
             "--quiet", "--no-figures"]  # fmt: skip
     assert main([*base, "--init-modes", "1", "--out", str(tmp_path / "a")]) == 0
     cfg = json.loads((tmp_path / "a" / "experiment.json").read_text())
     assert "init_modes" not in cfg and cfg["message_length"] == 1  # the paper's prior: no key, as old folders
-    assert main([*base, "--init-modes", "4", "--out", str(tmp_path / "b")]) == 2
-    assert "a message run starts from the paper's prior" in capsys.readouterr().err
-    assert not (tmp_path / "b" / "experiment.json").exists()
+    assert main([*base, "--out", str(tmp_path / "b")]) == 0
+    cfg = json.loads((tmp_path / "b" / "experiment.json").read_text())
+    assert (cfg["init_modes"], cfg["init_split"]) == (4, 0)

@@ -29,7 +29,7 @@ from fg_motioncomm.running.message import (
     text_to_symbols,
 )
 from fg_motioncomm.running.world import make_world
-from fg_motioncomm.scenario import PAPER_START, paper_Q
+from fg_motioncomm.scenario import paper_Q
 
 #: Two classes of 4 waypoints (n = 3), written out so that expected paths need no code under test.
 W2 = np.array(
@@ -57,7 +57,7 @@ def test_a_one_symbol_message_is_the_single_class_episode_bit_for_bit() -> None:
 
     cb = load_codebook("paper")
     a = message_episode(cb, (1,), estimator="ekf", executions_per_symbol=2, seed=4)
-    b = run_episode(cb, "narrow", estimator="ekf", steps=10, seed=4, init_modes=PAPER_START[0])  # a message's start
+    b = run_episode(cb, "narrow", estimator="ekf", steps=10, seed=4)  # the default start is a message's too
     assert len(a.beliefs) == len(b.beliefs) == 11
     for x, y in zip(a.beliefs, b.beliefs, strict=True):
         assert np.array_equal(x.mean, y.mean) and np.array_equal(x.log_weights, y.log_weights)

@@ -16,7 +16,7 @@ import time
 
 from fg_motioncomm.cli.progress import Progress
 from fg_motioncomm.estimators import DEFAULT_ESTIMATOR, ESTIMATORS  # light: names only
-from fg_motioncomm.scenario import DEFAULT_INIT_MODES, DEFAULT_INIT_SPLIT, PAPER_START
+from fg_motioncomm.scenario import DEFAULT_INIT_MODES, DEFAULT_INIT_SPLIT
 
 __all__ = ["Progress", "add_arguments", "run"]
 
@@ -60,7 +60,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--init-modes", type=int, default=None,
         help=f"most components per class at every arm's start, one per local minimum of eq. 21 (default: "
-        f"{DEFAULT_INIT_MODES}; 1 is the paper's prior, which a message run keeps)",
+        f"{DEFAULT_INIT_MODES}; 1 is the paper's prior)",
     )  # fmt: skip
     p.add_argument(
         "--init-split", type=int, default=None,
@@ -121,10 +121,7 @@ def _check(args: argparse.Namespace) -> None:
         raise InputError(f"--init-modes: must be a whole number >= 1, got {args.init_modes}")
     if args.init_split is not None and not 0 <= args.init_split <= 3:
         raise InputError(f"--init-split: must be a whole number from 0 to 3, got {args.init_split}")
-    # an option left out is resolved by ExperimentConfig (the paper's prior for a message run)
-    given = tuple(p if v is None else v for v, p in zip((args.init_modes, args.init_split), PAPER_START, strict=True))
-    if args.message_length is not None and given != PAPER_START:
-        raise InputError("--init-modes, --init-split: a message run starts from the paper's prior (1 and 0)")
+    # an option left out is resolved by ExperimentConfig (the defaults)
     if args.iterations is not None and args.iterations < 1:
         raise InputError(f"--iterations: must be at least 1, got {args.iterations}")
     if args.workers is not None and args.workers < 1:

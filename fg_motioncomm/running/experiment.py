@@ -79,8 +79,8 @@ class ExperimentConfig:
     init_modes, init_split : int, optional
         Components per class of every arm's start and how often each is split
         (:func:`~fg_motioncomm.running.replay.initial_belief`; default
-        ``scenario.DEFAULT_INIT_MODES`` and ``DEFAULT_INIT_SPLIT``). A message run keeps the
-        paper's prior (``scenario.PAPER_START``, its default; anything else is refused).
+        ``scenario.DEFAULT_INIT_MODES`` and ``DEFAULT_INIT_SPLIT``, message runs too; a stored
+        ``experiment.json`` without them was made with the paper's prior, ``scenario.PAPER_START``).
     """
 
     codebook: Codebook
@@ -98,7 +98,7 @@ class ExperimentConfig:
     init_split: int | None = None
 
     def __post_init__(self) -> None:
-        start = PAPER_START if self.message_length is not None else (DEFAULT_INIT_MODES, DEFAULT_INIT_SPLIT)
+        start = (DEFAULT_INIT_MODES, DEFAULT_INIT_SPLIT)
         if self.init_modes is None:
             object.__setattr__(self, "init_modes", start[0])
         if self.init_split is None:
@@ -107,8 +107,6 @@ class ExperimentConfig:
             raise InputError(
                 f"init_modes, init_split: expected >= 1 and 0..3, got {self.init_modes}, {self.init_split}"
             )
-        if self.message_length is not None and (self.init_modes, self.init_split) != PAPER_START:
-            raise InputError("init_modes, init_split: a message run starts from the paper's prior (1 and 0)")
         if self.message_length is not None:
             L, R = int(self.message_length), int(self.executions_per_symbol)
             if L < 1:

@@ -57,7 +57,6 @@ from fg_motioncomm.models.camera import Camera
 from fg_motioncomm.planners.base import PlanInfo, Policy
 from fg_motioncomm.running.receiver import Receiver, make_receiver_policy
 from fg_motioncomm.running.verdict import check_threshold
-from fg_motioncomm.scenario import PAPER_START
 
 if TYPE_CHECKING:
     from fg_motioncomm.estimators.isam2 import ISAM2Settings
@@ -481,9 +480,6 @@ class MessageReceiver:
         self.steps_per_symbol = self.executions_per_symbol * codebook.n
         self.rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
         self._options = dict(receiver_options)
-        # a message starts from the paper's prior, one component per class (docs/messages.md)
-        self._options.setdefault("init_modes", PAPER_START[0])
-        self._options.setdefault("init_split", PAPER_START[1])
         self._rx = Receiver(
             codebook, camera, policy=None, rng=self.rng, threshold=self.threshold, prior=prior, **self._options
         )  # type: ignore[arg-type]
@@ -952,7 +948,7 @@ def replay_message(
         raise InputError("schedule: the log is not a message (no schedule)")
     from fg_motioncomm.running.replay import initial_belief
 
-    start = initial_belief(log, *PAPER_START) if prior is None else prior
+    start = initial_belief(log) if prior is None else prior
     rx = MessageReceiver(
         log.codebook, log.camera, executions_per_symbol=log.schedule.executions_per_symbol,
         symbols=log.schedule.symbols, max_modes=max_modes, policy=None, threshold=threshold, prior=start, Q=log.Q,

@@ -27,7 +27,7 @@ from fg_motioncomm.geometry import Array
 from fg_motioncomm.metrics import DECISION_THRESHOLD, Decision
 from fg_motioncomm.models.camera import Camera
 from fg_motioncomm.running.verdict import Verdict, check_threshold, episode_verdict
-from fg_motioncomm.scenario import DEFAULT_INIT_MODES, DEFAULT_INIT_SPLIT, PAPER_START
+from fg_motioncomm.scenario import DEFAULT_INIT_MODES, DEFAULT_INIT_SPLIT
 
 if TYPE_CHECKING:
     from fg_motioncomm.estimators.isam2 import ISAM2Settings
@@ -218,7 +218,7 @@ def replay(
     threshold = check_threshold(threshold)
     try:
         # a message log decodes from the paper's prior, as its receiver did (running.message)
-        prior = initial_belief(log) if log.schedule is None else initial_belief(log, *PAPER_START)
+        prior = initial_belief(log)
     except InputError as err:
         if source is None:
             raise
