@@ -861,10 +861,8 @@ def _consistency(
     for m in range(W.shape[0]):
         try:
             f = fit_pose(W[m], observations, camera, R, sender_cov=sender_cov, hold_cov=hold_cov)
-        except InputError as err:
-            if "in front of the camera" in str(err) or "usable observations" in str(err):
-                continue
-            raise
+        except InputError:  # no pose, or a class the main fit refuses (and names) afterwards
+            continue
         dof = max(2 * f.n_used - 6, 2)
         scale = max(f.residual_expected, 1e-12) * _chi2_quantile(FALSE_DETECTION_PROBABILITY, dof) / dof
         best = min(best, f.residual_sq / scale)
