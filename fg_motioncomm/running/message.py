@@ -300,7 +300,7 @@ def lookback_prior(
     erased: bool,
     max_modes: int = MAX_MODES,
     cap: int = LOOKBACK_MAX_MODES,
-) -> tuple[GaussianMixtureBelief, Array]:
+) -> tuple[GaussianMixtureBelief, Array, tuple[float, Array | None]]:
     """The next symbol's prior when erased symbols stay open to later evidence.
 
     Like :func:`next_symbol_prior`, but every component carries, for each *open* erased symbol
@@ -346,9 +346,9 @@ def lookback_prior(
         labels = np.concatenate([labels, np.eye(M)[classes][:, None, :]], axis=1)
     mean, cov, weights = _shifted(belief, w)
     # components that disagree on an open symbol's most probable class are never merged
-    _, groups = np.unique(np.argmax(labels, axis=2), axis=0, return_inverse=True) if labels.shape[1] else (
-        None, np.zeros(len(classes), dtype=int))  # fmt: skip
-    groups = np.asarray(groups).reshape(-1)
+    groups = np.zeros(len(classes), dtype=int)
+    if labels.shape[1]:
+        groups = np.unique(np.argmax(labels, axis=2), axis=0, return_inverse=True)[1].reshape(-1)
     limit = max(int(max_modes), int(cap)) if labels.shape[1] else int(max_modes)
     modes = _group_modes(mean, cov, weights, groups, limit, MERGE_GATE, DROP_WEIGHT)
     tot = np.array([m[0] for m in modes])
