@@ -223,11 +223,14 @@ def test_sigint_to_a_multiprocess_run(tmp_path: Path) -> None:
     ]
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        deadline = time.monotonic() + 60
+        # the signal must find the run underway: before the first lines (a cold numba cache on a busy
+        # machine can take a minute to compile) a library may swallow it and the run goes on
+        deadline = time.monotonic() + 300
         while time.monotonic() < deadline:
             if (out / RESULTS_FILE).exists() and (out / RESULTS_FILE).read_text().count("\n") >= 2:
                 break
             time.sleep(0.1)
+        assert (out / RESULTS_FILE).exists() and (out / RESULTS_FILE).read_text().count("\n") >= 2, "no run underway"
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=30)
     finally:
