@@ -221,10 +221,12 @@ def test_sigint_to_a_multiprocess_run(tmp_path: Path) -> None:
         str(out),
         "--no-figures",
     ]
-    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # a background job of a non-interactive shell starts with SIGINT ignored, and so would the child:
+    # give it the default disposition, as a terminal would
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))  # fmt: skip
     try:
-        # the signal must find the run underway: before the first lines (a cold numba cache on a busy
-        # machine can take a minute to compile) a library may swallow it and the run goes on
+        # the signal must find the run underway (its first lines written)
         deadline = time.monotonic() + 300
         while time.monotonic() < deadline:
             if (out / RESULTS_FILE).exists() and (out / RESULTS_FILE).read_text().count("\n") >= 2:
