@@ -42,6 +42,7 @@ import numpy as np
 from fg_motioncomm.belief import GaussianMixtureBelief
 from fg_motioncomm.errors import InputError
 from fg_motioncomm.formats.codebook import load_codebook
+from fg_motioncomm.running.reference import MixtureDensity
 from fg_motioncomm.running.replay import initial_belief
 from fg_motioncomm.running.simulate import simulate_episode
 from fg_motioncomm.scenario import DEFAULT_INIT_MODES, PAPER_START
@@ -65,33 +66,12 @@ def state_error(truth: np.ndarray, mean: np.ndarray) -> np.ndarray:
     return d
 
 
-def _errors(x: np.ndarray, mean: np.ndarray) -> np.ndarray:
-    """:func:`state_error` of every row of ``x`` (S, 9) against one mean (9,), vectorised."""
-    d = x - mean
-    th = np.linalg.norm(x[:, :3], axis=1, keepdims=True)
-    alt = x[:, :3] - 2 * math.pi * x[:, :3] / np.maximum(th, 1e-12) - mean[:3]
-    use = (th[:, 0] > 1e-9) & (np.linalg.norm(alt, axis=1) < np.linalg.norm(d[:, :3], axis=1))
-    d[use, :3] = alt[use]
-    return d
-
-
 def class_mixture(belief: GaussianMixtureBelief, m: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Means (J, 9), covariances (J, 9, 9) and normalised log-weights (J,) of class ``m``."""
     idx = np.asarray(belief.components_of(m))
     lw = belief.log_weights[idx]
     lw = lw - np.logaddexp.reduce(lw)
     return belief.mean[idx], belief.cov[idx], lw
-
-
-def mixture_logpdf(x: np.ndarray, mean: np.ndarray, cov: np.ndarray, lw: np.ndarray) -> np.ndarray:
-    """Log density of the mixture at the rows of ``x`` (S, 9) (rotation vectors on the means' branch)."""
-    out = np.full((x.shape[0], mean.shape[0]), -np.inf)
-    for j in range(mean.shape[0]):
-        L = np.linalg.cholesky(cov[j])
-        d = _errors(x, mean[j])
-        y = np.linalg.solve(L, d.T)
-        out[:, j] = lw[j] - 0.5 * np.sum(y * y, axis=0) - np.sum(np.log(np.diag(L))) - 4.5 * math.log(2 * math.pi)
-    return np.logaddexp.reduce(out, axis=1)
 
 
 def score(truth: np.ndarray, belief: GaussianMixtureBelief, m: int, rng: np.random.Generator, samples: int) -> dict:
@@ -103,12 +83,10 @@ def score(truth: np.ndarray, belief: GaussianMixtureBelief, m: int, rng: np.rand
     resp = lw - 0.5 * nees - 0.5 * logdet
     own = int(np.argmax(resp))
     order = np.argsort(-lw, kind="stable")
-    # draws from the mixture: a component by weight, then its Gaussian
-    comp = rng.choice(mean.shape[0], size=samples, p=np.exp(lw))
-    z = rng.standard_normal((samples, 9))
-    draws = mean[comp] + np.einsum("sij,sj->si", np.linalg.cholesky(cov)[comp], z)
-    lp_draws = mixture_logpdf(draws, mean, cov, lw)
-    lp_truth = float(mixture_logpdf(truth[None, :], mean, cov, lw)[0])
+    density = MixtureDensity(mean, cov, lw)  # the reference's class start density
+    lp_draws = density.log_pdf(density.draw(samples, rng))
+    on_branch = mean[own] + state_error(truth, mean[own])  # the truth's rotation vector on its mode's branch
+    lp_truth = float(density.log_pdf(on_branch[None, :])[0])
     return {
         "components": int(mean.shape[0]),
         "own_nees": float(nees[own]),
