@@ -12,8 +12,10 @@ from fg_motioncomm.belief import GaussianMixtureBelief
 from fg_motioncomm.errors import InputError
 from fg_motioncomm.estimators.ekf import MultiHypothesisEKF
 from fg_motioncomm.formats.codebook import paper_codebook, separable_codebook
+from fg_motioncomm.models.joint import observe
 from fg_motioncomm.running.reference import (
     kl_from_reference,
+    linearised_proposal,
     map_agreement,
     pcn_proposal,
     reference_posterior,
@@ -51,8 +53,11 @@ def _ekf_log_evidence(cb, log, prior) -> np.ndarray:
     return np.array(ev)
 
 
-def test_evidence_equals_the_linear_gaussian_limit() -> None:
-    """True class's log-evidence at every step within 0.05 + 3 / sqrt(N) nats of the EKF's.
+@pytest.mark.parametrize("iterations", [1, 3])
+def test_evidence_equals_the_linear_gaussian_limit(iterations: int) -> None:
+    """True class's log-evidence at every step within 0.05 + 3 / sqrt(N) nats of the EKF's,
+    with the EKF-linearised proposal and with the iterated one (a proposal changes the variance,
+    not the target).
 
     0.05: the EKF's own linearisation error here (a 20 000-particle filter agrees with it to
     0.04 at step 10); 3 / sqrt(N): the Monte Carlo error, which falls like 1 / sqrt(N). At
@@ -63,7 +68,7 @@ def test_evidence_equals_the_linear_gaussian_limit() -> None:
     exact = _ekf_log_evidence(cb, log, prior)[:, m]
     n = 2000
     for seed in (0, 1):
-        ref = reference_posterior(log, np.random.default_rng(seed), particles=n, prior=prior)
+        ref = reference_posterior(log, np.random.default_rng(seed), particles=n, prior=prior, iterations=iterations)
         assert np.abs(ref.log_evidence[:, m] - exact).max() < 0.05 + 3.0 / math.sqrt(n)
         assert ref.log_posterior[-1].argmax() == m
 
@@ -78,6 +83,44 @@ def test_decodable_log_matches_the_ekf_and_the_truth() -> None:
     ekf = np.array([b.class_log_weights for b in replay(log, "ekf").beliefs])
     assert kl_from_reference(ref.probabilities[1:], ekf[1:]).mean() < 0.05
     assert map_agreement(ref.probabilities[-3:], ekf[-3:]).all()
+
+
+def test_iterated_proposal_is_centred_on_the_posterior_mode() -> None:
+    """The iterated proposal's mean is the mode of ``N(s; f, Q) N(z; h(s), Rp)`` per particle.
+
+    Predictions scattered around the true state by 3 x the paper's process-noise deviations:
+    there one linearisation at ``f`` leaves a gradient of the negative log-density at its mean of
+    several percent of the one at ``f``; the Gauss-Newton steps drive it below 1e-6 of it
+    (gradient by central finite differences of ``observe``, not of the Jacobian the proposal
+    uses) and never end at a higher cost than the first linearisation.
+    """
+    cb = paper_codebook()
+    log = simulate_episode(cb, "narrow", 3, np.random.default_rng(0))
+    rng = np.random.default_rng(1)
+    truth = log.truth_states[2]
+    Q, Rp = paper_Q() * 9.0, paper_R()
+    f = truth + rng.multivariate_normal(np.zeros(9), Q, size=200)
+    z = observe(truth[None], log.camera)[0][0]
+    Qi, Ri = np.linalg.inv(Q), np.linalg.inv(Rp)
+
+    def cost(s: np.ndarray) -> np.ndarray:
+        d, e = s - f, z - observe(s, log.camera)[0]
+        return 0.5 * np.einsum("ni,ij,nj->n", d, Qi, d) + 0.5 * np.einsum("ni,ij,nj->n", e, Ri, e)
+
+    def grad_norm(s: np.ndarray, h: float = 1e-6) -> np.ndarray:
+        g = np.stack([(cost(s + h * np.eye(9)[i]) - cost(s - h * np.eye(9)[i])) / (2 * h) for i in range(9)], axis=1)
+        return np.linalg.norm(g, axis=1)
+
+    def mean(iterations: int) -> np.ndarray:
+        ok, _, gain, _, innov = linearised_proposal(f, z, log.camera, Q, Rp, iterations)
+        assert ok.all()
+        return f + np.einsum("nij,nj->ni", gain, innov)
+
+    g0 = grad_norm(f)
+    one, many = mean(1), mean(8)
+    assert np.median(grad_norm(one) / g0) > 1e-2  # nonlinear enough for the iterations to matter
+    assert np.all(grad_norm(many) / g0 < 1e-6)
+    assert np.all(cost(many) <= cost(one) + 1e-9)
 
 
 @pytest.mark.parametrize("anchored", [False, True])
@@ -146,6 +189,7 @@ def test_same_seed_same_bits() -> None:
     ({"ess_target": "x"}, "ess_target: must be a number"),
     ({"defensive_share": 1.0}, "defensive_share: must be in [0, 1)"),
     ({"defensive_scale": 0.5}, "defensive_scale: must be in [1, inf]"),
+    ({"iterations": 0}, "iterations: must be an integer >= 1, got 0"),
     ({"rng": 0}, "rng: expected a numpy.random.Generator, got int"),
 ])  # fmt: skip
 def test_bad_input_is_one_line(kwargs: dict, needle: str) -> None:

@@ -80,6 +80,9 @@ DEFAULT_DEFENSIVE_SCALE = 3.0
 #: pixel-noise inflation of its EKF-linearised component.
 PROPOSAL_TRANSITION_SHARE = 0.1
 PROPOSAL_R_INFLATION = 1.5
+#: Default linearisation points of the proposal: 1 is the EKF's (at the prediction), more are
+#: Gauss-Newton steps towards the mode of ``N(s; g, Q) p(z | s)`` (the iterated EKF).
+DEFAULT_ITERATIONS = 1
 #: Acceptance rate the pCN step ``beta`` is steered towards, and its limits.
 TARGET_ACCEPTANCE = 0.25
 _BETA_LIMITS = (1e-3, 1.0)
@@ -303,6 +306,73 @@ def pcn_proposal(
     return prop, 0.5 * (np.einsum("ij,ij->i", wp, wp) - np.einsum("ij,ij->i", wc, wc))
 
 
+def linearised_proposal(
+    f: Array, z: Array, camera: Camera, Q: Array, Rp: Array, iterations: int = 1
+) -> tuple[Array, Array, Array, Array, Array]:
+    """The linearised optimal proposal ``q(s | s_k-1) = N(mu, Sigma)``: eq. 12 with eq. 17 per particle.
+
+    ``Sigma^-1 = Q^-1 + G^T Rp^-1 G`` and ``mu = f + gain innov``: the Kalman update of
+    ``N(f, Q)`` by ``z`` with ``h`` linearised at a point ``x``, ``h(s) ~ h(x) + G (s - x)``.
+    The first point is ``f`` (the EKF's linearisation); each of ``iterations - 1`` Gauss-Newton
+    steps moves it to the last ``mu`` (the iterated EKF), per particle only while ``h`` stays
+    defined there (in front of the camera, finite). Every piece depends on ``f`` and ``z``
+    alone, so ``q`` is an exact density of ``s`` given ``s_k-1``.
+
+    Parameters
+    ----------
+    f : ndarray, shape (N, 9)
+        Transition means ``g(s_k-1, u_k-1, m)``.
+    z : ndarray, shape (2,)
+        The detection (px).
+    camera : Camera
+    Q : ndarray, shape (9, 9)
+        Process noise.
+    Rp : ndarray, shape (2, 2)
+        The proposal's pixel noise (px^2).
+    iterations : int
+        Linearisation points, >= 1.
+
+    Returns
+    -------
+    ok : ndarray of bool, shape (N,)
+        Where ``h`` could be linearised (elsewhere the other pieces are 0).
+    G : ndarray, shape (N, 2, 9)
+        ``dh/ds`` at the last point.
+    gain : ndarray, shape (N, 9, 2)
+        ``Q G^T S^-1`` with ``S = G Q G^T + Rp``.
+    S_inv : ndarray, shape (N, 2, 2)
+    innov : ndarray, shape (N, 2)
+        ``z - h(x) - G (f - x)`` (px).
+    """
+    x = f
+    out: list[Array] | None = None
+    for it in range(iterations):
+        zh, depth = observe(x, camera)
+        ok = (depth > camera.min_depth) & np.all(np.isfinite(zh), axis=-1)
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            G = observe_jacobian(x, camera)
+            ok &= np.all(np.isfinite(G), axis=(-2, -1))
+        G = np.where(ok[:, None, None], G, 0.0)
+        GQ = G @ Q
+        S = GQ @ np.swapaxes(G, -1, -2) + Rp
+        det = S[:, 0, 0] * S[:, 1, 1] - S[:, 0, 1] * S[:, 1, 0]
+        S_inv = np.stack([S[:, 1, 1], -S[:, 0, 1], -S[:, 1, 0], S[:, 0, 0]], axis=-1).reshape(-1, 2, 2)
+        S_inv /= det[:, None, None]
+        gain = np.swapaxes(GQ, -1, -2) @ S_inv
+        with np.errstate(invalid="ignore"):
+            innov = np.where(ok[:, None], z - zh - np.einsum("nij,nj->ni", G, f - x), 0.0)
+        pieces = [ok, G, gain, S_inv, innov]
+        if out is None:
+            out = pieces
+        else:  # the new point where h is defined there, the previous one elsewhere
+            pieces[0] = ok | out[0]
+            out = [np.where(ok.reshape((-1,) + (1,) * (a.ndim - 1)), a, b) for a, b in zip(pieces, out, strict=True)]
+        if it + 1 < iterations:
+            x = f + np.einsum("nij,nj->ni", out[2], out[4])
+    assert out is not None
+    return out[0], out[1], out[2], out[3], out[4]
+
+
 @dataclass
 class _ClassRun:
     """Per-step results of one class's sampler (k = 0..K)."""
@@ -323,9 +393,10 @@ class _ClassSampler:
     """
 
     def __init__(self, log: EpisodeLog, prior: GaussianMixtureBelief, m: int, n: int, window: int, moves: int,
-                 ess_target: float, defensive_share: float, defensive_scale: float,
+                 ess_target: float, defensive_share: float, defensive_scale: float, iterations: int,
                  rng: np.random.Generator) -> None:  # fmt: skip
         self.log, self.m, self.n, self.rng = log, m, n, rng
+        self.iterations = iterations
         self.window, self.moves, self.ess_target = window, moves, ess_target
         self.camera = log.camera
         self.q = GaussianDensity(np.asarray(log.Q, dtype=float))
@@ -395,27 +466,8 @@ class _ClassSampler:
         self.log_w = np.full(self.n, -math.log(self.n))
 
     def _linearise(self, f: Array, k: int) -> tuple[Array, Array, Array, Array, Array]:
-        """The EKF-linearised proposal's pieces at the predictions ``f`` (N, 9) for ``z_k``.
-
-        Returns ``ok`` (N,) where ``h`` can be linearised, ``G`` (N, 2, 9), the gain
-        ``Q G^T S^-1`` (N, 9, 2), ``S^-1`` (N, 2, 2) and the innovation ``z - h(f)`` (N, 2), with
-        ``S = G Q G^T + Rp`` and ``Rp`` the proposal's inflated pixel noise.
-        """
-        z = self.z[k - 1]
-        zh, depth = observe(f, self.camera)
-        ok = (depth > self.camera.min_depth) & np.all(np.isfinite(zh), axis=-1)
-        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            G = observe_jacobian(f, self.camera)
-        G = np.where(ok[:, None, None] & np.isfinite(G), G, 0.0)
-        GQ = G @ self.q.cov
-        S = GQ @ np.swapaxes(G, -1, -2) + self.pixel_p.cov
-        det = S[:, 0, 0] * S[:, 1, 1] - S[:, 0, 1] * S[:, 1, 0]
-        S_inv = (
-            np.stack([S[:, 1, 1], -S[:, 0, 1], -S[:, 1, 0], S[:, 0, 0]], axis=-1).reshape(-1, 2, 2) / det[:, None, None]
-        )
-        gain = np.swapaxes(GQ, -1, -2) @ S_inv
-        innov = np.where(ok[:, None], z - zh, 0.0)
-        return ok, G, gain, S_inv, innov
+        """:func:`linearised_proposal` at the predictions ``f`` (N, 9) for ``z_k``."""
+        return linearised_proposal(f, self.z[k - 1], self.camera, self.q.cov, self.pixel_p.cov, self.iterations)
 
     def _proposal_log_pdf(self, s: Array, f: Array, k: int) -> Array:
         """``log q(s_k | s_k-1)`` (N,) of states ``s`` (N, 9) for predictions ``f = g(s_k-1)`` (N, 9)."""
@@ -596,6 +648,7 @@ def reference_posterior(
     ess_target: float = DEFAULT_ESS_TARGET,
     defensive_share: float = DEFAULT_DEFENSIVE_SHARE,
     defensive_scale: float = DEFAULT_DEFENSIVE_SCALE,
+    iterations: int = DEFAULT_ITERATIONS,
     prior: GaussianMixtureBelief | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> ReferencePosterior:
@@ -620,6 +673,9 @@ def reference_posterior(
         Share of initial particles from the widened prior, in [0, 1).
     defensive_scale : float
         Standard-deviation factor, >= 1, of that component's pose block.
+    iterations : int
+        Linearisation points of the proposal, >= 1 (1: at the prediction, the EKF's; more:
+        Gauss-Newton steps towards each particle's posterior mode, the iterated EKF).
     prior : GaussianMixtureBelief, optional
         The prior (default: :func:`~fg_motioncomm.running.replay.initial_belief` of the log).
     progress : callable, optional
@@ -652,6 +708,7 @@ def reference_posterior(
     if defensive_share >= 1.0:
         raise InputError(f"defensive_share: must be in [0, 1), got {defensive_share!r}")
     defensive_scale = _check_float("defensive_scale", defensive_scale, 1.0, math.inf, low_open=False)
+    iterations = _check_int("iterations", iterations, 1)
     if not isinstance(rng, np.random.Generator):
         raise InputError(f"rng: expected a numpy.random.Generator, got {type(rng).__name__}")
     if not isinstance(log, EpisodeLog):
@@ -672,7 +729,8 @@ def reference_posterior(
             K1 = log.K + 1
             runs.append(_ClassRun(np.full(K1, -np.inf), np.zeros(K1), np.zeros(K1), np.zeros(K1)))
         else:
-            sampler = _ClassSampler(log, prior, m, n, window, moves, ess_target, defensive_share, defensive_scale, rng)
+            sampler = _ClassSampler(log, prior, m, n, window, moves, ess_target, defensive_share, defensive_scale,
+                                    iterations, rng)  # fmt: skip
             runs.append(sampler.run())
         if progress is not None:
             progress(m, M)
