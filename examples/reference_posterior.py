@@ -27,6 +27,7 @@ from fg_motioncomm.estimators.isam2 import ISAM2Settings
 from fg_motioncomm.formats.episode import load_episode
 from fg_motioncomm.running.compare import expand_log_paths
 from fg_motioncomm.running.reference import (
+    DEFAULT_ITERATIONS,
     kl_from_reference,
     map_agreement,
     reference_posterior,
@@ -54,6 +55,12 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("logs", nargs="+", help="fgmc-episode/1 logs, or folders searched for them")
     ap.add_argument("--particles", type=int, default=10000, help="particles per class (default 10000)")
+    ap.add_argument(
+        "--iterations",
+        type=int,
+        default=DEFAULT_ITERATIONS,
+        help=f"linearisation points of the proposal, 1 = the EKF's (default {DEFAULT_ITERATIONS})",
+    )
     ap.add_argument("--seed", type=int, default=0, help="run r on log i uses default_rng([seed, i, r])")
     ap.add_argument("--runs", type=int, default=2, help="independent reference runs; >= 2 also prints their spread")
     ap.add_argument("--no-estimators", action="store_true", help="only the reference and its spread")
@@ -79,7 +86,9 @@ def run(args: argparse.Namespace) -> int:
     refs = []  # refs[i][r]
     for i, (path, log) in enumerate(zip(paths, logs, strict=True)):
         per_run = [
-            reference_posterior(log, np.random.default_rng([args.seed, i, r]), particles=args.particles)
+            reference_posterior(
+                log, np.random.default_rng([args.seed, i, r]), particles=args.particles, iterations=args.iterations
+            )
             for r in range(args.runs)
         ]
         refs.append(per_run)
@@ -116,7 +125,7 @@ def run(args: argparse.Namespace) -> int:
         return 0
     kl, agree = {}, {}
     for label, name, settings in ESTIMATORS:
-        per_log = [np.array([b.log_weights for b in replay(log, name, settings).beliefs]) for log in logs]
+        per_log = [replay(log, name, settings).log_weights for log in logs]  # class weights (K + 1, M)
         kl[label] = np.array([kl_from_reference(p[1:], q[1:]).mean() for p, q in zip(mean_ref, per_log, strict=True)])
         agree[label] = np.concatenate([map_agreement(p[1:], q[1:]) for p, q in zip(mean_ref, per_log, strict=True)])
     print("per estimator: mean over logs of the mean KL(reference || estimator) over steps 1..K, +- SE over logs;")

@@ -55,6 +55,24 @@ def test_reference_posterior(tmp_path: Path) -> None:
     assert rows["ekf"][-1] == "100.0%"  # the EKF's MAP class is the reference's at every step
 
 
+def test_reference_posterior_scores_class_weights_when_components_are_not_classes(tmp_path: Path) -> None:
+    """A log whose default start has more components than classes: the estimators' rows are the
+    KLs of their *class* weights (scored as component weights, the script had stopped on a
+    shape error)."""
+    from fg_motioncomm.cli.main import main
+    from fg_motioncomm.formats.episode import load_episode
+    from fg_motioncomm.running.replay import initial_belief
+
+    log = tmp_path / "e.json"
+    assert main(["simulate", "--codebook", "paper", "--steps", "3", "--seed", "0", "--out", str(log)]) == 0
+    prior = initial_belief(load_episode(str(log)))
+    assert prior.mean.shape[0] > prior.n_classes  # the case this test is about
+    text = run("reference_posterior.py", str(log), "--particles", "300", "--runs", "2", cwd=tmp_path)
+    kls = [float(line.split(" +- ")[0].split()[-1]) for line in text.splitlines() if line.startswith(("ekf", "isam2"))]
+    assert len(kls) == 6
+    assert all(0.0 <= kl < 10.0 for kl in kls)  # a KL in nats per step
+
+
 def test_lookalike_codebooks_are_valid_and_look_alike_from_the_front(tmp_path: Path) -> None:
     import numpy as np
 
