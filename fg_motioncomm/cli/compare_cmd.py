@@ -26,7 +26,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         dest="particles",
         type=int,
         default=None,
-        help="particles per class of the reference (default: 10000; about 6 s per 30-step log)",
+        help="particles per class of the reference (default: 10000; about 10 s per 30-step log)",
     )
     g.add_argument("--reference-seed", type=int, default=0, help="log i draws from default_rng([seed, i]) (default 0)")
     add_isam2_options(p)

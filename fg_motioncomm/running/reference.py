@@ -20,9 +20,14 @@ the result is exact as the number of particles grows:
    importance weights ``N(s_0; mu_m, Sigma_m) / q(s_0)`` keep the target the prior. The wide
    component puts particles in the prior's tails, where the truth lies when the initialisation
    fitted the wrong side of the planar ambiguity (``docs/initialisation.md``).
-2. *Proposal* of ``s_k`` per particle: the EKF-linearised optimal proposal (``observe_jacobian``
-   at ``g(s_k-1)``, pixel noise inflated 1.5 x) mixed 90/10 with the plain transition; the
-   incremental weight ``r = N(s_k; g, Q) p(z_k | s_k) / q(s_k | s_k-1)`` is exact.
+2. *Proposal* of ``s_k`` per particle: the linearised optimal proposal with ``h`` linearised at
+   the mode of ``N(s; g(s_k-1), Q) p(z_k | s)`` found by ``iterations - 1`` Gauss-Newton steps
+   from ``g(s_k-1)`` (the iterated EKF, :func:`linearised_proposal`; pixel noise inflated
+   1.5 x), mixed 90/10 with the plain transition; the incremental weight
+   ``r = N(s_k; g, Q) p(z_k | s_k) / q(s_k | s_k-1)`` is exact. Linearised at ``g(s_k-1)``
+   alone (``iterations=1``, the EKF's point) the proposal missed where the sender is close
+   and ``h`` bends: on 30 model-world logs two 10 000-particle runs agreed on the MAP class at
+   94.9 % of steps, with 3 points 99.4 % (``docs/estimators.md``).
 3. *Adaptive tempering* of that weight where it is uneven: the bridge
    ``pi_phi = pi_k-1 q r^phi`` with ``phi`` raised from 0 to 1 in stages, each as far as keeps
    the effective sample size at ``ess_target N`` (bisection). A detection that the proposal
@@ -38,8 +43,9 @@ the result is exact as the number of particles grows:
    its kernel, and that bias (measured: -0.3 to -1 nats of log-evidence after 30 steps at
    2000 particles, growing with the window) is gone with the split.
 
-A step without observation only propagates. Cost: about ``stages x (1 + moves x window)``
-evaluations of ``h`` for ``particles`` states per step and class (numpy, vectorised over the
+A step without observation only propagates. Cost: about
+``iterations + stages x (1 + moves x (window + iterations))`` evaluations of ``h`` and its
+Jacobian for ``particles`` states per step and class (numpy, vectorised over the
 particles; set ``OPENBLAS_NUM_THREADS=1``: its threads make these small products 3 x slower).
 """
 
@@ -81,8 +87,9 @@ DEFAULT_DEFENSIVE_SCALE = 3.0
 PROPOSAL_TRANSITION_SHARE = 0.1
 PROPOSAL_R_INFLATION = 1.5
 #: Default linearisation points of the proposal: 1 is the EKF's (at the prediction), more are
-#: Gauss-Newton steps towards the mode of ``N(s; g, Q) p(z | s)`` (the iterated EKF).
-DEFAULT_ITERATIONS = 1
+#: Gauss-Newton steps towards the mode of ``N(s; g, Q) p(z | s)`` (the iterated EKF; the
+#: gradient there falls by two orders of magnitude per step, ``tests/test_reference.py``).
+DEFAULT_ITERATIONS = 3
 #: Acceptance rate the pCN step ``beta`` is steered towards, and its limits.
 TARGET_ACCEPTANCE = 0.25
 _BETA_LIMITS = (1e-3, 1.0)
