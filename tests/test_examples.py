@@ -73,6 +73,21 @@ def test_reference_posterior_scores_class_weights_when_components_are_not_classe
     assert all(0.0 <= kl < 10.0 for kl in kls)  # a KL in nats per step
 
 
+def test_held_symbol_evidence(tmp_path: Path) -> None:
+    """On the paper codebook in the model world one moving execution from a shared pose is below
+    the 3.6 nats a decision needs against the closest class for every class, and one held
+    execution is above it for every class (the proxy of docs/messages.md)."""
+    text = run("held_symbol_evidence.py", "--codebook", "paper", cwd=tmp_path)
+
+    def values(prefix: str) -> list[float]:
+        line = next(ln for ln in text.splitlines() if ln.strip().startswith(prefix))
+        return [float(cell.split()[-1]) for cell in line.split("closest class:")[1].split(",")]
+
+    moving, holding = values("moving"), values("holding")
+    assert len(moving) == len(holding) == 3
+    assert max(moving) < 3.6 < min(holding)
+
+
 def test_lookalike_codebooks_are_valid_and_look_alike_from_the_front(tmp_path: Path) -> None:
     import numpy as np
 

@@ -1,0 +1,73 @@
+"""How much one execution of a later symbol tells the classes apart, moving or holding.
+
+    python examples/held_symbol_evidence.py [--codebook paper] [--codebook FILE ...] [--world model]
+
+A later symbol of a message starts every class from one shared pose (``docs/messages.md``). Per
+codebook this prints the expected evidence ``E[a, b]`` (nats, ``running.design.symbol_evidence``:
+the batched EKF on the noise-free views of class ``a`` flown once from the nominal start, every
+class starting from the covariance the initialisation leaves there) against the closest class
+``b``, for each class ``a`` sent, twice: with the scenario's process noise ``Q`` in every
+prediction (the receiver moving, as today), and with the receiver's block of ``Q`` set to zero
+(the receiver holding exactly while the symbol is flown, as it does in the stationary execution;
+the sender's noise stays). With ``--world physics`` the noise is that world's declared ``Q`` and
+``R``, and a holding receiver keeps the hover's own motion, ``W + 2 J`` per step from
+``sim.world.PHYSICS_Q_HOLD`` (the walk and twice the per-capture jitter). A decision at
+P > 0.95 among ``M`` classes needs about ``ln(0.95 / 0.05) + ln(M - 1)`` nats against every
+other class (2.9 for ``M = 2``, 3.6 for 3).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+
+import numpy as np
+
+from fg_motioncomm.errors import InputError, first_line
+from fg_motioncomm.formats.codebook_check import load_checked_codebook
+from fg_motioncomm.running.design import init_pose_cov, symbol_evidence
+from fg_motioncomm.running.world import WORLDS, default_Q, default_R
+from fg_motioncomm.scenario import nominal_start
+
+
+def closest_evidence(E: np.ndarray) -> np.ndarray:
+    """Per class sent, the smallest evidence against another class (M,), nats."""
+    off = np.where(np.eye(E.shape[0], dtype=bool), np.inf, E)
+    return off.min(axis=1)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--codebook", action="append", help="'paper', 'separable' or a fgmc-codebook/1 file (repeatable)")
+    ap.add_argument("--world", choices=WORLDS, default="model", help="whose declared noise (default model)")
+    args = ap.parse_args(argv)
+    Q, R = default_Q(args.world), default_R(args.world)
+    held = Q.copy()
+    held[:6, :] = 0.0
+    held[:, :6] = 0.0
+    if args.world == "physics":
+        from sim.world import PHYSICS_Q_HOLD
+
+        held[:6, :6] = PHYSICS_Q_HOLD[0] + 2.0 * PHYSICS_Q_HOLD[1]
+    try:
+        for name in args.codebook or ["paper"]:
+            cb, _ = load_checked_codebook(name)
+            W = np.asarray(cb.waypoints, dtype=float)
+            r0 = nominal_start(W)
+            P0 = init_pose_cov(W, r0, Q=Q, R=R)
+            need = math.log(0.95 / 0.05) + math.log(max(cb.M - 1, 1))
+            print(f"{cb.name} ({cb.M} classes, {cb.n} steps per execution; a decision needs ~{need:.1f} nats)")
+            hold_label = "holding (hover noise)" if args.world == "physics" else "holding (receiver noise 0)"
+            for label, q in (("moving (Q)", Q), (hold_label, held)):
+                e = closest_evidence(symbol_evidence(W, r0, P0, Q=q, R=R))
+                cells = ", ".join(f"{c} {v:.2f}" for c, v in zip(cb.class_names, e, strict=True))
+                print(f"  {label:28} evidence against the closest class: {cells}")
+    except InputError as err:
+        print(f"error: {first_line(err)}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
