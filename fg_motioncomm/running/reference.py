@@ -314,7 +314,7 @@ def pcn_proposal(
 
 
 def linearised_proposal(
-    f: Array, z: Array, camera: Camera, Q: Array, Rp: Array, iterations: int = 1
+    f: Array, z: Array, camera: Camera, Q: Array, Rp: Array, iterations: int = DEFAULT_ITERATIONS
 ) -> tuple[Array, Array, Array, Array, Array]:
     """The linearised optimal proposal ``q(s | s_k-1) = N(mu, Sigma)``: eq. 12 with eq. 17 per particle.
 
@@ -337,7 +337,7 @@ def linearised_proposal(
     Rp : ndarray, shape (2, 2)
         The proposal's pixel noise (px^2).
     iterations : int
-        Linearisation points, >= 1.
+        Linearisation points, >= 1 (default :data:`DEFAULT_ITERATIONS`).
 
     Returns
     -------
