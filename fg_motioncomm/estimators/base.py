@@ -27,8 +27,12 @@ class Estimator(Protocol):
     def belief(self) -> GaussianMixtureBelief:
         """Current belief after ``belief.k`` steps."""
 
-    def step(self, u: ArrayLike, z: ArrayLike | None) -> GaussianMixtureBelief:
-        """Apply control ``u`` (6,), then take observation ``z`` (2,) or ``None``; return the belief."""
+    def step(self, u: ArrayLike, z: ArrayLike | None, receiver_noise: ArrayLike | None = None) -> GaussianMixtureBelief:
+        """Apply control ``u`` (6,), then take observation ``z`` (2,) or ``None``; return the belief.
+
+        ``receiver_noise`` (6, 6), when given, is this step's process noise of the receiver's pose
+        in place of ``Q``'s receiver block (a step the receiver held).
+        """
 
     def replace_belief(self, belief: GaussianMixtureBelief, origin: ArrayLike) -> None:
         """Carry on from ``belief`` at the same step; ``origin[i]`` is the old component new one ``i`` is, or -1."""
@@ -54,9 +58,9 @@ class EKFEstimator:
         """Current belief."""
         return self._belief
 
-    def step(self, u: ArrayLike, z: ArrayLike | None) -> GaussianMixtureBelief:
-        """One step of Algorithm 1."""
-        self._belief = self.ekf.step(self._belief, np.asarray(u, dtype=float), z)
+    def step(self, u: ArrayLike, z: ArrayLike | None, receiver_noise: ArrayLike | None = None) -> GaussianMixtureBelief:
+        """One step of Algorithm 1 (``receiver_noise``: :meth:`MultiHypothesisEKF.predict`)."""
+        self._belief = self.ekf.step(self._belief, np.asarray(u, dtype=float), z, receiver_noise)
         return self._belief
 
     def replace_belief(self, belief: GaussianMixtureBelief, origin: ArrayLike | None = None) -> None:

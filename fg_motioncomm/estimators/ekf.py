@@ -164,7 +164,9 @@ class MultiHypothesisEKF:
         """Sender displacement of step ``k`` per hypothesis, shape (M, 3) (m)."""
         return self._displacements[waypoint_index(k, self.waypoints.shape[1] - 1)]
 
-    def predict(self, belief: GaussianMixtureBelief, u: ArrayLike) -> Prediction:
+    def predict(
+        self, belief: GaussianMixtureBelief, u: ArrayLike, receiver_noise: ArrayLike | None = None
+    ) -> Prediction:
         """Lines 2-6 of Algorithm 1 for every hypothesis.
 
         Parameters
@@ -173,33 +175,44 @@ class MultiHypothesisEKF:
             Belief after ``belief.k`` steps.
         u : array-like, shape (6,)
             Control ``(u_rot, u_trans)`` in body axes (rad, m).
+        receiver_noise : array-like, shape (6, 6), optional
+            This step's process noise of the receiver's ``(omega, t)`` (rad^2, m^2) in place of
+            ``Q``'s receiver block (a step the receiver held, :func:`step_noise`); the sender's
+            block stays ``Q``'s.
         """
         u = np.asarray(u, dtype=float)
+        Q = self.Q if receiver_noise is None else step_noise(self.Q, receiver_noise)
         mean = belief.mean
         disp = self.displacement(belief.k)
         if not belief.one_per_class:  # components carry classes: each moves with its class's waypoints
             disp = np.ascontiguousarray(disp[belief.classes])
         if self.backend == "numba":
-            return self._predict_numba(mean, belief.cov, u, disp)
+            return self._predict_numba(mean, belief.cov, u, disp, Q)
         F = transition_jacobian(mean, u)  # eq. 16
         mean_bar = transition(mean, u, disp)
-        cov_bar = F @ belief.cov @ np.swapaxes(F, -1, -2) + self.Q
+        cov_bar = F @ belief.cov @ np.swapaxes(F, -1, -2) + Q
         cov_bar = 0.5 * (cov_bar + np.swapaxes(cov_bar, -1, -2))
         z_hat, depth = observe(mean_bar, self.camera)
         G = observe_jacobian(mean_bar, self.camera)  # eq. 17
         S = G @ cov_bar @ np.swapaxes(G, -1, -2) + self.R
         return Prediction(mean_bar, cov_bar, z_hat, depth, G, S)
 
-    def _predict_numba(self, mean: Array, cov: Array, u: Array, disp: Array) -> Prediction:
+    def _predict_numba(self, mean: Array, cov: Array, u: Array, disp: Array, Q: Array) -> Prediction:
         out = empty_prediction(mean.shape[0])
         cam = self.camera
         _k.predict_kernel(
-            mean, cov, u, disp, self.Q, cam.K, cam.R_cb, cam.t_cb, self.R,
+            mean, cov, u, disp, Q, cam.K, cam.R_cb, cam.t_cb, self.R,
             out.mean, out.cov, out.z_hat, out.depth, out.G, out.S,
         )  # fmt: skip
         return out
 
-    def step(self, belief: GaussianMixtureBelief, u: ArrayLike, z: ArrayLike | None) -> GaussianMixtureBelief:
+    def step(
+        self,
+        belief: GaussianMixtureBelief,
+        u: ArrayLike,
+        z: ArrayLike | None,
+        receiver_noise: ArrayLike | None = None,
+    ) -> GaussianMixtureBelief:
         """One full step of Algorithm 1: apply ``u``, then take ``z`` (or ``None``).
 
         Parameters
@@ -208,13 +221,15 @@ class MultiHypothesisEKF:
         u : array-like, shape (6,)
         z : array-like, shape (2,), or None
             Pixel observation taken after ``u`` was applied (px); ``None`` = not observed.
+        receiver_noise : array-like, shape (6, 6), optional
+            As for :meth:`predict`.
 
         Returns
         -------
         GaussianMixtureBelief
             Belief after ``belief.k + 1`` steps.
         """
-        return self.update(belief, self.predict(belief, u), z)
+        return self.update(belief, self.predict(belief, u, receiver_noise), z)
 
     def update(self, belief: GaussianMixtureBelief, pred: Prediction, z: ArrayLike | None) -> GaussianMixtureBelief:
         """Lines 7-12 of Algorithm 1 given a :meth:`predict` result."""
@@ -265,6 +280,26 @@ class MultiHypothesisEKF:
         for u, z in zip(np.asarray(controls, dtype=float), observations, strict=True):
             beliefs.append(self.step(beliefs[-1], u, z))
         return beliefs
+
+
+def step_noise(Q: ArrayLike, receiver_noise: ArrayLike) -> Array:
+    """``Q`` (9, 9) with its receiver block replaced by ``receiver_noise`` (6, 6) and no receiver-sender terms.
+
+    Raises
+    ------
+    InputError
+        ``receiver_noise`` is not a symmetric positive definite (6, 6) matrix of finite numbers.
+    """
+    P = np.asarray(receiver_noise, dtype=float)
+    if P.shape != (6, 6) or not np.all(np.isfinite(P)) or not np.allclose(P, P.T):
+        raise InputError(f"receiver_noise: expected a symmetric (6, 6) matrix of finite numbers, got shape {P.shape}")
+    if np.any(np.linalg.eigvalsh(P) <= 0.0):
+        raise InputError("receiver_noise: must be positive definite")
+    out = np.array(Q, dtype=float)
+    out[:6, :] = 0.0
+    out[:, :6] = 0.0
+    out[:6, :6] = P
+    return out
 
 
 def check_innovation_dof(dof: object) -> float | None:

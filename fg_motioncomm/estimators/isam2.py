@@ -40,7 +40,7 @@ from fg_motioncomm.estimators._smoother_kernels import (
     params_cov_kernel,
     trailing_marginal_kernel,
 )
-from fg_motioncomm.estimators.ekf import check_innovation_dof, gate_outliers, innovation_loglik
+from fg_motioncomm.estimators.ekf import check_innovation_dof, gate_outliers, innovation_loglik, step_noise
 from fg_motioncomm.estimators.factors import (
     body_P_sensor,
     calibration,
@@ -426,8 +426,11 @@ class ISAM2Estimator:
         """Current belief: each graph's joint marginal of the latest (pose, sender) and its weight."""
         return self._belief
 
-    def step(self, u: ArrayLike, z: ArrayLike | None) -> GaussianMixtureBelief:
+    def step(self, u: ArrayLike, z: ArrayLike | None, receiver_noise: ArrayLike | None = None) -> GaussianMixtureBelief:
         """One step: motion and sender factors of ``u``, then the observation ``z`` (or ``None``).
+
+        ``receiver_noise`` (6, 6, rad^2 and m^2), when given, is this step's motion-factor noise
+        in place of ``Q``'s receiver block (a step the receiver held); the sender factor keeps ``Q``'s.
 
         Per hypothesis, one iSAM2 update commits the previous observation's factor together
         with this step's motion and sender factors; the graph's joint marginal of
@@ -436,6 +439,7 @@ class ISAM2Estimator:
         committed at the next update (or by :meth:`flush`).
         """
         u = np.asarray(u, dtype=float)
+        Q6 = None if receiver_noise is None else np.ascontiguousarray(step_noise(self.Q, receiver_noise)[0:6, 0:6])
         delta = pose3_from_params(u[0:3], u[3:6])
         disp = sender_displacement(self.waypoints, self._k)
         if self._component_class is not None:
@@ -450,7 +454,7 @@ class ISAM2Estimator:
                 continue
             k_graph = self.graphs[m].k
             try:
-                loglik[m] = self._advance(m, u, delta, disp[m], z, mean[m], cov[m])
+                loglik[m] = self._advance(m, u, delta, disp[m], z, mean[m], cov[m], Q6)
             except RuntimeError as err:
                 # GTSAM found this hypothesis' window numerically indeterminate (seen with a
                 # wrong hypothesis far outside its camera's view): restart its graph from its
@@ -461,7 +465,7 @@ class ISAM2Estimator:
                 self.restarts.append((self._k, m, first_line(err)))
                 try:
                     self._start_hypothesis(m, self._belief.mean[m], self._belief.cov[m], k_graph)
-                    loglik[m] = self._advance(m, u, delta, disp[m], z, mean[m], cov[m])
+                    loglik[m] = self._advance(m, u, delta, disp[m], z, mean[m], cov[m], Q6)
                 except RuntimeError as again:
                     if not self._can_drop(m):
                         raise EstimatorError(
@@ -488,11 +492,13 @@ class ISAM2Estimator:
         return any(i != m and i not in self._dropped and np.isfinite(self._log_w[i]) for i in same)
 
     def _advance(
-        self, m: int, u: Array, delta: gtsam.Pose3, disp: Array, z: Array | None, mean: Array, cov: Array
-    ) -> float:
+        self, m: int, u: Array, delta: gtsam.Pose3, disp: Array, z: Array | None, mean: Array, cov: Array,
+        Q6: Array | None = None,
+    ) -> float:  # fmt: skip
         """One step of hypothesis ``m``: writes its belief into ``mean`` (9,) and ``cov`` (9, 9).
 
-        Returns the log-likelihood of ``z`` under the hypothesis (0 without an observation).
+        ``Q6`` (6, 6) replaces ``Q``'s receiver block for this step's motion factor. Returns the
+        log-likelihood of ``z`` under the hypothesis (0 without an observation).
         """
         g = self.graphs[m]
         k0, k1 = g.k, g.k + 1
@@ -501,14 +507,15 @@ class ISAM2Estimator:
         factors = self._pending[m]
         paper = self.settings.chart == "paper"
         if paper and not self.settings.relinearize:
-            W = self._motion_whitening
+            W = self._motion_whitening if Q6 is None else np.linalg.inv(np.linalg.cholesky(Q6))
             factors.add(paper_motion_linear_factor(u, self._lin_pose[m], pose_pred, W, pose_key(k0), pose_key(k1)))
         elif paper:
-            factors.add(paper_motion_factor(u, self._motion_noise, pose_key(k0), pose_key(k1)))
+            noise = self._motion_noise if Q6 is None else gtsam.noiseModel.Gaussian.Covariance(Q6)
+            factors.add(paper_motion_factor(u, noise, pose_key(k0), pose_key(k1)))
         else:
             omega_pred, _ = params_from_pose3(pose_pred)
             motion_cov = np.empty((6, 6))
-            motion_noise_kernel(self._Q6, omega_pred, motion_cov)
+            motion_noise_kernel(self._Q6 if Q6 is None else Q6, omega_pred, motion_cov)
             motion_noise = gtsam.noiseModel.Gaussian.Covariance(motion_cov)
             factors.add(gtsam.BetweenFactorPose3(pose_key(k0), pose_key(k1), delta, motion_noise))
         factors.add(gtsam.BetweenFactorPoint3(sender_key(k0), sender_key(k1), disp, self._x_noise))
