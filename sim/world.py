@@ -310,6 +310,14 @@ class PhysicsWorld:
         self.k += 1
         return self._observe(rng)
 
+    def hold(self, rng: np.random.Generator) -> Array | None:
+        """The receiver holds its pose for one step while the sender flies its segment; then observe.
+
+        The robot tracks a zero command, as for ``step(0)``: what changes is only what the
+        decoder is told, the hover's noise (``PHYSICS_Q_HOLD``) instead of the moving ``Q``.
+        """
+        return self.step(np.zeros(6), rng)
+
     def true_state(self) -> Array:
         """The true joint state ``(omega, t, x)`` at the last observation time, shape (9,)."""
         return np.concatenate([self._robot.pose(), self._quad.position])

@@ -128,7 +128,10 @@ def test_docs_match_help(command: str) -> None:
     """The row names every option of --help and no other; a value written for an option is its default."""
     row = doc_rows()[command]
     parser = command_parsers()[command]
-    flags = {max(a.option_strings, key=len): a for a in options(parser)}
+    flags = {}
+    for a in options(parser):  # a --X / --no-X pair is written as both
+        pair = isinstance(a, argparse.BooleanOptionalAction)
+        flags.update({s: a for s in (a.option_strings if pair else [max(a.option_strings, key=len)])})
     written = dict(re.findall(r"(--[a-z0-9-]+)(?: ([^\s\]]+))?", row))
     assert set(written) == set(flags), f"docs/cli.md `fgmc {command}`: {sorted(set(written) ^ set(flags))}"
     for flag, value in written.items():

@@ -267,6 +267,8 @@ def test_a_message_experiment_summary_has_the_channel(tmp_path: Path) -> None:
         (["run", "--message", "wide", "--steps", "5"], "--steps: does not apply with --message"),
         (["run", "--message", "wide", "--class", "wide"], "--class: does not apply with --message"),
         (["run", "--executions-per-symbol", "2"], "--executions-per-symbol: applies to a message"),
+        (["run", "--hold"], "--hold: applies to a message (--message)"),
+        (["experiment", "--no-hold", "--out", "{tmp}/e"], "--hold: applies to a message run (--message-length)"),
         (["send", "", "--out", "{tmp}/x.json"], "text: expected a non-empty text"),
         (["send", "A", "--executions-per-symbol", "0", "--out", "{tmp}/x.json"], "--executions-per-symbol: must be"),
         (["experiment", "--message-length", "2", "--steps", "9", "--out", "{tmp}/e"], "--steps: does not apply"),
@@ -380,3 +382,136 @@ def test_a_log_that_stops_inside_a_symbol_replays_the_partial_symbol() -> None:
     assert [s.steps for s in rr.symbols] == [5, 2]
     assert rr.symbols[0].decision == r.symbols[0].decision
     assert np.array_equal(rr.symbols[0].posterior, r.symbols[0].posterior)
+
+
+# ----------------------------------------------------------------------------- holding
+
+
+def test_the_model_world_holds_the_receiver_exactly_and_moves_the_sender() -> None:
+    cb = load_codebook("paper")
+    w = make_world("model", cb, 0, message=(0, 1), steps_per_symbol=cb.n)
+    rng = np.random.default_rng(0)
+    w.reset(rng)
+    before = w.true_state()
+    w.hold(rng)
+    after = w.true_state()
+    assert np.array_equal(after[:6], before[:6])  # the receiver's pose, bit for bit
+    step = after[6:9] - before[6:9]
+    expected = np.asarray(cb.waypoints)[0, 1] - np.asarray(cb.waypoints)[0, 0]
+    assert 0.0 < np.linalg.norm(step - expected) < 5 * math.sqrt(np.trace(paper_Q()[6:9, 6:9]))
+    assert w.k == 1
+
+
+def test_step_noise_replaces_only_the_receiver_block() -> None:
+    from fg_motioncomm.estimators.ekf import MultiHypothesisEKF, step_noise
+    from fg_motioncomm.running.replay import initial_belief
+    from fg_motioncomm.running.simulate import simulate_episode
+
+    Q = paper_Q()
+    P = np.diag([1.0, 2.0, 3.0, 4.0, 5.0, 6.0]) * 1e-6
+    out = step_noise(Q, P)
+    assert np.array_equal(out[:6, :6], P) and np.array_equal(out[6:, 6:], Q[6:, 6:])
+    assert np.all(out[:6, 6:] == 0.0) and np.all(out[6:, :6] == 0.0)
+    with pytest.raises(InputError, match="receiver_noise: must be positive definite"):
+        step_noise(Q, np.zeros((6, 6)))
+    cb = load_codebook("paper")
+    log = simulate_episode(cb, "narrow", 1, np.random.default_rng(3))
+    b = initial_belief(log)
+    u = np.array([0.0, 0.0, 0.1, 0.2, 0.0, 0.0])
+    for backend in ("numpy", "numba"):
+        ekf = MultiHypothesisEKF(cb.waypoints, log.camera, Q, log.R, backend=backend)
+        same = ekf.predict(b, u, Q[:6, :6])
+        plain = ekf.predict(b, u)
+        np.testing.assert_allclose(same.cov, plain.cov, rtol=0, atol=1e-15)
+        held = ekf.predict(b, u, P)
+        np.testing.assert_allclose(plain.cov - held.cov, np.broadcast_to(Q - out, plain.cov.shape), atol=1e-12)
+
+
+@pytest.mark.parametrize("estimator", ["ekf", "isam2"])
+def test_a_step_with_q_s_own_receiver_block_is_the_plain_step(estimator: str) -> None:
+    """``receiver_noise`` equal to ``Q``'s receiver block changes nothing; a smaller one gives a
+    tighter pose covariance after the step (both decoders)."""
+    from fg_motioncomm.running.replay import build_estimator, initial_belief
+    from fg_motioncomm.running.simulate import simulate_episode
+
+    cb = load_codebook("paper")
+    log = simulate_episode(cb, "narrow", 2, np.random.default_rng(3))
+    prior = initial_belief(log)
+    u = np.array([0.0, 0.0, 0.1, 0.2, 0.0, 0.0])
+    Q = np.asarray(log.Q)
+
+    def after(noise: np.ndarray | None) -> GaussianMixtureBelief:
+        est = build_estimator(estimator, cb, log.camera, Q, log.R, prior)
+        return est.step(u, log.observations[0]) if noise is None else est.step(u, log.observations[0], noise)
+
+    plain, same, held = after(None), after(Q[:6, :6]), after(Q[:6, :6] * 1e-3)
+    np.testing.assert_allclose(same.mean, plain.mean, atol=1e-9)
+    np.testing.assert_allclose(same.cov, plain.cov, atol=1e-9)
+    tighter = [np.trace(h[:6, :6]) < np.trace(p[:6, :6]) for h, p in zip(held.cov, plain.cov, strict=True)]
+    assert all(tighter)
+
+
+@pytest.mark.parametrize("estimator", ["ekf", "isam2"])
+def test_a_held_step_is_refused_with_a_control_and_its_receiver_keeps_no_log(estimator: str) -> None:
+    from fg_motioncomm.running.receiver import Receiver
+    from fg_motioncomm.running.simulate import simulate_episode
+
+    cb = load_codebook("paper")
+    log = simulate_episode(cb, "narrow", 2, np.random.default_rng(1))
+    rx = Receiver(cb, log.camera, policy=None, estimator=estimator)
+    for z in log.init_observations:
+        rx.observe_stationary(z)
+    with pytest.raises(InputError, match="u: a held step has no control"):
+        rx.step(np.array([0.0, 0.0, 0.0, 0.1, 0.0, 0.0]), log.observations[0], hold=True)
+    rx.step(np.zeros(6), log.observations[0], hold=True)
+    with pytest.raises(InputError, match="a step was held"):
+        rx.log  # noqa: B018
+
+
+def _later_symbols(hold: bool, episodes: int) -> tuple[int, int, int]:
+    """(right, wrong, erased) over the later symbols of ``episodes`` paper-codebook messages of 4 symbols."""
+    cb = load_codebook("paper")
+    right = wrong = erased = 0
+    for e in range(episodes):
+        msg = (e % 3, (e + 1) % 3, (e + 2) % 3, e % 3)
+        r = message_episode(cb, msg, hold=hold, seed=100 + e)
+        assert r.log.schedule is not None and r.log.schedule.hold is hold
+        for s, c in zip(r.symbols[1:], msg[1:], strict=True):
+            right, wrong, erased = (
+                right + (s.decoded == c),
+                wrong + (s.decoded not in (None, c)),
+                erased + (s.decoded is None),
+            )
+    return right, wrong, erased
+
+
+def test_holding_decodes_the_paper_codebook_s_later_symbols_that_moving_erases() -> None:
+    """The paper's look-alike ellipses in the model world: a later symbol flown once from a shared
+    pose carries 0.2-0.9 nats when the receiver moves, 14-24 when it holds
+    (``examples/held_symbol_evidence.py``). Here 6 episodes, 18 later symbols: measured 11 right,
+    1 wrong holding and none decided moving; the bounds leave room for other seeds."""
+    right, wrong, _ = _later_symbols(hold=True, episodes=6)
+    assert right >= 8 and wrong <= 2
+    right_moving, wrong_moving, _ = _later_symbols(hold=False, episodes=6)
+    assert right_moving + wrong_moving <= 2
+
+
+def test_replay_of_a_held_message_reproduces_it(tmp_path: Path) -> None:
+    from fg_motioncomm.formats.episode import save_episode
+    from fg_motioncomm.running.replay import replay
+
+    cb = load_codebook("paper")
+    r = message_episode(cb, (1, 2, 0), hold=True, seed=5)
+    assert np.all(r.log.controls[cb.n :] == 0.0) and np.any(r.log.controls[: cb.n] != 0.0)
+    save_episode(r.log, tmp_path / "h.json")
+    d = json.loads((tmp_path / "h.json").read_text())
+    assert d["schedule"] == {"executions_per_symbol": 1, "symbols": 3, "hold": True}
+    log = load_episode(tmp_path / "h.json")
+    rr = replay(log)
+    assert [s.decision for s in rr.symbols] == [s.decision for s in r.symbols]
+    for a, b in zip(rr.symbols, r.symbols, strict=True):
+        assert np.array_equal(a.posterior, b.posterior)
+    bad = json.loads(json.dumps(d))
+    bad["schedule"]["hold"] = "yes"
+    with pytest.raises(InputError, match="schedule.hold: expected true or false, got 'yes'"):
+        episode_from_dict(bad)

@@ -57,6 +57,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=None,
         help="executions per symbol R of a message run (default: 1)",
     )
+    from fg_motioncomm.scenario import MESSAGE_HOLD
+
+    p.add_argument(
+        "--hold",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="in a message run, the receiver holds still through the symbols after the first "
+        f"(default: {'--hold' if MESSAGE_HOLD else '--no-hold'})",
+    )
     p.add_argument(
         "--init-modes", type=int, default=None,
         help=f"most components per class at every arm's start, one per local minimum of eq. 21 (default: "
@@ -102,9 +111,10 @@ def _check(args: argparse.Namespace) -> None:
     from fg_motioncomm.errors import InputError
 
     if args.message_length is None:
-        if args.executions_per_symbol is not None:
-            raise InputError("--executions-per-symbol: applies to a message run (--message-length), which this "
-                             "command does not run")  # fmt: skip
+        for flag, value in (("--executions-per-symbol", args.executions_per_symbol), ("--hold", args.hold)):
+            if value is not None:
+                raise InputError(f"{flag}: applies to a message run (--message-length), which this "
+                                 "command does not run")  # fmt: skip
         args.steps = 30 if args.steps is None else args.steps
     else:
         if args.steps is not None:
@@ -167,7 +177,7 @@ def run(args: argparse.Namespace) -> int:
         codebook=codebook, episodes=args.episodes, policies=policies, estimators=estimators, worlds=worlds,
         steps=args.steps, seed=args.seed, iterations=args.iterations, codebook_spec=str(args.codebook),
         message_length=args.message_length, executions_per_symbol=R, init_modes=args.init_modes,
-        init_split=args.init_split,
+        init_split=args.init_split, hold=args.hold,
     )  # fmt: skip
     err = sys.stderr
     progress = Progress(err)

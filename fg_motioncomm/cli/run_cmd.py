@@ -99,10 +99,11 @@ def run(args: argparse.Namespace) -> int:
         if given:
             raise InputError(f"{given[0]}: applies to a single-class episode, which this command does not run")
         return run_message(args)
-    if args.executions_per_symbol is not None:
-        from fg_motioncomm.errors import InputError
+    for flag, value in (("--executions-per-symbol", args.executions_per_symbol), ("--hold", args.hold)):
+        if value is not None:
+            from fg_motioncomm.errors import InputError
 
-        raise InputError("--executions-per-symbol: applies to a message (--message), which this command does not run")
+            raise InputError(f"{flag}: applies to a message (--message), which this command does not run")
     settings = check_episode_arguments(args)
     import time
 

@@ -23,12 +23,21 @@ ERASED = "_"
 
 
 def add_message_options(p: argparse.ArgumentParser) -> None:
-    """``--executions-per-symbol``: how long each symbol is flown."""
+    """``--executions-per-symbol``: how long each symbol is flown; ``--hold``: whether the receiver holds."""
+    from fg_motioncomm.scenario import MESSAGE_HOLD
+
     p.add_argument(
         "--executions-per-symbol",
         type=int,
         default=None,
         help="executions of the trajectory per symbol, R (R n steps per symbol) (default: 1)",
+    )
+    p.add_argument(
+        "--hold",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help=f"the receiver holds still through the symbols after the first, as in the stationary execution "
+        f"(docs/messages.md) (default: {'--hold' if MESSAGE_HOLD else '--no-hold'})",
     )
 
 
@@ -150,8 +159,15 @@ def run_message_live(
         codebook, message, world=args.world, policy=args.policy, estimator=args.estimator,
         executions_per_symbol=R, seed=args.seed, camera=camera, params=params_from(args), on_init=on_init,
         on_step=on_step, on_symbol=on_symbol, isam2_settings=isam2_settings,
-        threshold=getattr(args, "threshold", DECISION_THRESHOLD),
+        threshold=getattr(args, "threshold", DECISION_THRESHOLD), hold=hold_from(args),
     )  # fmt: skip
+
+
+def hold_from(args: argparse.Namespace) -> bool:
+    """``--hold`` / ``--no-hold``, or the default (:data:`~fg_motioncomm.scenario.MESSAGE_HOLD`)."""
+    from fg_motioncomm.scenario import MESSAGE_HOLD
+
+    return MESSAGE_HOLD if getattr(args, "hold", None) is None else bool(args.hold)
 
 
 def check_message_arguments(args: argparse.Namespace):

@@ -17,6 +17,9 @@ Readings of points the spec leaves open, chosen here:
   being the class of the stationary execution (``docs/messages.md``); at most ``L R n`` steps
   (a recording may stop early). ``truth.message`` (optional, needs ``schedule``) lists the ``L``
   classes sent; ``truth.class`` is then its first. Logs without them are single-class episodes.
+  ``schedule.hold`` (optional boolean, default ``false``): the receiver held still, with no
+  control, through every step of every symbol after the first (``docs/messages.md``); its
+  estimators predicted those steps with the hold's noise (``noise.Q_hold``, or exactly).
 - ``noise.Q_hold`` (optional, ``{"walk": [[6x6]], "jitter": [[6x6]]}``, rad^2 and m^2) says how the
   receiver moved while it held during the stationary execution: a random walk of ``walk`` per
   period on ``(omega, t)`` and an independent pose error ``jitter`` at each capture: a hovering
@@ -85,24 +88,39 @@ class Schedule:
         ``R >= 1``: executions of each symbol's class (``R n`` steps).
     symbols : int
         ``L >= 1``: symbols of the message.
+    hold : bool
+        The receiver held still through the symbols after the first (no control).
     """
 
     executions_per_symbol: int
     symbols: int
+    hold: bool = False
 
     def __post_init__(self) -> None:
         for name in ("executions_per_symbol", "symbols"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
                 raise InputError(f"schedule.{name}: expected a positive integer, got {short_repr(value)}")
+        if not isinstance(self.hold, bool | np.bool_):
+            raise InputError(f"schedule.hold: expected true or false, got {short_repr(self.hold)}")
 
     def steps_per_symbol(self, n: int) -> int:
         """``R n``: steps per symbol for a codebook with ``n + 1`` waypoints per class."""
         return int(self.executions_per_symbol) * int(n)
 
-    def to_dict(self) -> dict[str, int]:
-        """The ``schedule`` object of the log."""
-        return {"executions_per_symbol": int(self.executions_per_symbol), "symbols": int(self.symbols)}
+    def held(self, step: int, n: int) -> bool:
+        """Whether step ``step`` (1-based, of the log) was held: a step of a symbol after the first."""
+        return bool(self.hold) and step > self.steps_per_symbol(n)
+
+    def to_dict(self) -> dict[str, int | bool]:
+        """The ``schedule`` object of the log (``hold`` only when true: older logs read the same)."""
+        d: dict[str, int | bool] = {
+            "executions_per_symbol": int(self.executions_per_symbol),
+            "symbols": int(self.symbols),
+        }
+        if self.hold:
+            d["hold"] = True
+        return d
 
 
 @dataclass(frozen=True, eq=False)
@@ -368,10 +386,11 @@ def episode_from_dict(d: Any) -> EpisodeLog:
     schedule = None
     if "schedule" in d:
         sd = expect_object(d["schedule"], "schedule")
-        check_keys(sd, "schedule", ("executions_per_symbol", "symbols"))
+        check_keys(sd, "schedule", ("executions_per_symbol", "symbols"), ("hold",))
         schedule = Schedule(
             positive_int(sd["executions_per_symbol"], "schedule.executions_per_symbol"),
             positive_int(sd["symbols"], "schedule.symbols"),
+            sd.get("hold", False),
         )
 
     truth_class = truth_states = truth_message = None

@@ -44,7 +44,7 @@ from fg_motioncomm.formats.results import (
     result_key,
     write_config,
 )
-from fg_motioncomm.scenario import DEFAULT_INIT_MODES, DEFAULT_INIT_SPLIT, PAPER_START
+from fg_motioncomm.scenario import DEFAULT_INIT_MODES, DEFAULT_INIT_SPLIT, MESSAGE_HOLD, PAPER_START
 
 #: Seconds to wait for a Dask scheduler to answer.
 DASK_CONNECT_TIMEOUT_S = 20.0
@@ -76,6 +76,11 @@ class ExperimentConfig:
         from ``seed_sequence(seed, e, 2)``: the same message in every arm.
     executions_per_symbol : int
         ``R`` of a message run.
+    hold : bool
+        In a message run, the receiver holds still through the symbols after the first
+        (:class:`~fg_motioncomm.running.message.MessageReceiver`); default
+        ``scenario.MESSAGE_HOLD`` for a message run; stored only when true (a stored
+        ``experiment.json`` without it did not hold).
     init_modes, init_split : int, optional
         Components per class of every arm's start and how often each is split
         (:func:`~fg_motioncomm.running.replay.initial_belief`; default
@@ -96,6 +101,7 @@ class ExperimentConfig:
     executions_per_symbol: int = 1
     init_modes: int | None = None
     init_split: int | None = None
+    hold: bool | None = None
 
     def __post_init__(self) -> None:
         start = (DEFAULT_INIT_MODES, DEFAULT_INIT_SPLIT)
@@ -103,6 +109,8 @@ class ExperimentConfig:
             object.__setattr__(self, "init_modes", start[0])
         if self.init_split is None:
             object.__setattr__(self, "init_split", start[1])
+        if self.hold is None:  # the default for a message run; a single-class run has nothing to hold
+            object.__setattr__(self, "hold", MESSAGE_HOLD and self.message_length is not None)
         if int(self.init_modes) < 1 or not 0 <= int(self.init_split) <= 3:
             raise InputError(
                 f"init_modes, init_split: expected >= 1 and 0..3, got {self.init_modes}, {self.init_split}"
@@ -115,6 +123,8 @@ class ExperimentConfig:
                 raise InputError(f"executions_per_symbol: must be at least 1, got {self.executions_per_symbol}")
             if self.steps != L * R * self.codebook.n:
                 raise InputError(f"steps: a message run has L R n = {L * R * self.codebook.n} steps, got {self.steps}")
+        elif self.hold:
+            raise InputError("hold: holds only the symbols of a message after the first; give message_length")
 
     def to_dict(self) -> dict[str, Any]:
         """Settings as stored in ``experiment.json`` (without its ``format`` tag)."""
@@ -139,6 +149,7 @@ class ExperimentConfig:
                 if self.message_length is None
                 else {"message_length": self.message_length, "executions_per_symbol": self.executions_per_symbol}
             ),
+            **({"hold": True} if self.hold else {}),
         }
 
     @classmethod
@@ -158,6 +169,7 @@ class ExperimentConfig:
             executions_per_symbol=int(d.get("executions_per_symbol", 1)),
             init_modes=int(d.get("init_modes", PAPER_START[0])),
             init_split=int(d.get("init_split", PAPER_START[1])),
+            hold=bool(d.get("hold", False)),
         )
 
     @property
@@ -171,7 +183,7 @@ class ExperimentConfig:
         """
         extra = (*self._message, self.init_modes, self.init_split)
         return [
-            ArmJob(self.codebook, e, p, est, w, self.steps, self.seed, self.iterations, *extra)
+            ArmJob(self.codebook, e, p, est, w, self.steps, self.seed, self.iterations, *extra, hold=self.hold)
             for e in range(self.episodes)
             for w in self.worlds
             for est in self.estimators
@@ -195,6 +207,7 @@ class ArmJob:
     executions_per_symbol: int = 1
     init_modes: int = DEFAULT_INIT_MODES
     init_split: int = DEFAULT_INIT_SPLIT
+    hold: bool = False
 
     @property
     def key(self) -> ResultKey:
@@ -275,7 +288,7 @@ def run_arm_episode(job: ArmJob) -> dict[str, Any]:
             res = message_episode(
                 cb, message, world=job.world, policy=job.policy, estimator=job.estimator,
                 executions_per_symbol=job.executions_per_symbol, seed=seed_sequence(job.seed, job.episode),
-                params=params,
+                params=params, hold=job.hold,
             )  # fmt: skip
     except (InputError, RuntimeError, np.linalg.LinAlgError) as err:
         # A failed initialisation, or a numerical failure of an estimator: recorded (and counted

@@ -57,6 +57,7 @@ from fg_motioncomm.models.camera import Camera
 from fg_motioncomm.planners.base import PlanInfo, Policy
 from fg_motioncomm.running.receiver import Receiver, make_receiver_policy
 from fg_motioncomm.running.verdict import check_threshold
+from fg_motioncomm.scenario import MESSAGE_HOLD
 
 if TYPE_CHECKING:
     from fg_motioncomm.estimators.isam2 import ISAM2Settings
@@ -437,6 +438,12 @@ class MessageReceiver:
         (:func:`lookback_prior`); it is decided, late, when its class probability given all views
         so far exceeds the threshold (its decision's ``step`` then exceeds its ``steps``).
         ``False``: an erasure is final at the symbol's end (:func:`next_symbol_prior`).
+    hold : bool
+        ``True``: the receiver holds still through every symbol after the first (:meth:`plan`
+        returns no control without asking the policy, and the steps are predicted with the
+        hold's noise, :func:`~fg_motioncomm.running.receiver.hold_noise` of ``Q_hold``), as it
+        does in the stationary execution. ``False``: the policy moves it throughout. Default
+        :data:`~fg_motioncomm.scenario.MESSAGE_HOLD`.
     **receiver_options
         ``Q``, ``R``, ``estimator``, ``params``, ``isam2_settings``, ``init_modes``, ``init_split``,
         ``init_tilt_std`` of :class:`Receiver`.
@@ -464,10 +471,12 @@ class MessageReceiver:
         threshold: float = DECISION_THRESHOLD,
         prior: GaussianMixtureBelief | None = None,
         lookback: bool = True,
+        hold: bool = MESSAGE_HOLD,
         **receiver_options: object,
     ) -> None:
         self.codebook = codebook
         self.lookback = bool(lookback)
+        self.hold = bool(hold)
         self.camera = camera
         self.executions_per_symbol = check_executions_per_symbol(executions_per_symbol)
         if symbols is not None and (isinstance(symbols, bool) or int(symbols) < 1):
@@ -511,9 +520,20 @@ class MessageReceiver:
         return b
 
     def plan(self) -> Array:
-        """The control to apply next, planned on the current symbol's belief (:meth:`Receiver.plan`)."""
+        """The control to apply next, planned on the current symbol's belief (:meth:`Receiver.plan`).
+
+        While :attr:`holding`, no control (zeros) and a ``"hold"`` plan record, without the policy.
+        """
         self._check_open()
+        if self.holding:
+            self._rx.last_plan = PlanInfo("hold", -1)
+            return np.zeros(6)
         return self._rx.plan()
+
+    @property
+    def holding(self) -> bool:
+        """Whether the next step is held: ``hold`` and the current symbol is not the first."""
+        return self.hold and len(self.symbols) >= 1
 
     def step(self, u: ArrayLike, z: ArrayLike | None) -> GaussianMixtureBelief:
         """Apply ``u``, take ``z`` (:meth:`Receiver.step`); at a symbol's last step, close it and start the next.
@@ -532,7 +552,7 @@ class MessageReceiver:
         """
         self._check_open()
         offset = self._first_step
-        b = self._rx.step(u, z)
+        b = self._rx.step(u, z, hold=self.holding)
         self._check_decision(b)
         self._check_lookback(b)
         if self._rx.k == self.steps_per_symbol:
@@ -776,6 +796,7 @@ def run_message(
     isam2_settings: ISAM2Settings | None = None,
     params: DPWParams | None = None,
     lookback: bool = True,
+    hold: bool = MESSAGE_HOLD,
     on_init: Callable[[GaussianMixtureBelief], None] | None = None,
     on_step: Callable[[StepRecord], None] | None = None,
     on_symbol: Callable[[SymbolDecoding], None] | None = None,
@@ -802,6 +823,9 @@ def run_message(
         Pose modes carried across a boundary.
     lookback : bool
         Erased symbols stay open to later evidence (:class:`MessageReceiver`).
+    hold : bool
+        The receiver holds still through the symbols after the first (:class:`MessageReceiver`;
+        the world's ``hold``); recorded as ``schedule.hold``.
     on_symbol : callable, optional
         Called with each :class:`SymbolDecoding` as soon as the symbol is closed, and again when an
         erased symbol is decided later (then its decision's ``step`` exceeds its ``steps``).
@@ -829,7 +853,7 @@ def run_message(
     rx = MessageReceiver(
         codebook, world.camera, executions_per_symbol=R_exec, symbols=len(msg), max_modes=max_modes, policy=policy,
         rng=np.random.default_rng(seed_sequence(seed, 1)), threshold=threshold, Q=Q, R=R, estimator=estimator,
-        isam2_settings=isam2_settings, Q_hold=getattr(world, "Q_hold", None), lookback=lookback,
+        isam2_settings=isam2_settings, Q_hold=getattr(world, "Q_hold", None), lookback=lookback, hold=hold,
     )  # fmt: skip
     for z in init_obs:
         rx.observe_stationary(z)
@@ -841,8 +865,10 @@ def run_message(
         on_init(rx.belief)
     K = len(msg) * R_exec * codebook.n
     for k in range(K):
+        held = rx.holding
         u = rx.plan()
-        z = world.step(u, np.random.default_rng(seed_sequence(seed, 0, k + 1)))
+        world_rng = np.random.default_rng(seed_sequence(seed, 0, k + 1))
+        z = world.hold(world_rng) if held else world.step(u, world_rng)
         closed = len(rx.symbols)
         before = [s.decision for s in rx.symbols]
         b = rx.step(u, z)
@@ -866,7 +892,7 @@ def run_message(
         observations=tuple(r.z for r in records),
         truth_class=names[msg[0]],
         truth_states=np.array(states),
-        schedule=Schedule(R_exec, len(msg)),
+        schedule=Schedule(R_exec, len(msg), hold=bool(hold)),
         truth_message=tuple(names[c] for c in msg),
     )
     return MessageResult(log, msg, list(rx.symbols), beliefs, records, policy.name, rx.estimator, rx.restarts)
@@ -953,6 +979,7 @@ def replay_message(
         log.codebook, log.camera, executions_per_symbol=log.schedule.executions_per_symbol,
         symbols=log.schedule.symbols, max_modes=max_modes, policy=None, threshold=threshold, prior=start, Q=log.Q,
         R=log.R, estimator=estimator, isam2_settings=isam2_settings, Q_hold=log.Q_hold, lookback=lookback,
+        hold=log.schedule.hold,
     )  # fmt: skip
     beliefs = [rx.belief]
     if on_step is not None:

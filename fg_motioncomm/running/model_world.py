@@ -101,6 +101,23 @@ class ModelWorld:
         self.k += 1
         return sample_observation(s, self.camera, self.R, rng)
 
+    def hold(self, rng: np.random.Generator) -> Array | None:
+        """The receiver holds still for one step while the sender flies its segment; then observe.
+
+        The receiver's pose stays exactly where it is (the model world holds exactly, as in the
+        stationary execution); the sender moves with its ``Q_x`` noise.
+        """
+        if self.message is None:
+            d = sender_displacement(self.waypoints, self.k)[self.true_class]
+        else:
+            via = message_via(self.waypoints, self.message, self.steps_per_symbol, self.k)
+            d = via[-1] - via[0]
+        s = self.state.copy()
+        s[6:9] = s[6:9] + d + rng.multivariate_normal(np.zeros(3), np.asarray(self.Q, dtype=float)[6:9, 6:9])
+        self.state = s
+        self.k += 1
+        return sample_observation(s, self.camera, self.R, rng)
+
     def true_state(self) -> Array:
         """Current true state ``(omega, t, x)``, shape (9,)."""
         return self.state.copy()

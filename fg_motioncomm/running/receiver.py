@@ -50,6 +50,24 @@ if TYPE_CHECKING:
     from fg_motioncomm.planners import DPWParams
 
 
+#: Variance floor (rad^2, m^2) of a held step's receiver noise: a receiver that holds exactly
+#: (``Q_hold`` ``None``) is predicted with 1 mrad and 1 mm standard deviations, which keeps the
+#: iSAM2 motion factor's covariance invertible and changes nothing measurable.
+HOLD_NOISE_FLOOR = 1e-6
+
+
+def hold_noise(Q_hold: ArrayLike | None) -> Array:
+    """The receiver's process noise (6, 6) over one step it holds (rad^2, m^2).
+
+    ``Q_hold = (W, J)`` (``noise.Q_hold``): the hover's random walk per step ``W`` and its
+    independent error at each capture ``J`` give a step-to-step pose change of variance
+    ``W + 2 J``; ``None`` (holds exactly) gives 0. :data:`HOLD_NOISE_FLOOR` is added on the
+    diagonal either way.
+    """
+    P = np.zeros((6, 6)) if Q_hold is None else np.asarray(Q_hold, dtype=float)[0] + 2.0 * np.asarray(Q_hold)[1]
+    return P + HOLD_NOISE_FLOOR * np.eye(6)
+
+
 @dataclass(frozen=True)
 class Estimate:
     """The receiver's estimate: the most probable component of the most probable class.
@@ -206,6 +224,7 @@ class Receiver:
         self.rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
         self._views: list[Array | None] = []
         self._controls: list[Array] = []
+        self._any_hold = False  # a step was held: its log needs the message schedule that says so
         self._observations: list[Array | None] = []
         self._estimator: Estimator | None = None
         self._header: EpisodeLog | None = None
@@ -293,7 +312,7 @@ class Receiver:
         self.last_plan = info
         return np.asarray(u, dtype=float)
 
-    def step(self, u: ArrayLike, z: ArrayLike | None) -> GaussianMixtureBelief:
+    def step(self, u: ArrayLike, z: ArrayLike | None, hold: bool = False) -> GaussianMixtureBelief:
         """Apply control ``u``, then take the observation ``z`` seen after it (Sec. II-B).
 
         Parameters
@@ -303,6 +322,10 @@ class Receiver:
             ``Exp(omega') = Exp(omega) Exp(u_rot)``.
         z : array-like, shape (2,), or None
             The sender's pixel after the move (px), ``None`` when not seen.
+        hold : bool
+            The receiver held still for this step (``u`` must be zero), as in the stationary
+            execution: the estimator predicts it with :func:`hold_noise` of ``Q_hold`` instead of
+            ``Q``'s receiver block.
 
         Returns
         -------
@@ -324,8 +347,10 @@ class Receiver:
                 raise InputError(f"z: expected None or 2 finite numbers (px), got {np.asarray(z).tolist()!r}")
             if not (0.0 <= zz[0] < self.camera.width and 0.0 <= zz[1] < self.camera.height):
                 raise InputError(f"z: {zz.tolist()} is outside the {self.camera.width} x {self.camera.height} image")
+        if hold and np.any(u_arr != 0.0):
+            raise InputError(f"u: a held step has no control, got {u_arr.tolist()!r}")
         t0 = time.perf_counter()
-        b = est.step(u, z)
+        b = est.step(u, z, hold_noise(self.Q_hold)) if hold else est.step(u, z)
         if self.mixture is not None:
             managed, origin = manage_mixture(b, np.asarray(self.codebook.waypoints), self.camera, self.R, self.mixture)
             if not np.array_equal(origin, np.arange(b.n_hypotheses)):
@@ -334,6 +359,7 @@ class Receiver:
         self.last_step_seconds = time.perf_counter() - t0
         self._controls.append(u_arr)
         self._observations.append(z)
+        self._any_hold |= bool(hold)
         self._update_decision(b)
         return b
 
@@ -440,9 +466,12 @@ class Receiver:
         Raises
         ------
         InputError
-            Not initialised, or started from a prior with several components per class.
+            Not initialised, started from a prior with several components per class, or a step
+            was held (only a message log's ``schedule.hold`` records that).
         """
         self._require()
+        if self._any_hold:
+            raise InputError("log: a step was held; a held step is recorded only by a message log (schedule.hold)")
         h = self._header
         return EpisodeLog(
             codebook=self.codebook,

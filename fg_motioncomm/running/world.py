@@ -49,6 +49,9 @@ class World(Protocol):
     def step(self, u: ArrayLike, rng: np.random.Generator) -> Array | None:
         """Apply control ``u`` (6,) for one step; return the observation taken after it."""
 
+    def hold(self, rng: np.random.Generator) -> Array | None:
+        """The receiver holds still for one step (no control, the hover's noise); return the observation."""
+
     def true_state(self) -> Array:
         """The current true joint state ``(omega, t, x)``, shape (9,)."""
 
