@@ -26,9 +26,9 @@ INIT_SIGMA = 100.0
 #: inverse-gamma factor. ``None`` would be the paper's Gaussian eq. 15 (``docs/estimators.md``
 #: measures both).
 INNOVATION_DOF = 4.0
-#: Whether a message's receiver holds still through the symbols after the first (``--hold``,
-#: ``running.message.MessageReceiver``), as it does in the stationary execution, instead of
-#: moving by its policy (``docs/messages.md`` measures both).
+#: Whether a message's receiver holds still through the whole message after the stationary
+#: execution (``--hold``, ``running.message.MessageReceiver``), instead of moving by its policy
+#: (``docs/messages.md`` measures both).
 MESSAGE_HOLD = False
 #: The start's components per class (local minima of eq. 21, ``estimators.init.fit_pose_modes``)
 #: and how often each is split along its most informative direction

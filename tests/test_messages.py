@@ -488,10 +488,10 @@ def _later_symbols(hold: bool, episodes: int) -> tuple[int, int, int]:
 def test_holding_decodes_the_paper_codebook_s_later_symbols_that_moving_erases() -> None:
     """The paper's look-alike ellipses in the model world: a later symbol flown once from a shared
     pose carries 0.2-0.9 nats when the receiver moves, 14-24 when it holds
-    (``examples/held_symbol_evidence.py``). Here 6 episodes, 18 later symbols: measured 11 right,
-    1 wrong holding and none decided moving; the bounds leave room for other seeds."""
+    (``examples/held_symbol_evidence.py``). Here 6 episodes, 18 later symbols: measured 18 right
+    holding and none decided moving; the bounds leave room for other seeds."""
     right, wrong, _ = _later_symbols(hold=True, episodes=6)
-    assert right >= 8 and wrong <= 2
+    assert right >= 14 and wrong <= 1
     right_moving, wrong_moving, _ = _later_symbols(hold=False, episodes=6)
     assert right_moving + wrong_moving <= 2
 
@@ -502,7 +502,7 @@ def test_replay_of_a_held_message_reproduces_it(tmp_path: Path) -> None:
 
     cb = load_codebook("paper")
     r = message_episode(cb, (1, 2, 0), hold=True, seed=5)
-    assert np.all(r.log.controls[cb.n :] == 0.0) and np.any(r.log.controls[: cb.n] != 0.0)
+    assert np.all(r.log.controls == 0.0)  # every step after the stationary execution held
     save_episode(r.log, tmp_path / "h.json")
     d = json.loads((tmp_path / "h.json").read_text())
     assert d["schedule"] == {"executions_per_symbol": 1, "symbols": 3, "hold": True}

@@ -63,8 +63,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--hold",
         action=argparse.BooleanOptionalAction,
         default=None,
-        help="in a message run, the receiver holds still through the symbols after the first "
-        f"(default: {'--hold' if MESSAGE_HOLD else '--no-hold'})",
+        help="in a message run, the receiver holds still through the whole message, as in the stationary "
+        f"execution (default: {'--hold' if MESSAGE_HOLD else '--no-hold'})",
     )
     p.add_argument(
         "--init-modes", type=int, default=None,

@@ -36,7 +36,7 @@ def add_message_options(p: argparse.ArgumentParser) -> None:
         "--hold",
         action=argparse.BooleanOptionalAction,
         default=None,
-        help=f"the receiver holds still through the symbols after the first, as in the stationary execution "
+        help=f"the receiver holds still through the whole message, as in the stationary execution "
         f"(docs/messages.md) (default: {'--hold' if MESSAGE_HOLD else '--no-hold'})",
     )
 

@@ -18,7 +18,7 @@ Readings of points the spec leaves open, chosen here:
   (a recording may stop early). ``truth.message`` (optional, needs ``schedule``) lists the ``L``
   classes sent; ``truth.class`` is then its first. Logs without them are single-class episodes.
   ``schedule.hold`` (optional boolean, default ``false``): the receiver held still, with no
-  control, through every step of every symbol after the first (``docs/messages.md``); its
+  control, through every step of the message (``docs/messages.md``); its
   estimators predicted those steps with the hold's noise (``noise.Q_hold``, or exactly).
 - ``noise.Q_hold`` (optional, ``{"walk": [[6x6]], "jitter": [[6x6]]}``, rad^2 and m^2) says how the
   receiver moved while it held during the stationary execution: a random walk of ``walk`` per
@@ -89,7 +89,7 @@ class Schedule:
     symbols : int
         ``L >= 1``: symbols of the message.
     hold : bool
-        The receiver held still through the symbols after the first (no control).
+        The receiver held still through every step (no control).
     """
 
     executions_per_symbol: int
@@ -107,10 +107,6 @@ class Schedule:
     def steps_per_symbol(self, n: int) -> int:
         """``R n``: steps per symbol for a codebook with ``n + 1`` waypoints per class."""
         return int(self.executions_per_symbol) * int(n)
-
-    def held(self, step: int, n: int) -> bool:
-        """Whether step ``step`` (1-based, of the log) was held: a step of a symbol after the first."""
-        return bool(self.hold) and step > self.steps_per_symbol(n)
 
     def to_dict(self) -> dict[str, int | bool]:
         """The ``schedule`` object of the log (``hold`` only when true: older logs read the same)."""

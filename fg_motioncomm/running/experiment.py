@@ -77,7 +77,7 @@ class ExperimentConfig:
     executions_per_symbol : int
         ``R`` of a message run.
     hold : bool
-        In a message run, the receiver holds still through the symbols after the first
+        In a message run, the receiver holds still through the whole message
         (:class:`~fg_motioncomm.running.message.MessageReceiver`); default
         ``scenario.MESSAGE_HOLD`` for a message run; stored only when true (a stored
         ``experiment.json`` without it did not hold).
@@ -124,7 +124,7 @@ class ExperimentConfig:
             if self.steps != L * R * self.codebook.n:
                 raise InputError(f"steps: a message run has L R n = {L * R * self.codebook.n} steps, got {self.steps}")
         elif self.hold:
-            raise InputError("hold: holds only the symbols of a message after the first; give message_length")
+            raise InputError("hold: holds the receiver through a message; give message_length")
 
     def to_dict(self) -> dict[str, Any]:
         """Settings as stored in ``experiment.json`` (without its ``format`` tag)."""

@@ -439,11 +439,11 @@ class MessageReceiver:
         so far exceeds the threshold (its decision's ``step`` then exceeds its ``steps``).
         ``False``: an erasure is final at the symbol's end (:func:`next_symbol_prior`).
     hold : bool
-        ``True``: the receiver holds still through every symbol after the first (:meth:`plan`
-        returns no control without asking the policy, and the steps are predicted with the
-        hold's noise, :func:`~fg_motioncomm.running.receiver.hold_noise` of ``Q_hold``), as it
-        does in the stationary execution. ``False``: the policy moves it throughout. Default
-        :data:`~fg_motioncomm.scenario.MESSAGE_HOLD`.
+        ``True``: after the stationary execution the receiver holds still through the whole
+        message, where the stationary execution saw the sender (:meth:`plan` returns no control
+        without asking the policy, and the steps are predicted with the hold's noise,
+        :func:`~fg_motioncomm.running.receiver.hold_noise` of ``Q_hold``). ``False``: the policy
+        moves it throughout. Default :data:`~fg_motioncomm.scenario.MESSAGE_HOLD`.
     **receiver_options
         ``Q``, ``R``, ``estimator``, ``params``, ``isam2_settings``, ``init_modes``, ``init_split``,
         ``init_tilt_std`` of :class:`Receiver`.
@@ -532,8 +532,8 @@ class MessageReceiver:
 
     @property
     def holding(self) -> bool:
-        """Whether the next step is held: ``hold`` and the current symbol is not the first."""
-        return self.hold and len(self.symbols) >= 1
+        """Whether the next step is held (every step, with ``hold``)."""
+        return self.hold
 
     def step(self, u: ArrayLike, z: ArrayLike | None) -> GaussianMixtureBelief:
         """Apply ``u``, take ``z`` (:meth:`Receiver.step`); at a symbol's last step, close it and start the next.
@@ -824,8 +824,8 @@ def run_message(
     lookback : bool
         Erased symbols stay open to later evidence (:class:`MessageReceiver`).
     hold : bool
-        The receiver holds still through the symbols after the first (:class:`MessageReceiver`;
-        the world's ``hold``); recorded as ``schedule.hold``.
+        The receiver holds still through the whole message (:class:`MessageReceiver`; the
+        world's ``hold``); recorded as ``schedule.hold``.
     on_symbol : callable, optional
         Called with each :class:`SymbolDecoding` as soon as the symbol is closed, and again when an
         erased symbol is decided later (then its decision's ``step`` exceeds its ``steps``).
