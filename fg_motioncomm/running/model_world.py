@@ -90,12 +90,8 @@ class ModelWorld:
 
     def step(self, u: ArrayLike, rng: np.random.Generator) -> Array | None:
         """Apply ``u`` with process noise, then observe (the step order of Sec. II-B)."""
-        if self.message is None:
-            d = sender_displacement(self.waypoints, self.k)[self.true_class]
-        else:
-            via = message_via(self.waypoints, self.message, self.steps_per_symbol, self.k)
-            d = via[-1] - via[0]
-        s = transition(self.state, u, d) + rng.multivariate_normal(np.zeros(9), np.asarray(self.Q, dtype=float))
+        noise = rng.multivariate_normal(np.zeros(9), np.asarray(self.Q, dtype=float))
+        s = transition(self.state, u, self._displacement()) + noise
         s[0:3] = wrap_rotvec(s[0:3])[0]
         self.state = s
         self.k += 1
@@ -107,16 +103,19 @@ class ModelWorld:
         The receiver's pose stays exactly where it is (the model world holds exactly, as in the
         stationary execution); the sender moves with its ``Q_x`` noise.
         """
-        if self.message is None:
-            d = sender_displacement(self.waypoints, self.k)[self.true_class]
-        else:
-            via = message_via(self.waypoints, self.message, self.steps_per_symbol, self.k)
-            d = via[-1] - via[0]
         s = self.state.copy()
-        s[6:9] = s[6:9] + d + rng.multivariate_normal(np.zeros(3), np.asarray(self.Q, dtype=float)[6:9, 6:9])
+        noise = rng.multivariate_normal(np.zeros(3), np.asarray(self.Q, dtype=float)[6:9, 6:9])
+        s[6:9] = s[6:9] + self._displacement() + noise
         self.state = s
         self.k += 1
         return sample_observation(s, self.camera, self.R, rng)
+
+    def _displacement(self) -> Array:
+        """The sender's displacement over step ``k + 1`` (3,) (m): its class's, or the message's."""
+        if self.message is None:
+            return sender_displacement(self.waypoints, self.k)[self.true_class]
+        via = message_via(self.waypoints, self.message, self.steps_per_symbol, self.k)
+        return via[-1] - via[0]
 
     def true_state(self) -> Array:
         """Current true state ``(omega, t, x)``, shape (9,)."""
