@@ -522,18 +522,13 @@ class MessageReceiver:
     def plan(self) -> Array:
         """The control to apply next, planned on the current symbol's belief (:meth:`Receiver.plan`).
 
-        While :attr:`holding`, no control (zeros) and a ``"hold"`` plan record, without the policy.
+        With :attr:`hold`, no control (zeros) and a ``"hold"`` plan record, without the policy.
         """
         self._check_open()
-        if self.holding:
+        if self.hold:
             self._rx.last_plan = PlanInfo("hold", -1)
             return np.zeros(6)
         return self._rx.plan()
-
-    @property
-    def holding(self) -> bool:
-        """Whether the next step is held (every step, with ``hold``)."""
-        return self.hold
 
     def step(self, u: ArrayLike, z: ArrayLike | None) -> GaussianMixtureBelief:
         """Apply ``u``, take ``z`` (:meth:`Receiver.step`); at a symbol's last step, close it and start the next.
@@ -552,7 +547,7 @@ class MessageReceiver:
         """
         self._check_open()
         offset = self._first_step
-        b = self._rx.step(u, z, hold=self.holding)
+        b = self._rx.step(u, z, hold=self.hold)
         self._check_decision(b)
         self._check_lookback(b)
         if self._rx.k == self.steps_per_symbol:
@@ -865,10 +860,9 @@ def run_message(
         on_init(rx.belief)
     K = len(msg) * R_exec * codebook.n
     for k in range(K):
-        held = rx.holding
         u = rx.plan()
         world_rng = np.random.default_rng(seed_sequence(seed, 0, k + 1))
-        z = world.hold(world_rng) if held else world.step(u, world_rng)
+        z = world.hold(world_rng) if rx.hold else world.step(u, world_rng)
         closed = len(rx.symbols)
         before = [s.decision for s in rx.symbols]
         b = rx.step(u, z)

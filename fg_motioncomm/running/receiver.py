@@ -64,8 +64,10 @@ def hold_noise(Q_hold: ArrayLike | None) -> Array:
     ``W + 2 J``; ``None`` (holds exactly) gives 0. :data:`HOLD_NOISE_FLOOR` is added on the
     diagonal either way.
     """
-    P = np.zeros((6, 6)) if Q_hold is None else np.asarray(Q_hold, dtype=float)[0] + 2.0 * np.asarray(Q_hold)[1]
-    return P + HOLD_NOISE_FLOOR * np.eye(6)
+    if Q_hold is None:
+        return HOLD_NOISE_FLOOR * np.eye(6)
+    walk, jitter = np.asarray(Q_hold, dtype=float)
+    return walk + 2.0 * jitter + HOLD_NOISE_FLOOR * np.eye(6)
 
 
 @dataclass(frozen=True)
