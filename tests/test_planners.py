@@ -521,3 +521,106 @@ def test_planners_import_one_way() -> None:
     )
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stdout + res.stderr
+
+
+# ------------------------------------------------------------------------------ the hold action
+
+#: A hover far steadier than the paper's motion noise (rad^2, m^2).
+STEADY = np.diag([1e-6, 1e-6, 1e-5, 1e-5, 1e-5, 1e-6])
+
+
+def _hold_mdp(ekf: MultiHypothesisEKF, noise: np.ndarray, backend: str = "numba") -> BeliefMDP:
+    from fg_motioncomm.planners import with_hold
+
+    table, row = with_hold()
+    return BeliefMDP(ekf, table, hold_action=row, hold_noise=noise, backend=backend)
+
+
+def test_with_hold_appends_a_zero_row_after_the_paper_s_moves() -> None:
+    from fg_motioncomm.planners import with_hold
+
+    table, row = with_hold()
+    assert table.shape == (36, 6) and row == 35
+    assert np.array_equal(table[:35], paper_actions()) and np.all(table[35] == 0.0)
+
+
+def test_the_hold_action_is_predicted_with_the_hover_s_noise_and_a_move_with_q(ekf, beliefs) -> None:
+    """The compiled prediction of the hold row equals the numpy EKF's prediction with the hover's
+    receiver noise; every move (the zero move too) keeps ``Q``."""
+    from fg_motioncomm.estimators.ekf import step_noise
+
+    mdp = _hold_mdp(ekf, STEADY)
+    zero_move = int(np.flatnonzero(~paper_actions().any(axis=1))[0])
+    for b in beliefs[:4]:
+        for a, noise in ((mdp.hold_action, STEADY), (zero_move, None), (3, None)):
+            store = mdp.new_store(2)
+            mdp.load(store, 0, b)
+            _kernels.belief_step(mdp.model_tuple(), store, 0, a, 1, 0.5, 0.1, -0.2)
+            want = ekf.predict(b, mdp.actions[a], noise)
+            np.testing.assert_allclose(store.pred_cov, want.cov, rtol=1e-10, atol=1e-12)
+            np.testing.assert_allclose(store.pred_mean, want.mean, rtol=1e-10, atol=1e-12)
+    assert np.allclose(mdp.model_tuple().Q[mdp.hold_action], step_noise(ekf.Q, STEADY))
+    assert np.array_equal(mdp.model_tuple().Q[zero_move], ekf.Q)
+
+
+def test_the_hold_transition_s_compiled_and_numpy_twins_agree(ekf, beliefs) -> None:
+    fast, slow = _hold_mdp(ekf, STEADY), _hold_mdp(ekf, STEADY, backend="numpy")
+    for b in beliefs[:4]:
+        t1 = fast.transition(b, fast.hold_action, 0.3, [0.4, -1.1])
+        t2 = slow.transition(b, slow.hold_action, 0.3, [0.4, -1.1])
+        assert t1.observed == t2.observed
+        np.testing.assert_allclose(t1.belief.cov, t2.belief.cov, rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(t1.belief.log_weights, t2.belief.log_weights, rtol=1e-10, atol=1e-10)
+        assert t1.reward == pytest.approx(t2.reward, rel=1e-9, abs=1e-12)
+
+
+def test_holding_is_worth_more_than_the_zero_move_when_the_hover_is_steadier_and_less_when_wilder(
+    ekf, beliefs
+) -> None:
+    """The value of the hold follows its noise: the same beliefs and the same random numbers, the
+    hold against the zero move (the same control, ``Q``'s noise). Over the recorded beliefs and 200
+    draws each, a hover 100 x steadier than ``Q``'s receiver block gains more entropy reduction
+    (eq. 27) than the zero move, and one 100 x wilder less."""
+    zero_move = int(np.flatnonzero(~paper_actions().any(axis=1))[0])
+    rng = np.random.default_rng(0)
+    draws = [(float(rng.random()), rng.standard_normal(2)) for _ in range(200)]
+    gain = {}
+    for name, noise in (("steady", STEADY), ("wild", 100.0 * ekf.Q[:6, :6])):
+        mdp = _hold_mdp(ekf, noise)
+        diff = [
+            mdp.transition(b, mdp.hold_action, u, z).reward - mdp.transition(b, zero_move, u, z).reward
+            for b in beliefs
+            for u, z in draws
+        ]
+        gain[name] = (float(np.mean(diff)), float(np.std(diff) / math.sqrt(len(diff))))
+    assert gain["steady"][0] > 3.0 * gain["steady"][1], gain
+    assert gain["wild"][0] < -3.0 * gain["wild"][1], gain
+
+
+def test_random_and_stay_only_move_on_an_mdp_with_a_hold(ekf) -> None:
+    mdp = _hold_mdp(ekf, STEADY)
+    assert mdp.moves.shape == (35, 6) and np.array_equal(mdp.moves, paper_actions())
+    assert make_policy("random", mdp).actions.shape == (35, 6)
+    stay = make_policy("stay", mdp)
+    assert stay.action_index == int(np.flatnonzero(~paper_actions().any(axis=1))[0])  # the zero move, not the hold
+    rng = np.random.default_rng(0)
+    b = GaussianMixtureBelief.from_weights(np.zeros((3, 9)), np.tile(np.eye(9), (3, 1, 1)), [1 / 3] * 3, 0)
+    for name in ("random", "stay"):
+        assert not any(make_policy(name, mdp).plan(b, rng)[1].hold for _ in range(50))
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"hold_action": 3}, "hold_action: expected a zero row in 0..35, got 3"),
+        ({"hold_action": 35}, "hold_noise: required with hold_action"),
+        ({"hold_action": 35, "hold_noise": -STEADY}, "hold_noise: not positive definite"),
+        ({"hold_action": 35, "hold_noise": np.eye(5)}, r"hold_noise: expected a finite symmetric \(6, 6\) matrix"),
+        ({"hold_noise": STEADY}, "hold_noise: given without hold_action"),
+    ],
+)
+def test_a_bad_hold_is_refused_in_one_line(ekf, kwargs, message) -> None:
+    from fg_motioncomm.planners import with_hold
+
+    with pytest.raises(ValueError, match=message):
+        BeliefMDP(ekf, with_hold()[0], **kwargs)

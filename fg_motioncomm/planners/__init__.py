@@ -8,7 +8,7 @@ and Algorithm 2 has a numpy twin (``BeliefMDP(..., backend="numpy")``).
 
 from __future__ import annotations
 
-from fg_motioncomm.planners.base import PlanInfo, Policy
+from fg_motioncomm.planners.base import PlanInfo, Policy, with_hold
 from fg_motioncomm.planners.belief_mdp import BeliefMDP, Transition
 from fg_motioncomm.planners.greedy import GreedyPlanner
 from fg_motioncomm.planners.mcts_dpw import DPWParams, DPWTree, MCTSDPWPlanner
@@ -30,6 +30,7 @@ __all__ = [
     "StayPolicy",
     "Transition",
     "make_policy",
+    "with_hold",
 ]
 
 
@@ -60,8 +61,8 @@ def make_policy(
         return MCTSDPWPlanner(mdp, params)
     if name == "greedy":
         return GreedyPlanner(mdp, samples_per_action)
-    if name == "random":
-        return RandomPolicy(mdp.actions)
+    if name == "random":  # the hold is a choice of the searches; these two only move
+        return RandomPolicy(mdp.moves)
     if name == "stay":
-        return StayPolicy(mdp.actions)
+        return StayPolicy(mdp.moves)
     raise ValueError(f"policy: unknown policy {name!r} (choose from {', '.join(POLICIES)})")

@@ -53,7 +53,7 @@ class BeliefModel(NamedTuple):
 
     actions: np.ndarray  #: (A, 6) control table ``u = (u_rot, u_trans)`` (rad, m)
     disp: np.ndarray  #: (n + 1, M, 3) sender displacement per schedule position ``j(k)`` (m)
-    Q: np.ndarray  #: (9, 9) process noise
+    Q: np.ndarray  #: (A, 9, 9) process noise per action (a hold's receiver block is the hover's)
     K: np.ndarray  #: (3, 3) camera intrinsics (px)
     R_cb: np.ndarray  #: (3, 3) camera orientation in the body frame
     t_cb: np.ndarray  #: (3,) camera position in the body frame (m)
@@ -160,7 +160,8 @@ def reward_kernel(h: float, h_next: float, floor: float) -> float:
 def belief_step(model, store, parent: int, a: int, child: int, u_hyp: float, n0: float, n1: float) -> float:
     """Algorithm 2: sample ``b'`` from ``b`` (store slot ``parent``) under action ``a``, into slot ``child``.
 
-    1. Predict every hypothesis (Algorithm 1, lines 2-6).
+    1. Predict every hypothesis (Algorithm 1, lines 2-6) with action ``a``'s process noise
+       ``Q[a]`` (``Q`` for every move; a hold's receiver block is the hover's).
     2. Sample ``z`` from the predicted mixture (eq. 25): hypothesis ``m`` is the first whose
        cumulative weight exceeds ``u_hyp``; ``z = z_hat_m + L_m (n0, n1)`` with ``L_m`` the
        lower Cholesky factor of ``H_m``.
@@ -198,7 +199,7 @@ def belief_step(model, store, parent: int, a: int, child: int, u_hyp: float, n0:
     k = ks[parent]
     j = 0 if k == 0 else (k - 1) % n + 1
     predict_kernel(
-        mean[parent], cov[parent], actions[a], disp[j], Q, K, R_cb, t_cb, R, pmean, pcov, z_hat, depth, G, Sz
+        mean[parent], cov[parent], actions[a], disp[j], Q[a], K, R_cb, t_cb, R, pmean, pcov, z_hat, depth, G, Sz
     )
     M = pmean.shape[0]
     lw = logw[parent]

@@ -43,6 +43,9 @@ class PlanInfo:
         Per-action value estimates (``nan`` for actions never tried).
     action_counts : ndarray, shape (A,), or None
         Per-action visit counts at the root (MCTS) or samples (greedy).
+    hold : bool
+        The chosen action is the MDP's hold (:attr:`BeliefMDP.hold_action`): the receiver is to
+        hover, not to move (its control is zero).
     """
 
     policy: str
@@ -54,6 +57,7 @@ class PlanInfo:
     tree_size: int = 0
     action_values: Array | None = None
     action_counts: Array | None = None
+    hold: bool = False
 
 
 @runtime_checkable
@@ -102,3 +106,26 @@ def action_table(actions: ArrayLike | None = None) -> Array:
     acts = np.ascontiguousarray(acts)
     acts.setflags(write=False)
     return acts
+
+
+def with_hold(actions: ArrayLike | None = None) -> tuple[Array, int]:
+    """A control table with a hold appended: ``actions`` and a zero row, and that row's index.
+
+    The hold is a row of its own even when ``actions`` has a zero control (the paper's table has
+    one): a zero *move* is flown with the motion's noise ``Q``, a hold with the hover's
+    (:class:`~.belief_mdp.BeliefMDP` ``hold_action``).
+
+    Parameters
+    ----------
+    actions : array-like, shape (A, 6), optional
+        The moves; default the paper's 35.
+
+    Returns
+    -------
+    table : ndarray, shape (A + 1, 6)
+        Read-only, as :func:`action_table`.
+    hold_action : int
+        ``A``.
+    """
+    moves = action_table(actions)
+    return action_table(np.vstack([moves, np.zeros((1, 6))])), int(moves.shape[0])

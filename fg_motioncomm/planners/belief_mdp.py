@@ -1,7 +1,9 @@
 """The belief-state MDP of Sec. V-A as a generative model: Algorithm 2 around the batched EKF.
 
 A state is a Gaussian-mixture belief (eq. 23), an action a row of the control table (the paper's
-35 lateral-step x yaw controls by default). :meth:`BeliefMDP.generate` samples ``(b', r)``:
+35 lateral-step x yaw controls by default, optionally with a *hold*: the receiver hovers, which is
+predicted with the hover's noise instead of ``Q``'s receiver block, so that the search can weigh
+holding still against moving; ``docs/planners.md``). :meth:`BeliefMDP.generate` samples ``(b', r)``:
 
 1. predict every hypothesis with Algorithm 1 (lines 2-6);
 2. sample ``z`` from the predicted mixture ``sum_m phi_m N(h(mu_bar_m), H_m)`` (eqs. 24-25);
@@ -30,7 +32,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from fg_motioncomm.belief import ENTROPY_FLOOR, GaussianMixtureBelief
-from fg_motioncomm.estimators.ekf import MultiHypothesisEKF, empty_prediction, kernel_dof
+from fg_motioncomm.estimators.ekf import MultiHypothesisEKF, empty_prediction, kernel_dof, step_noise
 from fg_motioncomm.geometry import Array
 from fg_motioncomm.planners import _kernels
 from fg_motioncomm.planners.base import action_table
@@ -81,6 +83,16 @@ class BeliefMDP:
         with the compiled :func:`._kernels.belief_step`, the searches' kernel; ``"numpy"`` with
         :func:`sample_transition`, the readable reference. The searches (MCTS, greedy) only run
         the compiled kernel and refuse a ``"numpy"`` MDP.
+    classes : tuple of int, optional
+        Class of each mixture component (set by :meth:`for_belief`; ``None``: one per class).
+    hold_action : int, optional
+        Row of ``actions`` that is a *hold* (a zero row, :func:`~.base.with_hold`): the receiver
+        hovers instead of moving, and that action is predicted with ``hold_noise`` as its
+        receiver block instead of ``Q``'s (the sender's block stays ``Q``'s). ``None`` (default):
+        every row is a move, predicted with ``Q`` as in the paper.
+    hold_noise : array-like, shape (6, 6), optional
+        The receiver's process noise over one held step (rad^2, m^2), symmetric positive
+        definite; required with ``hold_action``.
     """
 
     ekf: MultiHypothesisEKF
@@ -88,6 +100,8 @@ class BeliefMDP:
     entropy_floor: float = ENTROPY_FLOOR
     backend: str = "numba"
     classes: tuple[int, ...] | None = None
+    hold_action: int | None = None
+    hold_noise: Array | None = None
     _model: _kernels.BeliefModel = field(init=False, repr=False)
     _ekf_numpy: MultiHypothesisEKF | None = field(init=False, repr=False)
     _variants: dict = field(init=False, repr=False)
@@ -100,6 +114,25 @@ class BeliefMDP:
         if self.backend not in BACKENDS:
             raise ValueError(f"backend: expected 'numba' or 'numpy', got {self.backend!r}")
         ekf = self.ekf
+        Q_actions = np.repeat(np.asarray(ekf.Q, dtype=float)[None], acts.shape[0], axis=0)
+        if self.hold_action is not None:
+            h = self.hold_action
+            if isinstance(h, bool) or int(h) != h or not 0 <= int(h) < acts.shape[0] or np.any(acts[int(h)] != 0.0):
+                raise ValueError(f"hold_action: expected a zero row in 0..{acts.shape[0] - 1}, got {h!r}")
+            if self.hold_noise is None:
+                raise ValueError("hold_noise: required with hold_action (the receiver's noise over a held step)")
+            hold = np.array(self.hold_noise, dtype=float)
+            if hold.shape != (6, 6) or not np.all(np.isfinite(hold)) or not np.allclose(hold, hold.T):
+                raise ValueError(f"hold_noise: expected a finite symmetric (6, 6) matrix, got shape {hold.shape}")
+            smallest = float(np.linalg.eigvalsh(hold).min())
+            if smallest <= 0.0:
+                raise ValueError(f"hold_noise: not positive definite (smallest eigenvalue {smallest:.3g})")
+            hold.setflags(write=False)
+            object.__setattr__(self, "hold_action", int(h))
+            object.__setattr__(self, "hold_noise", hold)
+            Q_actions[int(h)] = step_noise(ekf.Q, hold)
+        elif self.hold_noise is not None:
+            raise ValueError("hold_noise: given without hold_action (which row of the table holds)")
         n = ekf.waypoints.shape[1] - 1
         disp = np.stack([ekf.displacement(j) for j in range(n + 1)])  # row j(k), (n + 1, M_classes, 3)
         M = ekf.n_hypotheses
@@ -114,7 +147,7 @@ class BeliefMDP:
         model = _kernels.BeliefModel(
             actions=acts,
             disp=disp,
-            Q=np.ascontiguousarray(ekf.Q),
+            Q=np.ascontiguousarray(Q_actions),
             K=np.ascontiguousarray(cam.K),
             R_cb=np.ascontiguousarray(cam.R_cb),
             t_cb=np.ascontiguousarray(cam.t_cb),
@@ -140,6 +173,13 @@ class BeliefMDP:
     def n_actions(self) -> int:
         """Number of actions ``A``."""
         return int(self.actions.shape[0])
+
+    @property
+    def moves(self) -> Array:
+        """The action table without its hold row (all of it when there is none), shape (A', 6)."""
+        if self.hold_action is None:
+            return self.actions
+        return np.delete(self.actions, self.hold_action, axis=0)
 
     @property
     def n_hypotheses(self) -> int:
@@ -227,7 +267,10 @@ class BeliefMDP:
         if self.backend == "numpy":
             if belief.n_hypotheses != mdp.n_hypotheses:
                 raise ValueError(f"belief: expected {mdp.n_hypotheses} hypotheses, got {belief.n_hypotheses}")
-            return sample_transition(self._ekf_numpy, belief, self.actions[a], float(u_hyp), n, self.entropy_floor)
+            noise = self.hold_noise if a == self.hold_action else None
+            return sample_transition(
+                self._ekf_numpy, belief, self.actions[a], float(u_hyp), n, self.entropy_floor, receiver_noise=noise
+            )
         store = mdp.new_store(2)
         mdp.load(store, 0, belief)
         r = _kernels.belief_step(mdp._model, store, 0, a, 1, float(u_hyp), float(n[0]), float(n[1]))
@@ -255,6 +298,7 @@ def sample_transition(
     u_hyp: float,
     normals: Array,
     entropy_floor: float = ENTROPY_FLOOR,
+    receiver_noise: Array | None = None,
 ) -> Transition:
     """Algorithm 2 with the numpy EKF: the readable twin of the compiled :func:`._kernels.belief_step`.
 
@@ -272,6 +316,9 @@ def sample_transition(
         Standard normals ``n`` of the pixel noise: ``z = h(mu_bar_m) + L_m n``, ``L_m L_m^T = H_m``.
     entropy_floor : float
         Floor (nats) of eq. 27.
+    receiver_noise : ndarray, shape (6, 6), optional
+        The receiver's process noise of this step in place of ``Q``'s receiver block (a held
+        step, :meth:`MultiHypothesisEKF.predict`).
 
     Returns
     -------
@@ -279,7 +326,7 @@ def sample_transition(
         ``b'``, the reward, whether ``z`` was observed, and ``z``.
     """
     # Line 1: mu_bar^(m) and H^(m) of every hypothesis (Algorithm 1, lines 2-6).
-    pred = ekf.predict(belief, u)
+    pred = ekf.predict(belief, u, receiver_noise)
     # Line 2, eq. 25: z ~ sum_m phi^(m) N(h(mu_bar^(m)), H^(m)), as m ~ phi, then z ~ N(h(mu_bar^(m)), H^(m)).
     m = min(int(np.searchsorted(np.cumsum(np.exp(belief.log_weights)), u_hyp, side="right")), belief.n_hypotheses - 1)
     z = None

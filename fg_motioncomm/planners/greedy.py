@@ -74,5 +74,6 @@ class GreedyPlanner:
             search_time_s=time.perf_counter() - t0,
             action_values=values,
             action_counts=np.full(self.mdp.n_actions, self.samples_per_action),
+            hold=a == self.mdp.hold_action,
         )
         return self.mdp.actions[a].copy(), info

@@ -274,6 +274,7 @@ class MCTSDPWPlanner:
             tree_size=self.tree.n_nodes,
             action_values=q,
             action_counts=n,
+            hold=a == self.mdp.hold_action,
         )
         return self.mdp.actions[a].copy(), info
 
