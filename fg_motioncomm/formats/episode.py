@@ -20,6 +20,8 @@ Readings of points the spec leaves open, chosen here:
   ``schedule.hold`` (optional boolean, default ``false``): the receiver held still, with no
   control, through every step of the message (``docs/messages.md``); its
   estimators predicted those steps with the hold's noise (``noise.Q_hold``, or exactly).
+  ``schedule.held`` (optional list of step indices, increasing; not with ``hold``): the steps at
+  which the receiver's planner chose to hold (zero control, predicted with the hold's noise).
 - ``noise.Q_hold`` (optional, ``{"walk": [[6x6]], "jitter": [[6x6]]}``, rad^2 and m^2) says how the
   receiver moved while it held during the stationary execution: a random walk of ``walk`` per
   period on ``(omega, t)`` and an independent pose error ``jitter`` at each capture: a hovering
@@ -90,11 +92,16 @@ class Schedule:
         ``L >= 1``: symbols of the message.
     hold : bool
         The receiver held still through every step (no control).
+    held : tuple of int
+        The steps (indices into ``steps``, increasing) at which the receiver held still because
+        its planner chose to (a hold action, ``docs/planners.md``); empty with ``hold``, which
+        says it of every step.
     """
 
     executions_per_symbol: int
     symbols: int
     hold: bool = False
+    held: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
         for name in ("executions_per_symbol", "symbols"):
@@ -103,19 +110,40 @@ class Schedule:
                 raise InputError(f"schedule.{name}: expected a positive integer, got {short_repr(value)}")
         if not isinstance(self.hold, bool | np.bool_):
             raise InputError(f"schedule.hold: expected true or false, got {short_repr(self.hold)}")
+        held = self.held
+        if not isinstance(held, list | tuple) or not all(
+            isinstance(k, int | np.integer) and not isinstance(k, bool) and k >= 0 for k in held
+        ):
+            raise InputError(f"schedule.held: expected a list of step indices (integers >= 0), got {short_repr(held)}")
+        held = tuple(int(k) for k in held)
+        for i in range(1, len(held)):
+            if held[i] <= held[i - 1]:
+                raise InputError(f"schedule.held[{i}]: {held[i]} does not come after {held[i - 1]} (increasing steps)")
+        if held and self.hold:
+            raise InputError("schedule.held: given with schedule.hold true, which already says every step was held")
+        object.__setattr__(self, "held", held)
+
+    def is_held(self, k: int) -> bool:
+        """Whether the receiver held still at step ``k`` (index into ``steps``)."""
+        return bool(self.hold) or int(k) in self.held
 
     def steps_per_symbol(self, n: int) -> int:
         """``R n``: steps per symbol for a codebook with ``n + 1`` waypoints per class."""
         return int(self.executions_per_symbol) * int(n)
 
-    def to_dict(self) -> dict[str, int | bool]:
-        """The ``schedule`` object of the log (``hold`` only when true: older logs read the same)."""
-        d: dict[str, int | bool] = {
+    def to_dict(self) -> dict[str, int | bool | list[int]]:
+        """The ``schedule`` object of the log (``hold`` only when true, ``held`` only when not empty).
+
+        Older logs therefore read the same.
+        """
+        d: dict[str, int | bool | list[int]] = {
             "executions_per_symbol": int(self.executions_per_symbol),
             "symbols": int(self.symbols),
         }
         if self.hold:
             d["hold"] = True
+        if self.held:
+            d["held"] = list(self.held)
         return d
 
 
@@ -252,6 +280,12 @@ class EpisodeLog:
                     f"steps: {K} steps are more than the schedule's {sched.symbols} symbols x "
                     f"{sched.steps_per_symbol(cb.n)} steps"
                 )
+            for i, k in enumerate(sched.held):
+                if k >= K:
+                    raise InputError(f"schedule.held[{i}]: step {k} is not in the log (steps 0..{K - 1})")
+                if np.any(self.controls[k] != 0.0):
+                    u = short_repr(self.controls[k].tolist())
+                    raise InputError(f"schedule.held[{i}]: step {k} has a control {u}; a held step has none")
         if self.truth_message is None:
             return
         if sched is None:
@@ -382,11 +416,12 @@ def episode_from_dict(d: Any) -> EpisodeLog:
     schedule = None
     if "schedule" in d:
         sd = expect_object(d["schedule"], "schedule")
-        check_keys(sd, "schedule", ("executions_per_symbol", "symbols"), ("hold",))
+        check_keys(sd, "schedule", ("executions_per_symbol", "symbols"), ("hold", "held"))
         schedule = Schedule(
             positive_int(sd["executions_per_symbol"], "schedule.executions_per_symbol"),
             positive_int(sd["symbols"], "schedule.symbols"),
             sd.get("hold", False),
+            sd.get("held", ()),
         )
 
     truth_class = truth_states = truth_message = None
