@@ -30,6 +30,10 @@ INNOVATION_DOF = 4.0
 #: execution (``--hold``, ``running.message.MessageReceiver``), instead of moving by its policy
 #: (``docs/messages.md`` measures both).
 MESSAGE_HOLD = False
+#: Whether a message's planner may choose, step by step, to hold still instead of moving
+#: (``--hold-action``, ``planners.with_hold``): a hold predicted with the hover's noise, so the
+#: search weighs holding against the paper's moves (``docs/messages.md`` measures it).
+MESSAGE_HOLD_ACTION = False
 #: The start's components per class (local minima of eq. 21, ``estimators.init.fit_pose_modes``)
 #: and how often each is split along its most informative direction
 #: (``estimators.mixture.split_informative``), by default in ``run``, ``replay``, ``demo``,

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -204,7 +205,7 @@ def test_message_keys_are_optional_and_checked() -> None:
     for change, message in cases:
         bad = json.loads(json.dumps(d))
         change(bad)
-        with pytest.raises(InputError, match=message.replace("[", r"\[").replace("]", r"\]")):
+        with pytest.raises(InputError, match=re.escape(message)):
             episode_from_dict(bad)
 
 
@@ -269,6 +270,14 @@ def test_a_message_experiment_summary_has_the_channel(tmp_path: Path) -> None:
         (["run", "--executions-per-symbol", "2"], "--executions-per-symbol: applies to a message"),
         (["run", "--hold"], "--hold: applies to a message (--message)"),
         (["experiment", "--no-hold", "--out", "{tmp}/e"], "--hold: applies to a message run (--message-length)"),
+        (["run", "--hold-action"], "--hold-action: applies to a message (--message)"),
+        (["experiment", "--hold-action", "--out", "{tmp}/e"], "--hold-action: applies to a message run"),
+        (["send", "A", "--hold", "--hold-action", "--out", "{tmp}/x.json"], "--hold-action: the receiver already"),
+        (["send", "A", "--policy", "random", "--hold-action", "--out", "{tmp}/x.json"], "--hold-action: only the"),
+        (
+            ["experiment", "--message-length", "2", "--policies", "stay", "--hold-action", "--out", "{tmp}/e"],
+            "--hold-action: only the searches (mcts, greedy) choose to hold; the policy is stay",
+        ),
         (["send", "", "--out", "{tmp}/x.json"], "text: expected a non-empty text"),
         (["send", "A", "--executions-per-symbol", "0", "--out", "{tmp}/x.json"], "--executions-per-symbol: must be"),
         (["experiment", "--message-length", "2", "--steps", "9", "--out", "{tmp}/e"], "--steps: does not apply"),
@@ -468,13 +477,13 @@ def test_a_held_step_is_refused_with_a_control_and_its_receiver_keeps_no_log(est
         rx.log  # noqa: B018
 
 
-def _later_symbols(hold: bool, episodes: int) -> tuple[int, int, int]:
+def _later_symbols(hold: bool, episodes: int, hold_action: bool = False) -> tuple[int, int, int]:
     """(right, wrong, erased) over the later symbols of ``episodes`` paper-codebook messages of 4 symbols."""
     cb = load_codebook("paper")
     right = wrong = erased = 0
     for e in range(episodes):
         msg = (e % 3, (e + 1) % 3, (e + 2) % 3, e % 3)
-        r = message_episode(cb, msg, hold=hold, seed=100 + e)
+        r = message_episode(cb, msg, hold=hold, seed=100 + e, hold_action=hold_action)
         assert r.log.schedule is not None and r.log.schedule.hold is hold
         for s, c in zip(r.symbols[1:], msg[1:], strict=True):
             right, wrong, erased = (
@@ -515,3 +524,68 @@ def test_replay_of_a_held_message_reproduces_it(tmp_path: Path) -> None:
     bad["schedule"]["hold"] = "yes"
     with pytest.raises(InputError, match="schedule.hold: expected true or false, got 'yes'"):
         episode_from_dict(bad)
+
+
+# ----------------------------------------------------------------------------- holding by choice
+
+
+def test_a_planned_hold_is_flown_as_a_hold_recorded_and_replayed(tmp_path: Path) -> None:
+    """With the hold action the planner's holds are the world's holds (the model world's receiver
+    does not move at them), the log's ``schedule.held`` and the replay's held steps: replaying
+    without ``held`` predicts those steps with ``Q`` and gives other posteriors."""
+    from fg_motioncomm.formats.episode import save_episode
+    from fg_motioncomm.running.replay import replay
+
+    cb = load_codebook("paper")
+    r = message_episode(cb, (1, 2, 0, 1), hold_action=True, seed=5)
+    held = r.log.schedule.held
+    assert held == tuple(i for i, rec in enumerate(r.steps) if rec.plan.hold)
+    assert 0 < len(held) < len(r.steps)  # measured: 12 of 20 steps held, 8 moved
+    moved = [i for i in range(len(r.steps)) if i not in held]
+    states = r.log.truth_states
+    for i in held:
+        assert np.all(r.log.controls[i] == 0.0)
+        assert np.array_equal(states[i + 1, :6], states[i, :6])  # the receiver held exactly
+    for i in moved:
+        assert not np.array_equal(states[i + 1, :6], states[i, :6])  # a move, even the zero one, has Q's noise
+    save_episode(r.log, tmp_path / "h.json")
+    d = json.loads((tmp_path / "h.json").read_text())
+    assert d["schedule"]["held"] == list(held) and "hold" not in d["schedule"]
+    rr = replay(load_episode(tmp_path / "h.json"))
+    for a, b in zip(rr.symbols, r.symbols, strict=True):
+        assert np.array_equal(a.posterior, b.posterior)
+    del d["schedule"]["held"]
+    blind = replay(episode_from_dict(d))
+    assert any(not np.allclose(a.posterior, b.posterior) for a, b in zip(blind.symbols, r.symbols, strict=True))
+
+
+def test_holding_by_choice_decodes_the_paper_codebook_s_later_symbols_that_moving_erases() -> None:
+    """MCTS with the hold action on the paper codebook in the model world: it holds where holding
+    shows the shapes (150 episodes: 2.46 bits/minute against 0.61 moving, ``docs/messages.md``).
+    Here 6 episodes, 18 later symbols: measured 17 right, 0 wrong, 1 erased with the hold action and
+    18 erased without it (the test above); the bounds leave room for other seeds."""
+    right, wrong, _ = _later_symbols(hold=False, episodes=6, hold_action=True)
+    assert right >= 12 and wrong <= 2
+
+
+@pytest.mark.parametrize(
+    ("schedule", "message"),
+    [
+        ({"held": [2, 1]}, "schedule.held[1]: 1 does not come after 2"),
+        ({"held": [0, "1"]}, "schedule.held: expected a list of step indices"),
+        ({"held": [-1]}, "schedule.held: expected a list of step indices"),
+        ({"held": [0], "hold": True}, "schedule.held: given with schedule.hold true"),
+        ({"held": [9]}, "schedule.held[0]: step 9 is not in the log (steps 0..2)"),
+        ({"held": [1]}, "schedule.held[0]: step 1 has a control"),
+    ],
+)
+def test_a_bad_held_list_is_refused_in_one_line(schedule: dict, message: str) -> None:
+    from tests.test_formats import valid_episode
+
+    d = valid_episode()
+    d["schedule"] = {"executions_per_symbol": 1, "symbols": 1, **schedule}
+    d["truth"].pop("message", None)
+    d["steps"][0]["u"] = [0.0] * 6
+    d["steps"][1]["u"] = [0.0, 0.0, 0.1, 0.0, 0.5, 0.0]
+    with pytest.raises(InputError, match=message.replace("(", r"\(").replace(")", r"\)").replace("[", r"\[")):
+        episode_from_dict(d)

@@ -57,7 +57,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=None,
         help="executions per symbol R of a message run (default: 1)",
     )
-    from fg_motioncomm.scenario import MESSAGE_HOLD
+    from fg_motioncomm.scenario import MESSAGE_HOLD, MESSAGE_HOLD_ACTION
 
     p.add_argument(
         "--hold",
@@ -65,6 +65,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=None,
         help="in a message run, the receiver holds still through the whole message, as in the stationary "
         f"execution (default: {'--hold' if MESSAGE_HOLD else '--no-hold'})",
+    )
+    p.add_argument(
+        "--hold-action",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="in a message run, the searches (mcts, greedy) may choose at every step to hold still instead of "
+        f"moving (default: {'--hold-action' if MESSAGE_HOLD_ACTION else '--no-hold-action'})",
     )
     p.add_argument(
         "--init-modes", type=int, default=None,
@@ -111,7 +118,11 @@ def _check(args: argparse.Namespace) -> None:
     from fg_motioncomm.errors import InputError
 
     if args.message_length is None:
-        for flag, value in (("--executions-per-symbol", args.executions_per_symbol), ("--hold", args.hold)):
+        given = (
+            ("--executions-per-symbol", args.executions_per_symbol), ("--hold", args.hold),
+            ("--hold-action", args.hold_action),
+        )  # fmt: skip
+        for flag, value in given:
             if value is not None:
                 raise InputError(f"{flag}: applies to a message run (--message-length), which this "
                                  "command does not run")  # fmt: skip
@@ -155,6 +166,9 @@ def run(args: argparse.Namespace) -> int:
     estimators = _names(args.estimators, "--estimators", ESTIMATORS)
     worlds = _names(args.world, "--world", WORLDS)
     from fg_motioncomm.cli.options import MCTS_FLAGS, refuse_unused
+    from fg_motioncomm.cli.send_cmd import check_hold_arguments
+
+    check_hold_arguments(args, policies)
 
     refuse_unused(args, MCTS_FLAGS, "mcts" in policies, "the mcts policy")
     from fg_motioncomm.formats.codebook_check import load_checked_codebook
@@ -177,7 +191,7 @@ def run(args: argparse.Namespace) -> int:
         codebook=codebook, episodes=args.episodes, policies=policies, estimators=estimators, worlds=worlds,
         steps=args.steps, seed=args.seed, iterations=args.iterations, codebook_spec=str(args.codebook),
         message_length=args.message_length, executions_per_symbol=R, init_modes=args.init_modes,
-        init_split=args.init_split, hold=args.hold,
+        init_split=args.init_split, hold=args.hold, hold_action=args.hold_action,
     )  # fmt: skip
     err = sys.stderr
     progress = Progress(err)

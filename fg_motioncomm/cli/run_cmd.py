@@ -99,7 +99,11 @@ def run(args: argparse.Namespace) -> int:
         if given:
             raise InputError(f"{given[0]}: applies to a single-class episode, which this command does not run")
         return run_message(args)
-    for flag, value in (("--executions-per-symbol", args.executions_per_symbol), ("--hold", args.hold)):
+    given = (
+        ("--executions-per-symbol", args.executions_per_symbol), ("--hold", args.hold),
+        ("--hold-action", args.hold_action),
+    )  # fmt: skip
+    for flag, value in given:
         if value is not None:
             from fg_motioncomm.errors import InputError
 

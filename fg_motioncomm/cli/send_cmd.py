@@ -23,8 +23,8 @@ ERASED = "_"
 
 
 def add_message_options(p: argparse.ArgumentParser) -> None:
-    """``--executions-per-symbol``: how long each symbol is flown; ``--hold``: whether the receiver holds."""
-    from fg_motioncomm.scenario import MESSAGE_HOLD
+    """``--executions-per-symbol``: how long each symbol is flown; ``--hold``, ``--hold-action``: holding still."""
+    from fg_motioncomm.scenario import MESSAGE_HOLD, MESSAGE_HOLD_ACTION
 
     p.add_argument(
         "--executions-per-symbol",
@@ -38,6 +38,14 @@ def add_message_options(p: argparse.ArgumentParser) -> None:
         default=None,
         help=f"the receiver holds still through the whole message, as in the stationary execution "
         f"(docs/messages.md) (default: {'--hold' if MESSAGE_HOLD else '--no-hold'})",
+    )
+    p.add_argument(
+        "--hold-action",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="the planner (mcts, greedy) may choose at every step to hold still instead of moving, a hold "
+        f"predicted with the hover's noise (docs/messages.md) "
+        f"(default: {'--hold-action' if MESSAGE_HOLD_ACTION else '--no-hold-action'})",
     )
 
 
@@ -160,6 +168,7 @@ def run_message_live(
         executions_per_symbol=R, seed=args.seed, camera=camera, params=params_from(args), on_init=on_init,
         on_step=on_step, on_symbol=on_symbol, isam2_settings=isam2_settings,
         threshold=getattr(args, "threshold", DECISION_THRESHOLD), hold=hold_from(args),
+        hold_action=hold_action_from(args),
     )  # fmt: skip
 
 
@@ -170,6 +179,26 @@ def hold_from(args: argparse.Namespace) -> bool:
     return MESSAGE_HOLD if getattr(args, "hold", None) is None else bool(args.hold)
 
 
+def hold_action_from(args: argparse.Namespace) -> bool:
+    """``--hold-action`` / ``--no-hold-action``, or the default (``scenario.MESSAGE_HOLD_ACTION``)."""
+    from fg_motioncomm.scenario import MESSAGE_HOLD_ACTION
+
+    value = getattr(args, "hold_action", None)
+    return MESSAGE_HOLD_ACTION if value is None else bool(value)
+
+
+def check_hold_arguments(args: argparse.Namespace, policies: tuple[str, ...]) -> None:
+    """``--hold`` and ``--hold-action`` exclude each other; ``--hold-action`` needs a search among ``policies``."""
+    from fg_motioncomm.errors import InputError
+
+    if getattr(args, "hold_action", None) and hold_from(args):
+        raise InputError("--hold-action: the receiver already holds through the whole message (--hold); give one")
+    if getattr(args, "hold_action", None) and not {"mcts", "greedy"} & set(policies):
+        raise InputError(
+            f"--hold-action: only the searches (mcts, greedy) choose to hold; the policy is {', '.join(policies)}"
+        )
+
+
 def check_message_arguments(args: argparse.Namespace):
     """Checks shared by ``send`` and ``run --message``; returns the ``ISAM2Settings``."""
 
@@ -177,6 +206,7 @@ def check_message_arguments(args: argparse.Namespace):
 
     check_seed(args.seed)
     executions_from(args)
+    check_hold_arguments(args, (args.policy,))
     check_decoding_arguments(args)
     return isam2_settings_from(args, args.estimator == "isam2")
 

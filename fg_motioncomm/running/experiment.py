@@ -44,7 +44,13 @@ from fg_motioncomm.formats.results import (
     result_key,
     write_config,
 )
-from fg_motioncomm.scenario import DEFAULT_INIT_MODES, DEFAULT_INIT_SPLIT, MESSAGE_HOLD, PAPER_START
+from fg_motioncomm.scenario import (
+    DEFAULT_INIT_MODES,
+    DEFAULT_INIT_SPLIT,
+    MESSAGE_HOLD,
+    MESSAGE_HOLD_ACTION,
+    PAPER_START,
+)
 
 #: Seconds to wait for a Dask scheduler to answer.
 DASK_CONNECT_TIMEOUT_S = 20.0
@@ -81,6 +87,10 @@ class ExperimentConfig:
         (:class:`~fg_motioncomm.running.message.MessageReceiver`); default
         ``scenario.MESSAGE_HOLD`` for a message run; stored only when true (a stored
         ``experiment.json`` without it did not hold).
+    hold_action : bool
+        In a message run, the planner may choose to hold still at any step
+        (:class:`~fg_motioncomm.running.message.MessageReceiver` ``hold_action``); default
+        ``scenario.MESSAGE_HOLD_ACTION`` for a message run; stored only when true.
     init_modes, init_split : int, optional
         Components per class of every arm's start and how often each is split
         (:func:`~fg_motioncomm.running.replay.initial_belief`; default
@@ -102,6 +112,7 @@ class ExperimentConfig:
     init_modes: int | None = None
     init_split: int | None = None
     hold: bool | None = None
+    hold_action: bool | None = None
 
     def __post_init__(self) -> None:
         start = (DEFAULT_INIT_MODES, DEFAULT_INIT_SPLIT)
@@ -111,6 +122,8 @@ class ExperimentConfig:
             object.__setattr__(self, "init_split", start[1])
         if self.hold is None:  # the default for a message run; a single-class run has nothing to hold
             object.__setattr__(self, "hold", MESSAGE_HOLD and self.message_length is not None)
+        if self.hold_action is None:
+            object.__setattr__(self, "hold_action", MESSAGE_HOLD_ACTION and self.message_length is not None)
         if int(self.init_modes) < 1 or not 0 <= int(self.init_split) <= 3:
             raise InputError(
                 f"init_modes, init_split: expected >= 1 and 0..3, got {self.init_modes}, {self.init_split}"
@@ -125,6 +138,10 @@ class ExperimentConfig:
                 raise InputError(f"steps: a message run has L R n = {L * R * self.codebook.n} steps, got {self.steps}")
         elif self.hold:
             raise InputError("hold: holds the receiver through a message; give message_length")
+        elif self.hold_action:
+            raise InputError("hold_action: lets the planner hold during a message; give message_length")
+        if self.hold and self.hold_action:
+            raise InputError("hold_action: the receiver already holds through the whole message (hold); give one")
 
     def to_dict(self) -> dict[str, Any]:
         """Settings as stored in ``experiment.json`` (without its ``format`` tag)."""
@@ -150,6 +167,7 @@ class ExperimentConfig:
                 else {"message_length": self.message_length, "executions_per_symbol": self.executions_per_symbol}
             ),
             **({"hold": True} if self.hold else {}),
+            **({"hold_action": True} if self.hold_action else {}),
         }
 
     @classmethod
@@ -170,6 +188,7 @@ class ExperimentConfig:
             init_modes=int(d.get("init_modes", PAPER_START[0])),
             init_split=int(d.get("init_split", PAPER_START[1])),
             hold=bool(d.get("hold", False)),
+            hold_action=bool(d.get("hold_action", False)),
         )
 
     @property
@@ -183,7 +202,8 @@ class ExperimentConfig:
         """
         extra = (*self._message, self.init_modes, self.init_split)
         return [
-            ArmJob(self.codebook, e, p, est, w, self.steps, self.seed, self.iterations, *extra, hold=self.hold)
+            ArmJob(self.codebook, e, p, est, w, self.steps, self.seed, self.iterations, *extra, hold=self.hold,
+                   hold_action=self.hold_action)
             for e in range(self.episodes)
             for w in self.worlds
             for est in self.estimators
@@ -208,6 +228,7 @@ class ArmJob:
     init_modes: int = DEFAULT_INIT_MODES
     init_split: int = DEFAULT_INIT_SPLIT
     hold: bool = False
+    hold_action: bool = False
 
     @property
     def key(self) -> ResultKey:
@@ -288,7 +309,7 @@ def run_arm_episode(job: ArmJob) -> dict[str, Any]:
             res = message_episode(
                 cb, message, world=job.world, policy=job.policy, estimator=job.estimator,
                 executions_per_symbol=job.executions_per_symbol, seed=seed_sequence(job.seed, job.episode),
-                params=params, hold=job.hold,
+                params=params, hold=job.hold, hold_action=job.hold_action,
             )  # fmt: skip
     except (InputError, RuntimeError, np.linalg.LinAlgError) as err:
         # A failed initialisation, or a numerical failure of an estimator: recorded (and counted

@@ -55,9 +55,9 @@ from fg_motioncomm.geometry import Array
 from fg_motioncomm.metrics import DECISION_THRESHOLD, Decision
 from fg_motioncomm.models.camera import Camera
 from fg_motioncomm.planners.base import PlanInfo, Policy
-from fg_motioncomm.running.receiver import Receiver, make_receiver_policy
+from fg_motioncomm.running.receiver import Receiver, hold_noise, make_receiver_policy
 from fg_motioncomm.running.verdict import check_threshold
-from fg_motioncomm.scenario import MESSAGE_HOLD
+from fg_motioncomm.scenario import MESSAGE_HOLD, MESSAGE_HOLD_ACTION
 
 if TYPE_CHECKING:
     from fg_motioncomm.estimators.isam2 import ISAM2Settings
@@ -444,6 +444,11 @@ class MessageReceiver:
         without asking the policy, and the steps are predicted with the hold's noise,
         :func:`~fg_motioncomm.running.receiver.hold_noise` of ``Q_hold``). ``False``: the policy
         moves it throughout. Default :data:`~fg_motioncomm.scenario.MESSAGE_HOLD`.
+    hold_action : bool
+        ``True``: a policy named by ``policy`` (``"mcts"``, ``"greedy"``) may choose, step by
+        step, to hold instead of moving (its belief MDP predicts a hold with the hold's noise,
+        :func:`~fg_motioncomm.planners.with_hold`); a step whose plan says ``hold`` is predicted
+        with the hold's noise. Default :data:`~fg_motioncomm.scenario.MESSAGE_HOLD_ACTION`.
     **receiver_options
         ``Q``, ``R``, ``estimator``, ``params``, ``isam2_settings``, ``init_modes``, ``init_split``,
         ``init_tilt_std`` of :class:`Receiver`.
@@ -472,11 +477,14 @@ class MessageReceiver:
         prior: GaussianMixtureBelief | None = None,
         lookback: bool = True,
         hold: bool = MESSAGE_HOLD,
+        hold_action: bool = MESSAGE_HOLD_ACTION,
         **receiver_options: object,
     ) -> None:
         self.codebook = codebook
         self.lookback = bool(lookback)
         self.hold = bool(hold)
+        self.hold_action = bool(hold_action) and not self.hold
+        self._planned_hold = False  # the last plan chose to hold
         self.camera = camera
         self.executions_per_symbol = check_executions_per_symbol(executions_per_symbol)
         if symbols is not None and (isinstance(symbols, bool) or int(symbols) < 1):
@@ -493,7 +501,8 @@ class MessageReceiver:
             codebook, camera, policy=None, rng=self.rng, threshold=self.threshold, prior=prior, **self._options
         )  # type: ignore[arg-type]
         if isinstance(policy, str):
-            policy = make_receiver_policy(policy, codebook, camera, self._rx.Q, self._rx.R, params)
+            held = hold_noise(self._rx.Q_hold) if self.hold_action else None
+            policy = make_receiver_policy(policy, codebook, camera, self._rx.Q, self._rx.R, params, held)
         self.policy: Policy | None = policy
         self._rx.policy = policy
         self._first = self._rx
@@ -523,15 +532,27 @@ class MessageReceiver:
         """The control to apply next, planned on the current symbol's belief (:meth:`Receiver.plan`).
 
         With :attr:`hold`, no control (zeros) and a ``"hold"`` plan record, without the policy.
+        A plan that chose the hold action (``last_plan.hold``) makes the next :meth:`step` a held one.
         """
         self._check_open()
         if self.hold:
-            self._rx.last_plan = PlanInfo("hold", -1)
+            self._rx.last_plan = PlanInfo("hold", -1, hold=True)
             return np.zeros(6)
-        return self._rx.plan()
+        u = self._rx.plan()
+        assert self._rx.last_plan is not None
+        self._planned_hold = bool(self._rx.last_plan.hold)
+        return u
 
-    def step(self, u: ArrayLike, z: ArrayLike | None) -> GaussianMixtureBelief:
+    @property
+    def holding(self) -> bool:
+        """Whether the next :meth:`step` (without its own ``hold``) is held: :attr:`hold`, or the last plan held."""
+        return self.hold or self._planned_hold
+
+    def step(self, u: ArrayLike, z: ArrayLike | None, hold: bool | None = None) -> GaussianMixtureBelief:
         """Apply ``u``, take ``z`` (:meth:`Receiver.step`); at a symbol's last step, close it and start the next.
+
+        ``hold``: whether the receiver held still at this step (predicted with the hold's noise);
+        ``None`` (default): :attr:`holding` (:attr:`hold`, or the last :meth:`plan` chose to hold).
 
         Returns
         -------
@@ -547,7 +568,9 @@ class MessageReceiver:
         """
         self._check_open()
         offset = self._first_step
-        b = self._rx.step(u, z, hold=self.hold)
+        held = self.holding if hold is None else bool(hold)
+        self._planned_hold = False
+        b = self._rx.step(u, z, hold=held)
         self._check_decision(b)
         self._check_lookback(b)
         if self._rx.k == self.steps_per_symbol:
@@ -792,6 +815,7 @@ def run_message(
     params: DPWParams | None = None,
     lookback: bool = True,
     hold: bool = MESSAGE_HOLD,
+    hold_action: bool = MESSAGE_HOLD_ACTION,
     on_init: Callable[[GaussianMixtureBelief], None] | None = None,
     on_step: Callable[[StepRecord], None] | None = None,
     on_symbol: Callable[[SymbolDecoding], None] | None = None,
@@ -821,6 +845,9 @@ def run_message(
     hold : bool
         The receiver holds still through the whole message (:class:`MessageReceiver`; the
         world's ``hold``); recorded as ``schedule.hold``.
+    hold_action : bool
+        The planner may choose to hold at any step (:class:`MessageReceiver`); the steps it held
+        are recorded as ``schedule.held``. Only for a policy given by name.
     on_symbol : callable, optional
         Called with each :class:`SymbolDecoding` as soon as the symbol is closed, and again when an
         erased symbol is decided later (then its decision's ``step`` exceeds its ``steps``).
@@ -842,13 +869,15 @@ def run_message(
     R_exec = check_executions_per_symbol(executions_per_symbol)
     Q = np.asarray(world.Q if Q is None else Q, dtype=float)
     R = np.asarray(world.R if R is None else R, dtype=float)
+    Q_hold = getattr(world, "Q_hold", None)
     if isinstance(policy, str):
-        policy = make_receiver_policy(policy, codebook, world.camera, world.Q, world.R, params)
+        held_noise = hold_noise(Q_hold) if hold_action and not hold else None
+        policy = make_receiver_policy(policy, codebook, world.camera, world.Q, world.R, params, held_noise)
     init_obs = world.reset(np.random.default_rng(seed_sequence(seed, 0, 0)))
     rx = MessageReceiver(
         codebook, world.camera, executions_per_symbol=R_exec, symbols=len(msg), max_modes=max_modes, policy=policy,
         rng=np.random.default_rng(seed_sequence(seed, 1)), threshold=threshold, Q=Q, R=R, estimator=estimator,
-        isam2_settings=isam2_settings, Q_hold=getattr(world, "Q_hold", None), lookback=lookback, hold=hold,
+        isam2_settings=isam2_settings, Q_hold=Q_hold, lookback=lookback, hold=hold,
     )  # fmt: skip
     for z in init_obs:
         rx.observe_stationary(z)
@@ -862,7 +891,7 @@ def run_message(
     for k in range(K):
         u = rx.plan()
         world_rng = np.random.default_rng(seed_sequence(seed, 0, k + 1))
-        z = world.hold(world_rng) if rx.hold else world.step(u, world_rng)
+        z = world.hold(world_rng) if rx.holding else world.step(u, world_rng)
         closed = len(rx.symbols)
         before = [s.decision for s in rx.symbols]
         b = rx.step(u, z)
@@ -880,13 +909,14 @@ def run_message(
             if len(rx.symbols) > closed:
                 on_symbol(rx.symbols[-1])
     names = codebook.class_names
+    held_steps = tuple(i for i, r in enumerate(records) if r.plan.hold)
     log = dataclasses.replace(
         header,
         controls=np.array([r.u for r in records]),
         observations=tuple(r.z for r in records),
         truth_class=names[msg[0]],
         truth_states=np.array(states),
-        schedule=Schedule(R_exec, len(msg), hold=bool(hold)),
+        schedule=Schedule(R_exec, len(msg), hold=bool(hold), held=() if hold else held_steps),
         truth_message=tuple(names[c] for c in msg),
     )
     return MessageResult(log, msg, list(rx.symbols), beliefs, records, policy.name, rx.estimator, rx.restarts)
@@ -979,8 +1009,8 @@ def replay_message(
     if on_step is not None:
         on_step(rx.belief)
     seconds = []
-    for u, z in zip(log.controls, log.observations, strict=True):
-        b = rx.step(u, z)
+    for k, (u, z) in enumerate(zip(log.controls, log.observations, strict=True)):
+        b = rx.step(u, z, hold=log.schedule.is_held(k))
         beliefs.append(b)
         seconds.append(rx.last_step_seconds)
         if on_step is not None:

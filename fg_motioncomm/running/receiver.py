@@ -105,11 +105,20 @@ class Estimate:
 
 
 def make_receiver_policy(
-    name: str, codebook: Codebook, camera: Camera, Q: ArrayLike, R: ArrayLike, params: DPWParams | None = None
+    name: str,
+    codebook: Codebook,
+    camera: Camera,
+    Q: ArrayLike,
+    R: ArrayLike,
+    params: DPWParams | None = None,
+    hold: ArrayLike | None = None,
 ) -> Policy:
     """The named policy, planning on a belief MDP over the batched EKF with this camera and noise.
 
     The planner always simulates beliefs with the EKF (Algorithm 2), whatever estimator decodes.
+    ``hold`` (6, 6), the receiver's noise over a held step (:func:`hold_noise`): the searches
+    (``"mcts"``, ``"greedy"``) may also choose to hold (:func:`~fg_motioncomm.planners.with_hold`;
+    their :class:`PlanInfo` then says ``hold``); ``None`` (default): the paper's moves only.
 
     Raises
     ------
@@ -117,9 +126,14 @@ def make_receiver_policy(
         An unknown policy name.
     """
     from fg_motioncomm.estimators.ekf import MultiHypothesisEKF
-    from fg_motioncomm.planners import BeliefMDP, make_policy
+    from fg_motioncomm.planners import BeliefMDP, make_policy, with_hold
 
-    mdp = BeliefMDP(MultiHypothesisEKF(np.asarray(codebook.waypoints), camera=camera, Q=Q, R=R))
+    ekf = MultiHypothesisEKF(np.asarray(codebook.waypoints), camera=camera, Q=Q, R=R)
+    if hold is None:
+        mdp = BeliefMDP(ekf)
+    else:
+        table, row = with_hold()
+        mdp = BeliefMDP(ekf, table, hold_action=row, hold_noise=np.asarray(hold, dtype=float))
     try:
         return make_policy(name, mdp, params=params)
     except ValueError as err:
