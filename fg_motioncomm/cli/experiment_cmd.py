@@ -118,14 +118,11 @@ def _check(args: argparse.Namespace) -> None:
     from fg_motioncomm.errors import InputError
 
     if args.message_length is None:
-        given = (
-            ("--executions-per-symbol", args.executions_per_symbol), ("--hold", args.hold),
-            ("--hold-action", args.hold_action),
-        )  # fmt: skip
-        for flag, value in given:
-            if value is not None:
-                raise InputError(f"{flag}: applies to a message run (--message-length), which this "
-                                 "command does not run")  # fmt: skip
+        from fg_motioncomm.cli.send_cmd import given_message_flag
+
+        flag = given_message_flag(args)
+        if flag is not None:
+            raise InputError(f"{flag}: applies to a message run (--message-length), which this command does not run")
         args.steps = 30 if args.steps is None else args.steps
     else:
         if args.steps is not None:

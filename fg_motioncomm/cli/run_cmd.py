@@ -99,15 +99,13 @@ def run(args: argparse.Namespace) -> int:
         if given:
             raise InputError(f"{given[0]}: applies to a single-class episode, which this command does not run")
         return run_message(args)
-    given = (
-        ("--executions-per-symbol", args.executions_per_symbol), ("--hold", args.hold),
-        ("--hold-action", args.hold_action),
-    )  # fmt: skip
-    for flag, value in given:
-        if value is not None:
-            from fg_motioncomm.errors import InputError
+    from fg_motioncomm.cli.send_cmd import given_message_flag
 
-            raise InputError(f"{flag}: applies to a message (--message), which this command does not run")
+    flag = given_message_flag(args)
+    if flag is not None:
+        from fg_motioncomm.errors import InputError
+
+        raise InputError(f"{flag}: applies to a message (--message), which this command does not run")
     settings = check_episode_arguments(args)
     import time
 

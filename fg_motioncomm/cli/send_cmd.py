@@ -172,6 +172,16 @@ def run_message_live(
     )  # fmt: skip
 
 
+def given_message_flag(args: argparse.Namespace) -> str | None:
+    """The first of :func:`add_message_options`' flags given on the command line, or ``None``."""
+    for flag, dest in (
+        ("--executions-per-symbol", "executions_per_symbol"), ("--hold", "hold"), ("--hold-action", "hold_action")
+    ):  # fmt: skip
+        if getattr(args, dest, None) is not None:
+            return flag
+    return None
+
+
 def hold_from(args: argparse.Namespace) -> bool:
     """``--hold`` / ``--no-hold``, or the default (:data:`~fg_motioncomm.scenario.MESSAGE_HOLD`)."""
     from fg_motioncomm.scenario import MESSAGE_HOLD
