@@ -614,8 +614,11 @@ def test_random_and_stay_only_move_on_an_mdp_with_a_hold(ekf) -> None:
     [
         ({"hold_action": 3}, "hold_action: expected a zero row in 0..35, got 3"),
         ({"hold_action": 35}, "hold_noise: required with hold_action"),
-        ({"hold_action": 35, "hold_noise": -STEADY}, "hold_noise: not positive definite"),
-        ({"hold_action": 35, "hold_noise": np.eye(5)}, r"hold_noise: expected a finite symmetric \(6, 6\) matrix"),
+        (
+            {"hold_action": 35, "hold_noise": -STEADY},
+            r"hold_noise: must be positive definite \(smallest eigenvalue -1e-05\)",
+        ),
+        ({"hold_action": 35, "hold_noise": np.eye(5)}, r"hold_noise: expected a symmetric \(6, 6\) matrix of finite"),
         ({"hold_noise": STEADY}, "hold_noise: given without hold_action"),
     ],
 )

@@ -282,8 +282,10 @@ class MultiHypothesisEKF:
         return beliefs
 
 
-def step_noise(Q: ArrayLike, receiver_noise: ArrayLike) -> Array:
+def step_noise(Q: ArrayLike, receiver_noise: ArrayLike, field: str = "receiver_noise") -> Array:
     """``Q`` (9, 9) with its receiver block replaced by ``receiver_noise`` (6, 6) and no receiver-sender terms.
+
+    ``field`` names ``receiver_noise`` in the error (the caller's parameter).
 
     Raises
     ------
@@ -292,9 +294,10 @@ def step_noise(Q: ArrayLike, receiver_noise: ArrayLike) -> Array:
     """
     P = np.asarray(receiver_noise, dtype=float)
     if P.shape != (6, 6) or not np.all(np.isfinite(P)) or not np.allclose(P, P.T):
-        raise InputError(f"receiver_noise: expected a symmetric (6, 6) matrix of finite numbers, got shape {P.shape}")
-    if np.any(np.linalg.eigvalsh(P) <= 0.0):
-        raise InputError("receiver_noise: must be positive definite")
+        raise InputError(f"{field}: expected a symmetric (6, 6) matrix of finite numbers, got shape {P.shape}")
+    smallest = float(np.linalg.eigvalsh(P).min())
+    if smallest <= 0.0:
+        raise InputError(f"{field}: must be positive definite (smallest eigenvalue {smallest:.3g})")
     out = np.array(Q, dtype=float)
     out[:6, :] = 0.0
     out[:, :6] = 0.0

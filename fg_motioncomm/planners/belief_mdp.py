@@ -122,15 +122,10 @@ class BeliefMDP:
             if self.hold_noise is None:
                 raise ValueError("hold_noise: required with hold_action (the receiver's noise over a held step)")
             hold = np.array(self.hold_noise, dtype=float)
-            if hold.shape != (6, 6) or not np.all(np.isfinite(hold)) or not np.allclose(hold, hold.T):
-                raise ValueError(f"hold_noise: expected a finite symmetric (6, 6) matrix, got shape {hold.shape}")
-            smallest = float(np.linalg.eigvalsh(hold).min())
-            if smallest <= 0.0:
-                raise ValueError(f"hold_noise: not positive definite (smallest eigenvalue {smallest:.3g})")
+            Q_actions[int(h)] = step_noise(ekf.Q, hold, "hold_noise")  # checks it: symmetric positive definite
             hold.setflags(write=False)
             object.__setattr__(self, "hold_action", int(h))
             object.__setattr__(self, "hold_noise", hold)
-            Q_actions[int(h)] = step_noise(ekf.Q, hold)
         elif self.hold_noise is not None:
             raise ValueError("hold_noise: given without hold_action (which row of the table holds)")
         n = ekf.waypoints.shape[1] - 1
