@@ -325,6 +325,34 @@ def _blind_first_symbol(msg: tuple[int, ...], seed: int):
     return log, initialise_belief(W, log.init_observations, log.camera, log.R, log.Q, sigma=INIT_SIGMA)
 
 
+def test_a_symbol_is_decided_at_its_end_not_at_a_crossing_its_views_overturn() -> None:
+    """A prior confidently wrong about symbol 1 crosses the threshold at step 0; its views overturn it.
+
+    Decided at the first crossing, symbol 1 would be the prior's wrong class (P = 0.99 at step 0).
+    Decided at its end, it is the class flown, since the first step of its final run above the
+    threshold (read off the beliefs step by step), as :attr:`Receiver.decision` decides one class.
+    """
+    from fg_motioncomm.estimators.init import initialise_belief
+
+    cb = load_codebook("paper")
+    msg, wrong = (0, 2), 1  # wide sent, narrow believed (the look-alike pair)
+    Q = paper_Q() * 0.01
+    for seed in range(4):
+        w = make_world("model", cb, msg[0], Q=Q, message=msg, steps_per_symbol=cb.n)
+        log = run_message(cb, w, "random", msg, estimator="ekf", seed=seed, Q=Q).log
+        b = initialise_belief(np.asarray(cb.waypoints), log.init_observations, log.camera, log.R, log.Q)
+        share = np.where(b.classes == wrong, 0.99, 0.01) / np.bincount(b.classes, minlength=cb.M)[b.classes]
+        prior = GaussianMixtureBelief(b.mean, b.cov, np.log(share), 0, b.classes, b.n_classes)
+        assert prior.weights[wrong] > 0.95  # the prior alone crosses the threshold, for the wrong class
+        symbols, beliefs, *_ = replay_message(log, "ekf", prior=prior, lookback=False)
+        first = symbols[0]
+        assert first.decision is not None and first.decision.class_index == msg[0]
+        p_sent = np.array([beliefs[k].weights[msg[0]] for k in range(cb.n + 1)])
+        since = first.decision.step
+        assert since >= 1 and np.all(p_sent[since:] > 0.95) and not p_sent[since - 1] > 0.95
+        assert first.decision.probability == pytest.approx(p_sent[-1])
+
+
 def test_symbol_events_are_the_order_in_which_the_receiver_reported() -> None:
     """What ``fgmc replay`` prints (``symbol_events``) is what ``fgmc send`` printed step by step."""
     from fg_motioncomm.running.message import MessageReceiver
@@ -537,17 +565,20 @@ def test_a_planned_hold_is_flown_as_a_hold_recorded_and_replayed(tmp_path: Path)
     from fg_motioncomm.running.replay import replay
 
     cb = load_codebook("paper")
-    r = message_episode(cb, (1, 2, 0, 1), hold_action=True, seed=5)
-    held = r.log.schedule.held
-    assert held == tuple(i for i, rec in enumerate(r.steps) if rec.plan.hold)
-    assert 0 < len(held) < len(r.steps)  # measured: 12 of 20 steps held, 8 moved
-    moved = [i for i in range(len(r.steps)) if i not in held]
-    states = r.log.truth_states
-    for i in held:
-        assert np.all(r.log.controls[i] == 0.0)
-        assert np.array_equal(states[i + 1, :6], states[i, :6])  # the receiver held exactly
-    for i in moved:
-        assert not np.array_equal(states[i + 1, :6], states[i, :6])  # a move, even the zero one, has Q's noise
+    n_held = n_moved = 0
+    for seed in range(3):  # measured: 20, 15 and 16 of 20 steps held
+        r = message_episode(cb, (1, 2, 0, 1), hold_action=True, seed=seed)
+        held = r.log.schedule.held
+        assert held == tuple(i for i, rec in enumerate(r.steps) if rec.plan.hold)
+        moved = [i for i in range(len(r.steps)) if i not in held]
+        states = r.log.truth_states
+        for i in held:
+            assert np.all(r.log.controls[i] == 0.0)
+            assert np.array_equal(states[i + 1, :6], states[i, :6])  # the receiver held exactly
+        for i in moved:
+            assert not np.array_equal(states[i + 1, :6], states[i, :6])  # a move, even the zero one, has Q's noise
+        n_held, n_moved = n_held + len(held), n_moved + len(moved)
+    assert n_held > 0 and n_moved > 0
     save_episode(r.log, tmp_path / "h.json")
     d = json.loads((tmp_path / "h.json").read_text())
     assert d["schedule"]["held"] == list(held) and "hold" not in d["schedule"]

@@ -44,7 +44,7 @@ def add_message_options(p: argparse.ArgumentParser) -> None:
         action=argparse.BooleanOptionalAction,
         default=None,
         help="the planner (mcts, greedy) may choose at every step to hold still instead of moving, a hold "
-        f"predicted with the hover's noise (docs/messages.md) "
+        "predicted with the hover's noise (docs/messages.md) "
         f"(default: {'--hold-action' if MESSAGE_HOLD_ACTION else '--no-hold-action'})",
     )
 
@@ -86,7 +86,11 @@ def executions_from(args: argparse.Namespace) -> int:
 
 
 def symbol_line(codebook: Codebook, sym, sent: int | None) -> str:
-    """``symbol 3/12: sent narrow -> narrow at step 2 (P = 0.97), right`` or ``... -> erased (...)``."""
+    """One symbol's line: ``symbol 3: sent narrow -> narrow since step 2 (P = 0.970 at its end), right``.
+
+    A late decision reads ``... at step 7 (P = ..., 2 steps after its end, ...)``, an erasure
+    ``... -> erased (most probable ..., P = ... at its end)``.
+    """
     names = codebook.class_names
     head = f"symbol {sym.index + 1}: "
     head += "" if sent is None else f"sent {names[sent]} -> "
@@ -96,7 +100,9 @@ def symbol_line(codebook: Codebook, sym, sent: int | None) -> str:
         return head + f"erased (most probable {names[m]}, P = {sym.posterior[m]:.2f} at its end)"
     verdict = "" if sent is None else (", right" if d.class_index == sent else ", WRONG")
     after = d.step - sym.steps
-    late = "" if after <= 0 else f", {after} step{'' if after == 1 else 's'} after its end, from the views after it"
+    if after <= 0:
+        return head + f"{d.class_name} since step {d.step} (P = {d.probability:.3f} at its end){verdict}"
+    late = f", {after} step{'' if after == 1 else 's'} after its end, from the views after it"
     return head + f"{d.class_name} at step {d.step} (P = {d.probability:.3f}{late}){verdict}"
 
 

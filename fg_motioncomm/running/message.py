@@ -23,11 +23,14 @@ finished symbol's belief into the next symbol's prior (:func:`next_symbol_prior`
 The estimator is rebuilt from that prior (for iSAM2: new graphs started from the belief, as a
 restart does; the EKF just takes the belief). The planner keeps planning on the current belief.
 
-**Decision rule per symbol.** A symbol is *decided* at the first of its steps (``0 .. S``; 0 is
-its prior) at which its most probable class's probability exceeds the threshold; the decision is
-kept (the receiver commits) even if the probability later drops. A symbol whose probability never
-exceeds the threshold by its last step is an *erasure*. The sender cannot know when the receiver
-decided, so every symbol is flown for its full ``R`` executions regardless.
+**Decision rule per symbol.** A symbol is decided at its end, from all its views: it is *decided*
+when its most probable class's probability exceeds the threshold at its last step, and the
+decision's step is the first of the unbroken run of steps (``0 .. S``; 0 is its prior) up to the
+end in which that class did (the single-class rule, :attr:`Receiver.decision`,
+:func:`~fg_motioncomm.metrics.final_decision`). A symbol above the threshold at no step, or whose
+probability fell back below it before the end, is an *erasure* at its end (which the views after
+it may still decide, ``lookback``). The sender cannot know when the receiver decided, so every
+symbol is flown for its full ``R`` executions regardless, and waiting for its end costs no time.
 
 **Text.** :func:`text_to_symbols` sends the UTF-8 bytes of a text, each byte as
 :func:`digits_per_byte` base-``C`` digits, most significant first, digit ``d`` being the ``d``-th
@@ -381,8 +384,9 @@ class SymbolDecoding:
     posterior : ndarray, shape (M,)
         Class probabilities after the symbol's last step.
     decision : Decision or None
-        The first crossing of the threshold: class, its probability then, and the symbol's step
-        (``0 .. S``) at which it happened; ``None`` = erasure.
+        The class above the threshold at the symbol's end, its probability then, and the step
+        (``0 .. S``) since which it was, unbroken (module docstring; a late decision by the
+        look-back: its step counted from the symbol's first and beyond ``S``); ``None`` = erasure.
     """
 
     index: int
@@ -508,7 +512,6 @@ class MessageReceiver:
         self._first = self._rx
         self.symbols: list[SymbolDecoding] = []
         self._first_step = 0
-        self._decision: Decision | None = None
         self._restarts: list[tuple[int, int, str]] = []
         # open erased symbols and, per component of the current belief, their class given it (N, J, M)
         self._open: list[int] = []
@@ -516,17 +519,12 @@ class MessageReceiver:
         # per open symbol, the share of its probability frozen when modes were left out, and its value (J,), (J, M)
         self._frozen_share = np.zeros(0)
         self._frozen = np.zeros((0, codebook.M))
-        if prior is not None:
-            self._check_decision(self._rx.belief)
 
     # ------------------------------------------------------------------ feeding
 
     def observe_stationary(self, z: ArrayLike | None) -> GaussianMixtureBelief | None:
         """The next view of the stationary execution (:meth:`Receiver.observe_stationary`)."""
-        b = self._rx.observe_stationary(z)
-        if b is not None:
-            self._check_decision(b)
-        return b
+        return self._rx.observe_stationary(z)
 
     def plan(self) -> Array:
         """The control to apply next, planned on the current symbol's belief (:meth:`Receiver.plan`).
@@ -571,7 +569,6 @@ class MessageReceiver:
         held = self.holding if hold is None else bool(hold)
         self._planned_hold = False
         b = self._rx.step(u, z, hold=held)
-        self._check_decision(b)
         self._check_lookback(b)
         if self._rx.k == self.steps_per_symbol:
             self._close_symbol()
@@ -582,13 +579,6 @@ class MessageReceiver:
     def _check_open(self) -> None:
         if self.done:
             raise InputError(f"receiver: the message's {self.n_symbols} symbols are all decoded")
-
-    def _check_decision(self, b: GaussianMixtureBelief) -> None:
-        if self._decision is None:
-            w = b.weights
-            m = int(np.argmax(w))
-            if w[m] > self.threshold:
-                self._decision = Decision(self.codebook.class_names[m], m, float(w[m]), int(self._rx.k))
 
     def _check_lookback(self, b: GaussianMixtureBelief) -> None:
         """Decide every open erased symbol whose class probability given all views passes the threshold."""
@@ -626,10 +616,10 @@ class MessageReceiver:
         rx = self._rx
         b = rx.belief
         self._restarts += [(self._first_step + k, h, msg) for k, h, msg in rx.restarts]
-        erased = self._decision is None
-        self.symbols.append(SymbolDecoding(len(self.symbols), self._first_step, rx.k, b.weights.copy(), self._decision))
+        decision = rx.decision
+        erased = decision is None
+        self.symbols.append(SymbolDecoding(len(self.symbols), self._first_step, rx.k, b.weights.copy(), decision))
         self._first_step += rx.k
-        self._decision = None
         if self.done:
             return
         waypoints = np.asarray(self.codebook.waypoints)
@@ -694,8 +684,8 @@ class MessageReceiver:
 
     @property
     def decision(self) -> Decision | None:
-        """The current symbol's decision so far (first crossing), ``None`` while undecided."""
-        return self._decision
+        """The current symbol's decision if it ended now (:attr:`Receiver.decision`), ``None``: not decided now."""
+        return None if self.done else self._rx.decision
 
     @property
     def decoded(self) -> list[int | None]:
