@@ -590,6 +590,26 @@ def test_a_planned_hold_is_flown_as_a_hold_recorded_and_replayed(tmp_path: Path)
     assert any(not np.allclose(a.posterior, b.posterior) for a, b in zip(blind.symbols, r.symbols, strict=True))
 
 
+def test_with_the_hold_action_a_decided_symbol_is_held_to_its_end() -> None:
+    """Once the current symbol is decided the receiver holds, unasked: every step from a decision's
+    step to its symbol's end is held (the planner's reward ends with the symbol, so a move there
+    would only cost the next symbol pose knowledge)."""
+    cb = load_codebook("paper")
+    checked = 0
+    for seed in range(3):
+        r = message_episode(cb, (0, 2, 1, 0), hold_action=True, seed=seed)
+        held = set(r.log.schedule.held)
+        for s in r.symbols:
+            d = s.decision
+            if d is None or d.step > s.steps:
+                continue
+            after = range(s.first_step + d.step, s.first_step + s.steps)  # controls applied after it held
+            assert set(after) <= held
+            assert all(r.steps[i].plan.policy == "hold" for i in after)
+            checked += len(after)
+    assert checked > 0
+
+
 def test_holding_by_choice_decodes_the_paper_codebook_s_later_symbols_that_moving_erases() -> None:
     """MCTS with the hold action on the paper codebook in the model world: it holds where holding
     shows the shapes (150 episodes: 2.46 bits/minute against 0.61 moving, ``docs/messages.md``).

@@ -44,7 +44,8 @@ def add_message_options(p: argparse.ArgumentParser) -> None:
         action=argparse.BooleanOptionalAction,
         default=None,
         help="the planner (mcts, greedy) may choose at every step to hold still instead of moving, a hold "
-        "predicted with the hover's noise (docs/messages.md) "
+        "predicted with the hover's noise, and the receiver holds, unasked, once the current symbol is decided "
+        "(docs/messages.md) "
         f"(default: {'--hold-action' if MESSAGE_HOLD_ACTION else '--no-hold-action'})",
     )
 

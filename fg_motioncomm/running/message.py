@@ -451,8 +451,11 @@ class MessageReceiver:
     hold_action : bool
         ``True``: a policy named by ``policy`` (``"mcts"``, ``"greedy"``) may choose, step by
         step, to hold instead of moving (its belief MDP predicts a hold with the hold's noise,
-        :func:`~fg_motioncomm.planners.with_hold`); a step whose plan says ``hold`` is predicted
-        with the hold's noise. Default :data:`~fg_motioncomm.scenario.MESSAGE_HOLD_ACTION`.
+        :func:`~fg_motioncomm.planners.with_hold`), and once the current symbol is decided the
+        receiver holds to the symbol's end without asking the policy: the policy's reward is the
+        current symbol's entropy alone, so a move then would only add pose uncertainty, which
+        the next symbol pays for. A step whose plan says ``hold`` is predicted with the hold's
+        noise. Default :data:`~fg_motioncomm.scenario.MESSAGE_HOLD_ACTION`.
     **receiver_options
         ``Q``, ``R``, ``estimator``, ``params``, ``isam2_settings``, ``init_modes``, ``init_split``,
         ``init_tilt_std`` of :class:`Receiver`.
@@ -530,11 +533,17 @@ class MessageReceiver:
         """The control to apply next, planned on the current symbol's belief (:meth:`Receiver.plan`).
 
         With :attr:`hold`, no control (zeros) and a ``"hold"`` plan record, without the policy.
-        A plan that chose the hold action (``last_plan.hold``) makes the next :meth:`step` a held one.
+        With :attr:`hold_action`, the same once the current symbol is decided (:attr:`decision`),
+        and otherwise the policy's plan, which may choose the hold action. A plan that holds
+        (``last_plan.hold``) makes the next :meth:`step` a held one.
         """
         self._check_open()
         if self.hold:
             self._rx.last_plan = PlanInfo("hold", -1, hold=True)
+            return np.zeros(6)
+        if self.hold_action and self._rx.decision is not None:  # nothing left to learn about this symbol
+            self._rx.last_plan = PlanInfo("hold", -1, hold=True)
+            self._planned_hold = True
             return np.zeros(6)
         u = self._rx.plan()
         assert self._rx.last_plan is not None
@@ -867,7 +876,7 @@ def run_message(
     rx = MessageReceiver(
         codebook, world.camera, executions_per_symbol=R_exec, symbols=len(msg), max_modes=max_modes, policy=policy,
         rng=np.random.default_rng(seed_sequence(seed, 1)), threshold=threshold, Q=Q, R=R, estimator=estimator,
-        isam2_settings=isam2_settings, Q_hold=Q_hold, lookback=lookback, hold=hold,
+        isam2_settings=isam2_settings, Q_hold=Q_hold, lookback=lookback, hold=hold, hold_action=hold_action,
     )  # fmt: skip
     for z in init_obs:
         rx.observe_stationary(z)
