@@ -308,6 +308,23 @@ def test_send_then_replay_prints_the_same_symbols(tmp_path: Path, capsys: pytest
     ]
 
 
+def test_send_with_erasures_says_how_many_and_what_to_try(capsys: pytest.CaptureFixture[str]) -> None:
+    """The paper codebook's later symbols, flown once to a moving receiver, are mostly erased (docs/messages.md)."""
+    argv = ["send", "A", "--estimator", "ekf", "--policy", "random", "--quiet", "--seed", "0"]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    summary = re.search(r"(\d+) symbols: (\d+) right, (\d+) wrong, (\d+) erased", out)
+    assert summary is not None
+    erased = int(summary.group(4))
+    assert erased > 0
+    assert f"hint: {erased} of 6 symbols erased" in out and "--executions-per-symbol 2 or more" in out
+    assert main(argv + ["--executions-per-symbol", "2"]) == 0
+    out = capsys.readouterr().out
+    summary = re.search(r"(\d+) erased", out)
+    assert summary is not None
+    assert ("hint:" in out) == (int(summary.group(1)) > 0)
+
+
 def _blind_first_symbol(msg: tuple[int, ...], seed: int):
     """A 1 %-noise message log whose first symbol is flown unseen, and a flat prior for it."""
     import dataclasses

@@ -229,8 +229,16 @@ def check_message_arguments(args: argparse.Namespace):
 
 
 def finish(args: argparse.Namespace, result: MessageResult, codebook: Codebook, out: TextIO) -> None:
-    """Print the summary and write ``--out``."""
+    """Print the summary (with a hint when symbols were erased) and write ``--out``."""
     print(message_summary(codebook, result), file=out)
+    if result.erasures:
+        R = result.log.schedule.executions_per_symbol if result.log.schedule is not None else 1
+        print(
+            f"hint: {result.erasures} of {len(result.message)} symbols erased (no class above the threshold at "
+            f"their end); flying each symbol more times (--executions-per-symbol {R + 1} or more) gives the "
+            "receiver more views of it (docs/messages.md)",
+            file=out,
+        )
     if args.out:
         from fg_motioncomm.formats.episode import save_episode
 
