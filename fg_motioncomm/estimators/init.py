@@ -807,7 +807,7 @@ def initialise_belief(
         if fit is not None:
             fits[m] = fit
     if len(failed) == M:
-        raise InputError(f"init_observations: no class fits: {failed[0]}")
+        raise _no_class_fits(failed[0], observations)
     if sigma is None:
         sigma = noise_sigma(list(fits.values()))
     for m, fit in fits.items():
@@ -825,6 +825,16 @@ def initialise_belief(
             cov[m] = cov[best]
             log_w[m] = -np.inf
     return GaussianMixtureBelief(mean, cov, normalize_log_weights(log_w), k=0)
+
+
+def _no_class_fits(reason: str, observations: Sequence[ArrayLike | None]) -> InputError:
+    """The one-line error for a stationary execution that no class explains (names the views)."""
+    seen = sum(z is not None for z in observations)
+    why = reason.removeprefix("init_observations: ")
+    return InputError(
+        f"init_observations: no class fits the stationary execution's {seen} observed views ({why}); "
+        "false detections among them (clutter taken for the sender) can leave no pose that explains them"
+    )
 
 
 def _chi2_quantile(p: float, dof: int) -> float:
@@ -1017,7 +1027,7 @@ def _multimodal_belief(
             log_w.append(class_lw + s)
             classes.append(m)
     if not means:
-        raise InputError(f"init_observations: no class fits: {next(iter(failed.values()))}")
+        raise _no_class_fits(next(iter(failed.values())), observations)
     return GaussianMixtureBelief(
         np.array(means), np.array(covs), normalize_log_weights(np.array(log_w)), k=0,
         classes=np.array(classes), n_classes=W.shape[0],
