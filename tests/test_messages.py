@@ -629,7 +629,7 @@ def test_with_the_hold_action_a_decided_symbol_is_held_to_its_end() -> None:
 
 def test_holding_by_choice_decodes_the_paper_codebook_s_later_symbols_that_moving_erases() -> None:
     """MCTS with the hold action on the paper codebook in the model world: it holds where holding
-    shows the shapes (150 episodes: 2.46 bits/minute against 0.61 moving, ``docs/messages.md``).
+    shows the shapes (150 episodes: 2.62 bits/minute against 0.61 moving, ``docs/messages.md``).
     Here 6 episodes, 18 later symbols: measured 17 right, 0 wrong, 1 erased with the hold action and
     18 erased without it (the test above); the bounds leave room for other seeds."""
     right, wrong, _ = _later_symbols(hold=False, episodes=6, hold_action=True)

@@ -360,7 +360,7 @@ def plot_symbol_steps(summary: dict[str, Any], path: str | os.PathLike[str]) -> 
     ch = arms[0]["channel"] if arms else {}
     S = summary["steps"] // max(1, ch.get("message_length", 1))
     ax1.set_xlabel("symbol position in the message")
-    ax1.set_ylabel("steps to P > 0.95 (median)")
+    ax1.set_ylabel("decision step, median (P > 0.95 from it on)")
     ax1.set_ylim(-0.2, S + 0.5)
     ax1.set_title(f"steps to a decision ({S} steps per symbol)")
     ax1.legend(fontsize=7)
