@@ -538,10 +538,7 @@ class MessageReceiver:
         (``last_plan.hold``) makes the next :meth:`step` a held one.
         """
         self._check_open()
-        if self.hold:
-            self._rx.last_plan = PlanInfo("hold", -1, hold=True)
-            return np.zeros(6)
-        if self.hold_action and self._rx.decision is not None:  # nothing left to learn about this symbol
+        if self.hold or (self.hold_action and self._rx.decision is not None):  # decided: nothing left to learn
             self._rx.last_plan = PlanInfo("hold", -1, hold=True)
             self._planned_hold = True
             return np.zeros(6)
