@@ -416,7 +416,10 @@ def arm_metrics(
     attitude_deg, position : array-like, shape (N, K + 1)
         Pose errors (deg; normalised).
     plan_s : array-like, shape (N, K)
-        Planning time of each action (s).
+        Planning time of each action (s). ``plan_time_s_median`` and ``_mean`` are taken over the
+        actions with a positive time, those a planner chose: a held step (``--hold``, or
+        ``--hold-action`` once a symbol is decided) and ``stay``'s zero control record 0 s and are
+        left out (0 when no action was planned).
     observed : array-like of bool, shape (N, K)
         Whether the observation after each action was taken.
     threshold : float
@@ -458,6 +461,7 @@ def arm_metrics(
     at = {threshold_key(t): decision_shares(W, m, t) for t in thresholds}
     main = decision_shares(W, m, threshold)
     plan = np.asarray(plan_s, dtype=float)
+    plan = plan[plan > 0.0]  # the actions a planner chose: a held step asks none and records 0 s
     obs = np.asarray(observed, dtype=bool)
     calibration = calibration_table(W.max(axis=2), correct)
     return {

@@ -308,6 +308,20 @@ def test_pose_error_series_on_hand_made_states() -> None:
     np.testing.assert_allclose(pos, [0.0, 5.0 / 4.0], atol=1e-12)
 
 
+def test_plan_time_is_the_median_over_the_planned_actions() -> None:
+    """Held steps ask no planner and record 0 s: an arm that held most steps still reports its plan time."""
+    W = np.full((2, 4, 2), 0.5)
+    H = np.full((2, 4), math.log(2.0))
+    out = metrics.arm_metrics(
+        W, [0, 1], H, np.zeros((2, 4)), np.ones((2, 4)), plan_s=[[0.0, 0.004, 0.0], [0.0, 0.0, 0.002]],
+        observed=np.ones((2, 3), dtype=bool),
+    )  # fmt: skip
+    assert out["plan_time_s_median"] == pytest.approx(0.003) and out["plan_time_s_mean"] == pytest.approx(0.003)
+    none = metrics.arm_metrics(W, [0, 1], H, np.zeros((2, 4)), np.ones((2, 4)), plan_s=np.zeros((2, 3)),
+                               observed=np.ones((2, 3), dtype=bool))  # fmt: skip
+    assert none["plan_time_s_median"] == 0.0
+
+
 def test_arm_metrics_on_a_hand_made_arm() -> None:
     # episode 0 (true 0): decides at k = 2 rightly; episode 1 (true 1): decides at k = 1 wrongly, ends right
     W = np.array([
