@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from functools import partial
 
 import gtsam
@@ -18,6 +19,8 @@ from fg_motioncomm.estimators.isam2 import (
     sender_key,
 )
 from fg_motioncomm.formats.codebook import paper_codebook, separable_codebook
+from fg_motioncomm.geometry import so3_exp
+from fg_motioncomm.models import paper_camera, sender_displacement
 from fg_motioncomm.running.replay import initial_belief
 from fg_motioncomm.running.simulate import simulate_episode
 from fg_motioncomm.scenario import INIT_SIGMA, PAPER_START, paper_Q, paper_R
@@ -360,14 +363,21 @@ def test_settings_are_checked() -> None:
         ISAM2Estimator(cb.waypoints, initial_belief(log, *PAPER_START), Q=Q)
 
 
-def _arm_episode_estimator(episode: int, monkeypatch: pytest.MonkeyPatch) -> tuple[dict, list[ISAM2Estimator]]:
+def _arm_episode_estimator(
+    episode: int, monkeypatch: pytest.MonkeyPatch, far_off_factors: bool = True
+) -> tuple[dict, list[ISAM2Estimator]]:
     """Run the experiment's random-policy isam2 arm episode ``episode``; return its record and estimator.
 
-    Without the outlier gate: the failures these regressions reproduce came from projection
-    factors of a hypothesis far outside its camera's view, which the gate (on by default) now
-    never adds; the restart path they test is still the one any numerical failure takes.
+    Without the outlier gate and (``far_off_factors``) without ``Camera.can_explain``'s margin: the
+    failures these regressions reproduce came from projection factors of a hypothesis far outside
+    its camera's view, which the gate (on by default) and the margin now never add; the restart
+    path they test is still the one any numerical failure takes.
     """
+    from fg_motioncomm.models import camera as camera_mod
     from fg_motioncomm.running.experiment import ArmJob, run_arm_episode
+
+    if far_off_factors:
+        monkeypatch.setattr(camera_mod, "EXPLAIN_MARGIN", 1e9)
 
     made: list[ISAM2Estimator] = []
     real_init = ISAM2Estimator.__init__
@@ -405,6 +415,13 @@ def test_an_indeterminate_window_restarts_its_graph_instead_of_failing(monkeypat
     assert "error" not in record and len(record["entropy"]) == 31
     assert len(made[0].restarts) == 1
     assert made[0].restarts[0][:2] == (25, 0) and "ndetermin" in made[0].restarts[0][2]
+
+
+def test_without_far_off_factors_the_window_does_not_become_indeterminate(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The same episode 22 with the image margin of ``Camera.can_explain``: no restart is needed."""
+    record, made = _arm_episode_estimator(22, monkeypatch, far_off_factors=False)
+    assert "error" not in record and len(record["entropy"]) == 31
+    assert made[0].restarts == []
 
 
 def test_a_restart_that_fails_too_is_an_estimator_error(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -635,3 +652,53 @@ def test_a_component_whose_graph_fails_twice_is_dropped_when_its_class_has_anoth
     np.testing.assert_allclose(np.exp(b.class_log_weights).sum(), 1.0, rtol=1e-12)
     # class 1 keeps its probability mass in component 2 alone: not ruled out
     assert b.weights[1] > 0.0
+
+
+def test_a_hypothesis_predicting_the_sender_far_off_the_image_is_not_updated() -> None:
+    """A sender predicted 2 cm in front of the lens projects ~10^4 px off: no update, clutter weight.
+
+    Linearised there, the projection's Jacobian is huge, any detection has a small
+    Mahalanobis distance, and the update leaves an almost singular covariance (what ended physics
+    episodes with an indeterminate iSAM2 graph). Both estimators keep the prediction instead.
+    """
+    from fg_motioncomm.models import camera as camera_mod
+
+    cb = paper_codebook()
+    log = simulate_episode(cb, "wide", 3, np.random.default_rng(5))
+    prior = initial_belief(log, *PAPER_START)
+    mean = prior.mean.copy()
+    # component 1: the sender 2 cm ahead of the camera and 0.5 m to its side (body frame x fwd, y left)
+    R1 = so3_exp(mean[1, 0:3])
+    disp = sender_displacement(cb.waypoints, 0)[1]  # where the sender flies during the step
+    mean[1, 6:9] = mean[1, 3:6] + R1 @ np.array([0.02, 0.5, 0.0]) - disp
+    b0 = GaussianMixtureBelief(mean, prior.cov, prior.log_weights, prior.k)
+    z = np.array([320.0, 240.0])
+    ekf = MultiHypothesisEKF(cb.waypoints, log.camera, log.Q, log.R)
+    pred = ekf.predict(b0, np.zeros(6))
+    assert abs(pred.z_hat[1, 0] - 320.0) > 10 * log.camera.width and pred.depth[1] > log.camera.min_depth
+    assert bool(log.camera.can_explain(pred.z_hat[0], pred.depth[0]))
+    for backend in ("numba", "numpy"):
+        e = MultiHypothesisEKF(cb.waypoints, log.camera, log.Q, log.R, backend=backend)
+        b = e.update(b0, e.predict(b0, np.zeros(6)), z)
+        np.testing.assert_array_equal(b.mean[1], pred.mean[1])  # prediction only
+        assert not np.allclose(b.mean[0], pred.mean[0])  # the others are updated
+    isam = ISAM2Estimator(cb.waypoints, b0, log.camera, log.Q, log.R)
+    isam.step(np.zeros(6), z)
+    assert isam._pending[1].size() == 0 and isam._pending[0].size() == 1
+    # the rule is what keeps it: with an unbounded margin the far-off linearisation is used
+    for raw in (
+        MultiHypothesisEKF(cb.waypoints, log.camera, log.Q, log.R, backend=b, outlier_gate=False, explain_margin=m)
+        for b in ("numba", "numpy")
+        for m in (math.inf, 1e9)
+    ):
+        assert not np.allclose(raw.update(b0, pred, z).mean[1], pred.mean[1])
+    with pytest.MonkeyPatch.context() as mp:  # the module's margin is the default, read at each call
+        mp.setattr(camera_mod, "EXPLAIN_MARGIN", 1e9)
+        assert bool(log.camera.can_explain(pred.z_hat[1], pred.depth[1]))
+
+
+def test_camera_can_explain_only_what_it_could_have_seen() -> None:
+    cam = paper_camera()
+    z = np.array([[320.0, 240.0], [-600.0, 240.0], [-700.0, 240.0], [320.0, 1000.0], [np.nan, 1.0]])
+    np.testing.assert_array_equal(cam.can_explain(z, np.ones(5)), [True, True, False, False, False])
+    assert not cam.can_explain(z[0], -1.0)

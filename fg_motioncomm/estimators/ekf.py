@@ -121,6 +121,11 @@ class MultiHypothesisEKF:
     backend : {"numba", "numpy"}
         ``"numba"`` runs the compiled kernels of :mod:`._ekf_kernels` (the fast path used by
         planners); ``"numpy"`` the vectorised reference below. They agree to 1e-10.
+    explain_margin : float or None
+        How far off the image (in image sizes) a hypothesis may predict its sender and still be
+        updated by a detection (:meth:`Camera.can_explain`); ``None`` =
+        :data:`~fg_motioncomm.models.camera.EXPLAIN_MARGIN`, ``inf`` = any pixel in front of the
+        camera (the planners' belief simulation, ``docs/planners.md``).
     """
 
     waypoints: Array
@@ -131,6 +136,7 @@ class MultiHypothesisEKF:
     outlier_gate: bool = True
     innovation_dof: float | None = INNOVATION_DOF
     backend: str = "numba"
+    explain_margin: float | None = None
     _displacements: Array = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -151,6 +157,8 @@ class MultiHypothesisEKF:
             object.__setattr__(self, name, value)
         if self.backend not in ("numba", "numpy"):
             raise ValueError(f"backend: expected 'numba' or 'numpy', got {self.backend!r}")
+        if self.explain_margin is not None and not float(self.explain_margin) > 0.0:
+            raise ValueError(f"explain_margin: must be positive (image sizes) or None, got {self.explain_margin!r}")
         if self.clutter_loglik is None:
             object.__setattr__(self, "clutter_loglik", self.camera.clutter_log_density())
         object.__setattr__(self, "innovation_dof", check_innovation_dof(self.innovation_dof))
@@ -240,15 +248,18 @@ class MultiHypothesisEKF:
         if self.backend == "numba":
             M = pred.mean.shape[0]
             mean, cov, log_w = np.empty((M, 9)), np.empty((M, 9, 9)), np.empty(M)
+            # the kernel keeps the prediction of a hypothesis "behind the camera": so is one that
+            # cannot explain a detection in the image (Camera.can_explain)
+            depth = np.where(self.camera.can_explain(pred.z_hat, pred.depth, self.explain_margin), pred.depth, -1.0)
             _k.update_kernel(
-                pred.mean, pred.cov, pred.z_hat, pred.depth, pred.G, pred.S, belief.log_weights, z, self.R,
+                pred.mean, pred.cov, pred.z_hat, depth, pred.G, pred.S, belief.log_weights, z, self.R,
                 self.camera.min_depth, self.clutter_loglik, self.outlier_gate, kernel_dof(self.innovation_dof),
                 mean, cov, log_w,
             )  # fmt: skip
             _k.wrap_kernel(mean, cov)
             return GaussianMixtureBelief.trusted(mean, cov, log_w, belief.k + 1, *tags)
         mean, cov, gauss, maha = kalman_update(pred.mean, pred.cov, pred.z_hat, pred.G, pred.S, self.R, z)
-        behind = pred.depth <= self.camera.min_depth
+        behind = ~self.camera.can_explain(pred.z_hat, pred.depth, self.explain_margin)
         loglik = innovation_loglik(gauss, maha, self.innovation_dof)
         if self.outlier_gate:
             # the state gate is eq. 15's; the weight is the max-mixture of the sender's density and clutter

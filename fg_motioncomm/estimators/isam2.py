@@ -399,7 +399,6 @@ class ISAM2Estimator:
         self._r_noise = gtsam.noiseModel.Gaussian.Covariance(self.R)
         self._x_noise = gtsam.noiseModel.Gaussian.Covariance(self.Q[6:9, 6:9])
         self._camera_cache = (calibration(self.camera), body_P_sensor(self.camera))
-        self._cam_axis = np.ascontiguousarray(self.camera.R_cb[:, 2])  # depth = R_cb[:, 2] . (p_body - t_cb)
         self._Q6 = np.ascontiguousarray(self.Q[0:6, 0:6])
         self._motion_noise = gtsam.noiseModel.Gaussian.Covariance(self.Q[0:6, 0:6])  # chart "paper"
         self._motion_whitening = np.linalg.inv(np.linalg.cholesky(self.Q[0:6, 0:6]))
@@ -532,9 +531,11 @@ class ISAM2Estimator:
         pending = None
         d = self._no_correction
         if z is not None:
-            depth = float(self._cam_axis @ (pose.transformTo(x) - self.camera.t_cb))
-            if depth <= self.camera.min_depth:
-                loglik = self.clutter_loglik  # cannot explain a detection: no factor
+            p_cam = self.camera.to_camera(pose.transformTo(x))
+            depth = float(p_cam[2])
+            z_hat = self.camera.pixels(p_cam) if depth > self.camera.min_depth else np.full(2, np.nan)
+            if not self.camera.can_explain(z_hat, depth):
+                loglik = self.clutter_loglik  # behind the camera or far off the image: no factor
             else:
                 make = projection_factor if self.settings.projection == "builtin" else projection_custom_factor
                 pending = make(z, self._r_noise, keys[0], keys[1], self.camera, self._camera_cache)

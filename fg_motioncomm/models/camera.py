@@ -16,6 +16,15 @@ from numpy.typing import ArrayLike
 
 from fg_motioncomm.geometry import Array
 
+#: How far outside the image (in image sizes) a hypothesis may predict the sender and still be
+#: updated by a detection (:meth:`Camera.can_explain`). Beyond it the sender is predicted so close
+#: to the camera plane, or so far off, that eq. 15's linearisation means nothing: in the physics
+#: world's random-policy episodes a hypothesis predicting the sender 4500-33000 px off, a few
+#: centimetres in front of the lens, had a Jacobian of 1e5-3e6 px per unit, took the detection at
+#: a Mahalanobis distance of 1 and left a covariance with eigenvalues of 1e-11 (iSAM2 then found
+#: its graph indeterminate and ended the episode).
+EXPLAIN_MARGIN = 1.0
+
 #: Forward-facing camera of the paper: optical axis = body x, image right = body -y.
 R_CB_FORWARD = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
 
@@ -92,6 +101,29 @@ class Camera:
                 & (z[..., 0] < self.width)
                 & (z[..., 1] >= 0.0)
                 & (z[..., 1] < self.height)
+                & np.all(np.isfinite(z), axis=-1)
+            )
+
+    def can_explain(self, z_hat: ArrayLike, depth: ArrayLike, margin: float | None = None) -> Array:
+        """Whether a hypothesis predicting pixels ``z_hat`` (..., 2) at depths (...) may explain a detection.
+
+        True when the sender is in front of the camera (``depth > min_depth``) and its predicted
+        pixel lies within ``margin`` image sizes of the image (:data:`EXPLAIN_MARGIN` when
+        ``None``), ``-m W <= u < (1 + m) W`` and the same for ``v``. Otherwise eq. 15's
+        linearisation has no meaning for a detection in the image: the estimators score it as
+        clutter and keep the prediction (as behind the camera).
+        """
+        z = np.asarray(z_hat, dtype=float)
+        depth = np.asarray(depth, dtype=float)
+        m = EXPLAIN_MARGIN if margin is None else float(margin)
+        mw, mh = m * self.width, m * self.height
+        with np.errstate(invalid="ignore"):
+            return (
+                (depth > self.min_depth)
+                & (z[..., 0] >= -mw)
+                & (z[..., 0] < self.width + mw)
+                & (z[..., 1] >= -mh)
+                & (z[..., 1] < self.height + mh)
                 & np.all(np.isfinite(z), axis=-1)
             )
 

@@ -26,6 +26,7 @@ to the compiled kernel.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -161,7 +162,11 @@ class BeliefMDP:
         )
         object.__setattr__(self, "_model", model)
         object.__setattr__(self, "_variants", {})
-        numpy_ekf = dataclasses.replace(ekf, backend="numpy") if self.backend == "numpy" else None
+        # the compiled step updates every hypothesis in front of its camera, however far off the
+        # image it predicts the sender (no Camera.can_explain margin): so does its numpy twin
+        numpy_ekf = None
+        if self.backend == "numpy":
+            numpy_ekf = dataclasses.replace(ekf, backend="numpy", explain_margin=math.inf)
         object.__setattr__(self, "_ekf_numpy", numpy_ekf)
 
     @property
