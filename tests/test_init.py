@@ -530,9 +530,90 @@ def test_a_false_detection_in_the_stationary_execution_is_found_and_left_out(cod
         bad = list(obs)
         bad[j] = np.array([cam.width - 1.0, cam.height - 1.0]) - np.asarray(obs[j]) * 0.5  # far off, still in the image
         assert find_false_detection(W, bad, cam, R, Q[6:9, 6:9]) == j
-        kept = initialise_belief(W, bad, cam, R, Q, modes=4)
-        dropped = initialise_belief(W, [None if i == j else z for i, z in enumerate(bad)], cam, R, Q, modes=4)
+        without = [None if i == j else z for i, z in enumerate(bad)]
+        kept = initialise_belief(W, bad, cam, R, Q, modes=1)
+        dropped = initialise_belief(W, without, cam, R, Q, modes=1)
         np.testing.assert_allclose(kept.weights, dropped.weights, atol=1e-12)  # as if the view were missing
+        # several modes: a mixture over which views are false, holding the start without this one
+        kept = initialise_belief(W, bad, cam, R, Q, modes=4)
+        dropped = initialise_belief(W, without, cam, R, Q, modes=4)
+        assert np.min(np.abs(kept.mean - dropped.mean[dropped.map_component]).max(axis=1)) < 1e-9
         raw = initialise_belief(W, bad, cam, R, Q, modes=4, reject_false_detection=False)
         same = raw.n_hypotheses == kept.n_hypotheses and np.allclose(raw.mean, kept.mean, atol=1e-3)
         assert not same  # the false detection would have bent the poses
+
+
+def test_views_that_stay_at_one_place_are_refused_and_a_true_execution_is_not() -> None:
+    """A detector following a static thing of the scene gives views that a far pose 'explains'.
+
+    Eq. 21 fits six detections drifting within ~30 px by putting the receiver 20-40 m away, and the
+    prior is then confidently wrong (the physics world's episodes that start so). Such views are
+    refused by their span; the stationary executions of the scenario's start region are not.
+    """
+    cb = paper_codebook()
+    W = np.asarray(cb.waypoints)
+    Q, R, cam = paper_Q(), paper_R(), paper_camera()
+    rng = np.random.default_rng(7)
+    static = [np.array([60.0, 280.0]) + rng.normal(0.0, 6.0, 2) for _ in range(W.shape[1])]
+    with pytest.raises(InputError, match=r"init_observations: the 6 observed views stay within \d+ px of one another"):
+        initialise_belief(W, static, cam, R, Q, modes=2)
+    far = initialise_belief(W, static, cam, R, Q, modes=2, min_span_px=0.0)  # what the rule prevents
+    assert np.min(np.linalg.norm(far.mean[:, 3:6] - far.mean[:, 6:9], axis=1)) > 12.0
+    for e in range(6):
+        obs = ModelWorld(W, e % cb.M).reset(np.random.default_rng(200 + e))
+        b = initialise_belief(W, obs, cam, R, Q, modes=2)
+        assert b.n_hypotheses >= cb.M
+    with pytest.raises(InputError, match="min_span_px: expected a number >= 0"):
+        initialise_belief(W, static, cam, R, Q, min_span_px=float("nan"))
+
+
+@pytest.mark.parametrize("codebook", ["paper", "separable"])
+def test_two_false_detections_leave_a_prior_that_holds_the_truth(codebook: str) -> None:
+    """Two views replaced by clutter anywhere in the image: the start is a mixture over which views
+    are false (up to MAX_FALSE_DETECTIONS), and a component of the true class holds the true pose.
+
+    Without it (one view left out at most) these starts fail to initialise or put the truth
+    thousands of NEES units away from every component, often with the wrong class certain.
+    """
+    from fg_motioncomm.formats.codebook import load_codebook
+
+    cb = load_codebook(codebook)
+    W = np.asarray(cb.waypoints)
+    Q, R, cam = paper_Q(), paper_R(), paper_camera()
+    nees_true = []
+    for e in range(12):
+        world = ModelWorld(W, e % cb.M)
+        obs = world.reset(np.random.default_rng(300 + e))
+        x = world.true_state()
+        rng = np.random.default_rng(e)
+        bad = list(obs)
+        for j in rng.choice(np.arange(1, len(obs)), 2, replace=False):
+            bad[j] = np.array([rng.uniform(0, cam.width), rng.uniform(0, cam.height)])
+        b = initialise_belief(W, bad, cam, R, Q, modes=4)
+        own = [i for i in range(b.n_hypotheses) if b.classes[i] == e % cb.M]
+        nees_true.append(min(float((x[:6] - b.mean[i, :6]) @ np.linalg.solve(b.cov[i, :6, :6], x[:6] - b.mean[i, :6]))
+                             for i in own))  # fmt: skip
+        try:
+            raw = initialise_belief(W, bad, cam, R, Q, modes=4, reject_false_detection=False)
+        except InputError:
+            continue  # no class fits all six views
+        assert min(float((x[:6] - mu[:6]) @ np.linalg.solve(P[:6, :6], x[:6] - mu[:6]))
+                   for mu, P in zip(raw.mean, raw.cov, strict=True)) > 1000.0  # fmt: skip
+    assert np.median(nees_true) < 16.8 and max(nees_true) < 100.0  # chi2(6) 99 %: 16.8
+
+
+def test_more_false_detections_than_can_be_left_out_are_refused() -> None:
+    """Three of six views on one object in a corner: no pose explains the views even leaving out
+    two of them, and a prior from bent fits would be a confident wrong one; the views are refused."""
+    cb = paper_codebook()
+    W = np.asarray(cb.waypoints)
+    Q, R, cam = paper_Q(), paper_R(), paper_camera()
+    for e in range(6):
+        obs = ModelWorld(W, e % cb.M).reset(np.random.default_rng(400 + e))
+        rng = np.random.default_rng(e)
+        bad = list(obs)
+        for j in (1, 3, 5):
+            bad[j] = np.array([12.0, 465.0]) + rng.normal(0.0, 3.0, 2)
+        with pytest.raises(InputError, match="no pose explains them under the declared noise, even with 2 of them"):
+            initialise_belief(W, bad, cam, R, Q, modes=4)
+        initialise_belief(W, obs, cam, R, Q, modes=4)  # the same start without the object

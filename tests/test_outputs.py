@@ -103,8 +103,10 @@ def test_the_side_panel_scales_to_40_classes() -> None:
 
     cb = codebook_from_dict(forty_classes())
     cam = paper_camera()
-    log = EpisodeLog(cb, cam, paper_Q(), paper_R(), None, tuple(np.full(2, 300.0) + j for j in range(6)),
-                     np.zeros((0, 6)), (), truth_class="e03")  # fmt: skip
+    from fg_motioncomm.running.model_world import ModelWorld
+
+    views = ModelWorld(np.asarray(cb.waypoints), 3).reset(np.random.default_rng(0))  # class e03 from the start
+    log = EpisodeLog(cb, cam, paper_Q(), paper_R(), None, tuple(views), np.zeros((0, 6)), (), truth_class="e03")
     belief = initial_belief(log, *PAPER_START)
     pred = StepPrediction(np.full((40, 2), 320.0), np.full(40, 4.0), None)
     frame = annotate_frame(np.zeros((480, 640, 3), np.uint8), 0, log, pred, belief)

@@ -31,6 +31,7 @@ camera-frame points, ``p_cam = R_cw p + t_cw``. Our model (eqs. 8, 9) has
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -77,6 +78,22 @@ MODE_START_YAWS = tuple(math.radians(a) for a in (-40.0, -20.0, 20.0, 40.0))
 #: inconsistent with the declared noise when its eq. 21 residual exceeds the chi-square quantile
 #: at this probability of its ``2 N - 6`` degrees of freedom, scaled by ``residual_expected``.
 FALSE_DETECTION_PROBABILITY = 0.999
+#: A multi-modal start whose views no class explains (:func:`_consistency` above 1) is a mixture
+#: over which of them are false detections: every way of leaving out up to this many views
+#: (:func:`_multimodal_belief`'s ``max_false``), each weighed by its evidence.
+MAX_FALSE_DETECTIONS = 2
+#: Probability that a view of the stationary execution is a false detection, in the weights of
+#: that mixture: the physics world's detector reports clutter in 3.9 % of the frames with the
+#: sender in view (``docs/sim.md``), rounded up. A view left out costs ``log(rho / (W H))`` (the
+#: clutter density of the estimators) against its Gaussian density when kept.
+FALSE_DETECTION_RATE = 0.04
+#: Smallest span (px, largest distance between two detections) of a stationary execution the
+#: initialisation accepts. Below it the views are a static object taken for the sender (the
+#: physics world's clutter spans 30-38 px over an execution), or a sender so far away that its
+#: classes cannot be told apart; either way a prior from them is a confident wrong one (fits 20-39
+#: m away, docs/initialisation.md). The smallest span of a true execution in the scenario's start
+#: regions is 46 px (``designed-C16-N5`` in the physics world; the paper's codebook 124 px).
+MIN_SPAN_PX = 40.0
 #: Levenberg-Marquardt limits.
 LM_MAX_ITERATIONS = 200
 _LM_STEP_TOL = 1e-13
@@ -696,6 +713,7 @@ def initialise_belief(
     sender_noise: bool = True,
     hold_cov: ArrayLike | None = None,
     reject_false_detection: bool = True,
+    min_span_px: float = MIN_SPAN_PX,
 ) -> GaussianMixtureBelief:
     """Prior belief of Sec. IV-B from one stationary execution, ``k = 0``.
 
@@ -740,9 +758,13 @@ def initialise_belief(
         (``sim.world.PHYSICS_Q_HOLD``).
     reject_false_detection : bool
         ``True`` (default): a view that no class's pose can explain under the declared noise is
-        left out of every class's fit (:func:`find_false_detection`; at most one). It never
-        triggers on views that a class explains, so without false detections (the model world)
-        the prior is unchanged.
+        left out of every class's fit (:func:`find_false_detection`; at most one) with
+        ``modes = 1``; with ``modes > 1`` the prior is a mixture over which views are false (up to
+        :data:`MAX_FALSE_DETECTIONS`, each set weighed by its evidence, :func:`_multimodal_belief`),
+        and views that no pose explains even so are refused. Neither triggers on views that a class
+        explains, so without false detections (the model world) the prior is unchanged.
+    min_span_px : float
+        Smallest span (px) of the observed views accepted (:data:`MIN_SPAN_PX`; 0 = any).
 
     Returns
     -------
@@ -756,7 +778,9 @@ def initialise_belief(
     Raises
     ------
     InputError
-        As :func:`fit_pose` (the message names the class once), or bad ``Q`` / ``sigma``.
+        As :func:`fit_pose` (the message names the class once), or bad ``Q`` / ``sigma``, or views
+        spanning less than ``min_span_px``, or (``modes > 1``) more false detections than can be
+        left out.
 
     Notes
     -----
@@ -786,13 +810,20 @@ def initialise_belief(
         raise InputError(f"modes: must be a whole number >= 1, got {modes!r}")
     _usable_observations(observations, W.shape[1])  # the same for every class: one clear message
     hold = _hold_cov(hold_cov)
+    if not (math.isfinite(float(min_span_px)) and min_span_px >= 0.0):
+        raise InputError(f"min_span_px: expected a number >= 0 (px), got {min_span_px!r}")
+    _check_span(observations, float(min_span_px))
+    if modes > 1:
+        max_false = 0
+        if reject_false_detection:
+            consistent = _consistency(W, observations, camera, R, Qx if sender_noise else None, hold) <= 1.0
+            max_false = 0 if consistent else MAX_FALSE_DETECTIONS
+        return _multimodal_belief(W, observations, camera, R, Qx, sigma, cov_inflation, attitude_std_floor,
+                                  class_names, int(modes), sender_noise, hold, max_false)  # fmt: skip
     if reject_false_detection:
         j = find_false_detection(W, observations, camera, R, Qx if sender_noise else None, hold)
         if j is not None:
             observations = [None if i == j else z for i, z in enumerate(observations)]
-    if modes > 1:
-        return _multimodal_belief(W, observations, camera, R, Qx, sigma, cov_inflation, attitude_std_floor,
-                                  class_names, int(modes), sender_noise, hold)  # fmt: skip
     M = W.shape[0]
     mean = np.zeros((M, 9))
     cov = np.zeros((M, 9, 9))
@@ -858,6 +889,12 @@ def _chi2_quantile(p: float, dof: int) -> float:
     return 0.5 * (lo + hi)
 
 
+def _fit_consistency(f: PoseFit) -> float:
+    """``residual / (residual_expected q / dof)`` of one fit (:func:`_consistency`'s per-class figure)."""
+    dof = max(2 * f.n_used - 6, 2)
+    return f.residual_sq / (max(f.residual_expected, 1e-12) * _chi2_quantile(FALSE_DETECTION_PROBABILITY, dof) / dof)
+
+
 def _consistency(
     W: Array, observations: Sequence[ArrayLike | None], camera: Camera, R: ArrayLike,
     sender_cov: Array | None, hold_cov: Array | None,
@@ -873,10 +910,20 @@ def _consistency(
             f = fit_pose(W[m], observations, camera, R, sender_cov=sender_cov, hold_cov=hold_cov)
         except InputError:  # no pose, or a class the main fit refuses (and names) afterwards
             continue
-        dof = max(2 * f.n_used - 6, 2)
-        scale = max(f.residual_expected, 1e-12) * _chi2_quantile(FALSE_DETECTION_PROBABILITY, dof) / dof
-        best = min(best, f.residual_sq / scale)
+        best = min(best, _fit_consistency(f))
     return best
+
+
+def _check_span(observations: Sequence[ArrayLike | None], min_span_px: float) -> None:
+    """Refuse a stationary execution whose detections span less than ``min_span_px`` (px)."""
+    _, pix = _usable_observations(observations, len(observations))
+    span = max(float(np.linalg.norm(pix[a] - pix[b])) for a in range(len(pix)) for b in range(a + 1, len(pix)))
+    if span < min_span_px:
+        raise InputError(
+            f"init_observations: the {len(pix)} observed views stay within {span:.0f} px of one another "
+            f"(min_span_px = {min_span_px:g}): a static object taken for the sender, or a sender too far "
+            "away to tell its classes apart"
+        )
 
 
 def find_false_detection(
@@ -997,37 +1044,84 @@ def _multimodal_belief(
     modes: int,
     sender_noise: bool,
     hold: Array | None = None,
+    max_false: int = 0,
 ) -> GaussianMixtureBelief:
-    """The prior of :func:`initialise_belief` with up to ``modes`` components per class."""
-    means, covs, log_w, classes = [], [], [], []
+    """The prior of :func:`initialise_belief` with up to ``modes`` components per class.
+
+    ``max_false > 0``: the views are a mixture over which of them are false detections. Every
+    set ``F`` of at most ``max_false`` views (leaving at least :data:`MIN_OBSERVATIONS`) is fitted
+    without them, and a minimum's log evidence is its Laplace evidence on the kept views
+    ``-residual / (2 sigma^2) + log det(Sigma)^(1/2) - N_kept log(2 pi sigma^2)`` plus
+    ``N_kept log(1 - rho) + |F| log(rho / (W H))`` (:data:`FALSE_DETECTION_RATE` ``rho``, the
+    estimators' clutter density for each view left out). A class's weight sums its minima over all
+    sets; its components are its best minima over all sets, distinct poses only. If no minimum of
+    any set is consistent with the declared noise (:func:`_fit_consistency` above 1), there are more
+    false detections than can be left out and the views are refused. With
+    ``max_false = 0`` the terms beyond the Laplace evidence are one constant, and the weights are
+    those of the views as they are.
+    """
+    used = [j for j, z in enumerate(observations) if z is not None]
+    variants: list[tuple[list[ArrayLike | None], int]] = [(list(observations), 0)]
+    for k in range(1, max_false + 1):
+        if len(used) - k < MIN_OBSERVATIONS:
+            break
+        for out in itertools.combinations(used, k):
+            variants.append(([None if j in out else z for j, z in enumerate(observations)], k))
     failed: dict[int, str] = {}
-    per_class: dict[int, list[PoseFit]] = {}
-    for m in range(W.shape[0]):
-        fits = _fit_class(
-            fit_pose_modes, W, m, observations, camera, R, cov_inflation, attitude_std_floor, class_names, failed,
-            Qx if sender_noise else None, hold,
+    per_class: dict[int, list[tuple[PoseFit, int]]] = {}
+    for obs, k in variants:
+        for m in range(W.shape[0]):
+            fits = _fit_class(
+                fit_pose_modes, W, m, obs, camera, R, cov_inflation, attitude_std_floor, class_names, failed,
+                Qx if sender_noise else None, hold,
+            )  # fmt: skip
+            if fits is not None:  # no pose fits: the class gets no component (probability 0)
+                per_class.setdefault(m, []).extend((f, k) for f in fits)
+    if not per_class:
+        raise _no_class_fits(next(iter(failed.values())), observations)
+    if max_false and min(_fit_consistency(f) for fits in per_class.values() for f, _ in fits) > 1.0:
+        # more false detections than can be left out (a static object in three views of six, say):
+        # a prior from bent fits would be a confident wrong one
+        raise _no_class_fits(
+            f"init_observations: no pose explains them under the declared noise, even with {max_false} of them "
+            "left out", observations,
         )  # fmt: skip
-        if fits is not None:  # no pose fits: the class gets no component (probability 0)
-            per_class[m] = fits
-    if sigma is None and per_class:
-        sigma = noise_sigma([fits[0] for fits in per_class.values()])
+    if sigma is None:
+        full = [fits[0][0] for fits in per_class.values() if fits[0][1] == 0]
+        sigma = noise_sigma(full or [min(f, key=lambda fk: fk[0].residual_sq)[0] for f in per_class.values()])
+    log_clutter = math.log(FALSE_DETECTION_RATE / (camera.width * camera.height))
+    log_kept = math.log1p(-FALSE_DETECTION_RATE) - math.log(2.0 * math.pi * sigma**2)
+    means, covs, log_w, classes = [], [], [], []
     for m, fits in per_class.items():
-        # the class's weight is its Laplace evidence, summed over its minima; its kept minima share it
-        rel = np.array([-f.residual_sq / (2.0 * sigma**2) + 0.5 * np.linalg.slogdet(f.cov)[1] for f in fits])
-        order = np.argsort(-rel, kind="stable")[:modes]
-        keep = [j for j in order if rel[j] >= rel.max() + math.log(MODE_MIN_RELATIVE_WEIGHT)]
+        # the class's weight is its evidence summed over its minima (and sets); its kept minima share it
+        rel = np.array([
+            -f.residual_sq / (2.0 * sigma**2) + 0.5 * np.linalg.slogdet(f.cov)[1]
+            + (f.n_used * log_kept + k * log_clutter if max_false else 0.0)
+            for f, k in fits
+        ])  # fmt: skip
+        keep: list[int] = []
+        for j in np.argsort(-rel, kind="stable"):
+            if len(keep) == modes or rel[j] < rel.max() + math.log(MODE_MIN_RELATIVE_WEIGHT):
+                break
+            f = fits[j][0]
+            if any(
+                rotation_angle_between(fits[i][0].omega, f.omega) < MODE_ATTITUDE_TOL
+                and np.linalg.norm(fits[i][0].t - f.t) < MODE_POSITION_TOL
+                for i in keep
+            ):
+                continue  # the same pose from another set of views: counted in the weight, one component
+            keep.append(int(j))
         share = normalize_log_weights(rel[keep])
         class_lw = float(np.logaddexp.reduce(rel))
-        for j, s in zip(keep, share, strict=True):
+        for j, sh in zip(keep, share, strict=True):
+            f = fits[j][0]
             c = np.zeros((9, 9))
-            c[:6, :6] = fits[j].cov
+            c[:6, :6] = f.cov
             c[6:, 6:] = Qx
-            means.append(np.concatenate([fits[j].omega, fits[j].t, W[m, 0]]))
+            means.append(np.concatenate([f.omega, f.t, W[m, 0]]))
             covs.append(0.5 * (c + c.T))
-            log_w.append(class_lw + s)
+            log_w.append(class_lw + sh)
             classes.append(m)
-    if not means:
-        raise _no_class_fits(next(iter(failed.values())), observations)
     return GaussianMixtureBelief(
         np.array(means), np.array(covs), normalize_log_weights(np.array(log_w)), k=0,
         classes=np.array(classes), n_classes=W.shape[0],
