@@ -261,6 +261,36 @@ def test_a_message_experiment_summary_has_the_channel(tmp_path: Path) -> None:
         ExperimentConfig(cb, 3, ("stay",), ("ekf",), steps=30, message_length=2)
 
 
+def _no_start(*args: object, **kwargs: object) -> None:
+    raise InputError("init_observations: no class fits")
+
+
+def test_a_message_episode_that_cannot_start_counts_as_sent_and_erased(tmp_path: Path) -> None:
+    from fg_motioncomm.reporting.summary import build_summary
+    from fg_motioncomm.running.experiment import ExperimentConfig, run_arm_episode, run_experiment
+
+    cb = load_codebook("paper")
+    cfg = ExperimentConfig(cb, 3, ("stay",), ("ekf",), steps=2 * cb.n, message_length=2)
+    run_experiment(cfg, tmp_path / "e", workers=1)
+    config = json.loads((tmp_path / "e" / "experiment.json").read_text())
+    records = [json.loads(line) for line in (tmp_path / "e" / "results.jsonl").read_text().splitlines()]
+    kept = [r for r in records if r["episode"] != 2]
+    lost = next(r for r in records if r["episode"] == 2)
+    job = next(j for j in cfg.jobs() if j.episode == 2)
+    with pytest.MonkeyPatch.context() as mp:  # the worker's record of an initialisation that fails
+        mp.setattr("fg_motioncomm.running.message.message_episode", _no_start)
+        failed = run_arm_episode(job)["record"]
+    assert failed["error"] == "init_observations: no class fits" and failed["message"] == lost["message"]
+    right_kept = sum(s["decided"] == s["class"] for r in kept for s in r["symbols"])
+    erased_kept = sum(s["decided"] is None for r in kept for s in r["symbols"])
+    ch = build_summary(config, [*kept, failed])["arms"][0]["channel"]
+    # the failed episode's 2 symbols were flown (10 steps) and nothing was decoded
+    assert ch["symbols"] == 6 and ch["sender_steps"] == 30 and ch["episodes_failed"] == 1
+    assert ch["symbols_correct"] == right_kept
+    assert ch["erasure_rate"] == pytest.approx((erased_kept + 2) / 6)
+    assert build_summary(config, records)["arms"][0]["channel"]["episodes_failed"] == 0
+
+
 @pytest.mark.parametrize(
     ("argv", "message"),
     [

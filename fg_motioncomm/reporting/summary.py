@@ -41,15 +41,16 @@ def arm_records(
     return sorted(out, key=lambda r: r["episode"])
 
 
-def summarise_arm(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
+def summarise_arm(records: Sequence[dict[str, Any]], failed: Sequence[dict[str, Any]] = ()) -> dict[str, Any]:
     """The ``fgmc-summary/1`` fields of one arm from its records (all with the same ``steps``).
 
-    Records of a message run (with ``message``) add ``channel`` (:func:`channel_summary`); their
-    per-step metrics describe the first symbol (its ``S + 1`` beliefs, whose true class is the
-    record's ``class``), so that they keep their meaning.
+    Records of a message run (with ``message``) add ``channel`` (:func:`channel_summary`, which
+    also counts the arm's ``failed`` message episodes, those whose initialisation could not be
+    done, as sent and erased); their per-step metrics describe the first symbol (its ``S + 1``
+    beliefs, whose true class is the record's ``class``), so that they keep their meaning.
     """
     if "message" in records[0]:
-        channel = channel_summary(records)
+        channel = channel_summary(records, failed)
         S = records[0]["steps"] // len(records[0]["message"])
         return {**summarise_arm([first_symbol(r, S) for r in records]), "channel": channel}
     r0 = records[0]
@@ -86,14 +87,23 @@ def first_symbol(record: dict[str, Any], S: int) -> dict[str, Any]:
     return out
 
 
-def channel_summary(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
-    """The ``channel`` block of a message arm (:func:`~fg_motioncomm.metrics.channel_metrics`)."""
+def channel_summary(records: Sequence[dict[str, Any]], failed: Sequence[dict[str, Any]] = ()) -> dict[str, Any]:
+    """The ``channel`` block of a message arm (:func:`~fg_motioncomm.metrics.channel_metrics`).
+
+    ``failed`` are the arm's error records of message episodes (an initialisation that could not
+    be done): the sender flew their message (``steps`` steps) and the receiver decoded nothing,
+    so every symbol counts as an erasure; ``episodes_failed`` says how many there were.
+    """
     names = records[0]["classes"]
-    sent = [[names.index(c) for c in r["message"]] for r in records]
+    failed = [r for r in failed if "message" in r]
+    sent = [[names.index(c) for c in r["message"]] for r in [*records, *failed]]
     decided = [[-1 if s["decided"] is None else names.index(s["decided"]) for s in r["symbols"]] for r in records]
+    decided += [[-1] * len(r["message"]) for r in failed]
     steps = [[np.nan if s["step"] is None else s["step"] for s in r["symbols"]] for r in records]
-    flown = sum(s["steps"] for r in records for s in r["symbols"])
+    steps += [[np.nan] * len(r["message"]) for r in failed]
+    flown = sum(s["steps"] for r in records for s in r["symbols"]) + sum(int(r["steps"]) for r in failed)
     out = channel_metrics(sent, decided, steps, flown, len(names))
+    out["episodes_failed"] = len(failed)
     out["executions_per_symbol"] = records[0]["executions_per_symbol"]
     out["message_length"] = len(records[0]["message"])
     return out
@@ -134,8 +144,10 @@ def build_summary(config: dict[str, Any], records: Sequence[dict[str, Any]]) -> 
         for estimator in config["estimators"]:
             for policy in config["policies"]:
                 recs = arm_records(inside, policy, estimator, world, config["episodes"])
+                arm = (policy, estimator, world)
+                failed = [r for r in inside if "error" in r and (r["policy"], r["estimator"], r["world"]) == arm]
                 if recs:
-                    arms.append(summarise_arm(recs))
+                    arms.append(summarise_arm(recs, failed))
     skipped = [
         {"episode": r["episode"], "policy": r["policy"], "estimator": r["estimator"], "world": r["world"],
          "error": r["error"]}

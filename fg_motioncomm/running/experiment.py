@@ -273,7 +273,7 @@ def run_arm_episode(job: ArmJob) -> dict[str, Any]:
         (nats), ``attitude_error_deg``, ``position_error`` (normalised by ``initial_distance_m``);
         per action ``k = 1 .. K``: ``observed``, ``plan_time_s``, ``estimator_time_s``; and
         ``episode_s`` (wall clock). An initialisation that cannot be done gives a record with
-        ``error`` and no log.
+        ``error`` (and, for a message, ``message`` and ``executions_per_symbol``) and no log.
     """
     from fg_motioncomm.formats.episode import episode_to_dict
     from fg_motioncomm.metrics import pose_error_series
@@ -314,7 +314,11 @@ def run_arm_episode(job: ArmJob) -> dict[str, Any]:
     except (InputError, RuntimeError, np.linalg.LinAlgError) as err:
         # A failed initialisation, or a numerical failure of an estimator: recorded (and counted
         # as skipped in the summary) rather than ending the whole run.
-        return {"record": {**base, "error": first_line(err)}, "log": None}
+        record = {**base, "error": first_line(err)}
+        if message is not None:  # the channel counts the message as sent and erased
+            record["message"] = [cb.class_names[c] for c in message]
+            record["executions_per_symbol"] = job.executions_per_symbol
+        return {"record": record, "log": None}
     S = res.log.truth_states
     att, pos = pose_error_series(S, np.array([b.mean[b.map_component] for b in res.beliefs]))
     record = {
