@@ -808,11 +808,11 @@ def initialise_belief(
 
     if int(modes) != modes or modes < 1:
         raise InputError(f"modes: must be a whole number >= 1, got {modes!r}")
-    _usable_observations(observations, W.shape[1])  # the same for every class: one clear message
+    _, pixels = _usable_observations(observations, W.shape[1])  # the same for every class: one clear message
     hold = _hold_cov(hold_cov)
     if not (math.isfinite(float(min_span_px)) and min_span_px >= 0.0):
         raise InputError(f"min_span_px: expected a number >= 0 (px), got {min_span_px!r}")
-    _check_span(observations, float(min_span_px))
+    _check_span(pixels, float(min_span_px))
     if modes > 1:
         max_false = 0
         if reject_false_detection:
@@ -914,9 +914,8 @@ def _consistency(
     return best
 
 
-def _check_span(observations: Sequence[ArrayLike | None], min_span_px: float) -> None:
-    """Refuse a stationary execution whose detections span less than ``min_span_px`` (px)."""
-    _, pix = _usable_observations(observations, len(observations))
+def _check_span(pix: Array, min_span_px: float) -> None:
+    """Refuse a stationary execution whose detections ``pix`` (N, 2) span less than ``min_span_px`` (px)."""
     span = max(float(np.linalg.norm(pix[a] - pix[b])) for a in range(len(pix)) for b in range(a + 1, len(pix)))
     if span < min_span_px:
         raise InputError(
