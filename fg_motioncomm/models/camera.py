@@ -92,17 +92,7 @@ class Camera:
 
     def inside(self, z: ArrayLike, depth: ArrayLike) -> Array:
         """Whether pixels ``z`` (..., 2) with camera depths (...) are observed (..., bool)."""
-        z = np.asarray(z, dtype=float)
-        depth = np.asarray(depth, dtype=float)
-        with np.errstate(invalid="ignore"):
-            return (
-                (depth > self.min_depth)
-                & (z[..., 0] >= 0.0)
-                & (z[..., 0] < self.width)
-                & (z[..., 1] >= 0.0)
-                & (z[..., 1] < self.height)
-                & np.all(np.isfinite(z), axis=-1)
-            )
+        return self.can_explain(z, depth, margin=0.0)
 
     def can_explain(self, z_hat: ArrayLike, depth: ArrayLike, margin: float | None = None) -> Array:
         """Whether a hypothesis predicting pixels ``z_hat`` (..., 2) at depths (...) may explain a detection.
