@@ -293,9 +293,12 @@ def run_arm_episode(job: ArmJob) -> dict[str, Any]:
         "iterations": job.iterations,
         "class": cb.class_names[m],
     }
+    message = job.message
+    if message is not None:  # also on a failed start: the channel counts its message as sent and erased
+        base["message"] = [cb.class_names[c] for c in message]
+        base["executions_per_symbol"] = job.executions_per_symbol
     t0 = time.perf_counter()
     params = DPWParams() if job.iterations is None else dataclasses.replace(DPWParams(), iterations=job.iterations)
-    message = job.message
     try:
         if message is None:
             res = run_episode(
@@ -314,11 +317,7 @@ def run_arm_episode(job: ArmJob) -> dict[str, Any]:
     except (InputError, RuntimeError, np.linalg.LinAlgError) as err:
         # A failed initialisation, or a numerical failure of an estimator: recorded (and counted
         # as skipped in the summary) rather than ending the whole run.
-        record = {**base, "error": first_line(err)}
-        if message is not None:  # the channel counts the message as sent and erased
-            record["message"] = [cb.class_names[c] for c in message]
-            record["executions_per_symbol"] = job.executions_per_symbol
-        return {"record": record, "log": None}
+        return {"record": {**base, "error": first_line(err)}, "log": None}
     S = res.log.truth_states
     att, pos = pose_error_series(S, np.array([b.mean[b.map_component] for b in res.beliefs]))
     record = {
@@ -336,8 +335,6 @@ def run_arm_episode(job: ArmJob) -> dict[str, Any]:
         "log": log_relpath(job.key),
     }
     if message is not None:
-        record["message"] = [cb.class_names[c] for c in message]
-        record["executions_per_symbol"] = job.executions_per_symbol
         record["symbols"] = [s.to_dict(cb.class_names, c) for s, c in zip(res.symbols, message, strict=True)]
     return {"record": record, "log": episode_to_dict(res.log)}
 
