@@ -32,9 +32,11 @@ probability fell back below it before the end, is an *erasure* at its end (which
 it may still decide, ``lookback``). The sender cannot know when the receiver decided, so every
 symbol is flown for its full ``R`` executions regardless, and waiting for its end costs no time.
 
-**Text.** :func:`text_to_symbols` sends the UTF-8 bytes of a text, each byte as
+**Text.** :func:`text_to_symbols` sends the UTF-8 bytes of a text uncoded, each byte as
 :func:`digits_per_byte` base-``C`` digits, most significant first, digit ``d`` being the ``d``-th
 class of the codebook; the receiver is told the number of symbols (no header, no checksum).
+``fgmc send`` codes the text by default (:mod:`fg_motioncomm.running.coding`: blocks with parity
+symbols, decoded from every symbol's class probabilities).
 """
 
 from __future__ import annotations
@@ -132,19 +134,23 @@ def bytes_from_symbols(symbols: Sequence[int | None], n_classes: int) -> list[in
     return out
 
 
-def text_from_symbols(symbols: Sequence[int | None], n_classes: int) -> str:
-    """The text of decoded symbols: UTF-8 with every unknown byte (erased or out of range) as U+FFFD."""
+def text_from_bytes(data: Sequence[int | None]) -> str:
+    """UTF-8 text of bytes with every unknown byte (``None``) as U+FFFD."""
     parts: list[str] = []
     run = bytearray()
-    for b in bytes_from_symbols(symbols, n_classes):
+    for b in data:
         if b is None:
-            parts.append(run.decode("utf-8", errors="replace"))
+            parts.append(run.decode("utf-8", errors="replace") + "\ufffd")
             run = bytearray()
-            parts.append("\ufffd")
         else:
             run.append(b)
     parts.append(run.decode("utf-8", errors="replace"))
     return "".join(parts)
+
+
+def text_from_symbols(symbols: Sequence[int | None], n_classes: int) -> str:
+    """The text of decoded symbols: UTF-8 with every unknown byte (erased or out of range) as U+FFFD."""
+    return text_from_bytes(bytes_from_symbols(symbols, n_classes))
 
 
 def parse_message(value: str, codebook: Codebook) -> tuple[int, ...]:

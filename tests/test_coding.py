@@ -1,0 +1,145 @@
+"""Coded text (``running.coding``): the block code, its arithmetic and the soft decoding."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from fg_motioncomm.errors import InputError
+from fg_motioncomm.running import coding
+from fg_motioncomm.running.coding import (
+    block_length,
+    bytes_for_symbols,
+    coded_length,
+    data_digits,
+    decode_block,
+    decode_text,
+    encode_text,
+    field_tables,
+    minimum_distance,
+    parity_matrix,
+)
+
+
+def _confident(symbols: tuple[int, ...], C: int, p: float = 0.9) -> np.ndarray:
+    """Class probabilities putting ``p`` on the class sent."""
+    P = np.full((len(symbols), C), (1.0 - p) / (C - 1))
+    P[np.arange(len(symbols)), list(symbols)] = p
+    return P
+
+
+@pytest.mark.parametrize("q", [4, 8, 9, 16])
+def test_the_tables_of_a_prime_power_are_a_field(q: int) -> None:
+    add, mul = field_tables(q)
+    e = range(q)
+    assert all(add[a, 0] == a and mul[a, 1] == a for a in e)
+    assert all(any(mul[a, b] == 1 for b in e) for a in range(1, q)), "a non-zero element without an inverse"
+    assert all(any(add[a, b] == 0 for b in e) for a in e)
+    for a, b, c in itertools.product(e, repeat=3):
+        assert mul[a, add[b, c]] == add[mul[a, b], mul[a, c]]
+        assert mul[a, mul[b, c]] == mul[mul[a, b], c] and add[a, add[b, c]] == add[add[a, b], c]
+    assert (add == add.T).all() and (mul == mul.T).all()
+
+
+def test_minimum_distance_of_codes_worked_by_hand() -> None:
+    # the repetition code 0 0 0 / 1 1 1 / 2 2 2 over GF(3): distance 3, two non-zero codewords at it
+    assert minimum_distance(np.array([[1, 1]]), 3) == (3, 2)
+    # the binary single parity check of 2 bits: 011, 101 at weight 2, 110 too
+    assert minimum_distance(np.array([[1], [1]]), 2) == (2, 3)
+    # over GF(4) with parity columns (1, 1) and (1, 2) for data (d0, d1): weight 1 data words give
+    # weight 3; d1 = d0 makes the first parity 0 (char. 2) and the second d0 (1 + 2) = 3 d0 != 0
+    assert minimum_distance(np.array([[1, 1], [1, 2]]), 4)[0] == 3
+
+
+def _lcg_parity(k: int, n: int, C: int, t: int) -> np.ndarray:
+    """The documented generator of candidate ``t`` (parity_matrix's docstring), for a prime ``C > 2``."""
+    x = (coding.CODE_SEED + 7919 * k + 104729 * n + 1299709 * C + 15485863 * t) % 2**64
+    out = []
+    for _ in range(k * (n - k)):
+        x = (6364136223846793005 * x + 1442695040888963407) % 2**64
+        out.append(1 + (x >> 33) % (C - 1))
+    return np.array(out).reshape(k, n - k)
+
+
+def test_hi_is_sent_as_the_documented_code() -> None:
+    """'HI' on 3 classes: 18505 = 72 * 256 + 73 in 11 base-3 digits, then its parity mod 3 (one of the candidates)."""
+    symbols = encode_text("HI", 3, 1 / 3)
+    assert len(symbols) == 33
+    value, digits = 18505, []
+    for _ in range(11):
+        value, r = divmod(value, 3)
+        digits.insert(0, r)
+    assert list(symbols[:11]) == digits
+    candidates = [_lcg_parity(11, 33, 3, t) for t in range(coding.CODE_CANDIDATES)]
+    G = parity_matrix(11, 33, 3)
+    assert any((G == c).all() for c in candidates)
+    assert list(symbols[11:]) == [int(v) for v in np.array(digits) @ G % 3]
+
+
+@pytest.mark.parametrize("C", [2, 3, 4, 8, 16])
+@pytest.mark.parametrize("text", ["HI", "né!", "A"])
+def test_a_coded_text_decodes_to_itself(C: int, text: str) -> None:
+    symbols = encode_text(text, C, 1 / 2)
+    n_bytes = len(text.encode("utf-8"))
+    assert len(symbols) == coded_length(n_bytes, C, 1 / 2) and all(0 <= s < C for s in symbols)
+    decoded, blocks = decode_text(_confident(symbols, C), C, 1 / 2)
+    assert decoded == text and all(b.decided for b in blocks)
+    assert [b.n_bytes for b in blocks] == coding.block_sizes(n_bytes)
+
+
+def test_erased_symbols_up_to_the_distance_are_recovered_and_more_are_not_all() -> None:
+    """With the other symbols right (P = 0.9), the parity fills in any d - 1 symbols of no information."""
+    C, rate = 3, 1 / 3
+    symbols = encode_text("HI", C, rate)
+    d, _ = minimum_distance(parity_matrix(11, 33, C), C)
+    assert d >= 6  # the search's pick for 3 classes (8 at present)
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        P = _confident(symbols, C)
+        P[rng.choice(33, size=d - 1, replace=False)] = 1.0 / C
+        assert decode_text(P, C, rate)[0] == "HI"
+    # every symbol erased: every value equally likely, the block erased
+    text, (block,) = decode_text(np.full((33, C), 1.0 / C), C, rate)
+    assert text == "\ufffd\ufffd" and not block.decided
+    assert block.probability == pytest.approx(1 / 65536)
+
+
+def test_a_confidently_wrong_symbol_is_outvoted_but_many_leaning_wrong_are_not_trusted() -> None:
+    C, rate = 3, 1 / 3
+    symbols = encode_text("HI", C, rate)
+    P = _confident(symbols, C, 0.8)
+    P[4] = np.full(C, 0.01)
+    P[4, (symbols[4] + 1) % C] = 0.98  # sure of a wrong class
+    assert decode_text(P, C, rate)[0] == "HI"
+    P = _confident(symbols, C, 0.6)
+    P[4] = np.full(C, 0.01)
+    P[4, (symbols[4] + 1) % C] = 0.98  # the others too little sure to outvote it: erased, not wrong
+    assert decode_text(P, C, rate)[0] in ("HI", "\ufffd\ufffd")
+    # the data digits of another value at P = 0.6, the parity uninformative: no block may be decided
+    other = encode_text("HJ", C, rate)
+    Q = np.full((33, C), 1.0 / C)
+    Q[:11] = _confident(other[:11], C, 0.6)
+    block = decode_block(Q, 2, C)
+    assert not block.decided and block.probability < 0.95
+
+
+def test_lengths_and_bad_input() -> None:
+    for n_bytes in range(1, 8):
+        for C in (2, 3, 8):
+            assert bytes_for_symbols(coded_length(n_bytes, C, 1 / 3), C, 1 / 3) == n_bytes
+    assert data_digits(2, 3) == 11 and data_digits(1, 3) == 6 and data_digits(2, 16) == 4
+    assert block_length(2, 3, 1 / 3) == 33 and block_length(2, 3, 1.0) == 11
+    with pytest.raises(InputError, match="symbols: 5 symbols are no coded text"):
+        bytes_for_symbols(5, 3, 1 / 3)
+    with pytest.raises(InputError, match="code_rate: expected a number in"):
+        encode_text("HI", 3, 0.0)
+    with pytest.raises(InputError, match="text: expected a non-empty text"):
+        encode_text("", 3)
+    with pytest.raises(InputError, match=r"posteriors: expected shape \(n >= 11, 3\)"):
+        decode_block(np.full((10, 3), 1 / 3), 2, 3)
+    bad = np.full((33, 3), 1 / 3)
+    bad[3, 1] = np.nan
+    with pytest.raises(InputError, match="posteriors: entries must be finite"):
+        decode_block(bad, 2, 3)
