@@ -310,6 +310,9 @@ def test_a_message_episode_that_cannot_start_counts_as_sent_and_erased(tmp_path:
         ),
         (["send", "", "--out", "{tmp}/x.json"], "text: expected a non-empty text"),
         (["send", "A", "--executions-per-symbol", "0", "--out", "{tmp}/x.json"], "--executions-per-symbol: must be"),
+        (["send", "A", "--code-rate", "1/0", "--out", "{tmp}/x.json"], "--code-rate: expected a number in (0, 1]"),
+        (["send", "A", "--code-rate", "1.5", "--out", "{tmp}/x.json"], "--code-rate: expected a number in (0, 1]"),
+        (["send", "A", "--code-rate", "nan", "--out", "{tmp}/x.json"], "--code-rate: expected a number in (0, 1]"),
         (["experiment", "--message-length", "2", "--steps", "9", "--out", "{tmp}/e"], "--steps: does not apply"),
         (["experiment", "--message-length", "0", "--out", "{tmp}/e"], "--message-length: must be at least 1"),
         (["codebook", "design", "--classes", "1", "--waypoints", "5", "--out", "{tmp}/c.json"], "--classes: must be"),
@@ -336,11 +339,32 @@ def test_send_then_replay_prints_the_same_symbols(tmp_path: Path, capsys: pytest
     assert symbol_lines and symbol_lines == [
         line for line in replayed.splitlines() if line.startswith(("symbol ", "decoded: "))
     ]
+    # the text is coded by default and the log says so: the replay decodes the same blocks and text
+    assert json.loads(log.read_text())["schedule"]["code_rate"] == pytest.approx(1 / 3)
+    blocks = [line for line in sent.splitlines() if line.startswith(("block ", "decoded text: "))]
+    assert len(blocks) == 2 and blocks == [
+        line for line in replayed.splitlines() if line.startswith(("block ", "decoded text: "))
+    ]
+
+
+def test_send_codes_the_text_by_default_and_decodes_it_block_by_block(capsys: pytest.CaptureFixture[str]) -> None:
+    """'A' = 65 on 4 classes: 4 data digits (4^4 = 256), 8 parity at rate 1/3; the block decoded from all 12."""
+    designed = Path(__file__).resolve().parents[1] / "examples" / "codebooks" / "designed-C4-N5.json"
+    argv = ["send", "A", "--codebook", str(designed), "--estimator", "ekf", "--policy", "stay", "--quiet"]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert "1 block of 1 byte, 4 base-4 data digits + 8 parity (code rate 4/12) -> 12 symbols" in out
+    assert re.search(r"^message: s1,s0,s0,s1(,s[0-3]){8}$", out, re.M), out  # 65 = 1 0 0 1 in base 4, then parity
+    assert re.search(r"^block 1 \(symbols 1-12\): b'A' \(P = 1\.0000\), decided$", out, re.M), out
+    assert "decoded text: 'A' (right" in out
+    assert main(argv + ["--code-rate", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "1 bytes (65), 4 base-4 digits per byte, uncoded -> 4 symbols" in out and "block 1" not in out
 
 
 def test_send_with_erasures_says_how_many_and_what_to_try(capsys: pytest.CaptureFixture[str]) -> None:
     """The paper codebook's later symbols, flown once to a moving receiver, are mostly erased (docs/messages.md)."""
-    argv = ["send", "A", "--estimator", "ekf", "--policy", "random", "--quiet", "--seed", "0"]
+    argv = ["send", "A", "--estimator", "ekf", "--policy", "random", "--quiet", "--seed", "0", "--code-rate", "1"]
     assert main(argv) == 0
     out = capsys.readouterr().out
     summary = re.search(r"(\d+) symbols: (\d+) right, (\d+) wrong, (\d+) erased", out)
@@ -675,9 +699,13 @@ def test_holding_by_choice_decodes_the_paper_codebook_s_later_symbols_that_movin
         ({"held": [0], "hold": True}, "schedule.held: given with schedule.hold true"),
         ({"held": [9]}, "schedule.held[0]: step 9 is not in the log (steps 0..2)"),
         ({"held": [1]}, "schedule.held[0]: step 1 has a control"),
+        ({"code_rate": 1.0}, "schedule.code_rate: expected a number in (0, 1), got 1.0"),
+        ({"code_rate": None}, "schedule.code_rate: expected a number in (0, 1), got null"),
+        ({"code_rate": True}, "schedule.code_rate: expected a number in (0, 1), got true"),
+        ({"code_rate": 0.5}, "schedule.code_rate: symbols: 1 symbols are no coded text"),
     ],
 )
-def test_a_bad_held_list_is_refused_in_one_line(schedule: dict, message: str) -> None:
+def test_a_bad_held_list_or_code_rate_is_refused_in_one_line(schedule: dict, message: str) -> None:
     from tests.test_formats import valid_episode
 
     d = valid_episode()

@@ -184,8 +184,8 @@ def test_send_and_run_message(world: str, work: Path) -> None:
     out = work / f"send-{world}.json"
     fgmc("send", "A", "--world", world, "--codebook", str(DESIGNED), "--quiet", "--out", str(out))
     log = episode(out)
-    assert log.schedule is not None and log.schedule.symbols == 4  # 'A' = 65 = 1 0 0 1 in base 4
-    assert log.truth_message == ("s1", "s0", "s0", "s1") and log.K == 4 * 4
+    assert log.schedule is not None and log.schedule.symbols == 12  # 'A' = 65 = 1 0 0 1 in base 4, 8 parity
+    assert log.truth_message is not None and log.truth_message[:4] == ("s1", "s0", "s0", "s1") and log.K == 12 * 4
     out2 = work / f"run-message-{world}.json"
     fgmc("run", "--world", world, "--message", "s2,s3", "--executions-per-symbol", "2", "--codebook", str(DESIGNED),
          "--estimator", "ekf", "--quiet", "--out", str(out2))  # fmt: skip

@@ -9,6 +9,7 @@ both print the step table, a line per symbol as it closes and the decoded messag
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from typing import TYPE_CHECKING, TextIO
 
@@ -56,8 +57,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     from fg_motioncomm.cli.options import add_estimator_option, add_isam2_options, add_mcts_options
     from fg_motioncomm.cli.options import add_threshold_option as add_threshold
     from fg_motioncomm.cli.run_cmd import POLICIES
+    from fg_motioncomm.formats.text_code import DEFAULT_CODE_RATE
 
-    p.add_argument("text", help="the text to send (its UTF-8 bytes in base C)")
+    p.add_argument("text", help="the text to send (its UTF-8 bytes in base C, coded at --code-rate)")
     p.add_argument("--world", choices=["model", "physics"], default="model", help="world (default: model)")
     p.add_argument("--policy", choices=POLICIES, default="mcts", help="receiver policy (default: mcts)")
     add_estimator_option(p, "running estimator")
@@ -65,6 +67,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--codebook", default="paper", help="codebook file or built-in name: paper, separable (default: paper)"
     )
     add_message_options(p)
+    p.add_argument(
+        "--code-rate",
+        default=None,
+        metavar="RATE",
+        help="data digits per symbol sent: blocks of 2 bytes coded with parity symbols and decoded from every "
+        "symbol's class probabilities (docs/messages.md, 'Coded text'); 1 sends the bytes uncoded, digit by digit "
+        f"(default: 1/{round(1 / DEFAULT_CODE_RATE)})",
+    )
     p.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
     add_threshold(p)
     add_mcts_options(p)
@@ -84,6 +94,25 @@ def executions_from(args: argparse.Namespace) -> int:
     if R < 1:
         raise InputError(f"--executions-per-symbol: must be at least 1, got {R}")
     return R
+
+
+def code_rate_from(args: argparse.Namespace) -> float:
+    """``--code-rate`` (a number or a fraction such as ``1/3``), checked; the default when not given."""
+    from fg_motioncomm.errors import InputError
+    from fg_motioncomm.formats.text_code import DEFAULT_CODE_RATE
+
+    value = getattr(args, "code_rate", None)
+    if value is None:
+        return DEFAULT_CODE_RATE
+    text = str(value).strip()
+    try:
+        num, _, den = text.partition("/")
+        rate = float(num) / float(den) if den else float(num)
+    except (ValueError, ZeroDivisionError):
+        rate = math.nan
+    if not math.isfinite(rate) or not 0.0 < rate <= 1.0:
+        raise InputError(f"--code-rate: expected a number in (0, 1] such as 1/3 or 0.5, got {text!r}")
+    return rate
 
 
 def symbol_line(codebook: Codebook, sym, sent: int | None) -> str:
@@ -109,8 +138,6 @@ def symbol_line(codebook: Codebook, sym, sent: int | None) -> str:
 
 def message_summary(codebook: Codebook, result: MessageResult) -> str:
     """The decoded symbols (erasures ``_``), the counts and the goodput of the episode."""
-    import math
-
     names = codebook.class_names
     decoded = ",".join(ERASED if d is None else names[d] for d in result.decoded)
     L, K = len(result.message), len(result.steps)
@@ -239,6 +266,11 @@ def finish(args: argparse.Namespace, result: MessageResult, codebook: Codebook, 
             "receiver more views of it (docs/messages.md)",
             file=out,
         )
+    write_out(args, result, out)
+
+
+def write_out(args: argparse.Namespace, result: MessageResult, out: TextIO) -> None:
+    """Write the episode's log to ``--out``, if given."""
     if args.out:
         from fg_motioncomm.formats.episode import save_episode
 
@@ -271,25 +303,114 @@ def check_flyable(args: argparse.Namespace, codebook: Codebook, message: tuple[i
 def run(args: argparse.Namespace) -> int:
     """Send the text; print the symbols as they are decoded, then the decoded text."""
     settings = check_message_arguments(args)
+    rate = code_rate_from(args)
     from fg_motioncomm.errors import InputError
-    from fg_motioncomm.running.message import digits_per_byte, text_from_symbols, text_to_symbols
+    from fg_motioncomm.running.message import text_from_symbols
 
     if not args.text:
         raise InputError("text: expected a non-empty text, got ''")
     codebook, camera = prepare(args)
-    message = text_to_symbols(args.text, codebook.M)
+    message, framing = framing_of(args.text, codebook.M, rate)
     check_flyable(args, codebook, message)
     out = sys.stdout
     data = args.text.encode("utf-8")
-    D = digits_per_byte(codebook.M)
-    print(
-        f"text {args.text!r}: {len(data)} bytes ({' '.join(str(b) for b in data)}), {D} base-{codebook.M} digits per "
-        f"byte -> {len(message)} symbols",
-        file=out,
-    )
+    listed = " ".join(str(b) for b in data)
+    print(f"text {args.text!r}: {len(data)} bytes ({listed}), {framing} -> {len(message)} symbols", file=out)
     result = run_message_live(args, codebook, message, out, settings, camera)
-    text = text_from_symbols(result.decoded, codebook.M)
-    finish(args, result, codebook, out)
+    if rate >= 1.0:
+        text = text_from_symbols(result.decoded, codebook.M)
+        finish(args, result, codebook, out)
+        what = "a byte with an erased or impossible digit"
+    else:
+        text = print_blocks(args, result, codebook, rate, out)
+        what = "a byte of an erased block"
     verdict = "right" if text == args.text else "NOT the text sent"
-    print(f"decoded text: {text!r} ({verdict}; U+FFFD marks a byte with an erased or impossible digit)", file=out)
+    print(f"decoded text: {text!r} ({verdict}; U+FFFD marks {what})", file=out)
     return 0
+
+
+def framing_of(text: str, n_classes: int, rate: float) -> tuple[tuple[int, ...], str]:
+    """The symbols that send ``text`` at code ``rate`` (1: uncoded) and a phrase saying how."""
+    from fg_motioncomm.formats import text_code
+    from fg_motioncomm.running.message import digits_per_byte, text_to_symbols
+
+    C = int(n_classes)
+    if rate >= 1.0:
+        return text_to_symbols(text, C), f"{digits_per_byte(C)} base-{C} digits per byte, uncoded"
+    sizes = text_code.block_sizes(len(text.encode("utf-8")))
+    k, n = text_code.data_digits(sizes[0], C), text_code.block_length(sizes[0], C, rate)
+    phrase = (
+        f"{len(sizes)} block{'s' if len(sizes) > 1 else ''} of {sizes[0]} byte{'s' if sizes[0] > 1 else ''}, "
+        f"{'each ' if len(sizes) > 1 else ''}{k} base-{C} data digits + {n - k} parity (code rate {k}/{n})"
+    )
+    if sizes[-1] != sizes[0]:
+        k1, n1 = text_code.data_digits(sizes[-1], C), text_code.block_length(sizes[-1], C, rate)
+        phrase += f", the last of {sizes[-1]} byte: {k1} + {n1 - k1}"
+    return text_code.encode_text(text, C, rate), phrase
+
+
+def print_blocks(args: argparse.Namespace, result: MessageResult, codebook: Codebook, rate: float, out: TextIO) -> str:
+    """Soft-decode a coded text, print a line per block and the text's goodput, write ``--out``; the text.
+
+    The log written records the code (``schedule.code_rate``), so that ``fgmc replay`` decodes the text too.
+    """
+    import dataclasses
+
+    from fg_motioncomm.metrics import DECISION_THRESHOLD
+
+    print(message_summary(codebook, result), file=out)
+    text, lines = block_report(codebook, result.symbols, rate, getattr(args, "threshold", DECISION_THRESHOLD),
+                               len(result.steps))  # fmt: skip
+    for line in lines:
+        print(line, file=out)
+    schedule = result.log.schedule
+    if schedule is not None:
+        log = dataclasses.replace(result.log, schedule=dataclasses.replace(schedule, code_rate=rate))
+        result = dataclasses.replace(result, log=log)
+    write_out(args, result, out)
+    return text
+
+
+def block_report(codebook: Codebook, symbols, rate: float, threshold: float, steps: int) -> tuple[str, list[str]]:
+    """The decoded text of a coded message and its lines: one per block, the text's goodput, a hint if erased.
+
+    Parameters
+    ----------
+    codebook : Codebook
+    symbols : sequence of SymbolDecoding
+        Every symbol of the message, in order.
+    rate : float
+        The code rate.
+    threshold : float
+        A block is decided when its most probable value reaches it.
+    steps : int
+        Sender steps flown after the initialisation (7 s each), for the goodput.
+    """
+    import numpy as np
+
+    from fg_motioncomm.formats.text_code import decode_text
+
+    text, blocks = decode_text(np.array([s.posterior for s in symbols]), codebook.M, rate, threshold)
+    lines = []
+    for i, blk in enumerate(blocks):
+        n = len(symbols) if i + 1 == len(blocks) else blocks[i + 1].first_symbol
+        value = bytes(int(blk.value).to_bytes(blk.n_bytes, "big"))
+        head = f"block {i + 1} (symbols {blk.first_symbol + 1}-{n}): "
+        if blk.decided:
+            lines.append(head + f"{value!r} (P = {blk.probability:.4f}), decided")
+        else:
+            lines.append(head + f"erased (most probable {value!r}, P = {blk.probability:.3f} < {threshold:g})")
+    decided = [b for b in blocks if b.decided]
+    bits = 8 * sum(b.n_bytes for b in decided)
+    minutes = steps * 7.0 / 60.0
+    lines.append(
+        f"{len(decided)} of {len(blocks)} blocks decided: {bits} bits in {steps} sender steps ({steps * 7} s): "
+        f"{bits / minutes if minutes else 0.0:.2f} bits per minute of text"
+    )
+    if len(decided) < len(blocks):
+        lines.append(
+            f"hint: {len(blocks) - len(decided)} of {len(blocks)} blocks erased (no value above the threshold); a "
+            f"lower code rate (--code-rate 1/{round(1 / rate) + 1}) or flying each symbol more times "
+            "(--executions-per-symbol 2) gives the receiver more evidence per block (docs/messages.md)"
+        )
+    return text, lines

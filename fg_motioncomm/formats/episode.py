@@ -22,6 +22,8 @@ Readings of points the spec leaves open, chosen here:
   estimators predicted those steps with the hold's noise (``noise.Q_hold``, or exactly).
   ``schedule.held`` (optional list of step indices, increasing; not with ``hold``): the steps at
   which the receiver's planner chose to hold (zero control, predicted with the hold's noise).
+  ``schedule.code_rate`` (optional number in (0, 1)): the symbols are a text coded at that rate
+  (``formats.text_code``; ``L`` must be a coded text's length for the codebook's classes).
 - ``noise.Q_hold`` (optional, ``{"walk": [[6x6]], "jitter": [[6x6]]}``, rad^2 and m^2) says how the
   receiver moved while it held during the stationary execution: a random walk of ``walk`` per
   period on ``(omega, t)`` and an independent pose error ``jitter`` at each capture: a hovering
@@ -58,6 +60,7 @@ from fg_motioncomm.formats.jsonio import (
     short_repr,
     write_json_atomic,
 )
+from fg_motioncomm.formats.text_code import bytes_for_symbols
 from fg_motioncomm.geometry import Array
 from fg_motioncomm.models.camera import Camera
 
@@ -96,12 +99,16 @@ class Schedule:
         The steps (indices into ``steps``, increasing) at which the receiver held still because
         its planner chose to (a hold action, ``docs/planners.md``); empty with ``hold``, which
         says it of every step.
+    code_rate : float or None
+        The symbols are a text coded at this rate, ``0 < code_rate < 1``
+        (:mod:`~fg_motioncomm.formats.text_code`); ``None``: not a coded text.
     """
 
     executions_per_symbol: int
     symbols: int
     hold: bool = False
     held: tuple[int, ...] = ()
+    code_rate: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("executions_per_symbol", "symbols"):
@@ -122,6 +129,11 @@ class Schedule:
         if held and self.hold:
             raise InputError("schedule.held: given with schedule.hold true, which already says every step was held")
         object.__setattr__(self, "held", held)
+        rate = self.code_rate
+        if rate is not None:
+            if isinstance(rate, bool) or not isinstance(rate, int | float | np.number) or not 0.0 < float(rate) < 1.0:
+                raise InputError(f"schedule.code_rate: expected a number in (0, 1), got {short_repr(rate)}")
+            object.__setattr__(self, "code_rate", float(rate))
 
     def is_held(self, k: int) -> bool:
         """Whether the receiver held still at step ``k`` (index into ``steps``)."""
@@ -131,12 +143,12 @@ class Schedule:
         """``R n``: steps per symbol for a codebook with ``n + 1`` waypoints per class."""
         return int(self.executions_per_symbol) * int(n)
 
-    def to_dict(self) -> dict[str, int | bool | list[int]]:
-        """The ``schedule`` object of the log (``hold`` only when true, ``held`` only when not empty).
+    def to_dict(self) -> dict[str, int | bool | float | list[int]]:
+        """The ``schedule`` object of the log (``hold`` only when true, ``held`` and ``code_rate`` only when given).
 
         Older logs therefore read the same.
         """
-        d: dict[str, int | bool | list[int]] = {
+        d: dict[str, int | bool | float | list[int]] = {
             "executions_per_symbol": int(self.executions_per_symbol),
             "symbols": int(self.symbols),
         }
@@ -144,6 +156,8 @@ class Schedule:
             d["hold"] = True
         if self.held:
             d["held"] = list(self.held)
+        if self.code_rate is not None:
+            d["code_rate"] = float(self.code_rate)
         return d
 
 
@@ -280,6 +294,11 @@ class EpisodeLog:
                     f"steps: {K} steps are more than the schedule's {sched.symbols} symbols x "
                     f"{sched.steps_per_symbol(cb.n)} steps"
                 )
+            if sched.code_rate is not None:
+                try:
+                    bytes_for_symbols(sched.symbols, cb.M, sched.code_rate)
+                except InputError as err:
+                    raise InputError(f"schedule.code_rate: {err}") from None
             for i, k in enumerate(sched.held):
                 if k >= K:
                     raise InputError(f"schedule.held[{i}]: step {k} is not in the log (steps 0..{K - 1})")
@@ -416,12 +435,15 @@ def episode_from_dict(d: Any) -> EpisodeLog:
     schedule = None
     if "schedule" in d:
         sd = expect_object(d["schedule"], "schedule")
-        check_keys(sd, "schedule", ("executions_per_symbol", "symbols"), ("hold", "held"))
+        check_keys(sd, "schedule", ("executions_per_symbol", "symbols"), ("hold", "held", "code_rate"))
+        if "code_rate" in sd and sd["code_rate"] is None:
+            raise InputError("schedule.code_rate: expected a number in (0, 1), got null")
         schedule = Schedule(
             positive_int(sd["executions_per_symbol"], "schedule.executions_per_symbol"),
             positive_int(sd["symbols"], "schedule.symbols"),
             sd.get("hold", False),
             sd.get("held", ()),
+            sd.get("code_rate"),
         )
 
     truth_class = truth_states = truth_message = None

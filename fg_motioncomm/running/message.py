@@ -35,7 +35,7 @@ symbol is flown for its full ``R`` executions regardless, and waiting for its en
 **Text.** :func:`text_to_symbols` sends the UTF-8 bytes of a text uncoded, each byte as
 :func:`digits_per_byte` base-``C`` digits, most significant first, digit ``d`` being the ``d``-th
 class of the codebook; the receiver is told the number of symbols (no header, no checksum).
-``fgmc send`` codes the text by default (:mod:`fg_motioncomm.running.coding`: blocks with parity
+``fgmc send`` codes the text by default (:mod:`fg_motioncomm.formats.text_code`: blocks with parity
 symbols, decoded from every symbol's class probabilities).
 """
 
@@ -56,6 +56,7 @@ from fg_motioncomm.estimators import DEFAULT_ESTIMATOR
 from fg_motioncomm.formats.codebook import Codebook
 from fg_motioncomm.formats.episode import EpisodeLog, Schedule
 from fg_motioncomm.formats.jsonio import join_list, short_repr
+from fg_motioncomm.formats.text_code import text_from_bytes
 from fg_motioncomm.geometry import Array
 from fg_motioncomm.metrics import DECISION_THRESHOLD, Decision
 from fg_motioncomm.models.camera import Camera
@@ -132,20 +133,6 @@ def bytes_from_symbols(symbols: Sequence[int | None], n_classes: int) -> list[in
         value = sum(int(s) * C ** (D - 1 - j) for j, s in enumerate(group))  # type: ignore[arg-type]
         out.append(value if value < 256 else None)
     return out
-
-
-def text_from_bytes(data: Sequence[int | None]) -> str:
-    """UTF-8 text of bytes with every unknown byte (``None``) as U+FFFD."""
-    parts: list[str] = []
-    run = bytearray()
-    for b in data:
-        if b is None:
-            parts.append(run.decode("utf-8", errors="replace") + "\ufffd")
-            run = bytearray()
-        else:
-            run.append(b)
-    parts.append(run.decode("utf-8", errors="replace"))
-    return "".join(parts)
 
 
 def text_from_symbols(symbols: Sequence[int | None], n_classes: int) -> str:

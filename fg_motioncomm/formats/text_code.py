@@ -45,7 +45,6 @@ from fg_motioncomm.errors import InputError
 from fg_motioncomm.formats.jsonio import short_repr
 from fg_motioncomm.geometry import Array
 from fg_motioncomm.metrics import DECISION_THRESHOLD
-from fg_motioncomm.running.message import text_from_bytes
 
 #: Bytes per code block: 2 (65536 values, each scored in a soft decoding).
 BLOCK_BYTES = 2
@@ -264,6 +263,20 @@ def _codewords(n_bytes: int, n_classes: int, n: int) -> Array:
     C, k = int(n_classes), data_digits(n_bytes, n_classes)
     d = _digits(np.arange(256**n_bytes, dtype=np.int64), k, C)
     return np.concatenate([d, _parity(d, parity_matrix(k, n, C), C)], axis=1)
+
+
+def text_from_bytes(data: Sequence[int | None]) -> str:
+    """UTF-8 text of bytes with every unknown byte (``None``) as U+FFFD."""
+    parts: list[str] = []
+    run = bytearray()
+    for b in data:
+        if b is None:
+            parts.append(run.decode("utf-8", errors="replace") + "\ufffd")
+            run = bytearray()
+        else:
+            run.append(b)
+    parts.append(run.decode("utf-8", errors="replace"))
+    return "".join(parts)
 
 
 def encode_text(text: str, n_classes: int, rate: float = DEFAULT_CODE_RATE) -> tuple[int, ...]:

@@ -1,4 +1,4 @@
-"""Coded text (``running.coding``): the block code, its arithmetic and the soft decoding."""
+"""Coded text (``formats.text_code``): the block code, its arithmetic and the soft detext_code."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from fg_motioncomm.errors import InputError
-from fg_motioncomm.running import coding
-from fg_motioncomm.running.coding import (
+from fg_motioncomm.formats import text_code
+from fg_motioncomm.formats.text_code import (
     block_length,
     bytes_for_symbols,
     coded_length,
@@ -55,7 +55,7 @@ def test_minimum_distance_of_codes_worked_by_hand() -> None:
 
 def _lcg_parity(k: int, n: int, C: int, t: int) -> np.ndarray:
     """The documented generator of candidate ``t`` (parity_matrix's docstring), for a prime ``C > 2``."""
-    x = (coding.CODE_SEED + 7919 * k + 104729 * n + 1299709 * C + 15485863 * t) % 2**64
+    x = (text_code.CODE_SEED + 7919 * k + 104729 * n + 1299709 * C + 15485863 * t) % 2**64
     out = []
     for _ in range(k * (n - k)):
         x = (6364136223846793005 * x + 1442695040888963407) % 2**64
@@ -72,7 +72,7 @@ def test_hi_is_sent_as_the_documented_code() -> None:
         value, r = divmod(value, 3)
         digits.insert(0, r)
     assert list(symbols[:11]) == digits
-    candidates = [_lcg_parity(11, 33, 3, t) for t in range(coding.CODE_CANDIDATES)]
+    candidates = [_lcg_parity(11, 33, 3, t) for t in range(text_code.CODE_CANDIDATES)]
     G = parity_matrix(11, 33, 3)
     assert any((G == c).all() for c in candidates)
     assert list(symbols[11:]) == [int(v) for v in np.array(digits) @ G % 3]
@@ -86,7 +86,7 @@ def test_a_coded_text_decodes_to_itself(C: int, text: str) -> None:
     assert len(symbols) == coded_length(n_bytes, C, 1 / 2) and all(0 <= s < C for s in symbols)
     decoded, blocks = decode_text(_confident(symbols, C), C, 1 / 2)
     assert decoded == text and all(b.decided for b in blocks)
-    assert [b.n_bytes for b in blocks] == coding.block_sizes(n_bytes)
+    assert [b.n_bytes for b in blocks] == text_code.block_sizes(n_bytes)
 
 
 def test_erased_symbols_up_to_the_distance_are_recovered_and_more_are_not_all() -> None:
