@@ -158,12 +158,15 @@ def run(episodes: int, steps: int, seed: int, Q: np.ndarray | None) -> dict:
         "innovation_nis_2dof_on_sender_after_step_10": stats(inn_late),
         "innovation_nis_2dof_false_detections": stats(inn_false),
         "init_failures": init_failures,
-        "prior_nees": {"episodes": len(nees), "mean_9dof": round(float(np.mean(nees)), 2),
-                       "median_9dof": round(float(np.median(nees)), 2),
-                       "receiver_mean_6dof": round(float(np.mean(nees_r)), 2),
-                       "sender_mean_3dof": round(float(np.mean(nees_x)), 2),
-                       "default_start_best_mode_median_9dof": round(float(np.median(nees_best_mode)), 2),
-                       "default_start_best_mode_mean_9dof": round(float(np.mean(nees_best_mode)), 2)},  # fmt: skip
+        "prior_nees": {
+            "episodes": len(nees),
+            "mean_9dof": round(float(np.mean(nees)), 2),
+            "median_9dof": round(float(np.median(nees)), 2),
+            "receiver_mean_6dof": round(float(np.mean(nees_r)), 2),
+            "sender_mean_3dof": round(float(np.mean(nees_x)), 2),
+            "default_start_best_mode_median_9dof": round(float(np.median(nees_best_mode)), 2),
+            "default_start_best_mode_mean_9dof": round(float(np.mean(nees_best_mode)), 2),
+        },  # fmt: skip
     }
 
 

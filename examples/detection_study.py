@@ -75,8 +75,10 @@ class Row:
 
     @property
     def on_sender(self) -> bool:
-        return self.z is not None and self.visibility in ("full", "clipped") and bool(
-            np.hypot(*(self.z - self.z_true)) <= 2 * self.radius_px + 3.0
+        return (
+            self.z is not None
+            and self.visibility in ("full", "clipped")
+            and bool(np.hypot(*(self.z - self.z_true)) <= 2 * self.radius_px + 3.0)
         )
 
     @property
@@ -104,9 +106,7 @@ def scenario_rows(episodes: int, steps: int, seed: int) -> list[Row]:
         states = [log.truth_states[0]] * (cb.n + 1) + list(log.truth_states[1:])
         for frame, z, s in zip(world.frames, observations, states, strict=True):
             bearing = abs(math.degrees(math.atan2(c[1] - s[4], c[0] - s[3])))
-            rows.append(
-                Row(frame.visibility, frame.z_true, z, frame.radius_px, frame.depth, frame.occluded, bearing)
-            )
+            rows.append(Row(frame.visibility, frame.z_true, z, frame.radius_px, frame.depth, frame.occluded, bearing))
     return rows
 
 

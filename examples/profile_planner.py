@@ -43,8 +43,22 @@ def _update_loop(reps, model, store):
     mean, cov, logw = store.mean, store.cov, store.log_weights
     for _ in range(reps):
         update_kernel(
-            pmean, pcov, z_hat, depth, G, S, logw[0], z_hat[0], R, min_depth, clutter, model.outlier_gate,
-            model.innovation_dof, mean[1], cov[1], logw[1],
+            pmean,
+            pcov,
+            z_hat,
+            depth,
+            G,
+            S,
+            logw[0],
+            z_hat[0],
+            R,
+            min_depth,
+            clutter,
+            model.outlier_gate,
+            model.innovation_dof,
+            mean[1],
+            cov[1],
+            logw[1],
         )
         wrap_kernel(mean[1], cov[1])
 

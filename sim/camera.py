@@ -241,6 +241,7 @@ DISTRACTORS = (
     ("sign", (0.15, 0.12, 0.80), (0.4, 1.0), (0, 1)),
 )
 
+
 @dataclass(frozen=True, eq=False)
 class Background:
     """A panorama fixed in the trajectory frame, looked up by a ray's azimuth and elevation.

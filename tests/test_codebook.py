@@ -232,11 +232,13 @@ BAD_CODEBOOKS = [
     ("one-class", _call(lambda d: [d["classes"].pop(c) for c in ("narrow", "tilted")]), ["codebook.classes", "2"]),
     ("empty-class-name", _call(lambda d: d["classes"].update({"": d["classes"]["wide"]})), ["codebook.classes", "''"]),
     ("class-not-list", set_at(["classes", "narrow"], "ellipse"), ["codebook.classes.narrow", "'ellipse'"]),
-    ("three-waypoints", _call(lambda d: [v.__delitem__(slice(3, None)) for v in d["classes"].values()]),
-     ["codebook.classes.wide", "at least 4", "3"]),
+    (
+        "three-waypoints",
+        _call(lambda d: [v.__delitem__(slice(3, None)) for v in d["classes"].values()]),
+        ["codebook.classes.wide", "at least 4", "3"],
+    ),
     ("count-differs", _call(lambda d: d["classes"]["tilted"].pop()), ["codebook.classes.tilted", "6", "5"]),
-    ("nan", set_at(["classes", "narrow", 3], [0, NAN, 1]),
-     ["codebook.classes.narrow[3]", "[x, y, z]", "[0, NaN, 1]"]),
+    ("nan", set_at(["classes", "narrow", 3], [0, NAN, 1]), ["codebook.classes.narrow[3]", "[x, y, z]", "[0, NaN, 1]"]),
     ("infinity", set_at(["classes", "wide", 2], [0.0, INF, 1.0]), ["codebook.classes.wide[2]", "Infinity"]),
     ("minus-infinity", set_at(["classes", "wide", 5], [0.0, 1.0, -INF]), ["codebook.classes.wide[5]", "-Infinity"]),
     ("string-coordinate", set_at(["classes", "tilted", 1], [0, "1", 0]), ["codebook.classes.tilted[1]", "'1'"]),
@@ -245,10 +247,16 @@ BAD_CODEBOOKS = [
     ("null-waypoint", set_at(["classes", "narrow", 2], None), ["codebook.classes.narrow[2]", "null"]),
     ("two-coordinates", set_at(["classes", "narrow", 1], [0.5, 0.6]), ["codebook.classes.narrow[1]", "[0.5, 0.6]"]),
     ("four-coordinates", set_at(["classes", "narrow", 1], [0, 0.5, 0.6, 1]), ["codebook.classes.narrow[1]", "0.6"]),
-    ("first-waypoint-differs", set_at(["classes", "tilted", 0], [0.1, 0, 1]),
-     ["codebook.classes.tilted[0]", "[0.1, 0, 1]", "[0, 0, 1]", "'wide'"]),
-    ("first-waypoint-differs-slightly", set_at(["classes", "narrow", 0], [0.0, 1e-6, 1.0]),
-     ["codebook.classes.narrow[0]", "1e-06", "'wide'"]),
+    (
+        "first-waypoint-differs",
+        set_at(["classes", "tilted", 0], [0.1, 0, 1]),
+        ["codebook.classes.tilted[0]", "[0.1, 0, 1]", "[0, 0, 1]", "'wide'"],
+    ),
+    (
+        "first-waypoint-differs-slightly",
+        set_at(["classes", "narrow", 0], [0.0, 1e-6, 1.0]),
+        ["codebook.classes.narrow[0]", "1e-06", "'wide'"],
+    ),
     ("nan-first-waypoint", set_at(["classes", "wide", 0], [NAN, 0, 1]), ["codebook.classes.wide[0]", "NaN"]),
 ]
 
@@ -261,8 +269,11 @@ def test_bad_codebook_is_refused_naming_the_field(mutate, fragments):
 def test_exact_messages_of_the_spec_examples():
     d = valid_dict()
     d["classes"]["narrow"][3] = [0, NAN, 1]
-    with pytest.raises(InputError, match=r"^codebook\.classes\.narrow\[3\]: expected \[x, y, z\] finite numbers, "
-                       r"got \[0, NaN, 1\]$"):
+    with pytest.raises(
+        InputError,
+        match=r"^codebook\.classes\.narrow\[3\]: expected \[x, y, z\] finite numbers, "
+        r"got \[0, NaN, 1\]$",
+    ):
         codebook_from_dict(d)
     d = valid_dict()
     d["classes"]["tilted"][0] = [0.1, 0, 1]

@@ -147,8 +147,16 @@ def test_a_planar_start_has_both_poses_of_the_ambiguity() -> None:
 @pytest.mark.parametrize("estimator", ["ekf", "isam2"])
 def test_closed_loop_with_a_multimodal_start_runs_and_is_reproducible(estimator: str) -> None:
     runs = [
-        run_episode(CB, "narrow", policy="greedy", estimator=estimator, steps=8, seed=seed_sequence(7, 1), init_modes=3,
-                    init_split=1)
+        run_episode(
+            CB,
+            "narrow",
+            policy="greedy",
+            estimator=estimator,
+            steps=8,
+            seed=seed_sequence(7, 1),
+            init_modes=3,
+            init_split=1,
+        )
         for _ in range(2)
     ]
     assert runs[0].beliefs[0].n_hypotheses > CB.M

@@ -62,9 +62,7 @@ def wrap_kernel(mean, cov):
 def _probe(root: Path) -> dict:
     env = {k: v for k, v in os.environ.items() if not k.startswith("NUMBA_")}
     env["PYTHONPATH"] = str(root)
-    res = subprocess.run(
-        [sys.executable, "-c", PROBE], cwd=root, env=env, capture_output=True, text=True, timeout=600
-    )
+    res = subprocess.run([sys.executable, "-c", PROBE], cwd=root, env=env, capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stdout + res.stderr
     out = json.loads(res.stdout.strip().splitlines()[-1])
     assert Path(out["package"]).resolve().is_relative_to(root.resolve())  # the copy was imported

@@ -574,9 +574,7 @@ def test_the_hold_transition_s_compiled_and_numpy_twins_agree(ekf, beliefs) -> N
         assert t1.reward == pytest.approx(t2.reward, rel=1e-9, abs=1e-12)
 
 
-def test_holding_is_worth_more_than_the_zero_move_when_the_hover_is_steadier_and_less_when_wilder(
-    ekf, beliefs
-) -> None:
+def test_holding_is_worth_more_than_the_zero_move_when_the_hover_is_steadier_and_less_when_wilder(ekf, beliefs) -> None:
     """The value of the hold follows its noise: the same beliefs and the same random numbers, the
     hold against the zero move (the same control, ``Q``'s noise). Over the recorded beliefs and 200
     draws each, a hover 100 x steadier than ``Q``'s receiver block gains more entropy reduction

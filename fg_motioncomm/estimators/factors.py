@@ -274,9 +274,7 @@ def _paper_motion_error(
     return err
 
 
-def paper_motion_factor(
-    u: ArrayLike, noise: gtsam.noiseModel.Base, key0: int, key1: int
-) -> gtsam.CustomFactor:
+def paper_motion_factor(u: ArrayLike, noise: gtsam.noiseModel.Base, key0: int, key1: int) -> gtsam.CustomFactor:
     """The receiver's motion (eqs. 2, 5) with additive ``(omega, t)`` noise ``Q_r, Q_t`` (``noise``).
 
     Parameters

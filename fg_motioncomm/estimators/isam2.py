@@ -241,9 +241,7 @@ class HypothesisSmoother:
             raise RuntimeError(f"the smoother's window is not positive definite at step {self.k}")
         return cov
 
-    def condition(
-        self, factor: gtsam.NonlinearFactor, keys: list[int], R: Array
-    ) -> tuple[float, float, Array, Array]:
+    def condition(self, factor: gtsam.NonlinearFactor, keys: list[int], R: Array) -> tuple[float, float, Array, Array]:
         """Predictive log-density of a not-yet-added factor, and the state conditioned on it.
 
         ``G`` and ``e = h(s_hat) - z`` come from linearising ``factor`` at the current estimate

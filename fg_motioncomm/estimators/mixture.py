@@ -259,9 +259,7 @@ def manage_mixture(
         keep = [i for i, v in zip(idx, lw, strict=True) if v >= lw.max() + math.log(settings.prune_below)] \
             if settings.prune_below > 0 else list(idx)  # fmt: skip
         total = np.logaddexp.reduce(lw)
-        group = [
-            [float(np.exp(belief.log_weights[i] - total)), belief.mean[i], belief.cov[i], i] for i in keep
-        ]
+        group = [[float(np.exp(belief.log_weights[i] - total)), belief.mean[i], belief.cov[i], i] for i in keep]
         s = sum(g[0] for g in group)
         for g in group:
             g[0] /= s  # the pruned weight goes to the rest: the class keeps its probability

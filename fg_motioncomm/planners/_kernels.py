@@ -220,8 +220,22 @@ def belief_step(model, store, parent: int, a: int, child: int, u_hyp: float, n0:
         seen = 0.0 <= z[0] < width and 0.0 <= z[1] < height
     if seen:
         update_kernel(
-            pmean, pcov, z_hat, depth, G, Sz, lw, z, R, min_depth, clutter, model.outlier_gate, model.innovation_dof,
-            mean[child], cov[child], logw[child],
+            pmean,
+            pcov,
+            z_hat,
+            depth,
+            G,
+            Sz,
+            lw,
+            z,
+            R,
+            min_depth,
+            clutter,
+            model.outlier_gate,
+            model.innovation_dof,
+            mean[child],
+            cov[child],
+            logw[child],
         )
     else:
         mean[child, :, :] = pmean

@@ -202,8 +202,19 @@ class ExperimentConfig:
         """
         extra = (*self._message, self.init_modes, self.init_split)
         return [
-            ArmJob(self.codebook, e, p, est, w, self.steps, self.seed, self.iterations, *extra, hold=self.hold,
-                   hold_action=self.hold_action)
+            ArmJob(
+                self.codebook,
+                e,
+                p,
+                est,
+                w,
+                self.steps,
+                self.seed,
+                self.iterations,
+                *extra,
+                hold=self.hold,
+                hold_action=self.hold_action,
+            )
             for e in range(self.episodes)
             for w in self.worlds
             for est in self.estimators
