@@ -355,7 +355,7 @@ def test_send_codes_the_text_by_default_and_decodes_it_block_by_block(capsys: py
     out = capsys.readouterr().out
     assert "1 block of 1 byte, 4 base-4 data digits + 8 parity (code rate 4/12) -> 12 symbols" in out
     assert re.search(r"^message: s1,s0,s0,s1(,s[0-3]){8}$", out, re.M), out  # 65 = 1 0 0 1 in base 4, then parity
-    assert re.search(r"^block 1 \(symbols 1-12\): b'A' \(P = 1\.0000\), decided$", out, re.M), out
+    assert re.search(r"^block 1 of 1 \(12 symbols\): b'A' \(P = 1\.0000\), decided$", out, re.M), out
     assert "decoded text: 'A' (right" in out
     assert main(argv + ["--code-rate", "1"]) == 0
     out = capsys.readouterr().out

@@ -1,4 +1,4 @@
-"""Coded text (``formats.text_code``): the block code, its arithmetic and the soft detext_code."""
+"""Coded text (``formats.text_code``): the block code, its arithmetic and the soft decoding."""
 
 from __future__ import annotations
 
@@ -123,6 +123,24 @@ def test_a_confidently_wrong_symbol_is_outvoted_but_many_leaning_wrong_are_not_t
     Q[:11] = _confident(other[:11], C, 0.6)
     block = decode_block(Q, 2, C)
     assert not block.decided and block.probability < 0.95
+
+
+def test_blocks_are_interleaved_so_that_a_burst_of_weak_symbols_is_shared() -> None:
+    """'Hello': blocks of 2, 2 and 1 bytes (33, 33 and 18 symbols on 3 classes at rate 1/3), sent in turn."""
+    positions = text_code.symbol_positions(5, 3, 1 / 3)
+    assert [len(p) for p in positions] == [33, 33, 18]
+    assert positions[0][:3] == [0, 3, 6] and positions[2][:2] == [2, 5]
+    assert positions[2][-1] == 3 * 17 + 2 and positions[0][18:20] == [54, 56]  # the short block done: two left
+    assert sorted(sum(positions, [])) == list(range(84))
+    symbols = encode_text("Hello", 3, 1 / 3)
+    P = _confident(symbols, 3)
+    P[:21] = 1.0 / 3  # 21 symbols in a row tell nothing: 7 of each block, under its distance
+    text, blocks = decode_text(P, 3, 1 / 3)
+    assert text == "Hello" and [b.positions for b in blocks] == [tuple(p) for p in positions]
+    # the same burst within one block, sent in order, would have taken 21 of its 33 symbols
+    assert not decode_block(
+        np.vstack([np.full((21, 3), 1 / 3), _confident(symbols, 3)[positions[0][21:]]]), 2, 3
+    ).decided
 
 
 def test_lengths_and_bad_input() -> None:

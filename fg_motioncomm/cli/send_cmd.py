@@ -393,9 +393,9 @@ def block_report(codebook: Codebook, symbols, rate: float, threshold: float, ste
     text, blocks = decode_text(np.array([s.posterior for s in symbols]), codebook.M, rate, threshold)
     lines = []
     for i, blk in enumerate(blocks):
-        n = len(symbols) if i + 1 == len(blocks) else blocks[i + 1].first_symbol
         value = bytes(int(blk.value).to_bytes(blk.n_bytes, "big"))
-        head = f"block {i + 1} (symbols {blk.first_symbol + 1}-{n}): "
+        mixed = "" if len(blocks) == 1 else ", interleaved"
+        head = f"block {i + 1} of {len(blocks)} ({len(blk.positions)} symbols{mixed}): "
         if blk.decided:
             lines.append(head + f"{value!r} (P = {blk.probability:.4f}), decided")
         else:

@@ -16,8 +16,9 @@ be shorter). A block of ``b`` bytes has the value ``v = sum_j byte_j 256^(b-1-j)
   arithmetic that of the field GF(C) when ``C`` is a prime power (:func:`field_tables`; 3 classes:
   mod 3), else mod ``C``.
 
-Digit ``d`` is the codebook's ``d``-th class, as for uncoded text. The blocks follow one another;
-the receiver is told the number of bytes (or of symbols, which fixes it, :func:`bytes_for_symbols`).
+Digit ``d`` is the codebook's ``d``-th class, as for uncoded text. The blocks are interleaved
+symbol by symbol (:func:`symbol_positions`); the receiver is told the number of bytes (or of
+symbols, which fixes it, :func:`bytes_for_symbols`).
 
 **Soft decoding** (:func:`decode_block`). Every symbol's class prior is uniform (the message
 receiver re-expands each symbol over all classes with equal weights), so the class probabilities
@@ -279,8 +280,27 @@ def text_from_bytes(data: Sequence[int | None]) -> str:
     return "".join(parts)
 
 
+def symbol_positions(n_bytes: int, n_classes: int, rate: float) -> list[list[int]]:
+    """Per block, the message positions of its symbols: the blocks interleaved symbol by symbol.
+
+    Position ``0, 1, ...`` carries symbol 0 of block 0, symbol 0 of block 1, ..., then symbol 1 of
+    each block, and so on, a block that has run out of symbols (the shorter last one) skipped. A
+    stretch of weak symbols (the receiver at a poor viewpoint for a while) is thus shared by every
+    block instead of erasing one; a one-block text is sent in order.
+    """
+    lengths = [block_length(b, n_classes, rate) for b in block_sizes(n_bytes)]
+    out: list[list[int]] = [[] for _ in lengths]
+    position = 0
+    for j in range(max(lengths)):
+        for blk, n in enumerate(lengths):
+            if j < n:
+                out[blk].append(position)
+                position += 1
+    return out
+
+
 def encode_text(text: str, n_classes: int, rate: float = DEFAULT_CODE_RATE) -> tuple[int, ...]:
-    """The symbols of ``text`` coded at ``rate``: its UTF-8 bytes block by block (module docstring).
+    """The symbols of ``text`` coded at ``rate``: its UTF-8 bytes block by block, interleaved (module docstring).
 
     Raises
     ------
@@ -291,10 +311,13 @@ def encode_text(text: str, n_classes: int, rate: float = DEFAULT_CODE_RATE) -> t
         raise InputError(f"text: expected a non-empty text, got {short_repr(text)}")
     rate = check_code_rate(rate)
     data = text.encode("utf-8")
-    out: list[int] = []
+    out = [0] * coded_length(len(data), n_classes, rate)
     i = 0
-    for b in block_sizes(len(data)):
-        out += encode_block(int.from_bytes(data[i : i + b], "big"), b, n_classes, rate)
+    for b, positions in zip(block_sizes(len(data)), symbol_positions(len(data), n_classes, rate), strict=True):
+        for p, s in zip(
+            positions, encode_block(int.from_bytes(data[i : i + b], "big"), b, n_classes, rate), strict=True
+        ):
+            out[p] = s
         i += b
     return tuple(out)
 
@@ -305,8 +328,8 @@ class BlockDecoding:
 
     Attributes
     ----------
-    first_symbol : int
-        Position of the block's first symbol in the message.
+    positions : tuple of int
+        Message positions of the block's symbols (:func:`symbol_positions`).
     n_bytes : int
     value : int
         The most probable value (``0 .. 256^n_bytes - 1``).
@@ -316,7 +339,7 @@ class BlockDecoding:
         ``probability >= threshold``; an undecided block is erased.
     """
 
-    first_symbol: int
+    positions: tuple[int, ...]
     n_bytes: int
     value: int
     probability: float
@@ -331,18 +354,21 @@ class BlockDecoding:
 
 
 def decode_block(
-    posteriors: Array, n_bytes: int, n_classes: int, threshold: float = DECISION_THRESHOLD, first_symbol: int = 0
-) -> BlockDecoding:
+    posteriors: Array, n_bytes: int, n_classes: int, threshold: float = DECISION_THRESHOLD,
+    positions: Sequence[int] | None = None,
+) -> BlockDecoding:  # fmt: skip
     """The posterior over one block's values from its symbols' class probabilities (module docstring).
 
     Parameters
     ----------
     posteriors : ndarray, shape (n, C)
-        Each symbol's class probabilities at its end (rows need not sum to 1: likelihoods do).
+        Each of the block's symbols' class probabilities at its end, in the block's order (rows
+        need not sum to 1: likelihoods do).
     n_bytes : int
     n_classes : int
     threshold : float
-    first_symbol : int
+    positions : sequence of int, optional
+        The symbols' positions in the message, recorded in the result (default ``0 .. n - 1``).
 
     Raises
     ------
@@ -351,19 +377,18 @@ def decode_block(
     """
     P = np.asarray(posteriors, dtype=float)
     C, n = int(n_classes), P.shape[0] if P.ndim == 2 else -1
-    if P.ndim != 2 or P.shape[1] != C or n < data_digits(n_bytes, C):
-        raise InputError(
-            f"posteriors: expected shape (n >= {data_digits(n_bytes, C)}, {C}), got {P.shape} (block at symbol "
-            f"{first_symbol})"
-        )
+    at = tuple(range(max(n, 0))) if positions is None else tuple(int(p) for p in positions)
+    where = f"block at symbol {at[0] + 1}" if at else "block"
+    if P.ndim != 2 or P.shape[1] != C or n < data_digits(n_bytes, C) or len(at) != n:
+        raise InputError(f"posteriors: expected shape (n >= {data_digits(n_bytes, C)}, {C}), got {P.shape} ({where})")
     if not np.all(np.isfinite(P)) or np.any(P < 0):
-        raise InputError(f"posteriors: entries must be finite and >= 0 (block at symbol {first_symbol})")
+        raise InputError(f"posteriors: entries must be finite and >= 0 ({where})")
     lp = np.log(np.maximum(P / np.maximum(P.sum(axis=1, keepdims=True), 1e-300), PROBABILITY_FLOOR))
     table = _codewords(int(n_bytes), C, n)
     score = lp[np.arange(n), table].sum(axis=1)  # (256^b,) log-likelihood of every value, eq. above
     best = int(score.argmax())
     p = 1.0 / float(np.exp(score - score[best]).sum())
-    return BlockDecoding(first_symbol, int(n_bytes), best, p, p >= threshold)
+    return BlockDecoding(at, int(n_bytes), best, p, p >= threshold)
 
 
 def decode_text(
@@ -375,8 +400,8 @@ def decode_text(
     Parameters
     ----------
     posteriors : ndarray, shape (N, C)
-        Per symbol of the message (``N`` = :func:`coded_length` of the text), its class
-        probabilities at its end.
+        Per symbol of the message, in the order sent (``N`` = :func:`coded_length` of the
+        text), its class probabilities at its end.
     n_classes : int
     rate : float
     threshold : float
@@ -391,10 +416,8 @@ def decode_text(
     if P.ndim != 2:
         raise InputError(f"posteriors: expected shape (N, {n_classes}), got {P.shape}")
     n_bytes = bytes_for_symbols(P.shape[0], n_classes, rate)
-    blocks: list[BlockDecoding] = []
-    i = 0
-    for b in block_sizes(n_bytes):
-        n = block_length(b, n_classes, rate)
-        blocks.append(decode_block(P[i : i + n], b, n_classes, threshold, first_symbol=i))
-        i += n
+    blocks = [
+        decode_block(P[positions], b, n_classes, threshold, positions=positions)
+        for b, positions in zip(block_sizes(n_bytes), symbol_positions(n_bytes, n_classes, rate), strict=True)
+    ]
     return text_from_bytes([x for blk in blocks for x in blk.data]), blocks
