@@ -39,7 +39,8 @@ def test_replay_recorded_log(tmp_path: Path) -> None:
     ("decode_one_message.py", ("--seed", "1"), "sent: narrow"),  # the verdict line, graded by the truth
     # 'A' on a designed 4-class codebook, which both arms decode: the paired line over one seed
     ("coded_text_study.py", ("--world", "model", "--codebook", str(EXAMPLES / "codebooks" / "designed-C4-N5.json"),
-                             "--text", "A", "--seeds", "1", "--workers", "1"), "coded: 1 of 1 right, 0 wholly wrong"),
+                             "--text", "A", "--seeds", "1", "--workers", "1"),
+     "coded: 1 of 1 right, 0 with a byte decided wrong"),
 ])  # fmt: skip
 def test_other_examples(script: str, args: tuple[str, ...], needle: str, tmp_path: Path) -> None:
     assert needle in run(script, *args, cwd=tmp_path)

@@ -310,9 +310,11 @@ def test_a_message_episode_that_cannot_start_counts_as_sent_and_erased(tmp_path:
         ),
         (["send", "", "--out", "{tmp}/x.json"], "text: expected a non-empty text"),
         (["send", "A", "--executions-per-symbol", "0", "--out", "{tmp}/x.json"], "--executions-per-symbol: must be"),
-        (["send", "A", "--code-rate", "1/0", "--out", "{tmp}/x.json"], "--code-rate: expected a number in (0, 1]"),
-        (["send", "A", "--code-rate", "1.5", "--out", "{tmp}/x.json"], "--code-rate: expected a number in (0, 1]"),
-        (["send", "A", "--code-rate", "nan", "--out", "{tmp}/x.json"], "--code-rate: expected a number in (0, 1]"),
+        (["send", "A", "--code-rate", "1/0", "--out", "{tmp}/x.json"], "--code-rate: expected a number in [1/8, 1]"),
+        (["send", "A", "--code-rate", "1.5", "--out", "{tmp}/x.json"], "--code-rate: expected a number in [1/8, 1]"),
+        (["send", "A", "--code-rate", "nan", "--out", "{tmp}/x.json"], "--code-rate: expected a number in [1/8, 1]"),
+        (["send", "A", "--code-rate", "1/", "--out", "{tmp}/x.json"], "--code-rate: expected a number in [1/8, 1]"),
+        (["send", "A", "--code-rate", "1/9", "--out", "{tmp}/x.json"], "--code-rate: expected a number in [1/8, 1]"),
         (["experiment", "--message-length", "2", "--steps", "9", "--out", "{tmp}/e"], "--steps: does not apply"),
         (["experiment", "--message-length", "0", "--out", "{tmp}/e"], "--message-length: must be at least 1"),
         (["codebook", "design", "--classes", "1", "--waypoints", "5", "--out", "{tmp}/c.json"], "--classes: must be"),
@@ -345,6 +347,37 @@ def test_send_then_replay_prints_the_same_symbols(tmp_path: Path, capsys: pytest
     assert len(blocks) == 2 and blocks == [
         line for line in replayed.splitlines() if line.startswith(("block ", "decoded text: "))
     ]
+
+
+@pytest.mark.parametrize(
+    ("given", "rate"), [(None, 1 / 3), ("1/3", 1 / 3), (" 1 ", 1.0), ("2/3", 2 / 3), ("0.25", 0.25)]
+)
+def test_code_rate_accepts_numbers_and_fractions(given: str | None, rate: float) -> None:
+    import argparse
+
+    from fg_motioncomm.cli.send_cmd import code_rate_from
+
+    assert code_rate_from(argparse.Namespace(code_rate=given)) == pytest.approx(rate, rel=1e-15)
+
+
+def test_replay_of_a_coded_log_cut_short_decodes_what_it_has(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Symbols the log stops before count as uniform: the block may still be decided from the others."""
+    designed = Path(__file__).resolve().parents[1] / "examples" / "codebooks" / "designed-C4-N5.json"
+    log = tmp_path / "a.json"
+    argv = ["send", "A", "--codebook", str(designed), "--estimator", "ekf", "--policy", "stay", "--quiet"]
+    assert main(argv + ["--out", str(log)]) == 0
+    capsys.readouterr()
+    d = json.loads(log.read_text())
+    d["steps"], d["truth"]["states"] = d["steps"][:30], d["truth"]["states"][:31]  # 7 of 12 symbols and 2 steps
+    log.write_text(json.dumps(d))
+    assert main(["replay", str(log), "--estimator", "ekf", "--quiet"]) == 0
+    out = capsys.readouterr().out
+    assert "the log stops after 30 of 48 steps: symbols 8-12" in out
+    block = re.search(r"^block 1 of 1 \(12 symbols\): (.*)$", out, re.M)
+    assert block is not None and ("b'A' (P = " in block.group(1) or "erased" in block.group(1))
+    assert "decoded text: 'A' (right;" in out or "decoded text: '\ufffd'" in out
 
 
 def test_send_codes_the_text_by_default_and_decodes_it_block_by_block(capsys: pytest.CaptureFixture[str]) -> None:
@@ -699,9 +732,10 @@ def test_holding_by_choice_decodes_the_paper_codebook_s_later_symbols_that_movin
         ({"held": [0], "hold": True}, "schedule.held: given with schedule.hold true"),
         ({"held": [9]}, "schedule.held[0]: step 9 is not in the log (steps 0..2)"),
         ({"held": [1]}, "schedule.held[0]: step 1 has a control"),
-        ({"code_rate": 1.0}, "schedule.code_rate: expected a number in (0, 1), got 1.0"),
-        ({"code_rate": None}, "schedule.code_rate: expected a number in (0, 1), got null"),
-        ({"code_rate": True}, "schedule.code_rate: expected a number in (0, 1), got true"),
+        ({"code_rate": 1.0}, "schedule.code_rate: expected a number in [1/8, 1), got 1.0"),
+        ({"code_rate": None}, "schedule.code_rate: expected a number in [1/8, 1), got null"),
+        ({"code_rate": True}, "schedule.code_rate: expected a number in [1/8, 1), got true"),
+        ({"code_rate": 0.01}, "schedule.code_rate: expected a number in [1/8, 1), got 0.01"),
         ({"code_rate": 0.5}, "schedule.code_rate: symbols: 1 symbols are no coded text"),
     ],
 )

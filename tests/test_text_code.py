@@ -43,6 +43,16 @@ def test_the_tables_of_a_prime_power_are_a_field(q: int) -> None:
     assert (add == add.T).all() and (mul == mul.T).all()
 
 
+def test_gf4_and_gf8_are_the_documented_fields() -> None:
+    """GF(4) = GF(2)[x] / (x^2 + x + 1), element b1 b0 = b1 x + b0: x x = x + 1, x (x + 1) = 1, (x + 1)^2 = x."""
+    add, mul = field_tables(4)
+    assert mul.tolist() == [[0, 0, 0, 0], [0, 1, 2, 3], [0, 2, 3, 1], [0, 3, 1, 2]]
+    assert add.tolist() == [[0, 1, 2, 3], [1, 0, 3, 2], [2, 3, 0, 1], [3, 2, 1, 0]]  # XOR of the bits
+    # GF(8) = GF(2)[x] / (x^3 + x + 1), the first irreducible cubic: x^2 x = x^3 = x + 1, x^2 x^2 = x^2 + x
+    _, mul8 = field_tables(8)
+    assert mul8[4, 2] == 3 and mul8[4, 4] == 6 and mul8[7, 7] == 3  # (x^2+x+1)^2 = x^4+x^2+1 = x+1
+
+
 def test_minimum_distance_of_codes_worked_by_hand() -> None:
     # the repetition code 0 0 0 / 1 1 1 / 2 2 2 over GF(3): distance 3, two non-zero codewords at it
     assert minimum_distance(np.array([[1, 1]]), 3) == (3, 2)
@@ -78,7 +88,31 @@ def test_hi_is_sent_as_the_documented_code() -> None:
     assert list(symbols[11:]) == [int(v) for v in np.array(digits) @ G % 3]
 
 
-@pytest.mark.parametrize("C", [2, 3, 4, 8, 16])
+def test_a_for_four_classes_is_the_documented_code_in_gf4() -> None:
+    """'A' = 65 = 1 0 0 1 in base 4, then 8 parity digits sum_i d_i G[i, j] in GF(4) (hand table), G a candidate."""
+    symbols = encode_text("A", 4, 1 / 3)
+    assert symbols[:4] == (1, 0, 0, 1) and len(symbols) == 12
+    times = [[0, 0, 0, 0], [0, 1, 2, 3], [0, 2, 3, 1], [0, 3, 1, 2]]
+    G = parity_matrix(4, 12, 4)
+    candidates = []
+    for t in range(text_code.CODE_CANDIDATES):
+        x = (text_code.CODE_SEED + 7919 * 4 + 104729 * 12 + 1299709 * 4 + 15485863 * t) % 2**64
+        entries = []
+        for _ in range(4 * 8):
+            x = (6364136223846793005 * x + 1442695040888963407) % 2**64
+            entries.append(1 + (x >> 33) % 3)
+        candidates.append(np.array(entries).reshape(4, 8))
+    assert any((G == c).all() for c in candidates)
+    parity = []
+    for j in range(8):
+        acc = 0
+        for i, d in enumerate((1, 0, 0, 1)):
+            acc ^= times[d][int(G[i, j])]  # addition in GF(4) is XOR
+        parity.append(acc)
+    assert list(symbols[4:]) == parity
+
+
+@pytest.mark.parametrize("C", [2, 3, 4, 6, 8, 16])
 @pytest.mark.parametrize("text", ["HI", "né!", "A"])
 def test_a_coded_text_decodes_to_itself(C: int, text: str) -> None:
     symbols = encode_text(text, C, 1 / 2)
@@ -87,6 +121,15 @@ def test_a_coded_text_decodes_to_itself(C: int, text: str) -> None:
     decoded, blocks = decode_text(_confident(symbols, C), C, 1 / 2)
     assert decoded == text and all(b.decided for b in blocks)
     assert [b.n_bytes for b in blocks] == text_code.block_sizes(n_bytes)
+
+
+@pytest.mark.parametrize(("rate", "n"), [(0.3, 37), (1 / 7, 77), (2 / 3, 17), (1 / 8, 88), (1.0, 11)])
+def test_block_lengths_at_other_rates_and_their_round_trip(rate: float, n: int) -> None:
+    """``n = ceil(11 / rate)`` for two bytes on 3 classes (11 / 0.3 = 36.7; 1/7 in floating point still 77)."""
+    assert block_length(2, 3, rate) == n
+    symbols = encode_text("Hi!", 3, rate)
+    assert len(symbols) == n + block_length(1, 3, rate) and bytes_for_symbols(len(symbols), 3, rate) == 3
+    assert decode_text(_confident(symbols, 3, 0.999), 3, rate)[0] == "Hi!"  # no parity at rate 1: 0.9^11 < 0.95
 
 
 def test_erased_symbols_up_to_the_distance_are_recovered_and_more_are_not_all() -> None:
@@ -115,8 +158,9 @@ def test_a_confidently_wrong_symbol_is_outvoted_but_many_leaning_wrong_are_not_t
     assert decode_text(P, C, rate)[0] == "HI"
     P = _confident(symbols, C, 0.6)
     P[4] = np.full(C, 0.01)
-    P[4, (symbols[4] + 1) % C] = 0.98  # the others too little sure to outvote it: erased, not wrong
-    assert decode_text(P, C, rate)[0] in ("HI", "\ufffd\ufffd")
+    P[4, (symbols[4] + 1) % C] = 0.98  # the others too little sure to outvote it with 95 %: erased, not wrong
+    text, (block,) = decode_text(P, C, rate)
+    assert text == "\ufffd\ufffd" and block.value == 18505 and 0.5 < block.probability < 0.95
     # the data digits of another value at P = 0.6, the parity uninformative: no block may be decided
     other = encode_text("HJ", C, rate)
     Q = np.full((33, C), 1.0 / C)
@@ -151,8 +195,15 @@ def test_lengths_and_bad_input() -> None:
     assert block_length(2, 3, 1 / 3) == 33 and block_length(2, 3, 1.0) == 11
     with pytest.raises(InputError, match="symbols: 5 symbols are no coded text"):
         bytes_for_symbols(5, 3, 1 / 3)
-    with pytest.raises(InputError, match="code_rate: expected a number in"):
+    with pytest.raises(InputError, match=r"code_rate: expected a number in \[1/8, 1\], got 0.0"):
         encode_text("HI", 3, 0.0)
+    with pytest.raises(InputError, match=r"code_rate: expected a number in \[1/8, 1\], got 0.1"):
+        encode_text("HI", 3, 0.1)  # below 1/8: tables of hundreds of MB for 2 classes
+    with pytest.raises(InputError, match="symbols: a coded text has at least one symbol, got 0"):
+        decode_text(np.zeros((0, 3)), 3)
+    for n_bytes in range(1, 6):
+        for rate in (0.3, 1 / 2, 2 / 3, 1.0):
+            assert bytes_for_symbols(coded_length(n_bytes, 6, rate), 6, rate) == n_bytes
     with pytest.raises(InputError, match="text: expected a non-empty text"):
         encode_text("", 3)
     with pytest.raises(InputError, match=r"posteriors: expected shape \(n >= 11, 3\)"):

@@ -104,18 +104,25 @@ def run(args: argparse.Namespace) -> int:
         decoded = ",".join("_" if s.decoded is None else names[s.decoded] for s in result.symbols)
         print(f"decoded: {decoded}", file=table_stream)
         rate = log.schedule.code_rate if log.schedule is not None else None
-        if rate is not None and len(result.symbols) == log.schedule.symbols:  # a coded text, flown to its end
+        if rate is not None:  # a coded text: its blocks from every symbol's probabilities
             import numpy as np
 
             from fg_motioncomm.cli.send_cmd import block_report
             from fg_motioncomm.formats.text_code import decode_text
 
-            text, lines = block_report(log.codebook, result.symbols, rate, args.threshold, log.K)
+            L, M = log.schedule.symbols, log.codebook.M
+            posteriors = np.full((L, M), 1.0 / M)  # a symbol the log stops before: no views, no say
+            posteriors[: len(result.symbols)] = [s.posterior for s in result.symbols]
+            if log.K < L * log.schedule.steps_per_symbol(log.codebook.n):
+                print(f"the log stops after {log.K} of {L * log.schedule.steps_per_symbol(log.codebook.n)} steps: "
+                      f"symbols {len(result.symbols)}-{L} are decoded from the views it has (none after it: "
+                      "uniform)", file=table_stream)  # fmt: skip
+            text, lines = block_report(log.codebook, posteriors, rate, args.threshold, log.K)
             for line in lines:
                 print(line, file=table_stream)
             verdict = ""
             if sent is not None:  # the text sent: the truth's symbols decoded as if certain
-                truth = decode_text(np.eye(log.codebook.M)[sent], log.codebook.M, rate)[0]
+                truth = decode_text(np.eye(M)[sent], M, rate)[0]
                 verdict = "right; " if truth == text else "NOT the text sent; "
             print(f"decoded text: {text!r} ({verdict}U+FFFD marks a byte of an erased block)", file=table_stream)
     print(replay_summary(result) if args.quiet else replay_table(log, result), file=table_stream)

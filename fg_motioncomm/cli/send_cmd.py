@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, TextIO
 if TYPE_CHECKING:
     from fg_motioncomm.estimators.isam2 import ISAM2Settings
     from fg_motioncomm.formats.codebook import Codebook
+    from fg_motioncomm.geometry import Array
     from fg_motioncomm.models.camera import Camera
     from fg_motioncomm.running.message import MessageResult
 
@@ -98,20 +99,23 @@ def executions_from(args: argparse.Namespace) -> int:
 
 def code_rate_from(args: argparse.Namespace) -> float:
     """``--code-rate`` (a number or a fraction such as ``1/3``), checked; the default when not given."""
+    from fractions import Fraction
+
     from fg_motioncomm.errors import InputError
-    from fg_motioncomm.formats.text_code import DEFAULT_CODE_RATE
+    from fg_motioncomm.formats.text_code import DEFAULT_CODE_RATE, MIN_CODE_RATE
 
     value = getattr(args, "code_rate", None)
     if value is None:
         return DEFAULT_CODE_RATE
     text = str(value).strip()
     try:
-        num, _, den = text.partition("/")
-        rate = float(num) / float(den) if den else float(num)
+        rate = float(Fraction(text))
     except (ValueError, ZeroDivisionError):
         rate = math.nan
-    if not math.isfinite(rate) or not 0.0 < rate <= 1.0:
-        raise InputError(f"--code-rate: expected a number in (0, 1] such as 1/3 or 0.5, got {text!r}")
+    if not MIN_CODE_RATE <= rate <= 1.0:  # NaN fails too
+        raise InputError(
+            f"--code-rate: expected a number in [1/{round(1 / MIN_CODE_RATE)}, 1] such as 1/3 or 0.5, got {text!r}"
+        )
     return rate
 
 
@@ -136,8 +140,11 @@ def symbol_line(codebook: Codebook, sym, sent: int | None) -> str:
     return head + f"{d.class_name} at step {d.step} (P = {d.probability:.3f}{late}){verdict}"
 
 
-def message_summary(codebook: Codebook, result: MessageResult) -> str:
-    """The decoded symbols (erasures ``_``), the counts and the goodput of the episode."""
+def message_summary(codebook: Codebook, result: MessageResult, coded: bool = False) -> str:
+    """The decoded symbols (erasures ``_``), the counts and the goodput of the episode.
+
+    ``coded``: the symbols are a coded text, and their goodput counts the parity symbols as data.
+    """
     names = codebook.class_names
     decoded = ",".join(ERASED if d is None else names[d] for d in result.decoded)
     L, K = len(result.message), len(result.steps)
@@ -148,7 +155,7 @@ def message_summary(codebook: Codebook, result: MessageResult) -> str:
     return (
         f"decoded: {decoded}\n"
         f"{L} symbols: {right} right, {wrong} wrong, {result.erasures} erased; {K} sender steps "
-        f"({K * 7} s): {rate:.2f} bits per minute"
+        f"({K * 7} s): {rate:.2f} bits per minute{' of symbols (parity counted as data)' if coded else ''}"
     )
 
 
@@ -356,11 +363,14 @@ def print_blocks(args: argparse.Namespace, result: MessageResult, codebook: Code
     """
     import dataclasses
 
+    import numpy as np
+
     from fg_motioncomm.metrics import DECISION_THRESHOLD
 
-    print(message_summary(codebook, result), file=out)
-    text, lines = block_report(codebook, result.symbols, rate, getattr(args, "threshold", DECISION_THRESHOLD),
-                               len(result.steps))  # fmt: skip
+    print(message_summary(codebook, result, coded=True), file=out)
+    posteriors = np.array([s.posterior for s in result.symbols])
+    threshold = getattr(args, "threshold", DECISION_THRESHOLD)
+    text, lines = block_report(codebook, posteriors, rate, threshold, len(result.steps))
     for line in lines:
         print(line, file=out)
     schedule = result.log.schedule
@@ -371,14 +381,17 @@ def print_blocks(args: argparse.Namespace, result: MessageResult, codebook: Code
     return text
 
 
-def block_report(codebook: Codebook, symbols, rate: float, threshold: float, steps: int) -> tuple[str, list[str]]:
+def block_report(
+    codebook: Codebook, posteriors: Array, rate: float, threshold: float, steps: int
+) -> tuple[str, list[str]]:
     """The decoded text of a coded message and its lines: one per block, the text's goodput, a hint if erased.
 
     Parameters
     ----------
     codebook : Codebook
-    symbols : sequence of SymbolDecoding
-        Every symbol of the message, in order.
+    posteriors : ndarray, shape (N, M)
+        Every symbol's class probabilities at its end, in the order sent (uniform for a symbol
+        not flown).
     rate : float
         The code rate.
     threshold : float
@@ -386,11 +399,9 @@ def block_report(codebook: Codebook, symbols, rate: float, threshold: float, ste
     steps : int
         Sender steps flown after the initialisation (7 s each), for the goodput.
     """
-    import numpy as np
-
     from fg_motioncomm.formats.text_code import decode_text
 
-    text, blocks = decode_text(np.array([s.posterior for s in symbols]), codebook.M, rate, threshold)
+    text, blocks = decode_text(posteriors, codebook.M, rate, threshold)
     lines = []
     for i, blk in enumerate(blocks):
         value = bytes(int(blk.value).to_bytes(blk.n_bytes, "big"))

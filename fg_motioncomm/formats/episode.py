@@ -22,7 +22,7 @@ Readings of points the spec leaves open, chosen here:
   estimators predicted those steps with the hold's noise (``noise.Q_hold``, or exactly).
   ``schedule.held`` (optional list of step indices, increasing; not with ``hold``): the steps at
   which the receiver's planner chose to hold (zero control, predicted with the hold's noise).
-  ``schedule.code_rate`` (optional number in (0, 1)): the symbols are a text coded at that rate
+  ``schedule.code_rate`` (optional number in [1/8, 1)): the symbols are a text coded at that rate
   (``formats.text_code``; ``L`` must be a coded text's length for the codebook's classes).
 - ``noise.Q_hold`` (optional, ``{"walk": [[6x6]], "jitter": [[6x6]]}``, rad^2 and m^2) says how the
   receiver moved while it held during the stationary execution: a random walk of ``walk`` per
@@ -60,7 +60,7 @@ from fg_motioncomm.formats.jsonio import (
     short_repr,
     write_json_atomic,
 )
-from fg_motioncomm.formats.text_code import bytes_for_symbols
+from fg_motioncomm.formats.text_code import MIN_CODE_RATE, bytes_for_symbols
 from fg_motioncomm.geometry import Array
 from fg_motioncomm.models.camera import Camera
 
@@ -100,7 +100,7 @@ class Schedule:
         its planner chose to (a hold action, ``docs/planners.md``); empty with ``hold``, which
         says it of every step.
     code_rate : float or None
-        The symbols are a text coded at this rate, ``0 < code_rate < 1``
+        The symbols are a text coded at this rate, ``1/8 <= code_rate < 1``
         (:mod:`~fg_motioncomm.formats.text_code`); ``None``: not a coded text.
     """
 
@@ -131,8 +131,8 @@ class Schedule:
         object.__setattr__(self, "held", held)
         rate = self.code_rate
         if rate is not None:
-            if isinstance(rate, bool) or not isinstance(rate, int | float | np.number) or not 0.0 < float(rate) < 1.0:
-                raise InputError(f"schedule.code_rate: expected a number in (0, 1), got {short_repr(rate)}")
+            if isinstance(rate, bool) or not isinstance(rate, int | float | np.number) or not MIN_CODE_RATE <= rate < 1:
+                raise InputError(f"schedule.code_rate: expected a number in [1/8, 1), got {short_repr(rate)}")
             object.__setattr__(self, "code_rate", float(rate))
 
     def is_held(self, k: int) -> bool:
@@ -437,7 +437,7 @@ def episode_from_dict(d: Any) -> EpisodeLog:
         sd = expect_object(d["schedule"], "schedule")
         check_keys(sd, "schedule", ("executions_per_symbol", "symbols"), ("hold", "held", "code_rate"))
         if "code_rate" in sd and sd["code_rate"] is None:
-            raise InputError("schedule.code_rate: expected a number in (0, 1), got null")
+            raise InputError("schedule.code_rate: expected a number in [1/8, 1), got null")
         schedule = Schedule(
             positive_int(sd["executions_per_symbol"], "schedule.executions_per_symbol"),
             positive_int(sd["symbols"], "schedule.symbols"),

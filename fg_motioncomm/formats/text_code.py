@@ -28,7 +28,7 @@ independent given the classes, the posterior over a block's ``256^b`` values is
     P(v | views) ∝ prod_i P_i(c_i(v))        (uniform prior over v),
 
 evaluated for every value (65536 for two bytes), in log space. The block is *decided* when its
-most probable value's probability reaches the threshold, otherwise *erased* (all its bytes
+most probable value's probability is above the threshold, otherwise *erased* (all its bytes
 unknown). The product ignores the dependence that the shared receiver pose puts between the
 symbols; the measured calibration is in ``docs/messages.md``.
 """
@@ -51,6 +51,9 @@ from fg_motioncomm.metrics import DECISION_THRESHOLD
 BLOCK_BYTES = 2
 #: Default code rate of ``fgmc send`` (data digits / symbols sent): about three symbols per data digit.
 DEFAULT_CODE_RATE = 1.0 / 3.0
+#: Lowest code rate: 8 symbols per data digit (below it the tables grow past 100 MB for 2 classes
+#: while a text is better sent twice).
+MIN_CODE_RATE = 1.0 / 8.0
 #: Seed of the parity matrix's integer generator (:func:`parity_matrix`).
 CODE_SEED = 20261220
 #: Floor on a class probability in the soft decoding (a symbol's probability of exactly 0 for the
@@ -59,13 +62,19 @@ PROBABILITY_FLOOR = 1e-6
 
 
 def check_code_rate(rate: float) -> float:
-    """``rate`` if ``0 < rate <= 1``, else ``InputError`` (``code_rate: ...``)."""
+    """``rate`` if ``MIN_CODE_RATE <= rate <= 1``, else ``InputError`` (``code_rate: ...``).
+
+    Parameters
+    ----------
+    rate : float
+        Data digits per symbol sent.
+    """
     try:
         r = float(rate)
     except (TypeError, ValueError):
-        raise InputError(f"code_rate: expected a number in (0, 1], got {short_repr(rate)}") from None
-    if not math.isfinite(r) or not 0.0 < r <= 1.0:
-        raise InputError(f"code_rate: expected a number in (0, 1], got {short_repr(rate)}")
+        r = math.nan
+    if not math.isfinite(r) or not MIN_CODE_RATE <= r <= 1.0:
+        raise InputError(f"code_rate: expected a number in [1/{round(1 / MIN_CODE_RATE)}, 1], got {short_repr(rate)}")
     return r
 
 
@@ -81,10 +90,14 @@ def data_digits(n_bytes: int, n_classes: int) -> int:
 
 
 def block_length(n_bytes: int, n_classes: int, rate: float) -> int:
-    """Symbols ``n = ceil(k / rate)`` of a block of ``n_bytes`` bytes (``k`` data digits)."""
+    """Symbols ``n = ceil(k / rate)`` of a block of ``n_bytes`` bytes (``k`` data digits).
+
+    ``k / rate`` within 1e-9 of its own size above an integer counts as that integer, so that a
+    rate written as a decimal fraction (1/7 = 0.142857...) gives the block length of the fraction.
+    """
     k = data_digits(n_bytes, n_classes)
-    # the small tolerance keeps 11 / (1/3) at 33 despite the float
-    return max(k, math.ceil(k / check_code_rate(rate) - 1e-9))
+    x = k / check_code_rate(rate)
+    return max(k, math.ceil(x - 1e-9 * x))
 
 
 def block_sizes(n_bytes: int) -> list[int]:
@@ -100,6 +113,8 @@ def coded_length(n_bytes: int, n_classes: int, rate: float) -> int:
 
 def bytes_for_symbols(n_symbols: int, n_classes: int, rate: float) -> int:
     """The number of bytes whose coded text is ``n_symbols`` symbols long, else ``InputError``."""
+    if int(n_symbols) < 1:
+        raise InputError(f"symbols: a coded text has at least one symbol, got {n_symbols}")
     n_full = block_length(BLOCK_BYTES, n_classes, rate)
     full, rest = divmod(int(n_symbols), n_full)
     for b in range(BLOCK_BYTES):  # the last block's bytes (0: none)
@@ -109,6 +124,12 @@ def bytes_for_symbols(n_symbols: int, n_classes: int, rate: float) -> int:
         f"symbols: {n_symbols} symbols are no coded text of {n_classes} classes at rate {rate:.3g} "
         f"(blocks of {n_full} symbols per {BLOCK_BYTES} bytes)"
     )
+
+
+def _read_only(a: Array) -> Array:
+    """``a`` made read-only (a cached table that callers share)."""
+    a.setflags(write=False)
+    return a
 
 
 def _prime_power(q: int) -> tuple[int, int] | None:
@@ -147,7 +168,7 @@ def field_tables(q: int) -> tuple[Array, Array]:
     pm = _prime_power(q)
     a = np.arange(q)
     if pm is None or pm[1] == 1:
-        return (a[:, None] + a) % q, (a[:, None] * a) % q
+        return _read_only((a[:, None] + a) % q), _read_only((a[:, None] * a) % q)
     p, m = pm
 
     def digits(x: int) -> list[int]:
@@ -173,7 +194,7 @@ def field_tables(q: int) -> tuple[Array, Array]:
                 for j, y in enumerate(digits(v)):
                     prod[i + j] = (prod[i + j] + x * y) % p
             mul[u, v] = number((_poly_mod(prod, f, p) + [0] * m)[:m])
-    return add.astype(np.int64), mul
+    return _read_only(add.astype(np.int64)), _read_only(mul)
 
 
 def _parity(d: Array, G: Array, q: int) -> Array:
@@ -230,22 +251,29 @@ def parity_matrix(k: int, n: int, n_classes: int) -> Array:
             entries[s] = alphabet[(x >> 33) % len(alphabet)]
         G = entries.reshape(k, n - k)
         if C**k > SEARCH_LIMIT or n == k:
-            return G
+            return _read_only(G)
         score = minimum_distance(G, C)
         key = (score[0], -score[1])
         if best is None or key > best[0]:
             best = (key, G)
     assert best is not None
-    return best[1]
+    return _read_only(best[1])
 
 
 def minimum_distance(G: Array, n_classes: int) -> tuple[int, int]:
     """The minimum distance of the code of parity matrix ``G`` (k, n - k) over all ``C^k`` data words, and how many
     non-zero codewords have that weight (the code is linear, so a distance between codewords is a weight)."""
     C, k = int(n_classes), G.shape[0]
-    d = _digits(np.arange(1, C**k, dtype=np.int64), k, C)
-    w = (d != 0).sum(axis=1) + (_parity(d, G, C) != 0).sum(axis=1)
-    return int(w.min()), int((w == w.min()).sum())
+    best, count = G.shape[0] + G.shape[1] + 1, 0
+    for start in range(1, C**k, 1 << 16):  # in chunks of 65536 data words: bounded memory
+        d = _digits(np.arange(start, min(start + (1 << 16), C**k), dtype=np.int64), k, C)
+        w = (d != 0).sum(axis=1) + (_parity(d, G, C) != 0).sum(axis=1)
+        low = int(w.min())
+        if low < best:
+            best, count = low, 0
+        if low == best:
+            count += int((w == low).sum())
+    return best, count
 
 
 def encode_block(value: int, n_bytes: int, n_classes: int, rate: float) -> tuple[int, ...]:
@@ -260,10 +288,10 @@ def encode_block(value: int, n_bytes: int, n_classes: int, rate: float) -> tuple
 
 @lru_cache(maxsize=8)
 def _codewords(n_bytes: int, n_classes: int, n: int) -> Array:
-    """Every value's codeword, shape (256^n_bytes, n), int64 (the table the soft decoding scores)."""
+    """Every value's codeword, shape (256^n_bytes, n), int16 (the table the soft decoding scores)."""
     C, k = int(n_classes), data_digits(n_bytes, n_classes)
     d = _digits(np.arange(256**n_bytes, dtype=np.int64), k, C)
-    return np.concatenate([d, _parity(d, parity_matrix(k, n, C), C)], axis=1)
+    return _read_only(np.concatenate([d, _parity(d, parity_matrix(k, n, C), C)], axis=1).astype(np.int16))
 
 
 def text_from_bytes(data: Sequence[int | None]) -> str:
@@ -336,7 +364,7 @@ class BlockDecoding:
     probability : float
         Its posterior probability.
     decided : bool
-        ``probability >= threshold``; an undecided block is erased.
+        ``probability > threshold`` (as a symbol's class must be above it); an undecided block is erased.
     """
 
     positions: tuple[int, ...]
@@ -385,10 +413,13 @@ def decode_block(
         raise InputError(f"posteriors: entries must be finite and >= 0 ({where})")
     lp = np.log(np.maximum(P / np.maximum(P.sum(axis=1, keepdims=True), 1e-300), PROBABILITY_FLOOR))
     table = _codewords(int(n_bytes), C, n)
-    score = lp[np.arange(n), table].sum(axis=1)  # (256^b,) log-likelihood of every value, eq. above
+    rows = np.arange(n)
+    score = np.concatenate(  # (256^b,) log-likelihood of every value, eq. above; in chunks: bounded memory
+        [lp[rows, table[i : i + 8192]].sum(axis=1) for i in range(0, table.shape[0], 8192)]
+    )
     best = int(score.argmax())
     p = 1.0 / float(np.exp(score - score[best]).sum())
-    return BlockDecoding(at, int(n_bytes), best, p, p >= threshold)
+    return BlockDecoding(at, int(n_bytes), best, p, p > threshold)
 
 
 def decode_text(
