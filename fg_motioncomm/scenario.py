@@ -34,6 +34,11 @@ MESSAGE_HOLD = False
 #: (``--hold-action``, ``planners.with_hold``): a hold predicted with the hover's noise, so the
 #: search weighs holding against the paper's moves (``docs/messages.md`` measures it).
 MESSAGE_HOLD_ACTION = False
+#: The same for ``fgmc send`` (a text, coded by default): on, with a search policy and without
+#: ``--hold``. A coded text is decided from every symbol's evidence, which holding raises (the
+#: paper codebook in the model world: "HI" 0 -> 20 of 20 seeds) while the physics world's texts
+#: came out the same (``docs/messages.md``, "Coded text").
+SEND_HOLD_ACTION = True
 #: The start's components per class (local minima of eq. 21, ``estimators.init.fit_pose_modes``)
 #: and how often each is split along its most informative direction
 #: (``estimators.mixture.split_informative``), by default in ``run``, ``replay``, ``demo``,

@@ -380,6 +380,21 @@ def test_replay_of_a_coded_log_cut_short_decodes_what_it_has(
     assert "decoded text: 'A' (right;" in out or "decoded text: '\ufffd'" in out
 
 
+def test_send_holds_by_choice_by_default_with_a_search(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """``scenario.SEND_HOLD_ACTION``: mcts may hold (and holds once a symbol is decided); --no-hold-action moves."""
+    designed = Path(__file__).resolve().parents[1] / "examples" / "codebooks" / "designed-C4-N5.json"
+    argv = ["send", "A", "--codebook", str(designed), "--estimator", "ekf", "--quiet", "--iterations", "50"]
+    assert main(argv + ["--out", str(tmp_path / "a.json")]) == 0
+    assert "policy mcts (holding by choice), estimator ekf" in capsys.readouterr().out
+    held = json.loads((tmp_path / "a.json").read_text())["schedule"].get("held", [])
+    assert len(held) > 0
+    assert main(argv + ["--no-hold-action", "--out", str(tmp_path / "b.json")]) == 0
+    assert "policy mcts, estimator ekf" in capsys.readouterr().out
+    assert "held" not in json.loads((tmp_path / "b.json").read_text())["schedule"]
+    assert main(argv[:-2] + ["--policy", "random"]) == 0  # no search: moving, and no complaint about --hold-action
+    assert "policy random, estimator ekf" in capsys.readouterr().out
+
+
 def test_send_codes_the_text_by_default_and_decodes_it_block_by_block(capsys: pytest.CaptureFixture[str]) -> None:
     """'A' = 65 on 4 classes: 4 data digits (4^4 = 256), 8 parity at rate 1/3; the block decoded from all 12."""
     designed = Path(__file__).resolve().parents[1] / "examples" / "codebooks" / "designed-C4-N5.json"

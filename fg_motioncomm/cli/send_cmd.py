@@ -24,8 +24,11 @@ if TYPE_CHECKING:
 ERASED = "_"
 
 
-def add_message_options(p: argparse.ArgumentParser) -> None:
-    """``--executions-per-symbol``: how long each symbol is flown; ``--hold``, ``--hold-action``: holding still."""
+def add_message_options(p: argparse.ArgumentParser, hold_action_default: str | None = None) -> None:
+    """``--executions-per-symbol``: how long each symbol is flown; ``--hold``, ``--hold-action``: holding still.
+
+    ``hold_action_default``: what ``--hold-action``'s help gives as its default (else the scenario's).
+    """
     from fg_motioncomm.scenario import MESSAGE_HOLD, MESSAGE_HOLD_ACTION
 
     p.add_argument(
@@ -48,7 +51,7 @@ def add_message_options(p: argparse.ArgumentParser) -> None:
         help="the planner (mcts, greedy) may choose at every step to hold still instead of moving, a hold "
         "predicted with the hover's noise, and the receiver holds, unasked, once the current symbol is decided "
         "(docs/messages.md) "
-        f"(default: {'--hold-action' if MESSAGE_HOLD_ACTION else '--no-hold-action'})",
+        f"(default: {hold_action_default or ('--hold-action' if MESSAGE_HOLD_ACTION else '--no-hold-action')})",
     )
 
 
@@ -67,7 +70,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--codebook", default="paper", help="codebook file or built-in name: paper, separable (default: paper)"
     )
-    add_message_options(p)
+    add_message_options(p, "--hold-action with mcts and greedy unless --hold, else --no-hold-action")
     p.add_argument(
         "--code-rate",
         default=None,
@@ -179,8 +182,8 @@ def run_message_live(
     announce_compilation(sys.stderr, *kernel_parts(args.policy, (args.estimator,)))
     names = codebook.class_names
     print(
-        f"policy {args.policy}, estimator {args.estimator}, world {args.world}, codebook {codebook.name}, "
-        f"{len(message)} symbols x {R} execution(s) = {len(message) * S} steps, seed {args.seed}",
+        f"policy {args.policy}{receiver_mode(args)}, estimator {args.estimator}, world {args.world}, codebook "
+        f"{codebook.name}, {len(message)} symbols x {R} execution(s) = {len(message) * S} steps, seed {args.seed}",
         file=out,
     )
     print(f"message: {','.join(names[c] for c in message)}", file=out, flush=True)
@@ -211,6 +214,13 @@ def run_message_live(
         threshold=getattr(args, "threshold", DECISION_THRESHOLD), hold=hold_from(args),
         hold_action=hold_action_from(args),
     )  # fmt: skip
+
+
+def receiver_mode(args: argparse.Namespace) -> str:
+    """``" (holding)"``, ``" (holding by choice)"`` or ``""`` (moving) for the header line."""
+    if hold_from(args):
+        return " (holding)"
+    return " (holding by choice)" if hold_action_from(args) else ""
 
 
 def given_message_flag(args: argparse.Namespace) -> str | None:
@@ -311,6 +321,10 @@ def run(args: argparse.Namespace) -> int:
     """Send the text; print the symbols as they are decoded, then the decoded text."""
     settings = check_message_arguments(args)
     rate = code_rate_from(args)
+    if getattr(args, "hold_action", None) is None:  # send's default (scenario.SEND_HOLD_ACTION)
+        from fg_motioncomm.scenario import SEND_HOLD_ACTION
+
+        args.hold_action = SEND_HOLD_ACTION and not hold_from(args) and args.policy in ("mcts", "greedy")
     from fg_motioncomm.errors import InputError
     from fg_motioncomm.running.message import text_from_symbols
 
