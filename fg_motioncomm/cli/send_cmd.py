@@ -409,7 +409,7 @@ def block_report(
     rate : float
         The code rate.
     threshold : float
-        A block is decided when its most probable value reaches it.
+        A block is decided when its most probable value is above it.
     steps : int
         Sender steps flown after the initialisation (7 s each), for the goodput.
     """
@@ -418,7 +418,7 @@ def block_report(
     text, blocks = decode_text(posteriors, codebook.M, rate, threshold)
     lines = []
     for i, blk in enumerate(blocks):
-        value = bytes(int(blk.value).to_bytes(blk.n_bytes, "big"))
+        value = int(blk.value).to_bytes(blk.n_bytes, "big")
         mixed = "" if len(blocks) == 1 else ", interleaved"
         head = f"block {i + 1} of {len(blocks)} ({len(blk.positions)} symbols{mixed}): "
         if blk.decided:
