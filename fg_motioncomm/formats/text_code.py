@@ -276,22 +276,25 @@ def minimum_distance(G: Array, n_classes: int) -> tuple[int, int]:
     return best, count
 
 
+def _encode(values: Array, n_bytes: int, n_classes: int, n: int) -> Array:
+    """The codewords of block values, shape (len(values), n): their data digits, then the parity."""
+    C, k = int(n_classes), data_digits(n_bytes, n_classes)
+    d = _digits(np.asarray(values, dtype=np.int64), k, C)
+    return np.concatenate([d, _parity(d, parity_matrix(k, n, C), C)], axis=1)
+
+
 def encode_block(value: int, n_bytes: int, n_classes: int, rate: float) -> tuple[int, ...]:
     """The ``n`` symbols (class indices) of one block of value ``0 <= value < 256^n_bytes``."""
-    C, k = int(n_classes), data_digits(n_bytes, n_classes)
-    n = block_length(n_bytes, C, rate)
     if not 0 <= int(value) < 256 ** int(n_bytes):
         raise InputError(f"value: expected 0 .. {256 ** int(n_bytes) - 1} for {n_bytes} bytes, got {value}")
-    d = _digits(np.array([int(value)], dtype=np.int64), k, C)
-    return tuple(int(s) for s in np.concatenate([d, _parity(d, parity_matrix(k, n, C), C)], axis=1)[0])
+    n = block_length(n_bytes, n_classes, rate)
+    return tuple(int(s) for s in _encode(np.array([int(value)]), n_bytes, n_classes, n)[0])
 
 
 @lru_cache(maxsize=8)
 def _codewords(n_bytes: int, n_classes: int, n: int) -> Array:
     """Every value's codeword, shape (256^n_bytes, n), int16 (the table the soft decoding scores)."""
-    C, k = int(n_classes), data_digits(n_bytes, n_classes)
-    d = _digits(np.arange(256**n_bytes, dtype=np.int64), k, C)
-    return _read_only(np.concatenate([d, _parity(d, parity_matrix(k, n, C), C)], axis=1).astype(np.int16))
+    return _read_only(_encode(np.arange(256**n_bytes), n_bytes, n_classes, n).astype(np.int16))
 
 
 def text_from_bytes(data: Sequence[int | None]) -> str:

@@ -56,7 +56,7 @@ from fg_motioncomm.estimators import DEFAULT_ESTIMATOR
 from fg_motioncomm.formats.codebook import Codebook
 from fg_motioncomm.formats.episode import EpisodeLog, Schedule
 from fg_motioncomm.formats.jsonio import join_list, short_repr
-from fg_motioncomm.formats.text_code import text_from_bytes
+from fg_motioncomm.formats.text_code import data_digits, text_from_bytes
 from fg_motioncomm.geometry import Array
 from fg_motioncomm.metrics import DECISION_THRESHOLD, Decision
 from fg_motioncomm.models.camera import Camera
@@ -92,13 +92,7 @@ STEP_SECONDS = 7.0
 
 def digits_per_byte(n_classes: int) -> int:
     """Base-``C`` digits needed for one byte: the smallest ``D`` with ``C ** D >= 256``."""
-    C = int(n_classes)
-    if C < 2:
-        raise InputError(f"classes: a message needs at least 2 classes, got {C}")
-    D = 1
-    while C**D < 256:
-        D += 1
-    return D
+    return data_digits(1, n_classes)
 
 
 def text_to_symbols(text: str, n_classes: int) -> tuple[int, ...]:
