@@ -64,7 +64,7 @@ def test_minimum_distance_of_codes_worked_by_hand() -> None:
 
 
 def _lcg_parity(k: int, n: int, C: int, t: int) -> np.ndarray:
-    """The documented generator of candidate ``t`` (parity_matrix's docstring), for a prime ``C > 2``."""
+    """The documented generator of candidate ``t`` (parity_matrix's docstring), for a field of ``C > 2`` elements."""
     x = (text_code.CODE_SEED + 7919 * k + 104729 * n + 1299709 * C + 15485863 * t) % 2**64
     out = []
     for _ in range(k * (n - k)):
@@ -94,14 +94,7 @@ def test_a_for_four_classes_is_the_documented_code_in_gf4() -> None:
     assert symbols[:4] == (1, 0, 0, 1) and len(symbols) == 12
     times = [[0, 0, 0, 0], [0, 1, 2, 3], [0, 2, 3, 1], [0, 3, 1, 2]]
     G = parity_matrix(4, 12, 4)
-    candidates = []
-    for t in range(text_code.CODE_CANDIDATES):
-        x = (text_code.CODE_SEED + 7919 * 4 + 104729 * 12 + 1299709 * 4 + 15485863 * t) % 2**64
-        entries = []
-        for _ in range(4 * 8):
-            x = (6364136223846793005 * x + 1442695040888963407) % 2**64
-            entries.append(1 + (x >> 33) % 3)
-        candidates.append(np.array(entries).reshape(4, 8))
+    candidates = [_lcg_parity(4, 12, 4, t) for t in range(text_code.CODE_CANDIDATES)]
     assert any((G == c).all() for c in candidates)
     parity = []
     for j in range(8):

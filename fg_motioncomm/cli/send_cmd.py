@@ -153,12 +153,15 @@ def message_summary(codebook: Codebook, result: MessageResult, coded: bool = Fal
     L, K = len(result.message), len(result.steps)
     right = result.symbols_correct
     wrong = L - right - result.erasures
-    minutes = K * 7.0 / 60.0
-    rate = right * math.log2(codebook.M) / minutes if minutes else 0.0
+    from fg_motioncomm.running.message import STEP_SECONDS
+
+    seconds = K * STEP_SECONDS
+    rate = right * math.log2(codebook.M) / (seconds / 60.0) if seconds else 0.0
+    per = " of symbols (parity counted as data)" if coded else ""
     return (
         f"decoded: {decoded}\n"
         f"{L} symbols: {right} right, {wrong} wrong, {result.erasures} erased; {K} sender steps "
-        f"({K * 7} s): {rate:.2f} bits per minute{' of symbols (parity counted as data)' if coded else ''}"
+        f"({seconds:.0f} s): {rate:.2f} bits per minute{per}"
     )
 
 
@@ -427,10 +430,12 @@ def block_report(
             lines.append(head + f"erased (most probable {value!r}, P = {blk.probability:.3f} < {threshold:g})")
     decided = [b for b in blocks if b.decided]
     bits = 8 * sum(b.n_bytes for b in decided)
-    minutes = steps * 7.0 / 60.0
+    from fg_motioncomm.running.message import STEP_SECONDS
+
+    seconds = steps * STEP_SECONDS
     lines.append(
-        f"{len(decided)} of {len(blocks)} blocks decided: {bits} bits in {steps} sender steps ({steps * 7} s): "
-        f"{bits / minutes if minutes else 0.0:.2f} bits per minute of text"
+        f"{len(decided)} of {len(blocks)} blocks decided: {bits} bits in {steps} sender steps ({seconds:.0f} s): "
+        f"{bits / (seconds / 60.0) if seconds else 0.0:.2f} bits per minute of text"
     )
     if len(decided) < len(blocks):
         lines.append(
