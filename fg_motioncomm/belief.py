@@ -36,12 +36,14 @@ def normalize_log_weights(log_w: ArrayLike) -> Array:
     Returns
     -------
     ndarray, shape (M,)
+        At most 0: a log-probability that rounding put a few ulp above 0 is 0, so that no
+        probability read from it exceeds 1.
     """
     log_w = np.asarray(log_w, dtype=float)
     top = np.max(log_w)
     if not np.isfinite(top):
         raise ValueError(f"log-weights: no finite entry to normalise: {log_w.tolist()}")
-    return log_w - (top + np.log(np.sum(np.exp(log_w - top))))
+    return np.minimum(log_w - (top + np.log(np.sum(np.exp(log_w - top)))), 0.0)
 
 
 def class_log_weights(log_w: ArrayLike, classes: ArrayLike, n_classes: int) -> Array:
@@ -59,7 +61,8 @@ def class_log_weights(log_w: ArrayLike, classes: ArrayLike, n_classes: int) -> A
     Returns
     -------
     ndarray, shape (M,)
-        A class with one component gets that component's log-weight exactly.
+        A class with one component gets that component's log-weight exactly; a sum that rounding
+        put a few ulp above 0 is 0 (a class probability never exceeds 1).
     """
     log_w = np.asarray(log_w, dtype=float)
     classes = np.asarray(classes, dtype=np.int64)
@@ -70,7 +73,7 @@ def class_log_weights(log_w: ArrayLike, classes: ArrayLike, n_classes: int) -> A
             out[c] = sel[0]
         elif sel.size > 1:
             top = np.max(sel)
-            out[c] = top if not np.isfinite(top) else top + np.log(np.sum(np.exp(sel - top)))
+            out[c] = top if not np.isfinite(top) else min(top + np.log(np.sum(np.exp(sel - top))), 0.0)
     return out
 
 

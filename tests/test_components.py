@@ -57,6 +57,35 @@ def test_class_weights_are_the_log_sum_exp_of_their_components() -> None:
     assert one.one_per_class and one.class_log_weights is one.log_weights  # the paper's belief: the same numbers
 
 
+def test_no_class_probability_exceeds_one_after_rounding(tmp_path) -> None:
+    # Normalised log-weights whose class sum rounds to 2.2e-16 > 0 without the clamp (exp = 1 + 2 ulp):
+    # a trace written from such a belief was refused by its own reader (seen on numpy 2.4).
+    lw = np.array([-2.948087481481921, -0.05386491647871011, -799.7418986154338])
+    out = class_log_weights(lw, [0, 0, 1], 2)
+    assert out[0] <= 0.0 and np.exp(out[0]) <= 1.0
+    assert out[0] == pytest.approx(0.0, abs=1e-15)
+    from fg_motioncomm.formats.trace import load_trace, save_trace, trace_from_dict, trace_to_dict
+
+    b = GaussianMixtureBelief(np.zeros((3, 9)), np.tile(np.eye(9), (3, 1, 1)), lw, 0, [0, 0, 1], 2)
+    d = trace_to_dict("ekf", ("a", "b"), [b])
+    assert d["steps"][0]["weights"]["a"] <= 1.0
+    save_trace(trace_from_dict(d), tmp_path / "t.json")
+    assert load_trace(tmp_path / "t.json").beliefs[0].weights[0] == pytest.approx(1.0, abs=1e-15)
+
+
+def test_a_trace_weight_an_ulp_above_one_reads_back_and_one_far_above_is_refused() -> None:
+    from fg_motioncomm.errors import InputError
+    from fg_motioncomm.formats.trace import trace_from_dict, trace_to_dict
+
+    b = GaussianMixtureBelief(np.zeros((2, 9)), np.tile(np.eye(9), (2, 1, 1)), np.log([1.0, 1e-300]))
+    d = trace_to_dict("ekf", ("a", "b"), [b])
+    d["steps"][0]["weights"] = {"a": 1.0000000000000004, "b": 0.0}  # written by another tool as exp(log w)
+    assert trace_from_dict(d).beliefs[0].weights[0] <= 1.0
+    d["steps"][0]["weights"] = {"a": 1.01, "b": -0.01}
+    with pytest.raises(InputError, match=r"trace.steps\[0\].weights.a: expected a probability in \[0, 1\], got 1.01"):
+        trace_from_dict(d)
+
+
 def test_a_bad_class_map_is_refused() -> None:
     with pytest.raises(ValueError, match="belief.classes"):
         GaussianMixtureBelief(np.zeros((2, 9)), np.tile(np.eye(9), (2, 1, 1)), np.log([0.5, 0.5]), 0, [0, 3], 2)

@@ -55,7 +55,8 @@ from fg_motioncomm.formats.jsonio import (
 TRACE_FORMAT = "fgmc-trace/1"
 #: The format of a trace whose beliefs have several components per class.
 TRACE_FORMAT_COMPONENTS = "fgmc-trace/2"
-#: The weights of a step must sum to 1 within this.
+#: The weights of a step must sum to 1 within this; a weight may lie outside [0, 1] by as much (a
+#: probability computed as ``exp`` of a log-weight can exceed 1 by an ulp) and is then clipped.
 WEIGHT_SUM_TOL = 1e-9
 #: The recorded entropy must match the one of the recorded weights within this (nats).
 ENTROPY_TOL = 1e-6
@@ -287,9 +288,9 @@ def trace_from_dict(d: Any, field: str = "trace") -> Trace:
 
     Checks the format tag, the class list (non-empty, unique), that steps run ``k = 0 .. K``, that
     every step has exactly the keys ``k, weights, entropy, map_class, mean, cov`` with one entry per
-    class, weights finite in [0, 1] summing to 1 within ``WEIGHT_SUM_TOL``, the entropy equal to the
-    weights' within ``ENTROPY_TOL``, ``map_class`` of maximal weight, means of 9 and covariances of
-    9 x 9 finite numbers.
+    class, weights finite in [0, 1] (within ``WEIGHT_SUM_TOL``, then clipped) summing to 1 within
+    it, the entropy equal to the weights' within ``ENTROPY_TOL``, ``map_class`` of maximal weight,
+    means of 9 and covariances of 9 x 9 finite numbers.
 
     Raises
     ------
@@ -323,8 +324,9 @@ def trace_from_dict(d: Any, field: str = "trace") -> Trace:
         wmap = class_map(step["weights"], f"{sf}.weights", names, listing)
         w = np.array([finite_number(wmap[c], f"{sf}.weights.{c}") for c in names])
         for c, x in zip(names, w, strict=True):
-            if not 0.0 <= x <= 1.0:
+            if not -WEIGHT_SUM_TOL <= x <= 1.0 + WEIGHT_SUM_TOL:
                 raise InputError(f"{sf}.weights.{c}: expected a probability in [0, 1], got {short_repr(wmap[c])}")
+        w = np.clip(w, 0.0, 1.0)
         if abs(float(np.sum(w)) - 1.0) > WEIGHT_SUM_TOL:
             raise InputError(f"{sf}.weights: sum to {float(np.sum(w))!r}, not 1 (within {WEIGHT_SUM_TOL:g})")
         with np.errstate(divide="ignore"):
@@ -363,10 +365,10 @@ def _components_belief(value: Any, field: str, names: tuple[str, ...], w: np.nda
         if item["class"] not in names:
             raise InputError(f"{cf}.class: {short_repr(item['class'])} is not one of the classes ({join_list(names)})")
         x = finite_number(item["weight"], f"{cf}.weight")
-        if not 0.0 <= x <= 1.0:
+        if not -WEIGHT_SUM_TOL <= x <= 1.0 + WEIGHT_SUM_TOL:
             raise InputError(f"{cf}.weight: expected a probability in [0, 1], got {short_repr(item['weight'])}")
         classes.append(names.index(item["class"]))
-        cw.append(x)
+        cw.append(min(max(x, 0.0), 1.0))
         mean.append(finite_array(item["mean"], f"{cf}.mean", (9,)))
         cov.append(finite_array(item["cov"], f"{cf}.cov", (9, 9)))
     cw_arr, cls = np.array(cw), np.array(classes)
