@@ -232,3 +232,30 @@ def test_mode_nees_study_level_is_uniform_for_a_truth_drawn_from_the_mixture() -
     r = mod.score(truth, one, 0, rng, 20000)
     assert r["own_nees"] == pytest.approx(16.919)
     assert r["level"] == pytest.approx(0.95, abs=0.01)
+
+
+def test_late_decisions_scores_every_decided_symbol_against_the_truth(tmp_path: Path) -> None:
+    """At 1 % of the paper's noise every symbol is decided on time and rightly, and the sent class
+    has a component consistent with the true pose at each symbol's end (a wrong truth step or
+    state block in the NEES would put it far above the bound)."""
+    import json
+
+    from fg_motioncomm.formats.codebook import load_codebook
+    from fg_motioncomm.formats.episode import save_episode
+    from fg_motioncomm.running.message import run_message
+    from fg_motioncomm.running.world import make_world
+    from fg_motioncomm.scenario import paper_Q
+
+    cb = load_codebook("paper")
+    Q = paper_Q() * 0.01
+    logs = tmp_path / "run" / "logs" / "model-stay-isam2"
+    logs.mkdir(parents=True)
+    for seed, msg in enumerate([(0, 2, 1), (2, 1, 0)]):
+        w = make_world("model", cb, msg[0], Q=Q, message=msg, steps_per_symbol=cb.n)
+        save_episode(run_message(cb, w, "stay", msg, seed=seed, Q=Q).log, logs / f"episode-{seed:04d}.json")
+    out = tmp_path / "rows.json"
+    text = run("late_decisions.py", str(tmp_path / "run"), "--workers", "1", "--json", str(out), cwd=tmp_path)
+    rows = json.loads(out.read_text())
+    assert len(rows) == 6 and all(r["right"] and not r["late"] for r in rows)
+    assert all(0.0 <= r["nees_sent"] < 22.46 and r["nees_sent"] == r["nees_decided"] for r in rows)
+    assert text.startswith("run: on time: 6 decisions, 0 wrong")
