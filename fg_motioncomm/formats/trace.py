@@ -322,11 +322,7 @@ def trace_from_dict(d: Any, field: str = "trace") -> Trace:
         if not isinstance(step["k"], int) or isinstance(step["k"], bool) or step["k"] != i:
             raise InputError(f"{sf}.k: expected {i} (steps run k = 0, 1, ... in order), got {short_repr(step['k'])}")
         wmap = class_map(step["weights"], f"{sf}.weights", names, listing)
-        w = np.array([finite_number(wmap[c], f"{sf}.weights.{c}") for c in names])
-        for c, x in zip(names, w, strict=True):
-            if not -WEIGHT_SUM_TOL <= x <= 1.0 + WEIGHT_SUM_TOL:
-                raise InputError(f"{sf}.weights.{c}: expected a probability in [0, 1], got {short_repr(wmap[c])}")
-        w = np.clip(w, 0.0, 1.0)
+        w = np.array([_probability(wmap[c], f"{sf}.weights.{c}") for c in names])
         if abs(float(np.sum(w)) - 1.0) > WEIGHT_SUM_TOL:
             raise InputError(f"{sf}.weights: sum to {float(np.sum(w))!r}, not 1 (within {WEIGHT_SUM_TOL:g})")
         with np.errstate(divide="ignore"):
@@ -352,6 +348,14 @@ def trace_from_dict(d: Any, field: str = "trace") -> Trace:
     return Trace(estimator=estimator, class_names=names, beliefs=tuple(beliefs))
 
 
+def _probability(value: Any, field: str) -> float:
+    """A recorded probability: finite, in [0, 1] within ``WEIGHT_SUM_TOL``, clipped to [0, 1]."""
+    x = finite_number(value, field)
+    if not -WEIGHT_SUM_TOL <= x <= 1.0 + WEIGHT_SUM_TOL:
+        raise InputError(f"{field}: expected a probability in [0, 1], got {short_repr(value)}")
+    return min(max(x, 0.0), 1.0)
+
+
 def _components_belief(value: Any, field: str, names: tuple[str, ...], w: np.ndarray, k: int) -> GaussianMixtureBelief:
     """The belief of a ``fgmc-trace/2`` step's ``components`` (checked against the class weights ``w``)."""
     items = expect_list(value, field, what="components")
@@ -364,11 +368,8 @@ def _components_belief(value: Any, field: str, names: tuple[str, ...], w: np.nda
         check_keys(item, cf, ("class", "weight", "mean", "cov"))
         if item["class"] not in names:
             raise InputError(f"{cf}.class: {short_repr(item['class'])} is not one of the classes ({join_list(names)})")
-        x = finite_number(item["weight"], f"{cf}.weight")
-        if not -WEIGHT_SUM_TOL <= x <= 1.0 + WEIGHT_SUM_TOL:
-            raise InputError(f"{cf}.weight: expected a probability in [0, 1], got {short_repr(item['weight'])}")
         classes.append(names.index(item["class"]))
-        cw.append(min(max(x, 0.0), 1.0))
+        cw.append(_probability(item["weight"], f"{cf}.weight"))
         mean.append(finite_array(item["mean"], f"{cf}.mean", (9,)))
         cov.append(finite_array(item["cov"], f"{cf}.cov", (9, 9)))
     cw_arr, cls = np.array(cw), np.array(classes)
