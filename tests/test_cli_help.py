@@ -76,10 +76,11 @@ def test_experiment_and_the_api_use_the_same_default() -> None:
 
 
 def test_the_iterations_default_is_the_planners() -> None:
-    from fg_motioncomm.cli.options import MCTS_ITERATIONS
-    from fg_motioncomm.planners import DPWParams
+    from fg_motioncomm.cli.options import MCTS_HOLD_ITERATIONS, MCTS_ITERATIONS
+    from fg_motioncomm.planners import HOLD_ITERATIONS, DPWParams
 
     assert MCTS_ITERATIONS == DPWParams().iterations
+    assert MCTS_HOLD_ITERATIONS == HOLD_ITERATIONS
 
 
 @pytest.mark.parametrize(

@@ -729,6 +729,30 @@ def test_with_the_hold_action_a_decided_symbol_is_held_to_its_end() -> None:
     assert checked > 0
 
 
+def test_a_message_planner_that_may_hold_searches_with_the_larger_budget() -> None:
+    """Without given settings, a receiver that may hold plans with ``HOLD_ITERATIONS`` iterations
+    (every step the planner was asked), one that only moves with the paper's 400; ``fgmc send``'s
+    flags lay ``--iterations`` and ``--max-time`` over the same defaults."""
+    import argparse
+
+    from fg_motioncomm.cli.live import params_from
+    from fg_motioncomm.planners import HOLD_ITERATIONS, DPWParams
+
+    cb = load_codebook("paper")
+    for hold_action, want in ((True, HOLD_ITERATIONS), (False, 400)):
+        asked = []  # a symbol decided by the stationary execution is held unasked: try seeds until asked
+        for seed in range(6):
+            r = message_episode(cb, (2,), hold_action=hold_action, seed=seed)
+            asked += [rec.plan for rec in r.steps if rec.plan.policy == "mcts"]
+            if asked:
+                break
+        assert asked and all(p.iterations == want for p in asked)
+    args = argparse.Namespace(iterations=None, max_time=2.0)
+    assert params_from(args, hold=True) == DPWParams(iterations=HOLD_ITERATIONS, max_time_s=2.0)
+    assert params_from(args) == DPWParams(max_time_s=2.0)
+    assert params_from(argparse.Namespace(iterations=50, max_time=None), hold=True) == DPWParams(iterations=50)
+
+
 def test_holding_by_choice_decodes_the_paper_codebook_s_later_symbols_that_moving_erases() -> None:
     """MCTS with the hold action on the paper codebook in the model world: it holds where holding
     shows the shapes (150 episodes: 2.62 bits/minute against 0.61 moving, ``docs/messages.md``).

@@ -595,6 +595,20 @@ def test_holding_is_worth_more_than_the_zero_move_when_the_hover_is_steadier_and
     assert gain["wild"][0] < -3.0 * gain["wild"][1], gain
 
 
+def test_a_search_that_may_hold_gets_the_larger_budget_by_default(ekf, beliefs) -> None:
+    """MCTS on an MDP with the hold defaults to ``HOLD_ITERATIONS`` (the best of 35 noisy move
+    estimates beats the hold too often at the paper's 400, ``docs/planners.md``); without the hold
+    it keeps the paper's settings, and settings given explicitly are taken as they are."""
+    from fg_motioncomm.planners import HOLD_ITERATIONS, DPWParams, MCTSDPWPlanner, make_policy
+
+    assert HOLD_ITERATIONS > DPWParams().iterations == 400
+    assert make_policy("mcts", _hold_mdp(ekf, STEADY)).params == DPWParams(iterations=HOLD_ITERATIONS)
+    assert make_policy("mcts", BeliefMDP(ekf)).params == DPWParams()
+    assert MCTSDPWPlanner(_hold_mdp(ekf, STEADY), DPWParams(iterations=50)).params.iterations == 50
+    _, info = make_policy("mcts", _hold_mdp(ekf, STEADY)).plan(beliefs[0], np.random.default_rng(0))
+    assert info.iterations == HOLD_ITERATIONS
+
+
 def test_random_and_stay_only_move_on_an_mdp_with_a_hold(ekf) -> None:
     mdp = _hold_mdp(ekf, STEADY)
     assert mdp.moves.shape == (35, 6) and np.array_equal(mdp.moves, paper_actions())

@@ -21,13 +21,18 @@ if TYPE_CHECKING:
     from fg_motioncomm.running.closed_loop import ClosedLoopResult
 
 
-def params_from(args: argparse.Namespace) -> DPWParams:
-    """The ``DPWParams`` of ``--iterations`` and ``--max-time`` (the paper's otherwise)."""
+def params_from(args: argparse.Namespace, hold: bool = False) -> DPWParams:
+    """The ``DPWParams`` of ``--iterations`` and ``--max-time``, over the default for the action set.
+
+    ``hold``: whether the search may choose to hold (``--hold-action``); the defaults are then
+    :data:`~fg_motioncomm.planners.HOLD_ITERATIONS` iterations, else the paper's settings
+    (:meth:`~fg_motioncomm.planners.DPWParams.for_actions`).
+    """
     import dataclasses
 
     from fg_motioncomm.planners import DPWParams
 
-    params = DPWParams()
+    params = DPWParams.for_actions(hold)
     if getattr(args, "iterations", None) is not None:
         params = dataclasses.replace(params, iterations=args.iterations)
     if getattr(args, "max_time", None) is not None:

@@ -53,15 +53,21 @@ def add_threshold_option(p: argparse.ArgumentParser) -> None:
     )
 
 
-#: ``DPWParams().iterations``, repeated so that ``--help`` does not import the planners (a test holds them equal).
+#: ``DPWParams().iterations`` and ``planners.HOLD_ITERATIONS``, repeated so that ``--help`` does not
+#: import the planners (a test holds them equal).
 MCTS_ITERATIONS = 400
+MCTS_HOLD_ITERATIONS = 4000
 
 
 def add_mcts_options(p: argparse.ArgumentParser, max_time: bool = True) -> None:
     """``--iterations`` (and ``--max-time``): settings of the mcts policy, refused for other policies."""
     g = p.add_argument_group("mcts policy (docs/planners.md)")
     g.add_argument(
-        "--iterations", type=int, default=None, help=f"MCTS iterations per action (default: {MCTS_ITERATIONS})"
+        "--iterations",
+        type=int,
+        default=None,
+        help=f"MCTS iterations per action (default: {MCTS_ITERATIONS}; {MCTS_HOLD_ITERATIONS} where the receiver "
+        "may choose to hold, --hold-action)",
     )
     if max_time:
         g.add_argument(

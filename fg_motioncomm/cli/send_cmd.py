@@ -212,7 +212,8 @@ def run_message_live(
 
     return message_episode(
         codebook, message, world=args.world, policy=args.policy, estimator=args.estimator,
-        executions_per_symbol=R, seed=args.seed, camera=camera, params=params_from(args), on_init=on_init,
+        executions_per_symbol=R, seed=args.seed, camera=camera, on_init=on_init,
+        params=params_from(args, hold=hold_action_from(args) and not hold_from(args)),
         on_step=on_step, on_symbol=on_symbol, isam2_settings=isam2_settings,
         threshold=getattr(args, "threshold", DECISION_THRESHOLD), hold=hold_from(args),
         hold_action=hold_action_from(args),

@@ -11,7 +11,7 @@ from __future__ import annotations
 from fg_motioncomm.planners.base import PlanInfo, Policy, with_hold
 from fg_motioncomm.planners.belief_mdp import BeliefMDP, Transition
 from fg_motioncomm.planners.greedy import GreedyPlanner
-from fg_motioncomm.planners.mcts_dpw import DPWParams, DPWTree, MCTSDPWPlanner
+from fg_motioncomm.planners.mcts_dpw import HOLD_ITERATIONS, DPWParams, DPWTree, MCTSDPWPlanner
 from fg_motioncomm.planners.random import RandomPolicy, StayPolicy
 
 #: Names accepted by :func:`make_policy` (and ``fgmc run --policy``).
@@ -21,6 +21,7 @@ __all__ = [
     "POLICIES",
     "BeliefMDP",
     "DPWParams",
+    "HOLD_ITERATIONS",
     "DPWTree",
     "GreedyPlanner",
     "MCTSDPWPlanner",
@@ -48,7 +49,8 @@ def make_policy(
     name : {"mcts", "greedy", "random", "stay"}
     mdp : BeliefMDP
     params : DPWParams, optional
-        MCTS settings (default: the paper's).
+        MCTS settings (default: :meth:`DPWParams.for_actions` of whether ``mdp`` has the hold
+        action: the paper's without it, :data:`HOLD_ITERATIONS` iterations with it).
     samples_per_action : int
         Greedy's Algorithm-2 calls per action (default 10).
 

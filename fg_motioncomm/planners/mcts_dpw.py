@@ -49,6 +49,14 @@ from fg_motioncomm.planners.belief_mdp import BeliefMDP, require_compiled
 #: Iterations per compiled call; the wall-clock budget is checked between chunks.
 CHUNK = 64
 
+#: Default iteration budget of a search whose action set has the hold (``planners.with_hold``).
+#: With ``k_ucb = 10`` the root's visits are nearly uniform, so each of the 36 actions' mean
+#: return rests on about 11 samples at the paper's 400, and the best of 35 noisy move estimates
+#: beats the hold more often than it should (a winner's curse: where 400 iterations moved, 4000
+#: held in 40 % of the planning steps measured). Moving messages gain nothing from the larger
+#: budget; holding-by-choice ones decode more symbols (``docs/planners.md``, "The hold's budget").
+HOLD_ITERATIONS = 4000
+
 
 @dataclass(frozen=True)
 class DPWParams:
@@ -107,6 +115,14 @@ class DPWParams:
             raise ValueError(f"max_time_s: must be positive or None, got {self.max_time_s!r}")
         if self.final not in ("mean", "visits"):
             raise ValueError(f"final: expected 'mean' or 'visits', got {self.final!r}")
+
+    @classmethod
+    def for_actions(cls, hold: bool) -> DPWParams:
+        """The default settings for a search without (``False``) or with (``True``) the hold action.
+
+        The paper's (Table I) without it; with it, :data:`HOLD_ITERATIONS` iterations.
+        """
+        return cls(iterations=HOLD_ITERATIONS) if hold else cls()
 
     def vector(self) -> Array:
         """``(k_ucb, C, alpha, C_u, alpha_u)`` for the kernel."""
@@ -228,8 +244,9 @@ class MCTSDPWPlanner:
     Parameters
     ----------
     mdp : BeliefMDP
-    params : DPWParams
-        Defaults: the paper's settings.
+    params : DPWParams, optional
+        Default: :meth:`DPWParams.for_actions` of whether ``mdp`` has the hold action (the paper's
+        settings without it, :data:`HOLD_ITERATIONS` iterations with it).
 
     Attributes
     ----------
@@ -249,7 +266,7 @@ class MCTSDPWPlanner:
     def __init__(self, mdp: BeliefMDP, params: DPWParams | None = None) -> None:
         require_compiled(mdp, self.name)
         self.mdp = mdp
-        self.params = DPWParams() if params is None else params
+        self.params = DPWParams.for_actions(mdp.hold_action is not None) if params is None else params
         capacity = 1 + self.params.iterations * self.params.depth
         self.tree = DPWTree.empty(capacity, mdp.n_actions)
         self.store = mdp.new_store(capacity)

@@ -19,7 +19,6 @@ arm episode its log, then its result line, so an interrupted run loses only what
 
 from __future__ import annotations
 
-import dataclasses
 import os
 import signal
 import time
@@ -72,7 +71,8 @@ class ExperimentConfig:
     seed : int
         Run seed (``>= 0``); episode ``e`` uses ``seed_sequence(seed, e)``.
     iterations : int, optional
-        MCTS iterations per action (default: the paper's 400).
+        MCTS iterations per action (default: the planner's for its action set,
+        ``DPWParams.for_actions``: the paper's 400, or ``HOLD_ITERATIONS`` with the hold action).
     codebook_spec : str
         How the codebook was given (``"paper"`` or a path); recorded in the summary.
     message_length : int, optional
@@ -309,7 +309,8 @@ def run_arm_episode(job: ArmJob) -> dict[str, Any]:
         base["message"] = [cb.class_names[c] for c in message]
         base["executions_per_symbol"] = job.executions_per_symbol
     t0 = time.perf_counter()
-    params = DPWParams() if job.iterations is None else dataclasses.replace(DPWParams(), iterations=job.iterations)
+    # No --iterations: the planner's default for its action set (DPWParams.for_actions).
+    params = None if job.iterations is None else DPWParams(iterations=job.iterations)
     try:
         if message is None:
             res = run_episode(
