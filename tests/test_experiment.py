@@ -27,11 +27,13 @@ from fg_motioncomm.formats.results import (
     RESULTS_FILE,
     TIMING_FIELDS,
     ResultsWriter,
+    check_resumable,
     load_summary,
     read_config,
     read_results,
     result_key,
     validate_summary,
+    write_config,
 )
 from fg_motioncomm.reporting.summary import build_summary, summarise_run
 from fg_motioncomm.running.experiment import ExperimentConfig, run_arm_episode, run_experiment
@@ -391,6 +393,28 @@ def _edit(path: str, value):
     else:
         node[int(last) if last.isdigit() else last] = value
     return d
+
+
+def test_a_message_folder_is_resumed_only_with_its_own_message_settings(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A folder of moving messages (stored without ``hold_action``: false) is not continued by a run
+    that holds by choice, nor by another length or ``R``, nor holding; the same settings go on."""
+    kwargs = {"codebook": CB, "episodes": 2, "policies": ("mcts",), "estimators": ("ekf",), "steps": 2 * CB.n}
+    moving = ExperimentConfig(message_length=2, hold_action=False, **kwargs).to_dict()
+    assert "hold_action" not in moving
+    write_config(tmp_path, moving)
+    check_resumable(tmp_path, moving)
+    by_choice = ExperimentConfig(message_length=2, hold_action=True, **kwargs).to_dict()
+    with pytest.raises(InputError, match="holds a run with hold_action false, not true"):
+        check_resumable(tmp_path, by_choice)
+    with pytest.raises(InputError, match="holds a run with executions_per_symbol 1, not 2"):
+        check_resumable(tmp_path, {**moving, "executions_per_symbol": 2})
+    with pytest.raises(InputError, match="holds a run with hold false, not true"):
+        check_resumable(tmp_path, {**moving, "hold": True})
+    argv = ["experiment", "--episodes", "2", "--policies", "mcts", "--estimators", "ekf", "--message-length", "2"]
+    assert main(argv + ["--hold-action", "--out", str(tmp_path), "--quiet"]) == 2  # named by its flag, not --no-
+    assert "holds a run with --hold-action false, not true (use another folder)" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize(

@@ -53,7 +53,10 @@ def with_flag(err: Exception, parser: argparse.ArgumentParser) -> str:
     """
     import re
 
-    flags = {a.dest: max(a.option_strings, key=len) for a in _all_actions(parser) if a.option_strings}
+    def longest(options: list[str]) -> str:  # "--hold-action", not its "--no-hold-action"
+        return max([o for o in options if not o.startswith("--no-")] or options, key=len)
+
+    flags = {a.dest: longest(a.option_strings) for a in _all_actions(parser) if a.option_strings}
 
     def flag_of(name: str) -> str | None:
         alias = PARAMETER_FLAGS.get(name)

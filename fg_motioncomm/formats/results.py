@@ -55,7 +55,20 @@ SUMMARY_FILE = "summary.json"
 #: Fields of a result record that are wall-clock measurements (differ between identical runs).
 TIMING_FIELDS = ("plan_time_s", "estimator_time_s", "episode_s")
 #: Settings of ``experiment.json`` that a resumed run must share with the stored one.
-RESULT_SETTINGS = ("codebook", "seed", "steps", "iterations", "init_modes", "init_split")
+RESULT_SETTINGS = (
+    "codebook",
+    "seed",
+    "steps",
+    "iterations",
+    "init_modes",
+    "init_split",
+    "message_length",
+    "executions_per_symbol",
+    "hold",
+    "hold_action",
+)
+#: Settings stored only when true (``experiment.json``): absent is false.
+FLAG_SETTINGS = ("hold", "hold_action")
 #: Per-step series of a summary arm.
 STEP_SERIES = ("class_error", "entropy", "attitude_error_deg", "position_error")
 #: Optional per-step scores of a summary arm (added after the first summaries) and the range of
@@ -296,8 +309,9 @@ def check_resumable(out_dir: str | os.PathLike[str], config: dict[str, Any]) -> 
             )
         return
     for key in RESULT_SETTINGS:
-        if stored.get(key) != config.get(key):
-            shown = stored.get(key)
+        absent = False if key in FLAG_SETTINGS else None
+        if stored.get(key, absent) != config.get(key, absent):
+            shown = stored.get(key, absent)
             if key == "codebook":
                 shown = expect_object(shown, "codebook").get("name", "?")
                 want = config["codebook"].get("name", "?")
@@ -307,7 +321,7 @@ def check_resumable(out_dir: str | os.PathLike[str], config: dict[str, Any]) -> 
                 )
             raise InputError(
                 f"out_dir: {os.fspath(out_dir)} holds a run with {key} {short_repr(shown)}, not "
-                f"{short_repr(config.get(key))} (use another folder)",
+                f"{short_repr(config.get(key, absent))} (use another folder)",
                 mentions=(key,),
             )
 
