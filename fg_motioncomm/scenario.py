@@ -30,15 +30,15 @@ INNOVATION_DOF = 4.0
 #: execution (``--hold``, ``running.message.MessageReceiver``), instead of moving by its policy
 #: (``docs/messages.md`` measures both).
 MESSAGE_HOLD = False
-#: Whether a message's planner may choose, step by step, to hold still instead of moving
-#: (``--hold-action``, ``planners.with_hold``): a hold predicted with the hover's noise, so the
-#: search weighs holding against the paper's moves (``docs/messages.md`` measures it).
-MESSAGE_HOLD_ACTION = False
-#: The same for ``fgmc send`` (a text, coded by default): on, with a search policy and without
-#: ``--hold``. A coded text is decided from every symbol's evidence, which holding raises (the
-#: paper codebook in the model world: "HI" 0 -> 20 of 20 seeds) while the physics world's texts
-#: came out the same (``docs/messages.md``, "Coded text").
-SEND_HOLD_ACTION = True
+#: Whether a message's search planner (mcts, greedy) may choose, step by step, to hold still
+#: instead of moving (``--hold-action``, ``planners.with_hold``), unless the receiver holds
+#: throughout (``--hold``): a hold predicted with the hover's noise, so the search weighs holding
+#: against the paper's moves. On by default in ``send``, ``run --message`` and ``experiment
+#: --message-length`` since 2026-12-24 (``send`` since 2026-12-20). Against moving, paired: the
+#: look-alike codebooks of the model world decode 4-5 times the symbols with no more wrong; the
+#: physics world decodes more (+0.18 ± 0.08 per 4-symbol message) with a wrong share of 3.9 %
+#: against 2.5 % that the runs do not separate (``docs/messages.md``, "The hold's search budget").
+MESSAGE_HOLD_ACTION = True
 #: The start's components per class (local minima of eq. 21, ``estimators.init.fit_pose_modes``)
 #: and how often each is split along its most informative direction
 #: (``estimators.mixture.split_informative``), by default in ``run``, ``replay``, ``demo``,

@@ -57,7 +57,7 @@ def test_a_one_symbol_message_is_the_single_class_episode_bit_for_bit() -> None:
     from fg_motioncomm.running.closed_loop import run_episode
 
     cb = load_codebook("paper")
-    a = message_episode(cb, (1,), estimator="ekf", executions_per_symbol=2, seed=4)
+    a = message_episode(cb, (1,), estimator="ekf", executions_per_symbol=2, seed=4, hold_action=False)
     b = run_episode(cb, "narrow", estimator="ekf", steps=10, seed=4)  # the default start is a message's too
     assert len(a.beliefs) == len(b.beliefs) == 11
     for x, y in zip(a.beliefs, b.beliefs, strict=True):
@@ -173,7 +173,8 @@ def test_replay_of_a_message_log_reproduces_the_per_symbol_decisions(tmp_path: P
     r = message_episode(cb, (0, 1, 2), executions_per_symbol=2, seed=2)
     save_episode(r.log, tmp_path / "m.json")
     log = load_episode(tmp_path / "m.json")
-    assert log.schedule == Schedule(2, 3) and log.truth_message == ("wide", "narrow", "tilted")
+    held = tuple(i for i, rec in enumerate(r.steps) if rec.plan.hold)  # holding by choice, the default
+    assert log.schedule == Schedule(2, 3, held=held) and log.truth_message == ("wide", "narrow", "tilted")
     rr = replay(log)
     assert [s.decision for s in rr.symbols] == [s.decision for s in r.symbols]
     for a, b in zip(rr.symbols, r.symbols, strict=True):
@@ -381,7 +382,7 @@ def test_replay_of_a_coded_log_cut_short_decodes_what_it_has(
 
 
 def test_send_holds_by_choice_by_default_with_a_search(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    """``scenario.SEND_HOLD_ACTION``: mcts may hold (and holds once a symbol is decided); --no-hold-action moves."""
+    """``scenario.MESSAGE_HOLD_ACTION``: mcts may hold (and holds once a symbol is decided); --no-hold-action moves."""
     designed = Path(__file__).resolve().parents[1] / "examples" / "codebooks" / "designed-C4-N5.json"
     argv = ["send", "A", "--codebook", str(designed), "--estimator", "ekf", "--quiet", "--iterations", "50"]
     assert main(argv + ["--out", str(tmp_path / "a.json")]) == 0
@@ -393,6 +394,34 @@ def test_send_holds_by_choice_by_default_with_a_search(tmp_path: Path, capsys: p
     assert "held" not in json.loads((tmp_path / "b.json").read_text())["schedule"]
     assert main(argv[:-2] + ["--policy", "random"]) == 0  # no search: moving, and no complaint about --hold-action
     assert "policy random, estimator ekf" in capsys.readouterr().out
+
+
+def test_run_message_and_experiment_hold_by_choice_by_default_with_a_search(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The same default for ``run --message`` and ``experiment --message-length`` (since 2026-12-24)
+    and the library: on with mcts or greedy, off with ``--hold``, with random and stay alone, for a
+    policy object, and for a single-class experiment."""
+    from fg_motioncomm.running.experiment import ExperimentConfig
+    from fg_motioncomm.running.message import default_hold_action
+
+    designed = Path(__file__).resolve().parents[1] / "examples" / "codebooks" / "designed-C4-N5.json"
+    argv = ["run", "--message", "s1,s2", "--codebook", str(designed), "--estimator", "ekf", "--quiet"]
+    assert main(argv + ["--iterations", "50", "--out", str(tmp_path / "a.json")]) == 0
+    assert "(holding by choice)" in capsys.readouterr().out
+    assert len(json.loads((tmp_path / "a.json").read_text())["schedule"].get("held", [])) > 0
+    assert main(argv + ["--hold", "--out", str(tmp_path / "b.json")]) == 0  # --hold alone: no clash with the default
+    assert json.loads((tmp_path / "b.json").read_text())["schedule"].get("hold") is True
+    cb = load_codebook(designed)
+    config = {"codebook": cb, "episodes": 1, "estimators": ("ekf",)}
+    message = {"message_length": 2, "steps": 2 * cb.n}
+    assert ExperimentConfig(policies=("mcts",), **message, **config).hold_action is True
+    assert ExperimentConfig(policies=("greedy", "random"), **message, **config).hold_action is True
+    assert ExperimentConfig(policies=("random", "stay"), **message, **config).hold_action is False
+    assert ExperimentConfig(policies=("mcts",), hold=True, **message, **config).hold_action is False
+    assert ExperimentConfig(policies=("mcts",), **config).hold_action is False
+    assert default_hold_action(False, ("mcts",)) and not default_hold_action(True, ("mcts",))
+    assert not default_hold_action(False, (object(),)) and not default_hold_action(False, ("stay",))
 
 
 def test_send_codes_the_text_by_default_and_decodes_it_block_by_block(capsys: pytest.CaptureFixture[str]) -> None:

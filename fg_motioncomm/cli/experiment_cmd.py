@@ -71,7 +71,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         action=argparse.BooleanOptionalAction,
         default=None,
         help="in a message run, the searches (mcts, greedy) may choose at every step to hold still instead of "
-        f"moving (default: {'--hold-action' if MESSAGE_HOLD_ACTION else '--no-hold-action'})",
+        "moving (default: "
+        + ("--hold-action with mcts or greedy unless --hold" if MESSAGE_HOLD_ACTION else "--no-hold-action")
+        + ")",
     )
     p.add_argument(
         "--init-modes", type=int, default=None,

@@ -24,11 +24,8 @@ if TYPE_CHECKING:
 ERASED = "_"
 
 
-def add_message_options(p: argparse.ArgumentParser, hold_action_default: str | None = None) -> None:
-    """``--executions-per-symbol``: how long each symbol is flown; ``--hold``, ``--hold-action``: holding still.
-
-    ``hold_action_default``: what ``--hold-action``'s help gives as its default (else the scenario's).
-    """
+def add_message_options(p: argparse.ArgumentParser) -> None:
+    """``--executions-per-symbol``: how long each symbol is flown; ``--hold``, ``--hold-action``: holding still."""
     from fg_motioncomm.scenario import MESSAGE_HOLD, MESSAGE_HOLD_ACTION
 
     p.add_argument(
@@ -50,8 +47,9 @@ def add_message_options(p: argparse.ArgumentParser, hold_action_default: str | N
         default=None,
         help="the planner (mcts, greedy) may choose at every step to hold still instead of moving, a hold "
         "predicted with the hover's noise, and the receiver holds, unasked, once the current symbol is decided "
-        "(docs/messages.md) "
-        f"(default: {hold_action_default or ('--hold-action' if MESSAGE_HOLD_ACTION else '--no-hold-action')})",
+        "(docs/messages.md) (default: "
+        + ("--hold-action with mcts and greedy unless --hold" if MESSAGE_HOLD_ACTION else "--no-hold-action")
+        + ")",
     )
 
 
@@ -70,7 +68,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--codebook", default="paper", help="codebook file or built-in name: paper, separable (default: paper)"
     )
-    add_message_options(p, "--hold-action with mcts and greedy unless --hold, else --no-hold-action")
+    add_message_options(p)
     p.add_argument(
         "--code-rate",
         default=None,
@@ -245,11 +243,13 @@ def hold_from(args: argparse.Namespace) -> bool:
 
 
 def hold_action_from(args: argparse.Namespace) -> bool:
-    """``--hold-action`` / ``--no-hold-action``, or the default (``scenario.MESSAGE_HOLD_ACTION``)."""
-    from fg_motioncomm.scenario import MESSAGE_HOLD_ACTION
+    """``--hold-action`` / ``--no-hold-action``, or ``running.message.default_hold_action`` for ``args.policy``."""
+    from fg_motioncomm.running.message import default_hold_action
 
     value = getattr(args, "hold_action", None)
-    return MESSAGE_HOLD_ACTION if value is None else bool(value)
+    if value is not None:
+        return bool(value)
+    return default_hold_action(hold_from(args), (args.policy,))
 
 
 def check_hold_arguments(args: argparse.Namespace, policies: tuple[str, ...]) -> None:
@@ -325,10 +325,6 @@ def run(args: argparse.Namespace) -> int:
     """Send the text; print the symbols as they are decoded, then the decoded text."""
     settings = check_message_arguments(args)
     rate = code_rate_from(args)
-    if getattr(args, "hold_action", None) is None:  # send's default (scenario.SEND_HOLD_ACTION)
-        from fg_motioncomm.scenario import SEND_HOLD_ACTION
-
-        args.hold_action = SEND_HOLD_ACTION and not hold_from(args) and args.policy in ("mcts", "greedy")
     from fg_motioncomm.errors import InputError
     from fg_motioncomm.running.message import text_from_symbols
 

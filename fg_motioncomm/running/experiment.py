@@ -47,7 +47,6 @@ from fg_motioncomm.scenario import (
     DEFAULT_INIT_MODES,
     DEFAULT_INIT_SPLIT,
     MESSAGE_HOLD,
-    MESSAGE_HOLD_ACTION,
     PAPER_START,
 )
 
@@ -90,7 +89,8 @@ class ExperimentConfig:
     hold_action : bool
         In a message run, the planner may choose to hold still at any step
         (:class:`~fg_motioncomm.running.message.MessageReceiver` ``hold_action``); default
-        ``scenario.MESSAGE_HOLD_ACTION`` for a message run; stored only when true.
+        ``scenario.MESSAGE_HOLD_ACTION`` for a message run with a search (mcts, greedy) among the
+        policies and without ``hold``; stored only when true.
     init_modes, init_split : int, optional
         Components per class of every arm's start and how often each is split
         (:func:`~fg_motioncomm.running.replay.initial_belief`; default
@@ -122,8 +122,11 @@ class ExperimentConfig:
             object.__setattr__(self, "init_split", start[1])
         if self.hold is None:  # the default for a message run; a single-class run has nothing to hold
             object.__setattr__(self, "hold", MESSAGE_HOLD and self.message_length is not None)
-        if self.hold_action is None:
-            object.__setattr__(self, "hold_action", MESSAGE_HOLD_ACTION and self.message_length is not None)
+        if self.hold_action is None:  # a message run's default: its searches may hold, unless it holds throughout
+            from fg_motioncomm.running.message import default_hold_action
+
+            default = self.message_length is not None and default_hold_action(bool(self.hold), self.policies)
+            object.__setattr__(self, "hold_action", default)
         if int(self.init_modes) < 1 or not 0 <= int(self.init_split) <= 3:
             raise InputError(
                 f"init_modes, init_split: expected >= 1 and 0..3, got {self.init_modes}, {self.init_split}"

@@ -87,6 +87,30 @@ LOOKBACK_SPREAD = 1e-3
 STEP_SECONDS = 7.0
 
 
+#: The policies that search the belief MDP and so may choose the hold action.
+SEARCHES = ("mcts", "greedy")
+
+
+def default_hold_action(hold: bool, policies: Sequence[object]) -> bool:
+    """Whether a message's planner may choose to hold when it is not told.
+
+    Parameters
+    ----------
+    hold : bool
+        The receiver holds throughout (``--hold``): then there is nothing to choose.
+    policies : sequence of str or Policy
+        The run's policies, by name or as objects.
+
+    Returns
+    -------
+    bool
+        :data:`~fg_motioncomm.scenario.MESSAGE_HOLD_ACTION` without ``hold`` when a search is
+        among ``policies`` by name (:data:`SEARCHES`); ``False`` for policy objects alone (their
+        own action set decides) and for random and stay alone.
+    """
+    return MESSAGE_HOLD_ACTION and not hold and any(isinstance(p, str) and p in SEARCHES for p in policies)
+
+
 # ----------------------------------------------------------------------------- text <-> symbols
 
 
@@ -442,7 +466,8 @@ class MessageReceiver:
         receiver holds to the symbol's end without asking the policy: the policy's reward is the
         current symbol's entropy alone, so a move then would only add pose uncertainty, which
         the next symbol pays for. A step whose plan says ``hold`` is predicted with the hold's
-        noise. Default :data:`~fg_motioncomm.scenario.MESSAGE_HOLD_ACTION`.
+        noise. ``None`` (default): :func:`default_hold_action` (on for ``"mcts"`` and
+        ``"greedy"`` unless ``hold``; off for a policy object).
     **receiver_options
         ``Q``, ``R``, ``estimator``, ``params``, ``isam2_settings``, ``init_modes``, ``init_split``,
         ``init_tilt_std`` of :class:`Receiver`.
@@ -471,12 +496,14 @@ class MessageReceiver:
         prior: GaussianMixtureBelief | None = None,
         lookback: bool = True,
         hold: bool = MESSAGE_HOLD,
-        hold_action: bool = MESSAGE_HOLD_ACTION,
+        hold_action: bool | None = None,
         **receiver_options: object,
     ) -> None:
         self.codebook = codebook
         self.lookback = bool(lookback)
         self.hold = bool(hold)
+        if hold_action is None:
+            hold_action = default_hold_action(self.hold, (policy,))
         self.hold_action = bool(hold_action) and not self.hold
         self._planned_hold = False  # the last plan chose to hold
         self.camera = camera
@@ -798,7 +825,7 @@ def run_message(
     params: DPWParams | None = None,
     lookback: bool = True,
     hold: bool = MESSAGE_HOLD,
-    hold_action: bool = MESSAGE_HOLD_ACTION,
+    hold_action: bool | None = None,
     on_init: Callable[[GaussianMixtureBelief], None] | None = None,
     on_step: Callable[[StepRecord], None] | None = None,
     on_symbol: Callable[[SymbolDecoding], None] | None = None,
@@ -828,9 +855,10 @@ def run_message(
     hold : bool
         The receiver holds still through the whole message (:class:`MessageReceiver`; the
         world's ``hold``); recorded as ``schedule.hold``.
-    hold_action : bool
+    hold_action : bool, optional
         The planner may choose to hold at any step (:class:`MessageReceiver`); the steps it held
-        are recorded as ``schedule.held``. Only for a policy given by name.
+        are recorded as ``schedule.held``. Only for a policy given by name. ``None`` (default):
+        :func:`default_hold_action` (on for ``"mcts"`` and ``"greedy"`` unless ``hold``).
     on_symbol : callable, optional
         Called with each :class:`SymbolDecoding` as soon as the symbol is closed, and again when an
         erased symbol is decided later (then its decision's ``step`` exceeds its ``steps``).
@@ -853,6 +881,8 @@ def run_message(
     Q = np.asarray(world.Q if Q is None else Q, dtype=float)
     R = np.asarray(world.R if R is None else R, dtype=float)
     Q_hold = getattr(world, "Q_hold", None)
+    if hold_action is None:
+        hold_action = default_hold_action(hold, (policy,))
     if isinstance(policy, str):
         held_noise = hold_noise(Q_hold) if hold_action and not hold else None
         policy = make_receiver_policy(policy, codebook, world.camera, world.Q, world.R, params, held_noise)
