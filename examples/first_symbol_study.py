@@ -40,6 +40,7 @@ def first_symbol_step(codebook, e: int, R: int, estimator: str, shared: bool) ->
     rx = MessageReceiver(
         codebook, world.camera, executions_per_symbol=R, symbols=1, policy="mcts", estimator=estimator,
         rng=np.random.default_rng(seed_sequence(seed, 1)), prior=prior, Q=world.Q, R=world.R,
+        hold_action=False,  # moving, as measured (the loop below never holds the world)
     )  # fmt: skip
     for k in range(R * codebook.n):
         u = rx.plan()

@@ -400,6 +400,8 @@ def test_a_message_folder_is_resumed_only_with_its_own_message_settings(
 ) -> None:
     """A folder of moving messages (stored without ``hold_action``: false) is not continued by a run
     that holds by choice, nor by another length or ``R``, nor holding; the same settings go on."""
+    from fg_motioncomm.planners import HOLD_ITERATIONS
+
     kwargs = {"codebook": CB, "episodes": 2, "policies": ("mcts",), "estimators": ("ekf",), "steps": 2 * CB.n}
     moving = ExperimentConfig(message_length=2, hold_action=False, **kwargs).to_dict()
     assert "hold_action" not in moving
@@ -408,13 +410,21 @@ def test_a_message_folder_is_resumed_only_with_its_own_message_settings(
     by_choice = ExperimentConfig(message_length=2, hold_action=True, **kwargs).to_dict()
     with pytest.raises(InputError, match="holds a run with hold_action false, not true"):
         check_resumable(tmp_path, by_choice)
+    assert by_choice["hold_iterations"] == HOLD_ITERATIONS  # the budget a folder holding by choice searched
+    old = {k: v for k, v in by_choice.items() if k != "hold_iterations"}  # made before the budget: 400
+    (tmp_path / "old").mkdir()
+    write_config(tmp_path / "old", old)
+    with pytest.raises(InputError, match="holds a run with hold_iterations null, not 4000"):
+        check_resumable(tmp_path / "old", by_choice)
     with pytest.raises(InputError, match="holds a run with executions_per_symbol 1, not 2"):
         check_resumable(tmp_path, {**moving, "executions_per_symbol": 2})
     with pytest.raises(InputError, match="holds a run with hold false, not true"):
         check_resumable(tmp_path, {**moving, "hold": True})
     argv = ["experiment", "--episodes", "2", "--policies", "mcts", "--estimators", "ekf", "--message-length", "2"]
-    assert main(argv + ["--hold-action", "--out", str(tmp_path), "--quiet"]) == 2  # named by its flag, not --no-
-    assert "holds a run with --hold-action false, not true (use another folder)" in capsys.readouterr().err
+    for given in ([], ["--hold-action"]):  # the default holds by choice too
+        assert main(argv + given + ["--out", str(tmp_path), "--quiet"]) == 2  # named by its flag, not --no-
+        err = capsys.readouterr().err
+        assert "holds a run with --hold-action false, not true (use another folder, or give the flag" in err
 
 
 @pytest.mark.parametrize(

@@ -420,6 +420,13 @@ def test_run_message_and_experiment_hold_by_choice_by_default_with_a_search(
     assert ExperimentConfig(policies=("random", "stay"), **message, **config).hold_action is False
     assert ExperimentConfig(policies=("mcts",), hold=True, **message, **config).hold_action is False
     assert ExperimentConfig(policies=("mcts",), **config).hold_action is False
+    from fg_motioncomm.running.experiment import search_iterations
+
+    jobs = {j.policy: j for j in ExperimentConfig(policies=("mcts", "stay"), **message, **config).jobs()}
+    assert jobs["mcts"].hold_action and not jobs["stay"].hold_action  # the baselines only move
+    assert search_iterations(jobs["mcts"]) == 4000 and search_iterations(jobs["stay"]) is None
+    fixed = ExperimentConfig(policies=("mcts",), iterations=50, **message, **config)
+    assert search_iterations(fixed.jobs()[0]) == 50 and "hold_iterations" not in fixed.to_dict()
     assert default_hold_action(False, ("mcts",)) and not default_hold_action(True, ("mcts",))
     assert not default_hold_action(False, (object(),)) and not default_hold_action(False, ("stay",))
 

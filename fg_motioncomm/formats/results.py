@@ -66,9 +66,12 @@ RESULT_SETTINGS = (
     "executions_per_symbol",
     "hold",
     "hold_action",
+    "hold_iterations",
 )
 #: Settings stored only when true (``experiment.json``): absent is false.
 FLAG_SETTINGS = ("hold", "hold_action")
+#: How to go on with a folder whose flag differs from today's default.
+FLAG_HINT = ", or give the flag as the folder has it"
 #: Per-step series of a summary arm.
 STEP_SERIES = ("class_error", "entropy", "attitude_error_deg", "position_error")
 #: Optional per-step scores of a summary arm (added after the first summaries) and the range of
@@ -319,9 +322,10 @@ def check_resumable(out_dir: str | os.PathLike[str], config: dict[str, Any]) -> 
                     f"out_dir: {os.fspath(out_dir)} holds a run of another codebook ({shown!r}, not {want!r} "
                     "or different waypoints); use another folder"
                 )
+            hint = FLAG_HINT if key in FLAG_SETTINGS else ""
             raise InputError(
                 f"out_dir: {os.fspath(out_dir)} holds a run with {key} {short_repr(shown)}, not "
-                f"{short_repr(config.get(key, absent))} (use another folder)",
+                f"{short_repr(config.get(key, absent))} (use another folder{hint})",
                 mentions=(key,),
             )
 

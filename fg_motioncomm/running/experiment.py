@@ -171,6 +171,9 @@ class ExperimentConfig:
             ),
             **({"hold": True} if self.hold else {}),
             **({"hold_action": True} if self.hold_action else {}),
+            # The searches' default budget with the hold (planners.HOLD_ITERATIONS since 2026-12-24;
+            # a folder without the key searched 400): a resumed run must search the same.
+            **({"hold_iterations": hold_iterations()} if self.hold_action and self.iterations is None else {}),
         }
 
     @classmethod
@@ -203,6 +206,8 @@ class ExperimentConfig:
 
         Episode-major order keeps an interrupted run's finished episodes paired across arms.
         """
+        from fg_motioncomm.running.message import SEARCHES
+
         extra = (*self._message, self.init_modes, self.init_split)
         return [
             ArmJob(
@@ -216,7 +221,7 @@ class ExperimentConfig:
                 self.iterations,
                 *extra,
                 hold=self.hold,
-                hold_action=self.hold_action,
+                hold_action=self.hold_action and p in SEARCHES,  # random and stay only move
             )
             for e in range(self.episodes)
             for w in self.worlds
@@ -270,6 +275,23 @@ class ArmJob:
         return (self.class_index, *(int(c) for c in rest))
 
 
+def hold_iterations() -> int:
+    """:data:`~fg_motioncomm.planners.HOLD_ITERATIONS` (imported here: the planners compile on import)."""
+    from fg_motioncomm.planners import HOLD_ITERATIONS
+
+    return HOLD_ITERATIONS
+
+
+def search_iterations(job: ArmJob) -> int | None:
+    """MCTS iterations per action of an mcts arm (``--iterations``, else the default for its action
+    set, :meth:`~fg_motioncomm.planners.DPWParams.for_actions`); ``job.iterations`` for the others."""
+    if job.policy != "mcts" or job.iterations is not None:
+        return job.iterations
+    from fg_motioncomm.planners import DPWParams
+
+    return DPWParams.for_actions(job.hold_action).iterations
+
+
 def run_arm_episode(job: ArmJob) -> dict[str, Any]:
     """Run one arm episode; return its result record and episode log.
 
@@ -304,7 +326,7 @@ def run_arm_episode(job: ArmJob) -> dict[str, Any]:
         "world": job.world,
         "seed": job.seed,
         "steps": job.steps,
-        "iterations": job.iterations,
+        "iterations": search_iterations(job),
         "class": cb.class_names[m],
     }
     message = job.message

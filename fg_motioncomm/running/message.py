@@ -476,8 +476,8 @@ class MessageReceiver:
     --------
     >>> rx = MessageReceiver(load_codebook("paper"), paper_camera(), symbols=4)   # doctest: +SKIP
     >>> for z in views: rx.observe_stationary(z)
-    >>> while not rx.done:
-    ...     u = rx.plan(); rx.step(u, z_after(u))
+    >>> while not rx.done:   # a planned hold (``rx.holding``) must be flown as one
+    ...     u = rx.plan(); rx.step(u, z_held() if rx.holding else z_after(u))
     >>> [s.decoded for s in rx.symbols]
     """
 
@@ -834,7 +834,8 @@ def run_message(
 
     The random streams are those of :func:`~fg_motioncomm.running.closed_loop.run_closed_loop`
     (world reset ``(0, 0)``, world step ``k`` ``(0, k + 1)``, policy ``(1,)``), so a one-symbol
-    message is the single-class episode of ``R n`` steps, bit for bit.
+    message flown moving (``hold_action=False``) is the single-class episode of ``R n`` steps, bit
+    for bit.
 
     Parameters
     ----------
