@@ -211,7 +211,7 @@ def run_message_live(
     return message_episode(
         codebook, message, world=args.world, policy=args.policy, estimator=args.estimator,
         executions_per_symbol=R, seed=args.seed, camera=camera, on_init=on_init,
-        params=params_from(args, hold=hold_action_from(args) and not hold_from(args)),
+        params=params_from(args, hold=hold_action_from(args)),  # --hold with --hold-action is refused
         on_step=on_step, on_symbol=on_symbol, isam2_settings=isam2_settings,
         threshold=getattr(args, "threshold", DECISION_THRESHOLD), hold=hold_from(args),
         hold_action=hold_action_from(args),
@@ -255,10 +255,11 @@ def hold_action_from(args: argparse.Namespace) -> bool:
 def check_hold_arguments(args: argparse.Namespace, policies: tuple[str, ...]) -> None:
     """``--hold`` and ``--hold-action`` exclude each other; ``--hold-action`` needs a search among ``policies``."""
     from fg_motioncomm.errors import InputError
+    from fg_motioncomm.running.message import SEARCHES
 
     if getattr(args, "hold_action", None) and hold_from(args):
         raise InputError("--hold-action: the receiver already holds through the whole message (--hold); give one")
-    if getattr(args, "hold_action", None) and not {"mcts", "greedy"} & set(policies):
+    if getattr(args, "hold_action", None) and not set(SEARCHES) & set(policies):
         raise InputError(
             f"--hold-action: only the searches (mcts, greedy) choose to hold; the policy is {', '.join(policies)}"
         )

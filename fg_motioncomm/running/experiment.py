@@ -148,6 +148,8 @@ class ExperimentConfig:
 
     def to_dict(self) -> dict[str, Any]:
         """Settings as stored in ``experiment.json`` (without its ``format`` tag)."""
+        from fg_motioncomm.planners import HOLD_ITERATIONS  # here: the planners compile on import
+
         spec = self.codebook_spec if self.codebook_spec in BUILTINS else self.codebook.name
         return {
             "codebook_spec": spec,
@@ -173,7 +175,7 @@ class ExperimentConfig:
             **({"hold_action": True} if self.hold_action else {}),
             # The searches' default budget with the hold (planners.HOLD_ITERATIONS since 2026-12-24;
             # a folder without the key searched 400): a resumed run must search the same.
-            **({"hold_iterations": hold_iterations()} if self.hold_action and self.iterations is None else {}),
+            **({"hold_iterations": HOLD_ITERATIONS} if self.hold_action and self.iterations is None else {}),
         }
 
     @classmethod
@@ -273,13 +275,6 @@ class ArmJob:
         rng = np.random.default_rng(seed_sequence(self.seed, self.episode, 2))
         rest = rng.integers(self.codebook.M, size=int(self.message_length) - 1)
         return (self.class_index, *(int(c) for c in rest))
-
-
-def hold_iterations() -> int:
-    """:data:`~fg_motioncomm.planners.HOLD_ITERATIONS` (imported here: the planners compile on import)."""
-    from fg_motioncomm.planners import HOLD_ITERATIONS
-
-    return HOLD_ITERATIONS
 
 
 def search_iterations(job: ArmJob) -> int | None:
