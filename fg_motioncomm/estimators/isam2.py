@@ -24,7 +24,6 @@ linearisation point. In the linear-Gaussian limit this *is* the Kalman filter's 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import gtsam
 import numpy as np
@@ -53,6 +52,7 @@ from fg_motioncomm.estimators.factors import (
     projection_factor,
     tangent_from_params,
 )
+from fg_motioncomm.estimators.settings import ISAM2Settings
 from fg_motioncomm.geometry import Array
 from fg_motioncomm.models import Camera, paper_camera, sender_displacement
 from fg_motioncomm.scenario import INNOVATION_DOF, paper_Q, paper_R
@@ -66,101 +66,6 @@ def pose_key(k: int) -> int:
 def sender_key(k: int) -> int:
     """GTSAM key of the sender position after ``k`` steps."""
     return gtsam.symbol("x", k)
-
-
-@dataclass(frozen=True)
-class ISAM2Settings:
-    """Settings of the per-hypothesis smoothers.
-
-    The defaults are the decoder of record: a relinearising smoother on the ``Pose3`` chart over
-    15 steps, chosen by its KL divergence from the particle reference posterior and by
-    closed-loop decoding (``docs/estimators.md``, ``docs/results.md``). :meth:`ekf_twin` is the
-    EKF's model and linearisation as a smoother (``ISAM2_PRESET_NAMES``).
-
-    Parameters
-    ----------
-    lag : float
-        Fixed lag in steps: states older than ``lag`` steps are marginalised (bounded cost).
-    chart : {"pose3", "paper"}
-        How the prior and the motion noise are modelled. ``"pose3"`` (default): a Gaussian on the
-        ``Pose3`` tangent (``LinearContainerFactor`` prior, ``BetweenFactorPose3``), the
-        covariances mapped to first order (``factors.motion_noise_covariance``). ``"paper"``: the
-        paper's additive Gaussian noise on ``(omega, t)`` (``factors.paper_*``), the EKF's own
-        model: ``CustomFactor``s when relinearising, otherwise the same factors linearised once
-        (``LinearContainerFactor``s, no Python callbacks).
-    relinearize : bool
-        ``True`` (default) lets iSAM2 relinearise; ``False`` keeps every factor at its first
-        estimate, the point it was created at, which is where the EKF linearises it too
-        (first-estimate Jacobians). With ``chart="paper"``, ``relinearize=False`` and ``lag=5``
-        (:meth:`ekf_twin`) the smoother is the EKF's model and linearisation as a smoother;
-        ``docs/estimators.md`` compares the combinations against a particle-filter reference.
-    relinearize_threshold : float
-        iSAM2 relinearisation threshold on the tangent-space delta (with ``relinearize``).
-    relinearize_skip : int
-        Check for relinearisation every ``relinearize_skip`` updates (with ``relinearize``).
-    projection : {"builtin", "custom"}
-        ``GenericProjectionFactorCal3_S2`` (default, faster) or our ``CustomFactor``.
-    reuse_factor_slots : bool
-        iSAM2's ``findUnusedFactorSlots``: put new factors into the slots that marginalisation
-        emptied. Without it the factor list grows by one empty slot per marginalised factor
-        (measured: 3800 slots after 1000 steps instead of 19, and a step 13 % slower, with
-        means and log-weights equal to 1e-9; ``tests/test_isam2.py`` checks bounded slots and equal
-        estimates, to 1e-8, over 150 steps).
-    """
-
-    lag: float = 15.0
-    chart: str = "pose3"
-    relinearize: bool = True
-    relinearize_threshold: float = 0.01
-    relinearize_skip: int = 1
-    projection: str = "builtin"
-    reuse_factor_slots: bool = True
-
-    def __post_init__(self) -> None:
-        """Refuse impossible settings (one line naming the field, as ``DPWParams`` does)."""
-        if not (isinstance(self.lag, int | float) and math.isfinite(self.lag) and self.lag >= 1):
-            raise InputError(f"lag: must be a number of steps >= 1, got {self.lag}")
-        if self.chart not in ("paper", "pose3"):
-            raise InputError(f"chart: expected 'paper' or 'pose3', got {self.chart!r}")
-        if not isinstance(self.relinearize, bool | np.bool_):
-            raise InputError(f"relinearize: expected True or False, got {self.relinearize!r}")
-        if self.projection not in ("builtin", "custom"):
-            raise InputError(f"projection: expected 'builtin' or 'custom', got {self.projection!r}")
-        if not (math.isfinite(self.relinearize_threshold) and self.relinearize_threshold > 0):
-            raise InputError(f"relinearize_threshold: must be a positive number, got {self.relinearize_threshold}")
-        if not (isinstance(self.relinearize_skip, int) and self.relinearize_skip >= 1):
-            raise InputError(f"relinearize_skip: must be an integer >= 1, got {self.relinearize_skip!r}")
-
-    @classmethod
-    def ekf_twin(cls, **changes: object) -> ISAM2Settings:
-        """The EKF's twin: the paper's chart, first-estimate Jacobians, a lag of 5 steps.
-
-        In the linear limit and at 0.01 x the paper's noise it gives the EKF's class weights
-        (``tests/test_isam2.py``); it was the default before the relinearising smoother.
-        ``changes`` override single fields.
-        """
-        return cls(**{"lag": 5.0, "chart": "paper", "relinearize": False, **changes})  # type: ignore[arg-type]
-
-    @classmethod
-    def preset(cls, name: str) -> ISAM2Settings:
-        """The settings of a named preset (``ISAM2_PRESET_NAMES``); an unknown name is an ``InputError``."""
-        if name not in ISAM2_PRESET_NAMES:
-            raise InputError(f"preset: expected one of {', '.join(ISAM2_PRESET_NAMES)}, got {name!r}")
-        return cls() if name == "relinearising" else cls.ekf_twin()
-
-    def isam2_params(self) -> gtsam.ISAM2Params:
-        """The ``gtsam.ISAM2Params`` for these settings."""
-        p = gtsam.ISAM2Params()
-        p.setRelinearizeThreshold(self.relinearize_threshold)
-        p.relinearizeSkip = self.relinearize_skip
-        p.enableRelinearization = self.relinearize
-        p.findUnusedFactorSlots = self.reuse_factor_slots
-        return p
-
-
-#: Named settings: ``"relinearising"`` is ``ISAM2Settings()`` (the default decoder),
-#: ``"ekf-twin"`` is :meth:`ISAM2Settings.ekf_twin`.
-ISAM2_PRESET_NAMES = ("relinearising", "ekf-twin")
 
 
 class HypothesisSmoother:

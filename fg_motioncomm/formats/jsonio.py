@@ -332,6 +332,15 @@ def _flatten(value: Any) -> _Node:
     return json.dumps(value, allow_nan=False, ensure_ascii=False), None, None
 
 
+def json_differences(old: Any, new: Any, key: str = "") -> list[str]:
+    """``"key: old -> new"`` (dotted keys, JSON values, sorted) for every value that differs between two
+    JSON objects; a group present on one side only (or ``null`` on the other) is one entry."""
+    if isinstance(old, dict) and isinstance(new, dict):
+        keys = sorted(old.keys() | new.keys())
+        return [line for k in keys for line in json_differences(old.get(k), new.get(k), f"{key}{k}.")]
+    return [] if old == new else [f"{key.rstrip('.') or 'value'}: {json.dumps(old)} -> {json.dumps(new)}"]
+
+
 def write_json_atomic(path: str | os.PathLike[str], obj: Any) -> None:
     """Write ``obj`` as JSON to ``path`` so that readers see the old file or the new one, whole.
 
