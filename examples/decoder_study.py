@@ -27,6 +27,7 @@ import time
 
 import numpy as np
 
+from fg_motioncomm.estimators.decoder import DEFAULT_DECODER
 from fg_motioncomm.estimators.isam2 import ISAM2Settings
 from fg_motioncomm.formats.episode import load_episode
 from fg_motioncomm.metrics import arm_metrics, decision_step, log_loss, mean_sem
@@ -57,7 +58,8 @@ def decode(paths: list[str], names: list[str]) -> tuple[dict[str, np.ndarray], n
         try:
             for n in names:
                 est, settings = CONFIGS[n]
-                rows[n] = np.array([b.weights for b in replay(log, est, settings).beliefs])
+                spec = DEFAULT_DECODER.replace(isam2=settings or ISAM2Settings())
+                rows[n] = np.array([b.weights for b in replay(log, est, decoder=spec).beliefs])
         except RuntimeError as err:  # an estimator failure: the log is left out for every decoder
             failed.append(f"{path}: {str(err).splitlines()[0]}")
             continue

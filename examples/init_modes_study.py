@@ -13,11 +13,11 @@ number: also split a component whose curvature ratio exceeds it).
 
 Episode ``e`` has the seed ``seed_sequence(seed, e)`` and the true class ``e % M``, as in
 ``fgmc experiment`` (so the one-mode arm reproduces that experiment's arm exactly). Every arm
-runs the same episodes with ``run_episode(..., init_modes=K, init_split=S)``: ``1:0`` is the
-paper's prior, one Gaussian per class. The arms are scored as ``fgmc experiment``
-scores an arm (``metrics.arm_metrics``) and set against the first: paired final log loss and
-``P(true class)`` (mean +- standard error), and how many first 0.95-decisions went from wrong
-to right and back. Also reported: the components per class at the start.
+runs the same episodes with ``run_episode(..., decoder=spec)``, the spec's start
+``StartSettings(modes=K, split=S)``: ``1:0`` is the paper's prior, one Gaussian per class. The
+arms are scored as ``fgmc experiment`` scores an arm (``metrics.arm_metrics``) and set against
+the first: paired final log loss and ``P(true class)`` (mean +- standard error), and how many
+first 0.95-decisions went from wrong to right and back. Also reported: the components per class at the start.
 """
 
 from __future__ import annotations
@@ -30,8 +30,10 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
+from fg_motioncomm.estimators.decoder import DEFAULT_DECODER
 from fg_motioncomm.estimators.isam2 import ISAM2Settings
 from fg_motioncomm.estimators.mixture import MixtureSettings
+from fg_motioncomm.estimators.settings import StartSettings
 from fg_motioncomm.formats.codebook import load_codebook
 from fg_motioncomm.metrics import arm_metrics, decision_step, log_loss, mean_sem
 from fg_motioncomm.running.closed_loop import run_episode, seed_sequence
@@ -42,12 +44,13 @@ def one(args: tuple) -> dict:
     modes, splits, tilt_deg, manage = arm
     cb = load_codebook(spec)
     mixture = None if manage == 0 else MixtureSettings(split_above=None if math.isinf(manage) else manage)
+    start = StartSettings(modes=modes, split=splits, tilt_deg=tilt_deg if tilt_deg > 0 else None)
+    decoder = DEFAULT_DECODER.replace(start=start, isam2=isam2 or ISAM2Settings(), mixture=mixture)
     m = e % cb.M
     try:
         res = run_episode(
-            cb, cb.class_names[m], policy=policy, estimator=estimator, steps=steps,
-            seed=seed_sequence(seed, e), init_modes=modes, init_split=splits, isam2_settings=isam2,
-            init_tilt_std=math.radians(tilt_deg) if tilt_deg > 0 else None, mixture=mixture,
+            cb, cb.class_names[m], policy=policy, decoder=decoder, estimator=estimator, steps=steps,
+            seed=seed_sequence(seed, e),
         )  # fmt: skip
     except (RuntimeError, ValueError) as err:  # an initialisation or estimator failure
         return {"episode": e, "modes": arm, "error": str(err).splitlines()[0]}

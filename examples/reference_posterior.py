@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from fg_motioncomm.errors import EstimatorError, InputError, first_line
+from fg_motioncomm.estimators.decoder import DEFAULT_DECODER
 from fg_motioncomm.estimators.isam2 import ISAM2Settings
 from fg_motioncomm.formats.episode import load_episode
 from fg_motioncomm.running.compare import expand_log_paths
@@ -125,7 +126,8 @@ def run(args: argparse.Namespace) -> int:
         return 0
     kl, agree = {}, {}
     for label, name, settings in ESTIMATORS:
-        per_log = [replay(log, name, settings).log_weights for log in logs]  # class weights (K + 1, M)
+        spec = DEFAULT_DECODER.replace(isam2=settings or ISAM2Settings())
+        per_log = [replay(log, name, decoder=spec).log_weights for log in logs]  # class weights (K + 1, M)
         kl[label] = np.array([kl_from_reference(p[1:], q[1:]).mean() for p, q in zip(mean_ref, per_log, strict=True)])
         agree[label] = np.concatenate([map_agreement(p[1:], q[1:]) for p, q in zip(mean_ref, per_log, strict=True)])
     print("per estimator: mean over logs of the mean KL(reference || estimator) over steps 1..K, +- SE over logs;")

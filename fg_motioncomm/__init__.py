@@ -5,7 +5,7 @@ an unknown relative pose decodes which codebook trajectory it is watching (multi
 EKF or per-hypothesis iSAM2 graphs) and moves so as to disambiguate (MCTS-DPW).
 """
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 __all__ = ["MessageReceiver", "Receiver", "replay"]
 

@@ -29,6 +29,10 @@ Readings of points the spec leaves open, chosen here:
   period on ``(omega, t)`` and an independent pose error ``jitter`` at each capture: a hovering
   robot is not fixed (``docs/initialisation.md``). Without it the receiver held exactly, the
   paper's assumption (``init_observations`` "taken at the starting pose").
+- ``decoder`` (optional, a ``fgmc-decoder/1`` object) is the decoder the run decoded with; a
+  replay decodes with it unless told another, and without it with the ``default`` preset. Its
+  fields are checked where it is read (``estimators.decoder``), here only its ``format``.
+  ``planner`` (optional object) records the policy and its settings for the reader.
 - Unknown keys are refused at every level, so that a misspelt optional key cannot silently change
   what the log means; ``null`` is not accepted in place of an optional object.
 """
@@ -65,6 +69,8 @@ from fg_motioncomm.geometry import Array
 from fg_motioncomm.models.camera import Camera
 
 EPISODE_FORMAT = "fgmc-episode/1"
+#: The ``format`` of the ``decoder`` object a log records (read by ``estimators.decoder``).
+DECODER_FORMAT = "fgmc-decoder/1"
 STATE_DIM = 9
 CONTROL_DIM = 6
 
@@ -196,6 +202,13 @@ class EpisodeLog:
         ``(walk, jitter)``: the receiver's pose drift per period and its pose error at each capture
         during the stationary execution (rad^2, m^2), each symmetric positive semi-definite;
         ``None``: it held exactly.
+    decoder : dict or None
+        The ``fgmc-decoder/1`` object the run decoded with (``None``: not recorded; a replay
+        then uses the ``default`` preset). Kept as the object: the estimators' layer reads it
+        (:func:`~fg_motioncomm.estimators.decoder.decoder_from_dict`).
+    planner : dict or None
+        The policy and its settings (``{"policy": "mcts", "iterations": 400, ...}``), for the
+        reader; no estimator reads it.
 
     Raises
     ------
@@ -216,6 +229,8 @@ class EpisodeLog:
     schedule: Schedule | None = None
     truth_message: tuple[str, ...] | None = None
     Q_hold: Array | None = None
+    decoder: dict[str, Any] | None = None
+    planner: dict[str, Any] | None = None
 
     def __post_init__(self) -> None:
         cb, cam = self.codebook, self.camera
@@ -231,6 +246,13 @@ class EpisodeLog:
         object.__setattr__(self, "R", read_only(R))
         if self.Q_hold is not None:
             object.__setattr__(self, "Q_hold", read_only(check_hold(self.Q_hold, "noise.Q_hold")))
+        for key in ("decoder", "planner"):
+            value = getattr(self, key)
+            if value is not None:
+                expect_object(value, key)
+        if self.decoder is not None and self.decoder.get("format") != DECODER_FORMAT:
+            fmt = short_repr(self.decoder.get("format"))
+            raise InputError(f"decoder.format: expected {DECODER_FORMAT!r}, got {fmt}")
 
         if self.prior is None and self.init_observations is None:
             raise InputError("episode: needs a prior or init_observations, has neither")
@@ -405,7 +427,7 @@ def episode_from_dict(d: Any) -> EpisodeLog:
         d,
         "episode",
         ("format", "codebook", "camera", "noise", "steps"),
-        ("prior", "init_observations", "truth", "schedule"),
+        ("prior", "init_observations", "truth", "schedule", "decoder", "planner"),
     )
     codebook = codebook_from_dict(d["codebook"], "codebook")
     camera = _camera_from_dict(d["camera"])
@@ -476,6 +498,8 @@ def episode_from_dict(d: Any) -> EpisodeLog:
         schedule=schedule,
         truth_message=truth_message,
         Q_hold=Q_hold,
+        decoder=d.get("decoder"),
+        planner=d.get("planner"),
     )
 
 
@@ -539,6 +563,10 @@ def episode_to_dict(log: EpisodeLog) -> dict[str, Any]:
         if log.truth_message is not None:
             truth["message"] = list(log.truth_message)
         d["truth"] = truth
+    if log.decoder is not None:
+        d["decoder"] = log.decoder
+    if log.planner is not None:
+        d["planner"] = log.planner
     return d
 
 

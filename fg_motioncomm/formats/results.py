@@ -41,6 +41,7 @@ from fg_motioncomm.formats.jsonio import (
     expect_object,
     expect_str,
     finite_number,
+    json_differences,
     read_json,
     short_repr,
     write_json_atomic,
@@ -60,8 +61,8 @@ RESULT_SETTINGS = (
     "seed",
     "steps",
     "iterations",
-    "init_modes",
-    "init_split",
+    "decoder",
+    "version",
     "message_length",
     "executions_per_symbol",
     "hold",
@@ -321,6 +322,17 @@ def check_resumable(out_dir: str | os.PathLike[str], config: dict[str, Any]) -> 
                 raise InputError(
                     f"out_dir: {os.fspath(out_dir)} holds a run of another codebook ({shown!r}, not {want!r} "
                     "or different waypoints); use another folder"
+                )
+            if key == "version":
+                raise InputError(
+                    f"out_dir: {os.fspath(out_dir)} holds a run made by fg-motioncomm {short_repr(shown)}, not "
+                    f"{config.get(key)!r}: its results may not be those of this code (use another folder)"
+                )
+            if key == "decoder":
+                changed = json_differences(shown or {}, config.get(key) or {})
+                raise InputError(
+                    f"out_dir: {os.fspath(out_dir)} holds a run decoded with another decoder ({'; '.join(changed)}); "
+                    "use another folder, or give its decoder (the decoder object of its experiment.json as a file)"
                 )
             hint = FLAG_HINT if key in FLAG_SETTINGS else ""
             raise InputError(

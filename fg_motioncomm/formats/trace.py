@@ -75,19 +75,26 @@ class Trace:
         Hypothesis order of the beliefs.
     beliefs : tuple of GaussianMixtureBelief
         ``beliefs[k]`` is the belief after ``k`` steps (``beliefs[0]``: the prior), ``belief.k == k``.
+    decoder : dict or None
+        The ``fgmc-decoder/1`` object of the decoder that made it (``None``: not recorded).
     """
 
     estimator: str
     class_names: tuple[str, ...]
     beliefs: tuple[GaussianMixtureBelief, ...]
+    decoder: dict[str, Any] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """The ``fgmc-trace/1`` object."""
-        return trace_to_dict(self.estimator, self.class_names, self.beliefs)
+        return trace_to_dict(self.estimator, self.class_names, self.beliefs, decoder=self.decoder)
 
 
 def trace_to_dict(
-    estimator: str, class_names: Sequence[str], beliefs: Sequence[GaussianMixtureBelief]
+    estimator: str,
+    class_names: Sequence[str],
+    beliefs: Sequence[GaussianMixtureBelief],
+    *,
+    decoder: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Build the ``fgmc-trace/1`` object of a run.
 
@@ -100,6 +107,8 @@ def trace_to_dict(
     beliefs : sequence of GaussianMixtureBelief
         ``beliefs[k]`` after ``k`` steps, ``k = 0 .. K``; each with ``M`` hypotheses and ``k`` equal
         to its position.
+    decoder : dict, optional
+        The ``fgmc-decoder/1`` object that decoded, recorded after ``estimator``.
 
     Returns
     -------
@@ -115,7 +124,10 @@ def trace_to_dict(
     names = [str(c) for c in class_names]
     steps = [trace_step(i, b, names) for i, b in enumerate(beliefs)]
     fmt = TRACE_FORMAT_COMPONENTS if any("components" in s for s in steps) else TRACE_FORMAT
-    return {"format": fmt, "estimator": str(estimator), "classes": names, "steps": steps}
+    head: dict[str, Any] = {"format": fmt, "estimator": str(estimator)}
+    if decoder is not None:
+        head["decoder"] = decoder
+    return {**head, "classes": names, "steps": steps}
 
 
 def trace_step(i: int, belief: GaussianMixtureBelief, names: Sequence[str], components: bool = False) -> dict[str, Any]:
@@ -197,6 +209,10 @@ class TraceWriter:
         The trace file, or an open text stream (``sys.stdout``) to write to directly.
     estimator : str
     class_names : sequence of str, length M
+    components : bool, optional
+        ``True``: always ``fgmc-trace/2``; ``None``: the first belief decides.
+    decoder : dict, optional
+        The ``fgmc-decoder/1`` object that decoded, recorded after ``estimator``.
 
     Examples
     --------
@@ -210,8 +226,10 @@ class TraceWriter:
         estimator: str,
         class_names: Sequence[str],
         components: bool | None = None,
+        decoder: dict[str, Any] | None = None,
     ) -> None:
         self.path = path if hasattr(path, "write") else Path(path)
+        self.decoder = decoder
         #: ``True``: always ``fgmc-trace/2`` (a message log); ``None``: the first belief decides
         self.force_components = components
         self.estimator = str(estimator)
@@ -230,7 +248,10 @@ class TraceWriter:
 
     def _head(self, fmt: str) -> None:
         head = '{\n  "format": ' + dumps_json(fmt, 2, 10) + ',\n  "estimator": '
-        head += dumps_json(self.estimator, 2, 13) + ',\n  "classes": ' + dumps_json(self.names, 2, 11)
+        head += dumps_json(self.estimator, 2, 13)
+        if self.decoder is not None:
+            head += ',\n  "decoder": ' + dumps_json(self.decoder, 2, 11)
+        head += ',\n  "classes": ' + dumps_json(self.names, 2, 11)
         self._write(head + ',\n  "steps": [\n')
 
     def _write(self, text: str) -> None:
@@ -300,8 +321,9 @@ def trace_from_dict(d: Any, field: str = "trace") -> Trace:
     d = expect_object(d, field)
     version2 = d.get("format") == TRACE_FORMAT_COMPONENTS
     check_format(d, field, TRACE_FORMAT_COMPONENTS if version2 else TRACE_FORMAT)
-    check_keys(d, field, ("format", "estimator", "classes", "steps"))
+    check_keys(d, field, ("format", "estimator", "classes", "steps"), ("decoder",))
     estimator = expect_str(d["estimator"], f"{field}.estimator")
+    decoder = expect_object(d["decoder"], f"{field}.decoder") if "decoder" in d else None
     raw_names = expect_list(d["classes"], f"{field}.classes", what="class names")
     if not raw_names:
         raise InputError(f"{field}.classes: expected at least one class, got []")
@@ -345,7 +367,7 @@ def trace_from_dict(d: Any, field: str = "trace") -> Trace:
             beliefs.append(_components_belief(step["components"], f"{sf}.components", names, w, i))
         else:
             beliefs.append(GaussianMixtureBelief.from_weights(mean, cov, w, k=i))
-    return Trace(estimator=estimator, class_names=names, beliefs=tuple(beliefs))
+    return Trace(estimator=estimator, class_names=names, beliefs=tuple(beliefs), decoder=decoder)
 
 
 def _probability(value: Any, field: str) -> float:

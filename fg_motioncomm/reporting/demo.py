@@ -38,7 +38,10 @@ def write_demo(result: ClosedLoopResult, out_dir: str | os.PathLike[str], world:
     out = Path(out_dir)
     log = result.log
     save_episode(log, out / EPISODE_FILE)
-    write_json_atomic(out / TRACE_FILE, trace_to_dict(result.estimator, log.codebook.class_names, result.beliefs))
+    write_json_atomic(
+        out / TRACE_FILE,
+        trace_to_dict(result.estimator, log.codebook.class_names, result.beliefs, decoder=result.decoder.to_dict()),
+    )
     where = f", {world} world" if world else ""
     title = f"{result.policy} + {result.estimator}{where}, true class {log.truth_class}"
     probs = plot_probabilities(

@@ -72,6 +72,7 @@ def summarise_arm(records: Sequence[dict[str, Any]], failed: Sequence[dict[str, 
         **metrics,
         "estimator_time_s_median": float(np.median(est)) if est.size else 0.0,
         "iterations": r0.get("iterations"),
+        **({"decoder": r0["decoder"]} if "decoder" in r0 else {}),
         "episode_ids": [r["episode"] for r in records],
     }
 

@@ -3,8 +3,9 @@
 One episode (Sec. VI-A):
 
 1. ``world.reset`` gives the ``n + 1`` observations of the stationary first execution; the prior
-   comes from them exactly as a replay computes it (:func:`~fg_motioncomm.running.replay.initial_belief`,
-   i.e. Sec. IV's initialisation), and the estimator is :func:`~fg_motioncomm.running.replay.make_estimator`'s.
+   comes from them exactly as a replay computes it (:func:`~fg_motioncomm.estimators.factory.start_belief`
+   under the decoder spec's start, i.e. Sec. IV's initialisation), and the estimator is the spec's
+   (:func:`~fg_motioncomm.estimators.factory.make_estimator`).
    Both happen inside a :class:`~fg_motioncomm.running.receiver.Receiver` (the online API a robot
    uses), fed the world's views.
 2. Each step the policy plans on the estimator's current belief (a Gaussian mixture; for a
@@ -12,8 +13,8 @@ One episode (Sec. VI-A):
    ``z`` or ``None``, the estimator takes ``(u, z)``.
 
 The run is recorded as an ``fgmc-episode/1`` log with ``prior = None``, the initialisation
-observations, every ``(u, z)`` and the truth, so ``fgmc replay`` with the same estimator
-reproduces the run's beliefs exactly.
+observations, every ``(u, z)``, the truth, the decoder spec (``decoder``) and the planner's
+settings (``planner``), so a plain ``fgmc replay`` reproduces the run's beliefs exactly.
 
 Random streams (no global RNG): the episode seed is a :class:`numpy.random.SeedSequence`;
 child ``(0,)`` drives the world (``(0, 0)`` its reset, ``(0, k + 1)`` step ``k``) and child
@@ -34,21 +35,18 @@ import numpy as np
 
 from fg_motioncomm.belief import GaussianMixtureBelief
 from fg_motioncomm.errors import InputError
-from fg_motioncomm.estimators.mixture import MixtureSettings
+from fg_motioncomm.estimators.decoder import DEFAULT_DECODER, DecoderSpec, resolve_decoder
 from fg_motioncomm.formats.codebook import Codebook
 from fg_motioncomm.formats.episode import EpisodeLog
 from fg_motioncomm.geometry import Array
-from fg_motioncomm.metrics import DECISION_THRESHOLD, Decision
+from fg_motioncomm.metrics import Decision
 from fg_motioncomm.models.camera import Camera
 from fg_motioncomm.planners.base import PlanInfo, Policy
-from fg_motioncomm.running.receiver import Receiver, make_receiver_policy
-from fg_motioncomm.running.replay import DEFAULT_ESTIMATOR
-from fg_motioncomm.running.verdict import Verdict, check_threshold, episode_verdict
+from fg_motioncomm.running.receiver import Receiver, make_receiver_policy, planner_record
+from fg_motioncomm.running.verdict import Verdict, episode_verdict
 from fg_motioncomm.running.world import World, make_world
-from fg_motioncomm.scenario import DEFAULT_INIT_MODES, DEFAULT_INIT_SPLIT
 
 if TYPE_CHECKING:
-    from fg_motioncomm.estimators.isam2 import ISAM2Settings
     from fg_motioncomm.planners import DPWParams
 
 
@@ -134,6 +132,8 @@ class ClosedLoopResult:
         Decoded or undecided, from the final belief (:mod:`~fg_motioncomm.running.verdict`).
     restarts : tuple of (step, hypothesis, message)
         Graphs the estimator restarted after a numerical failure (iSAM2 only).
+    decoder : DecoderSpec
+        The spec it decoded with (recorded in the log's ``decoder``).
     """
 
     log: EpisodeLog
@@ -143,6 +143,7 @@ class ClosedLoopResult:
     steps: list[StepRecord]
     verdict: Verdict
     restarts: tuple[tuple[int, int, str], ...] = ()
+    decoder: DecoderSpec = DEFAULT_DECODER
 
     @property
     def decision(self) -> Decision | None:
@@ -165,21 +166,16 @@ def run_closed_loop(
     world: World,
     policy: Policy | str,
     *,
+    decoder: DecoderSpec | str | None = None,
+    estimator: str | None = None,
     steps: int = 30,
-    estimator: str = DEFAULT_ESTIMATOR,
     seed: int | np.random.SeedSequence = 0,
     Q: Array | None = None,
     R: Array | None = None,
     true_class: str | None = None,
+    params: DPWParams | None = None,
     on_init: Callable[[GaussianMixtureBelief], None] | None = None,
     on_step: Callable[[StepRecord], None] | None = None,
-    isam2_settings: ISAM2Settings | None = None,
-    threshold: float = DECISION_THRESHOLD,
-    init_modes: int = DEFAULT_INIT_MODES,
-    init_split: int = DEFAULT_INIT_SPLIT,
-    init_tilt_std: float | None = None,
-    mixture: MixtureSettings | None = None,
-    params: DPWParams | None = None,
 ) -> ClosedLoopResult:
     """Run one closed-loop episode and record it.
 
@@ -194,11 +190,13 @@ def run_closed_loop(
         ``plan(belief, rng) -> (u, info)``, or a policy name (``"mcts"``, ``"greedy"``, ``"random"``,
         ``"stay"``) planning on a belief MDP over the EKF with the world's camera and declared
         ``Q``, ``R`` (:func:`~fg_motioncomm.running.receiver.make_receiver_policy`).
+    decoder : DecoderSpec or str, optional
+        How the receiver decodes (a spec, a preset name or a file; default the ``default``
+        preset); recorded in the log.
+    estimator : {"isam2", "ekf"}, optional
+        Overrides the decoder's estimator.
     steps : int
         Steps after initialisation (30 = 6 executions for n = 5).
-    estimator : str
-        Any name :func:`~fg_motioncomm.running.replay.make_estimator` accepts (default
-        :data:`~fg_motioncomm.running.replay.DEFAULT_ESTIMATOR`).
     seed : int or SeedSequence
         Episode seed; see the module docstring for the streams derived from it.
     Q, R : ndarray, optional
@@ -206,26 +204,12 @@ def run_closed_loop(
         written into the log.
     true_class : str, optional
         The class the world's sender flies, recorded as ``truth.class``.
+    params : DPWParams, optional
+        MCTS settings when ``policy`` is ``"mcts"`` (default: the paper's).
     on_init : callable, optional
         Called with the initialised belief (k = 0) before the first step (progress output).
     on_step : callable, optional
         Called with each :class:`StepRecord` as soon as the step is done (progress output).
-    isam2_settings : ISAM2Settings, optional
-        Settings of the ``"isam2"`` estimator (default ``ISAM2Settings()``).
-    threshold : float
-        Decision threshold of the verdict, in ``(0, 1)`` (default 0.95).
-
-    init_modes, init_split : int
-        Most components per class of the initialisation (1: the paper's prior, one Gaussian per
-        class), and how often each is split along its most informative direction (0: never); see
-        :func:`~fg_motioncomm.running.replay.initial_belief`.
-    init_tilt_std : float, optional
-        Roll and pitch standard deviation (rad) of the receiver at the start: the prior is
-        conditioned on a level receiver (``None``: not at all); see ``initial_belief``.
-    mixture : MixtureSettings, optional
-        Component management after every step (:class:`~fg_motioncomm.running.receiver.Receiver`).
-    params : DPWParams, optional
-        MCTS settings when ``policy`` is ``"mcts"`` (default: the paper's).
 
     Returns
     -------
@@ -234,21 +218,19 @@ def run_closed_loop(
     Raises
     ------
     InputError
-        ``steps < 1``, a bad threshold, an unknown estimator, or an initialisation that cannot be done.
+        ``steps < 1``, an unknown decoder or estimator, or an initialisation that cannot be done.
     """
     if steps < 1:
         raise InputError(f"steps: must be at least 1, got {steps}")
-    threshold = check_threshold(threshold)
+    spec = resolve_decoder(decoder).with_estimator(estimator)
     Q = np.asarray(world.Q if Q is None else Q, dtype=float)
     R = np.asarray(world.R if R is None else R, dtype=float)
     if isinstance(policy, str):
-        policy = make_receiver_policy(policy, codebook, world.camera, world.Q, world.R, params)
+        policy = make_receiver_policy(policy, codebook, world.camera, world.Q, world.R, params, decoder=spec)
     init_obs = world.reset(np.random.default_rng(seed_sequence(seed, 0, 0)))
     receiver = Receiver(
-        codebook, world.camera, Q=Q, R=R, estimator=estimator, policy=policy,
-        rng=np.random.default_rng(seed_sequence(seed, 1)), isam2_settings=isam2_settings, threshold=threshold,
-        init_modes=init_modes, init_split=init_split, init_tilt_std=init_tilt_std, mixture=mixture,
-        Q_hold=getattr(world, "Q_hold", None),
+        codebook, world.camera, rng=np.random.default_rng(seed_sequence(seed, 1)), decoder=spec, Q=Q, R=R,
+        policy=policy, Q_hold=getattr(world, "Q_hold", None),
     )  # fmt: skip
     for z in init_obs:
         receiver.observe_stationary(z)
@@ -275,11 +257,13 @@ def run_closed_loop(
         observations=tuple(r.z for r in records),
         truth_class=true_class,
         truth_states=np.array(states) if true_class is not None else None,
+        decoder=spec.to_dict(),
+        planner=planner_record(policy),
     )
     restarts = receiver.restarts
     weights = np.array([b.weights for b in beliefs])
-    verdict = episode_verdict(log, weights, beliefs[0], beliefs[-1], restarts, threshold)
-    return ClosedLoopResult(log, policy.name, receiver.estimator, beliefs, records, verdict, restarts)
+    verdict = episode_verdict(log, weights, beliefs[0], beliefs[-1], restarts, spec.threshold)
+    return ClosedLoopResult(log, policy.name, receiver.estimator, beliefs, records, verdict, restarts, spec)
 
 
 def run_episode(
@@ -288,21 +272,16 @@ def run_episode(
     *,
     world: str = "model",
     policy: str = "mcts",
-    estimator: str = DEFAULT_ESTIMATOR,
+    decoder: DecoderSpec | str | None = None,
+    estimator: str | None = None,
     steps: int = 30,
     seed: int | np.random.SeedSequence = 0,
     params: DPWParams | None = None,
-    isam2_settings: ISAM2Settings | None = None,
+    camera: Camera | None = None,
     on_init: Callable[[GaussianMixtureBelief], None] | None = None,
     on_step: Callable[[StepRecord], None] | None = None,
-    threshold: float = DECISION_THRESHOLD,
-    init_modes: int = DEFAULT_INIT_MODES,
-    init_split: int = DEFAULT_INIT_SPLIT,
-    init_tilt_std: float | None = None,
-    mixture: MixtureSettings | None = None,
-    camera: Camera | None = None,
 ) -> ClosedLoopResult:
-    """One closed-loop episode, assembled from names: world, policy, estimator (the one wiring).
+    """One closed-loop episode, assembled from names: world, policy, decoder (the one wiring).
 
     The world is :func:`~fg_motioncomm.running.world.make_world`'s; the policy plans on a
     belief MDP over a :class:`~fg_motioncomm.estimators.ekf.MultiHypothesisEKF` with the world's
@@ -319,19 +298,21 @@ def run_episode(
         The class the world's sender flies; must be in the codebook.
     world : {"model", "physics"}
     policy : {"mcts", "greedy", "random", "stay"}
-    estimator : {"isam2", "ekf"}
-        Default :data:`~fg_motioncomm.running.replay.DEFAULT_ESTIMATOR`.
+    decoder : DecoderSpec or str, optional
+        A spec, a preset name or a file (default the ``default`` preset).
+    estimator : {"isam2", "ekf"}, optional
+        Overrides the decoder's estimator.
     steps : int
         Steps after initialisation (``>= 1``).
     seed : int or SeedSequence
         Episode seed (streams as in :func:`run_closed_loop`).
     params : DPWParams, optional
         MCTS settings (default ``DPWParams()``, the paper's).
-    isam2_settings, on_init, on_step, threshold, init_modes, init_split, init_tilt_std, mixture
-        As for :func:`run_closed_loop`, which runs the episode and whose result is returned.
     camera : Camera, optional
         The receiver's camera (default: the paper's); the world simulates it as an ideal
         pinhole (``docs/real-robot.md``).
+    on_init, on_step
+        As for :func:`run_closed_loop`, which runs the episode and whose result is returned.
 
     Raises
     ------
@@ -342,7 +323,6 @@ def run_episode(
     m = codebook.index(true_class)
     w = make_world(world, codebook, m, camera=camera)
     return run_closed_loop(
-        codebook, w, policy, steps=steps, estimator=estimator, seed=seed, true_class=true_class,
-        on_init=on_init, on_step=on_step, isam2_settings=isam2_settings, threshold=threshold, init_modes=init_modes,
-        init_split=init_split, init_tilt_std=init_tilt_std, mixture=mixture, params=params,
+        codebook, w, policy, decoder=decoder, estimator=estimator, steps=steps, seed=seed, true_class=true_class,
+        params=params, on_init=on_init, on_step=on_step,
     )  # fmt: skip

@@ -25,7 +25,7 @@ from fg_motioncomm.metrics import pose_error_series
 from fg_motioncomm.running.replay import ReplayResult, replay
 
 if TYPE_CHECKING:
-    from fg_motioncomm.estimators.isam2 import ISAM2Settings
+    from fg_motioncomm.estimators.decoder import DecoderSpec
     from fg_motioncomm.running.reference import ReferencePosterior
 
 
@@ -72,7 +72,7 @@ def compare_log(
     log: EpisodeLog | str | os.PathLike[str],
     estimators: Sequence[str],
     name: str | None = None,
-    isam2_settings: ISAM2Settings | None = None,
+    decoder: DecoderSpec | str | None = None,
     on_step: Callable[[GaussianMixtureBelief], None] | None = None,
     reference: ReferencePosterior | None = None,
 ) -> LogComparison:
@@ -85,8 +85,9 @@ def compare_log(
         Estimator names, e.g. ``("ekf", "isam2")``; the first is the reference.
     name : str, optional
         Label of the log in the result (default: its path).
-    isam2_settings : ISAM2Settings, optional
-        Settings of the ``"isam2"`` estimator (default ``ISAM2Settings()``).
+    decoder : DecoderSpec or str, optional
+        The decoder every estimator runs under (default: the spec the log records, else the
+        ``default`` preset), as :func:`~.replay.replay` takes it.
     on_step : callable, optional
         Called with every belief of every replay (progress output), as :func:`~.replay.replay` does.
     reference : ReferencePosterior, optional
@@ -96,7 +97,7 @@ def compare_log(
     label = name if name is not None else (str(log) if not isinstance(log, EpisodeLog) else "log")
     if not isinstance(log, EpisodeLog):
         log = load_episode(log)
-    results: dict[str, ReplayResult] = {e: replay(log, e, isam2_settings, on_step=on_step) for e in estimators}
+    results: dict[str, ReplayResult] = {e: replay(log, e, decoder=decoder, on_step=on_step) for e in estimators}
     ref = results[estimators[0]]
     W_ref = np.array([b.weights for b in ref.beliefs])
     map_ref = np.array([b.map_index for b in ref.beliefs])

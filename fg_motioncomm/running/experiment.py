@@ -29,7 +29,10 @@ from typing import Any
 
 import numpy as np
 
+from fg_motioncomm import __version__
 from fg_motioncomm.errors import InputError, first_line
+from fg_motioncomm.estimators.decoder import DEFAULT_DECODER, DecoderSpec, decoder_from_dict
+from fg_motioncomm.estimators.settings import StartSettings
 from fg_motioncomm.formats.codebook import BUILTINS, Codebook, codebook_from_dict
 from fg_motioncomm.formats.jsonio import write_json_atomic
 from fg_motioncomm.formats.results import (
@@ -43,15 +46,20 @@ from fg_motioncomm.formats.results import (
     result_key,
     write_config,
 )
-from fg_motioncomm.scenario import (
-    DEFAULT_INIT_MODES,
-    DEFAULT_INIT_SPLIT,
-    MESSAGE_HOLD,
-    PAPER_START,
-)
+from fg_motioncomm.scenario import MESSAGE_HOLD, PAPER_START
 
 #: Seconds to wait for a Dask scheduler to answer.
 DASK_CONNECT_TIMEOUT_S = 20.0
+
+
+def stored_decoder(d: dict[str, Any]) -> DecoderSpec:
+    """The decoder of a stored ``experiment.json``: its ``decoder``, or, in a folder from before
+    decoder specs, the ``default`` preset with the start its ``init_modes``/``init_split`` keys give
+    (``scenario.PAPER_START`` without them)."""
+    if "decoder" in d:
+        return decoder_from_dict(d["decoder"], "experiment.json: decoder")
+    modes, split = int(d.get("init_modes", PAPER_START[0])), int(d.get("init_split", PAPER_START[1]))
+    return DEFAULT_DECODER.replace(start=StartSettings(modes=modes, split=split))
 
 
 @dataclass(frozen=True)
@@ -91,11 +99,10 @@ class ExperimentConfig:
         (:class:`~fg_motioncomm.running.message.MessageReceiver` ``hold_action``); default
         ``scenario.MESSAGE_HOLD_ACTION`` for a message run with a search (mcts, greedy) among the
         policies and without ``hold``; stored only when true.
-    init_modes, init_split : int, optional
-        Components per class of every arm's start and how often each is split
-        (:func:`~fg_motioncomm.running.replay.initial_belief`; default
-        ``scenario.DEFAULT_INIT_MODES`` and ``DEFAULT_INIT_SPLIT``, message runs too; a stored
-        ``experiment.json`` without them was made with the paper's prior, ``scenario.PAPER_START``).
+    decoder : DecoderSpec
+        How every arm decodes, single-class and message runs alike (default the ``default``
+        preset); each arm decodes with it under its own estimator (``estimators``), and every
+        result row records the spec it decoded with.
     """
 
     codebook: Codebook
@@ -109,17 +116,13 @@ class ExperimentConfig:
     codebook_spec: str = ""
     message_length: int | None = None
     executions_per_symbol: int = 1
-    init_modes: int | None = None
-    init_split: int | None = None
+    decoder: DecoderSpec = DEFAULT_DECODER
     hold: bool | None = None
     hold_action: bool | None = None
 
     def __post_init__(self) -> None:
-        start = (DEFAULT_INIT_MODES, DEFAULT_INIT_SPLIT)
-        if self.init_modes is None:
-            object.__setattr__(self, "init_modes", start[0])
-        if self.init_split is None:
-            object.__setattr__(self, "init_split", start[1])
+        if not isinstance(self.decoder, DecoderSpec):
+            raise InputError(f"decoder: expected a DecoderSpec, got {self.decoder!r}")
         if self.hold is None:  # the default for a message run; a single-class run has nothing to hold
             object.__setattr__(self, "hold", MESSAGE_HOLD and self.message_length is not None)
         if self.hold_action is None:  # a message run's default: its searches may hold, unless it holds throughout
@@ -127,10 +130,6 @@ class ExperimentConfig:
 
             default = self.message_length is not None and default_hold_action(bool(self.hold), self.policies)
             object.__setattr__(self, "hold_action", default)
-        if int(self.init_modes) < 1 or not 0 <= int(self.init_split) <= 3:
-            raise InputError(
-                f"init_modes, init_split: expected >= 1 and 0..3, got {self.init_modes}, {self.init_split}"
-            )
         if self.message_length is not None:
             L, R = int(self.message_length), int(self.executions_per_symbol)
             if L < 1:
@@ -161,11 +160,8 @@ class ExperimentConfig:
             "steps": self.steps,
             "seed": self.seed,
             "iterations": self.iterations,
-            **(
-                {}
-                if (self.init_modes, self.init_split) == PAPER_START
-                else {"init_modes": self.init_modes, "init_split": self.init_split}
-            ),
+            "decoder": self.decoder.to_dict(),
+            "version": __version__,
             **(
                 {}
                 if self.message_length is None
@@ -193,8 +189,7 @@ class ExperimentConfig:
             codebook_spec=str(d.get("codebook_spec", "")),
             message_length=d.get("message_length"),
             executions_per_symbol=int(d.get("executions_per_symbol", 1)),
-            init_modes=int(d.get("init_modes", PAPER_START[0])),
-            init_split=int(d.get("init_split", PAPER_START[1])),
+            decoder=stored_decoder(d),
             hold=bool(d.get("hold", False)),
             hold_action=bool(d.get("hold_action", False)),
         )
@@ -210,7 +205,7 @@ class ExperimentConfig:
         """
         from fg_motioncomm.running.message import SEARCHES
 
-        extra = (*self._message, self.init_modes, self.init_split)
+        extra = self._message
         return [
             ArmJob(
                 self.codebook,
@@ -222,6 +217,7 @@ class ExperimentConfig:
                 self.seed,
                 self.iterations,
                 *extra,
+                decoder=self.decoder.with_estimator(est),
                 hold=self.hold,
                 hold_action=self.hold_action and p in SEARCHES,  # random and stay only move
             )
@@ -246,8 +242,7 @@ class ArmJob:
     iterations: int | None = None
     message_length: int | None = None
     executions_per_symbol: int = 1
-    init_modes: int = DEFAULT_INIT_MODES
-    init_split: int = DEFAULT_INIT_SPLIT
+    decoder: DecoderSpec = DEFAULT_DECODER
     hold: bool = False
     hold_action: bool = False
 
@@ -323,6 +318,7 @@ def run_arm_episode(job: ArmJob) -> dict[str, Any]:
         "steps": job.steps,
         "iterations": search_iterations(job),
         "class": cb.class_names[m],
+        "decoder": job.decoder.to_dict(),
     }
     message = job.message
     if message is not None:  # also on a failed start: the channel counts its message as sent and erased
@@ -334,15 +330,14 @@ def run_arm_episode(job: ArmJob) -> dict[str, Any]:
     try:
         if message is None:
             res = run_episode(
-                cb, cb.class_names[m], world=job.world, policy=job.policy, estimator=job.estimator, steps=job.steps,
-                seed=seed_sequence(job.seed, job.episode), params=params, init_modes=job.init_modes,
-                init_split=job.init_split,
+                cb, cb.class_names[m], world=job.world, policy=job.policy, decoder=job.decoder, steps=job.steps,
+                seed=seed_sequence(job.seed, job.episode), params=params,
             )  # fmt: skip
         else:
             from fg_motioncomm.running.message import message_episode
 
             res = message_episode(
-                cb, message, world=job.world, policy=job.policy, estimator=job.estimator,
+                cb, message, world=job.world, policy=job.policy, decoder=job.decoder,
                 executions_per_symbol=job.executions_per_symbol, seed=seed_sequence(job.seed, job.episode),
                 params=params, hold=job.hold, hold_action=job.hold_action,
             )  # fmt: skip

@@ -52,21 +52,21 @@ from numpy.typing import ArrayLike
 
 from fg_motioncomm.belief import GaussianMixtureBelief, normalize_log_weights
 from fg_motioncomm.errors import InputError
-from fg_motioncomm.estimators import DEFAULT_ESTIMATOR
+from fg_motioncomm.estimators.decoder import DEFAULT_DECODER, DecoderSpec, resolve_decoder
+from fg_motioncomm.estimators.settings import MessageSettings
 from fg_motioncomm.formats.codebook import Codebook
 from fg_motioncomm.formats.episode import EpisodeLog, Schedule
 from fg_motioncomm.formats.jsonio import join_list, short_repr
 from fg_motioncomm.formats.text_code import data_digits, text_from_bytes
 from fg_motioncomm.geometry import Array
-from fg_motioncomm.metrics import DECISION_THRESHOLD, Decision
+from fg_motioncomm.metrics import Decision
 from fg_motioncomm.models.camera import Camera
 from fg_motioncomm.planners.base import PlanInfo, Policy
-from fg_motioncomm.running.receiver import Receiver, hold_noise, make_receiver_policy
-from fg_motioncomm.running.verdict import check_threshold
+from fg_motioncomm.randomness import require_rng
+from fg_motioncomm.running.receiver import Receiver, hold_noise, make_receiver_policy, planner_record
 from fg_motioncomm.scenario import MESSAGE_HOLD, MESSAGE_HOLD_ACTION
 
 if TYPE_CHECKING:
-    from fg_motioncomm.estimators.isam2 import ISAM2Settings
     from fg_motioncomm.planners import DPWParams
     from fg_motioncomm.running.closed_loop import StepRecord
     from fg_motioncomm.running.world import World
@@ -75,8 +75,8 @@ if TYPE_CHECKING:
 MERGE_GATE = 21.67
 #: Modes lighter than this (after normalisation) are dropped at a symbol boundary.
 DROP_WEIGHT = 1e-3
-#: Default most pose modes kept across a symbol boundary.
-MAX_MODES = 2
+#: Default most pose modes kept across a symbol boundary (the ``default`` decoder's ``message.max_modes``).
+MAX_MODES = MessageSettings().max_modes
 #: Most pose modes carried across a boundary while erased symbols are open to later evidence
 #: (:func:`lookback_prior`).
 LOOKBACK_MAX_MODES = 6
@@ -434,25 +434,28 @@ class MessageReceiver:
     ----------
     codebook : Codebook
     camera : Camera
+    rng : numpy.random.Generator or int
+        The policy's random stream (required; one stream serves every symbol).
+    decoder : DecoderSpec or str, optional
+        How every symbol is decoded (default the ``default`` preset): its ``threshold`` is the
+        per-symbol decision threshold (module docstring), ``message.max_modes`` the most pose
+        modes carried across a boundary (:func:`next_symbol_prior`), and ``message.lookback``
+        whether an erased symbol stays open to the evidence of the symbols after it
+        (:func:`lookback_prior`; it is then decided, late, when its class probability given all
+        views so far exceeds the threshold, and its decision's ``step`` exceeds its ``steps``).
+    estimator : {"isam2", "ekf"}, optional
+        Overrides the decoder's estimator.
     executions_per_symbol : int
         ``R``: executions per symbol (``S = R n`` steps).
     symbols : int, optional
         ``L``, the message length the receiver was told; after ``L`` symbols :meth:`step` is
         refused. ``None``: symbols go on until the caller stops.
-    max_modes : int
-        Most pose modes carried across a boundary (:func:`next_symbol_prior`).
     policy : str or Policy or None
-        As for :class:`Receiver`; one policy (and one random stream ``rng``) serves every symbol.
-    rng : numpy.random.Generator or int or None
-    threshold : float
-        Per-symbol decision threshold (module docstring).
+        As for :class:`Receiver`; one policy serves every symbol.
+    params : DPWParams, optional
+        MCTS settings of a policy given by name.
     prior : GaussianMixtureBelief, optional
         Start the first symbol from this belief instead of the stationary execution.
-    lookback : bool
-        ``True`` (default): an erased symbol stays open to the evidence of the symbols after it
-        (:func:`lookback_prior`); it is decided, late, when its class probability given all views
-        so far exceeds the threshold (its decision's ``step`` then exceeds its ``steps``).
-        ``False``: an erasure is final at the symbol's end (:func:`next_symbol_prior`).
     hold : bool
         ``True``: after the stationary execution the receiver holds still through the whole
         message, where the stationary execution saw the sender (:meth:`plan` returns no control
@@ -468,9 +471,8 @@ class MessageReceiver:
         the next symbol pays for. A step whose plan says ``hold`` is predicted with the hold's
         noise. ``None`` (default): :func:`default_hold_action` (on for ``"mcts"`` and
         ``"greedy"`` unless ``hold``; off for a policy object).
-    **receiver_options
-        ``Q``, ``R``, ``estimator``, ``params``, ``isam2_settings``, ``init_modes``, ``init_split``,
-        ``init_tilt_std`` of :class:`Receiver`.
+    Q, R, Q_hold : array-like, optional
+        The noise model, as for :class:`Receiver`.
 
     Examples
     --------
@@ -486,21 +488,22 @@ class MessageReceiver:
         codebook: Codebook,
         camera: Camera,
         *,
+        rng: np.random.Generator | int,
+        decoder: DecoderSpec | str | None = None,
+        estimator: str | None = None,
         executions_per_symbol: int = 1,
         symbols: int | None = None,
-        max_modes: int = MAX_MODES,
         policy: str | Policy | None = "mcts",
         params: DPWParams | None = None,
-        rng: np.random.Generator | int | None = None,
-        threshold: float = DECISION_THRESHOLD,
         prior: GaussianMixtureBelief | None = None,
-        lookback: bool = True,
         hold: bool = MESSAGE_HOLD,
         hold_action: bool | None = None,
-        **receiver_options: object,
+        Q: ArrayLike | None = None,
+        R: ArrayLike | None = None,
+        Q_hold: ArrayLike | None = None,
     ) -> None:
         self.codebook = codebook
-        self.lookback = bool(lookback)
+        self.decoder = resolve_decoder(decoder).with_estimator(estimator)
         self.hold = bool(hold)
         if hold_action is None:
             hold_action = default_hold_action(self.hold, (policy,))
@@ -511,19 +514,15 @@ class MessageReceiver:
         if symbols is not None and (isinstance(symbols, bool) or int(symbols) < 1):
             raise InputError(f"symbols: must be a positive integer, got {short_repr(symbols)}")
         self.n_symbols = None if symbols is None else int(symbols)
-        if int(max_modes) < 1:
-            raise InputError(f"max_modes: must be at least 1, got {max_modes}")
-        self.max_modes = int(max_modes)
-        self.threshold = check_threshold(threshold)
         self.steps_per_symbol = self.executions_per_symbol * codebook.n
-        self.rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
-        self._options = dict(receiver_options)
-        self._rx = Receiver(
-            codebook, camera, policy=None, rng=self.rng, threshold=self.threshold, prior=prior, **self._options
-        )  # type: ignore[arg-type]
+        self.rng = require_rng(rng)
+        self._options = {"Q": Q, "R": R, "Q_hold": Q_hold, "decoder": self.decoder}
+        self._rx = Receiver(codebook, camera, policy=None, rng=self.rng, prior=prior, **self._options)  # type: ignore[arg-type]
         if isinstance(policy, str):
             held = hold_noise(self._rx.Q_hold) if self.hold_action else None
-            policy = make_receiver_policy(policy, codebook, camera, self._rx.Q, self._rx.R, params, held)
+            policy = make_receiver_policy(
+                policy, codebook, camera, self._rx.Q, self._rx.R, params, held, decoder=self.decoder
+            )
         self.policy: Policy | None = policy
         self._rx.policy = policy
         self._first = self._rx
@@ -665,12 +664,26 @@ class MessageReceiver:
         else:
             prior = next_symbol_prior(b, waypoints, self.max_modes)
         self._rx = Receiver(
-            self.codebook, self.camera, policy=self.policy, rng=self.rng, threshold=self.threshold, prior=prior,
-            **self._options,
-        )  # type: ignore[arg-type]  # fmt: skip
+            self.codebook, self.camera, policy=self.policy, rng=self.rng, prior=prior, **self._options
+        )  # type: ignore[arg-type]
         self._prev = rx
 
     # ------------------------------------------------------------------ reading
+
+    @property
+    def threshold(self) -> float:
+        """The per-symbol decision threshold (the spec's)."""
+        return self.decoder.threshold
+
+    @property
+    def max_modes(self) -> int:
+        """Most pose modes carried across a boundary (the spec's ``message.max_modes``)."""
+        return int(self.decoder.message.max_modes)
+
+    @property
+    def lookback(self) -> bool:
+        """Whether erased symbols stay open to later evidence (the spec's ``message.lookback``)."""
+        return bool(self.decoder.message.lookback)
 
     @property
     def done(self) -> bool:
@@ -776,6 +789,8 @@ class MessageResult:
         ``k`` is the global step.
     policy, estimator : str
     restarts : tuple of (step, hypothesis, message)
+    decoder : DecoderSpec
+        The spec it decoded with (recorded in the log's ``decoder``).
     """
 
     log: EpisodeLog
@@ -786,6 +801,7 @@ class MessageResult:
     policy: str
     estimator: str
     restarts: tuple[tuple[int, int, str], ...] = ()
+    decoder: DecoderSpec = DEFAULT_DECODER
 
     @property
     def decoded(self) -> list[int | None]:
@@ -814,16 +830,13 @@ def run_message(
     policy: Policy | str,
     message: Sequence[int],
     *,
+    decoder: DecoderSpec | str | None = None,
+    estimator: str | None = None,
     executions_per_symbol: int = 1,
-    estimator: str = DEFAULT_ESTIMATOR,
     seed: int | np.random.SeedSequence = 0,
     Q: Array | None = None,
     R: Array | None = None,
-    max_modes: int = MAX_MODES,
-    threshold: float = DECISION_THRESHOLD,
-    isam2_settings: ISAM2Settings | None = None,
     params: DPWParams | None = None,
-    lookback: bool = True,
     hold: bool = MESSAGE_HOLD,
     hold_action: bool | None = None,
     on_init: Callable[[GaussianMixtureBelief], None] | None = None,
@@ -845,14 +858,14 @@ def run_message(
     policy : Policy or str
     message : sequence of int
         Class index per symbol.
+    decoder : DecoderSpec or str, optional
+        How every symbol is decoded (:class:`MessageReceiver`); recorded in the log.
+    estimator : {"isam2", "ekf"}, optional
+        Overrides the decoder's estimator.
     executions_per_symbol : int
         ``R``.
-    estimator, seed, Q, R, threshold, isam2_settings, params, on_init, on_step
+    seed, Q, R, params, on_init, on_step
         As for ``run_closed_loop``.
-    max_modes : int
-        Pose modes carried across a boundary.
-    lookback : bool
-        Erased symbols stay open to later evidence (:class:`MessageReceiver`).
     hold : bool
         The receiver holds still through the whole message (:class:`MessageReceiver`; the
         world's ``hold``); recorded as ``schedule.hold``.
@@ -871,7 +884,7 @@ def run_message(
     Raises
     ------
     InputError
-        An empty message, a class index outside the codebook, a bad ``R`` or threshold.
+        An empty message, a class index outside the codebook, a bad ``R``, decoder or estimator.
     """
     from fg_motioncomm.running.closed_loop import StepRecord, episode_header, seed_sequence
 
@@ -884,14 +897,17 @@ def run_message(
     Q_hold = getattr(world, "Q_hold", None)
     if hold_action is None:
         hold_action = default_hold_action(hold, (policy,))
+    spec = resolve_decoder(decoder).with_estimator(estimator)
     if isinstance(policy, str):
         held_noise = hold_noise(Q_hold) if hold_action and not hold else None
-        policy = make_receiver_policy(policy, codebook, world.camera, world.Q, world.R, params, held_noise)
+        policy = make_receiver_policy(
+            policy, codebook, world.camera, world.Q, world.R, params, held_noise, decoder=spec
+        )
     init_obs = world.reset(np.random.default_rng(seed_sequence(seed, 0, 0)))
     rx = MessageReceiver(
-        codebook, world.camera, executions_per_symbol=R_exec, symbols=len(msg), max_modes=max_modes, policy=policy,
-        rng=np.random.default_rng(seed_sequence(seed, 1)), threshold=threshold, Q=Q, R=R, estimator=estimator,
-        isam2_settings=isam2_settings, Q_hold=Q_hold, lookback=lookback, hold=hold, hold_action=hold_action,
+        codebook, world.camera, rng=np.random.default_rng(seed_sequence(seed, 1)), decoder=spec,
+        executions_per_symbol=R_exec, symbols=len(msg), policy=policy, Q=Q, R=R, Q_hold=Q_hold, hold=hold,
+        hold_action=hold_action,
     )  # fmt: skip
     for z in init_obs:
         rx.observe_stationary(z)
@@ -932,8 +948,10 @@ def run_message(
         truth_states=np.array(states),
         schedule=Schedule(R_exec, len(msg), hold=bool(hold), held=() if hold else held_steps),
         truth_message=tuple(names[c] for c in msg),
+        decoder=spec.to_dict(),
+        planner=planner_record(policy, rx.hold_action, rx.hold),
     )
-    return MessageResult(log, msg, list(rx.symbols), beliefs, records, policy.name, rx.estimator, rx.restarts)
+    return MessageResult(log, msg, list(rx.symbols), beliefs, records, policy.name, rx.estimator, rx.restarts, spec)
 
 
 def message_episode(
@@ -942,7 +960,8 @@ def message_episode(
     *,
     world: str = "model",
     policy: str = "mcts",
-    estimator: str = DEFAULT_ESTIMATOR,
+    decoder: DecoderSpec | str | None = None,
+    estimator: str | None = None,
     executions_per_symbol: int = 1,
     seed: int | np.random.SeedSequence = 0,
     camera: Camera | None = None,
@@ -957,13 +976,14 @@ def message_episode(
         Class index per symbol.
     world : {"model", "physics"}
     policy : {"mcts", "greedy", "random", "stay"}
-    estimator : {"isam2", "ekf"}
+    decoder : DecoderSpec or str, optional
+    estimator : {"isam2", "ekf"}, optional
     executions_per_symbol : int
     seed : int or SeedSequence
     camera : Camera, optional
     **options
-        ``max_modes``, ``threshold``, ``isam2_settings``, ``params``, ``lookback``, ``on_init``,
-        ``on_step``, ``on_symbol`` of :func:`run_message`.
+        ``params``, ``hold``, ``hold_action``, ``on_init``, ``on_step``, ``on_symbol`` of
+        :func:`run_message`.
 
     Raises
     ------
@@ -978,8 +998,9 @@ def message_episode(
     R_exec = check_executions_per_symbol(executions_per_symbol)
     w = make_world(world, codebook, msg[0], camera=camera, message=msg, steps_per_symbol=R_exec * codebook.n)
     return run_message(
-        codebook, w, policy, msg, executions_per_symbol=R_exec, estimator=estimator, seed=seed, **options
-    )  # type: ignore[arg-type]
+        codebook, w, policy, msg, decoder=decoder, estimator=estimator, executions_per_symbol=R_exec, seed=seed,
+        **options,
+    )  # type: ignore[arg-type]  # fmt: skip
 
 
 # ----------------------------------------------------------------------------- replay
@@ -987,16 +1008,25 @@ def message_episode(
 
 def replay_message(
     log: EpisodeLog,
-    estimator: str = DEFAULT_ESTIMATOR,
-    isam2_settings: ISAM2Settings | None = None,
+    estimator: str | None = None,
     *,
-    threshold: float = DECISION_THRESHOLD,
-    max_modes: int = MAX_MODES,
+    decoder: DecoderSpec | str | None = None,
     prior: GaussianMixtureBelief | None = None,
-    lookback: bool = True,
     on_step: Callable[[GaussianMixtureBelief], None] | None = None,
 ) -> tuple[list[SymbolDecoding], list[GaussianMixtureBelief], list[float], tuple[tuple[int, int, str], ...]]:
     """Decode a message log (one with ``schedule``) symbol by symbol, as the closed loop did.
+
+    Parameters
+    ----------
+    log : EpisodeLog
+    estimator : {"isam2", "ekf"}, optional
+        Overrides the decoder's estimator.
+    decoder : DecoderSpec or str, optional
+        Default: the spec the log records, else the ``default`` preset.
+    prior : GaussianMixtureBelief, optional
+        Start from this belief instead of the decoder's start.
+    on_step : callable, optional
+        Called with every global belief, ``k = 0 .. K``.
 
     Returns
     -------
@@ -1010,13 +1040,15 @@ def replay_message(
     """
     if log.schedule is None:
         raise InputError("schedule: the log is not a message (no schedule)")
-    from fg_motioncomm.running.replay import initial_belief
+    from fg_motioncomm.estimators.decoder import log_decoder
+    from fg_motioncomm.estimators.factory import start_belief
 
-    start = initial_belief(log) if prior is None else prior
+    spec = (resolve_decoder(decoder) if decoder is not None else log_decoder(log) or DEFAULT_DECODER)
+    spec = spec.with_estimator(estimator)
+    start = start_belief(log, spec.start) if prior is None else prior
     rx = MessageReceiver(
-        log.codebook, log.camera, executions_per_symbol=log.schedule.executions_per_symbol,
-        symbols=log.schedule.symbols, max_modes=max_modes, policy=None, threshold=threshold, prior=start, Q=log.Q,
-        R=log.R, estimator=estimator, isam2_settings=isam2_settings, Q_hold=log.Q_hold, lookback=lookback,
+        log.codebook, log.camera, rng=0, decoder=spec, executions_per_symbol=log.schedule.executions_per_symbol,
+        symbols=log.schedule.symbols, policy=None, prior=start, Q=log.Q, R=log.R, Q_hold=log.Q_hold,
         hold=log.schedule.hold,
     )  # fmt: skip
     beliefs = [rx.belief]

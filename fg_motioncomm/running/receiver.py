@@ -22,31 +22,31 @@ robot running one decodes exactly as they do. The receiver knows nothing of ROS 
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from fg_motioncomm.belief import GaussianMixtureBelief
 from fg_motioncomm.errors import InputError
-from fg_motioncomm.estimators import DEFAULT_ESTIMATOR
 from fg_motioncomm.estimators.base import Estimator
-from fg_motioncomm.estimators.mixture import MixtureSettings, manage_mixture
+from fg_motioncomm.estimators.decoder import DEFAULT_DECODER, DecoderSpec, resolve_decoder
+from fg_motioncomm.estimators.factory import make_estimator, start_belief
+from fg_motioncomm.estimators.mixture import manage_mixture
 from fg_motioncomm.formats.codebook import Codebook
 from fg_motioncomm.formats.episode import EpisodeLog, check_hold
 from fg_motioncomm.formats.jsonio import check_spd, finite_array
 from fg_motioncomm.geometry import Array
-from fg_motioncomm.metrics import DECISION_THRESHOLD, Decision
+from fg_motioncomm.metrics import Decision
 from fg_motioncomm.models.camera import Camera
 from fg_motioncomm.planners.base import PlanInfo, Policy
-from fg_motioncomm.running.replay import build_estimator, check_estimator, initial_belief
-from fg_motioncomm.running.verdict import check_threshold
-from fg_motioncomm.scenario import DEFAULT_INIT_MODES, DEFAULT_INIT_SPLIT, paper_Q, paper_R
+from fg_motioncomm.randomness import require_rng
+from fg_motioncomm.scenario import paper_Q, paper_R
 
 if TYPE_CHECKING:
-    from fg_motioncomm.estimators.isam2 import ISAM2Settings
     from fg_motioncomm.planners import DPWParams
 
 
@@ -112,6 +112,8 @@ def make_receiver_policy(
     R: ArrayLike,
     params: DPWParams | None = None,
     hold: ArrayLike | None = None,
+    *,
+    decoder: DecoderSpec | None = None,
 ) -> Policy:
     """The named policy, planning on a belief MDP over the batched EKF with this camera and noise.
 
@@ -128,7 +130,11 @@ def make_receiver_policy(
     from fg_motioncomm.estimators.ekf import MultiHypothesisEKF
     from fg_motioncomm.planners import BeliefMDP, make_policy, with_hold
 
-    ekf = MultiHypothesisEKF(np.asarray(codebook.waypoints), camera=camera, Q=Q, R=R)
+    spec = DEFAULT_DECODER if decoder is None else decoder
+    ekf = MultiHypothesisEKF(
+        np.asarray(codebook.waypoints), camera=camera, Q=Q, R=R, outlier_gate=spec.outlier_gate,
+        innovation_dof=spec.innovation_dof,
+    )  # fmt: skip
     if hold is None:
         mdp = BeliefMDP(ekf)
     else:
@@ -138,6 +144,28 @@ def make_receiver_policy(
         return make_policy(name, mdp, params=params)
     except ValueError as err:
         raise InputError(str(err)) from None
+
+
+def planner_record(policy: Policy, hold_action: bool = False, hold: bool = False) -> dict[str, Any]:
+    """The log's ``planner`` object: the policy's name, its search settings, and how it may hold.
+
+    Parameters
+    ----------
+    policy : Policy
+        Its ``name``, and its ``params`` (``DPWParams``) when it has them.
+    hold_action : bool
+        The search may choose to hold still at any step (message runs).
+    hold : bool
+        The receiver held still through the whole message.
+    """
+    d: dict[str, Any] = {"policy": str(policy.name)}
+    params = getattr(policy, "params", None)
+    if params is not None and dataclasses.is_dataclass(params):
+        d.update(dataclasses.asdict(params))
+    d["hold_action"] = bool(hold_action)
+    if hold:
+        d["hold"] = True
+    return d
 
 
 class Receiver:
@@ -151,35 +179,27 @@ class Receiver:
         The receiver's ideal pinhole camera (intrinsics, image size, mount). Pixels given to
         :meth:`observe_stationary` and :meth:`step` are pixels of this camera: undistort them
         first (:func:`~fg_motioncomm.models.distortion.undistort_pixels`).
+    rng : numpy.random.Generator or int
+        The policy's random stream (a seed is turned into ``default_rng(seed)``): required, so
+        that a seed reproduces a run bit for bit.
+    decoder : DecoderSpec or str, optional
+        How it decodes: a spec, a preset name (``"default"``, ``"paper"``, ``"ekf-twin"``) or a
+        ``fgmc-decoder/1`` file (:func:`~fg_motioncomm.estimators.decoder.resolve_decoder`);
+        default the ``default`` preset.
+    estimator : {"isam2", "ekf"}, optional
+        Overrides the spec's estimator (``None``: the spec's).
     Q : array-like, shape (9, 9), optional
         Process noise on ``s = (omega, t, x)`` (rad^2, m^2); the paper's by default.
     R : array-like, shape (2, 2), optional
         Observation noise (px^2); the paper's ``diag(10, 10)`` by default.
-    estimator : {"isam2", "ekf"}
-        The decoder (default :data:`~fg_motioncomm.estimators.DEFAULT_ESTIMATOR`).
     policy : str or Policy or None
         ``"mcts"`` (default), ``"greedy"``, ``"random"``, ``"stay"``, any object with
         ``plan(belief, rng) -> (u, PlanInfo)``, or ``None`` (then :meth:`plan` is refused: the
         robot chooses its moves itself).
     params : DPWParams, optional
         MCTS settings when ``policy="mcts"`` (default: the paper's).
-    rng : numpy.random.Generator or int or None
-        The policy's random stream (a seed is turned into ``default_rng(seed)``).
-    isam2_settings : ISAM2Settings, optional
-        Settings of the ``"isam2"`` estimator.
-    threshold : float
-        Decision threshold of :attr:`decision`, in ``(0, 1)`` (default 0.95).
-    init_modes, init_split : int
-        Components per class of the initialisation and how often each is split
-        (:func:`~fg_motioncomm.running.replay.initial_belief`; 1 and 0: the paper's prior).
-    init_tilt_std : float, optional
-        Roll and pitch standard deviation (rad) the prior is conditioned on (``None``: not at all).
     prior : GaussianMixtureBelief, optional
         Start from this belief (k = 0) instead of the stationary execution.
-    mixture : MixtureSettings, optional
-        Manage the components after every step (prune, merge, cap, split:
-        :func:`~fg_motioncomm.estimators.mixture.manage_mixture`); ``None`` (default): the
-        components stay those of the prior.
     Q_hold : array-like, shape (2, 6, 6), optional
         The receiver's pose drift per period while it holds during the stationary execution
         (rad^2, m^2), which the initialisation counts (``noise.Q_hold`` of ``fgmc-episode/1``);
@@ -205,19 +225,14 @@ class Receiver:
         codebook: Codebook,
         camera: Camera,
         *,
+        rng: np.random.Generator | int,
+        decoder: DecoderSpec | str | None = None,
+        estimator: str | None = None,
         Q: ArrayLike | None = None,
         R: ArrayLike | None = None,
-        estimator: str = DEFAULT_ESTIMATOR,
         policy: str | Policy | None = "mcts",
         params: DPWParams | None = None,
-        rng: np.random.Generator | int | None = None,
-        isam2_settings: ISAM2Settings | None = None,
-        threshold: float = DECISION_THRESHOLD,
-        init_modes: int = DEFAULT_INIT_MODES,
-        init_split: int = DEFAULT_INIT_SPLIT,
-        init_tilt_std: float | None = None,
         prior: GaussianMixtureBelief | None = None,
-        mixture: MixtureSettings | None = None,
         Q_hold: ArrayLike | None = None,
     ) -> None:
         self.codebook = codebook
@@ -227,17 +242,11 @@ class Receiver:
         check_spd(self.Q, "Q")
         check_spd(self.R, "R")
         self.Q_hold = None if Q_hold is None else check_hold(Q_hold, "Q_hold")
-        self.estimator_name = check_estimator(estimator)
-        self.threshold = check_threshold(threshold)
-        self.isam2_settings = isam2_settings
-        self.init_modes = int(init_modes)
-        self.init_split = int(init_split)
-        self.init_tilt_std = init_tilt_std
-        self.mixture = mixture
+        self.decoder = resolve_decoder(decoder).with_estimator(estimator)
         if isinstance(policy, str):
-            policy = make_receiver_policy(policy, codebook, camera, self.Q, self.R, params)
+            policy = make_receiver_policy(policy, codebook, camera, self.Q, self.R, params, decoder=self.decoder)
         self.policy: Policy | None = policy
-        self.rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
+        self.rng = require_rng(rng)
         self._views: list[Array | None] = []
         self._controls: list[Array] = []
         self._any_hold = False  # a step was held: its log needs the message schedule that says so
@@ -293,7 +302,7 @@ class Receiver:
             observations=(),
         )
         try:
-            prior = initial_belief(header, self.init_modes, self.init_split, self.init_tilt_std)
+            prior = start_belief(header, self.decoder.start)
         except InputError:
             self._views.pop()
             raise
@@ -303,9 +312,7 @@ class Receiver:
     def _start(self, prior: GaussianMixtureBelief, header: EpisodeLog | None) -> None:
         self._header = header
         self._prior = prior
-        self._estimator = build_estimator(
-            self.estimator_name, self.codebook, self.camera, self.Q, self.R, prior, self.isam2_settings
-        )
+        self._estimator = make_estimator(self.decoder, self.codebook, self.camera, self.Q, self.R, prior)
         self._update_decision(prior)
 
     def plan(self) -> Array:
@@ -367,8 +374,9 @@ class Receiver:
             raise InputError(f"u: a held step has no control, got {u_arr.tolist()!r}")
         t0 = time.perf_counter()
         b = est.step(u, z, hold_noise(self.Q_hold)) if hold else est.step(u, z)
-        if self.mixture is not None:
-            managed, origin = manage_mixture(b, np.asarray(self.codebook.waypoints), self.camera, self.R, self.mixture)
+        mixture = self.decoder.mixture
+        if mixture is not None:
+            managed, origin = manage_mixture(b, np.asarray(self.codebook.waypoints), self.camera, self.R, mixture)
             if not np.array_equal(origin, np.arange(b.n_hypotheses)):
                 est.replace_belief(managed, origin)
                 b = managed
@@ -402,6 +410,11 @@ class Receiver:
             self._held = (m, b.k)
 
     # ------------------------------------------------------------------ reading
+
+    @property
+    def threshold(self) -> float:
+        """The decision threshold of :attr:`decision` (the spec's)."""
+        return self.decoder.threshold
 
     @property
     def initialised(self) -> bool:
@@ -499,4 +512,6 @@ class Receiver:
             init_observations=None if h is None else h.init_observations,
             controls=np.array(self._controls) if self._controls else np.zeros((0, 6)),
             observations=tuple(self._observations),
+            decoder=self.decoder.to_dict(),
+            planner=None if self.policy is None else planner_record(self.policy),
         )

@@ -8,31 +8,33 @@ replay decodes exactly as a robot running the receiver would.
 
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from fg_motioncomm.belief import GaussianMixtureBelief
 from fg_motioncomm.errors import InputError
-from fg_motioncomm.estimators import DEFAULT_ESTIMATOR, ESTIMATORS
-from fg_motioncomm.estimators.base import EKFEstimator, Estimator
-from fg_motioncomm.estimators.ekf import MultiHypothesisEKF
-from fg_motioncomm.estimators.init import initialise_belief
-from fg_motioncomm.formats.codebook import Codebook
+from fg_motioncomm.estimators import DEFAULT_ESTIMATOR, ESTIMATORS, factory
+from fg_motioncomm.estimators.base import Estimator
+from fg_motioncomm.estimators.decoder import DEFAULT_DECODER, DecoderSpec, log_decoder, resolve_decoder
+from fg_motioncomm.estimators.settings import StartSettings
 from fg_motioncomm.formats.episode import EpisodeLog, load_episode
-from fg_motioncomm.geometry import Array
-from fg_motioncomm.metrics import DECISION_THRESHOLD, Decision
-from fg_motioncomm.models.camera import Camera
-from fg_motioncomm.running.verdict import Verdict, check_threshold, episode_verdict
+from fg_motioncomm.metrics import Decision
+from fg_motioncomm.running.verdict import Verdict, episode_verdict
 from fg_motioncomm.scenario import DEFAULT_INIT_MODES, DEFAULT_INIT_SPLIT
 
-if TYPE_CHECKING:
-    from fg_motioncomm.estimators.isam2 import ISAM2Settings
-
-__all__ = ["DEFAULT_ESTIMATOR", "ESTIMATORS", "ReplayResult", "check_estimator", "make_estimator", "replay"]
+__all__ = [
+    "DEFAULT_ESTIMATOR",
+    "ESTIMATORS",
+    "ReplayResult",
+    "check_estimator",
+    "log_decoder",
+    "make_estimator",
+    "replay",
+]
 
 
 def check_estimator(name: str) -> str:
@@ -43,32 +45,11 @@ def check_estimator(name: str) -> str:
 
 
 def make_estimator(
-    name: str, log: EpisodeLog, prior: GaussianMixtureBelief, isam2_settings: ISAM2Settings | None = None
+    name: str, log: EpisodeLog, prior: GaussianMixtureBelief, decoder: DecoderSpec | None = None
 ) -> Estimator:
-    """Build the named estimator for a log's codebook, camera and noise, started at ``prior``.
-
-    ``isam2_settings`` (lag, chart, relinearisation) applies to ``"isam2"``; default
-    ``ISAM2Settings()``.
-    """
-    return build_estimator(name, log.codebook, log.camera, log.Q, log.R, prior, isam2_settings)
-
-
-def build_estimator(
-    name: str,
-    codebook: Codebook,
-    camera: Camera,
-    Q: Array,
-    R: Array,
-    prior: GaussianMixtureBelief,
-    isam2_settings: ISAM2Settings | None = None,
-) -> Estimator:
-    """:func:`make_estimator` from its parts: codebook, camera, ``Q`` (9, 9) and ``R`` (2, 2), prior."""
-    if check_estimator(name) == "ekf":
-        ekf = MultiHypothesisEKF(np.asarray(codebook.waypoints), camera=camera, Q=Q, R=R)
-        return EKFEstimator(ekf, prior)
-    from fg_motioncomm.estimators.isam2 import ISAM2Estimator
-
-    return ISAM2Estimator(np.asarray(codebook.waypoints), prior, camera=camera, Q=Q, R=R, settings=isam2_settings)
+    """The named estimator of ``decoder`` (default: the ``default`` preset) for a log's codebook, camera and noise."""
+    spec = (DEFAULT_DECODER if decoder is None else decoder).with_estimator(check_estimator(name))
+    return factory.make_estimator(spec, log.codebook, log.camera, log.Q, log.R, prior)
 
 
 @dataclass(frozen=True)
@@ -98,6 +79,8 @@ class ReplayResult:
         A message log's (one with ``schedule``) per-symbol decisions
         (:mod:`~fg_motioncomm.running.message`); ``None`` for a single-class log. The verdict is
         then the last symbol's.
+    decoder : DecoderSpec
+        The spec that decoded (the estimator included).
     """
 
     estimator: str
@@ -111,6 +94,7 @@ class ReplayResult:
     verdict: Verdict
     restarts: tuple[tuple[int, int, str], ...] = ()
     symbols: tuple | None = None
+    decoder: DecoderSpec = DEFAULT_DECODER
 
     @property
     def weights(self) -> np.ndarray:
@@ -128,7 +112,7 @@ class ReplayResult:
 
         if len(self.beliefs) != len(self.log_weights):
             raise ValueError("to_trace: the beliefs were not kept (keep_beliefs=False); stream them with on_step")
-        return trace_to_dict(self.estimator, self.class_names, self.beliefs)
+        return trace_to_dict(self.estimator, self.class_names, self.beliefs, decoder=self.decoder.to_dict())
 
 
 def initial_belief(
@@ -137,57 +121,35 @@ def initial_belief(
     init_split: int = DEFAULT_INIT_SPLIT,
     init_tilt_std: float | None = None,
 ) -> GaussianMixtureBelief:
-    """The log's prior, or the Sec. IV initialisation from its ``init_observations``.
+    """The log's prior, or the Sec. IV start of its ``init_observations`` with these start settings.
 
-    ``init_modes`` is the most components per class of the initialisation
-    (:func:`~fg_motioncomm.estimators.init.initialise_belief`'s ``modes``; 1 = the paper's
-    prior; a log's own prior is used as it is). ``init_tilt_std`` (rad) conditions every
-    component on a level receiver, roll and pitch known to that standard deviation
-    (:func:`~fg_motioncomm.estimators.tilt.condition_on_tilt`; ``None`` = not at all), before
-    ``init_split`` splits every component that many times along its most informative direction
-    (:func:`~fg_motioncomm.estimators.mixture.split_informative`; 0 = no split).
+    :func:`~fg_motioncomm.estimators.factory.start_belief` with ``StartSettings(modes=init_modes,
+    split=init_split)`` and ``init_tilt_std`` (rad) as the tilt; the noise's sigma of eq. 22.
     """
-    if log.prior is not None:
-        prior = log.prior
-    elif log.init_observations is None:
-        raise InputError("prior: the log has neither a prior nor init_observations")
-    else:
-        prior = initialise_belief(
-            np.asarray(log.codebook.waypoints), log.init_observations, log.camera, log.R, log.Q,
-            class_names=log.codebook.class_names, modes=init_modes, hold_cov=log.Q_hold,
-        )  # fmt: skip
-    if init_tilt_std is not None:
-        from fg_motioncomm.estimators.tilt import condition_on_tilt
-
-        prior = condition_on_tilt(prior, init_tilt_std)
-    if init_split:
-        from fg_motioncomm.estimators.mixture import split_informative
-
-        prior = split_informative(prior, np.asarray(log.codebook.waypoints), log.camera, log.R, init_split)
-    return prior
+    tilt = None if init_tilt_std is None else math.degrees(init_tilt_std)
+    return factory.start_belief(log, StartSettings(modes=int(init_modes), split=int(init_split), tilt_deg=tilt))
 
 
 def replay(
     log: EpisodeLog | str | os.PathLike[str],
-    estimator: str = DEFAULT_ESTIMATOR,
-    isam2_settings: ISAM2Settings | None = None,
+    estimator: str | None = None,
     *,
-    threshold: float = DECISION_THRESHOLD,
+    decoder: DecoderSpec | str | None = None,
     on_step: Callable[[GaussianMixtureBelief], None] | None = None,
     keep_beliefs: bool = True,
 ) -> ReplayResult:
-    """Run an estimator over a recorded log.
+    """Run a decoder over a recorded log.
 
     Parameters
     ----------
     log : EpisodeLog or path
         A validated log, or the path of a ``fgmc-episode/1`` file (then a refusal names it).
-    estimator : {"isam2", "ekf"}
-        Which estimator to run (default :data:`DEFAULT_ESTIMATOR`).
-    isam2_settings : ISAM2Settings, optional
-        Lag, chart and relinearisation of the ``"isam2"`` estimator (default ``ISAM2Settings()``).
-    threshold : float
-        Decision threshold of the verdict, in ``(0, 1)`` (default 0.95).
+    estimator : {"isam2", "ekf"}, optional
+        Overrides the decoder's estimator (``None``: the decoder's).
+    decoder : DecoderSpec or str, optional
+        A spec, a preset name or a ``fgmc-decoder/1`` file. ``None`` (default): the spec the log
+        records (its ``decoder``), else the ``default`` preset, so that a replay decodes as its
+        run did. :attr:`ReplayResult.decoder` says which spec decoded.
     on_step : callable, optional
         Called with every belief as soon as it is known, ``k = 0`` (the prior) to ``K``: to
         stream a trace (:class:`~fg_motioncomm.formats.trace.TraceWriter`) or show progress.
@@ -202,7 +164,8 @@ def replay(
     Raises
     ------
     InputError
-        An unknown estimator, a bad threshold, or a log the estimator cannot start from.
+        An unknown estimator or decoder, a log whose recorded decoder is malformed, or a log the
+        estimator cannot start from.
 
     Examples
     --------
@@ -214,23 +177,23 @@ def replay(
     if not isinstance(log, EpisodeLog):
         source = os.fspath(log)
         log = load_episode(log)
-    check_estimator(estimator)
-    threshold = check_threshold(threshold)
+    if estimator is not None:
+        check_estimator(estimator)
     try:
-        # a message log decodes from the paper's prior, as its receiver did (running.message)
-        prior = initial_belief(log)
+        recorded = log_decoder(log)
+        spec = (resolve_decoder(decoder) if decoder is not None else recorded or DEFAULT_DECODER).with_estimator(
+            estimator
+        )
+        prior = factory.start_belief(log, spec.start)
     except InputError as err:
         if source is None:
             raise
         raise InputError(f"{source}: {err}") from None
     if log.schedule is not None:
-        return _replay_message(log, estimator, isam2_settings, prior, threshold, on_step, keep_beliefs)
+        return _replay_message(log, spec, prior, on_step, keep_beliefs)
     from fg_motioncomm.running.receiver import Receiver
 
-    receiver = Receiver(
-        log.codebook, log.camera, Q=log.Q, R=log.R, estimator=estimator, policy=None, isam2_settings=isam2_settings,
-        threshold=threshold, prior=prior,
-    )  # fmt: skip
+    receiver = Receiver(log.codebook, log.camera, rng=0, Q=log.Q, R=log.R, decoder=spec, policy=None, prior=prior)
     K, M = log.K, prior.n_classes
     log_w = np.empty((K + 1, M))
     map_means = np.empty((K + 1, 9))
@@ -252,17 +215,16 @@ def replay(
             beliefs.append(b)
         record(k, b)
     restarts = receiver.restarts
-    verdict = episode_verdict(log, np.exp(log_w), prior, b, restarts, threshold)
+    verdict = episode_verdict(log, np.exp(log_w), prior, b, restarts, spec.threshold)
     names = tuple(log.codebook.class_names)
-    return ReplayResult(estimator, names, beliefs, times, log_w, map_means, prior, b, verdict, restarts)
+    return ReplayResult(spec.estimator, names, beliefs, times, log_w, map_means, prior, b, verdict, restarts,
+                        decoder=spec)  # fmt: skip
 
 
 def _replay_message(
     log: EpisodeLog,
-    estimator: str,
-    isam2_settings: ISAM2Settings | None,
+    spec: DecoderSpec,
     prior: GaussianMixtureBelief,
-    threshold: float,
     on_step: Callable[[GaussianMixtureBelief], None] | None,
     keep_beliefs: bool,
 ) -> ReplayResult:
@@ -271,9 +233,7 @@ def _replay_message(
 
     from fg_motioncomm.running.message import replay_message
 
-    symbols, beliefs, seconds, restarts = replay_message(
-        log, estimator, isam2_settings, threshold=threshold, prior=prior, on_step=on_step
-    )
+    symbols, beliefs, seconds, restarts = replay_message(log, decoder=spec, prior=prior, on_step=on_step)
     log_w = np.array([b.class_log_weights for b in beliefs])
     map_means = np.array([b.mean[b.map_component] for b in beliefs])
     names = tuple(log.codebook.class_names)
@@ -285,9 +245,9 @@ def _replay_message(
         truth_message=None,
     )  # fmt: skip
     weights = np.exp(log_w[first:])
-    verdict = episode_verdict(view, weights, beliefs[first], beliefs[-1], restarts, threshold)
+    verdict = episode_verdict(view, weights, beliefs[first], beliefs[-1], restarts, spec.threshold)
     kept = beliefs if keep_beliefs else []
     return ReplayResult(
-        estimator, names, kept, np.array(seconds), log_w, map_means, prior, beliefs[-1], verdict, restarts,
-        tuple(symbols),
+        spec.estimator, names, kept, np.array(seconds), log_w, map_means, prior, beliefs[-1], verdict, restarts,
+        tuple(symbols), decoder=spec,
     )  # fmt: skip
