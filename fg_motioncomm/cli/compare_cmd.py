@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from fg_motioncomm.cli.options import add_isam2_options, isam2_settings_from
+from fg_motioncomm.cli.options import add_decoder_options, decoder_from
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -29,7 +29,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="particles per class of the reference (default: 10000; about 10 s per 30-step log)",
     )
     g.add_argument("--reference-seed", type=int, default=0, help="log i draws from default_rng([seed, i]) (default 0)")
-    add_isam2_options(p)
+    add_decoder_options(p, recorded=True, estimator=False)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -50,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(
             f"--estimators: expected two or more distinct names from {', '.join(ESTIMATORS)}, got {args.estimators!r}"
         )
-    settings = isam2_settings_from(args, "isam2" in names)
+    decoder = decoder_from(args) if args.decoder is not None else None  # None: each log's own
     for option, path in (("json_out", args.json_out), ("plot", args.plot)):
         if path is not None:
             check_output_path(path, option)
@@ -64,6 +64,8 @@ def run(args: argparse.Namespace) -> int:
     check_seed(args.reference_seed, "--reference-seed")
     paths = expand_log_paths(args.logs)
     logs = [load_episode(path) for path in paths]  # validate every file before the work
+    source = "given" if decoder is not None else "each log's, else default"
+    print(f"decoder {'default' if decoder is None else decoder.name}: {source}", flush=True)
     announce_compilation(sys.stderr, *kernel_parts(None, tuple(names)))
     progress = Progress(sys.stderr, "steps", show_after_s=SHOW_AFTER_S)
     progress.start(sum(log.K + 1 for log in logs) * len(names))
@@ -85,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
 
                 particles = DEFAULT_PARTICLES if args.particles is None else args.particles
                 ref = reference_posterior(log, np.random.default_rng([args.reference_seed, i]), particles=particles)
-            results.append(compare_log(log, names, name=path, isam2_settings=settings, on_step=on_step, reference=ref))
+            results.append(compare_log(log, names, name=path, decoder=decoder, on_step=on_step, reference=ref))
             if ref is not None:
                 print(
                     f"[{i + 1}/{len(logs)}] {path}: reference {ref.seconds:.1f} s, min ESS/N {ref.min_ess:.2f}",

@@ -21,7 +21,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run the episode live (the step table as ``fgmc run`` prints it), then write the files and pictures."""
-    settings = check_episode_arguments(args)
+    decoder = check_episode_arguments(args)
     import time
     from pathlib import Path
 
@@ -40,7 +40,7 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     codebook, _ = load_checked_codebook(args.codebook)
     true_class = pick_class(codebook, args.true_class, args.seed)
-    result = run_live(args, codebook, true_class, isam2_settings=settings)
+    result = run_live(args, codebook, true_class, decoder)
     print(closed_loop_summary(result, time.perf_counter() - t0))
     paths = write_demo(result, out, world=args.world)
     print(f"wrote {', '.join(str(p) for p in paths)} ({time.perf_counter() - t0:.0f} s in all)")

@@ -16,29 +16,31 @@ import time
 
 from fg_motioncomm.cli.progress import Progress
 from fg_motioncomm.estimators import DEFAULT_ESTIMATOR, ESTIMATORS  # light: names only
-from fg_motioncomm.scenario import DEFAULT_INIT_MODES, DEFAULT_INIT_SPLIT
 
 __all__ = ["Progress", "add_arguments", "run"]
 
 #: Names repeated here so that --help stays fast (checked against the library in the tests).
-POLICIES = ("mcts", "greedy", "random", "stay")
+from fg_motioncomm.cli.options import POLICIES  # noqa: E402
+
 WORLDS = ("model", "physics")
 SCHEDULER_RE = re.compile(r"^[a-z][a-z0-9+.-]*://\S+$")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``fgmc experiment``."""
-    from fg_motioncomm.cli.options import add_mcts_options
+    from fg_motioncomm.cli.options import add_decoder_options, add_mcts_options
 
     p.add_argument("--codebook", default="paper", help="codebook file or built-in name (default: paper)")
     p.add_argument("--episodes", type=int, default=30, help="paired episodes per arm (default: 30)")
     p.add_argument(
         "--policies", default=",".join(POLICIES), help=f"comma-separated policies (default: {','.join(POLICIES)})"
     )
+    add_decoder_options(p, estimator=False)
     p.add_argument(
         "--estimators",
-        default=DEFAULT_ESTIMATOR,
-        help=f"comma-separated from {','.join(ESTIMATORS)} (default: {DEFAULT_ESTIMATOR})",
+        default=None,
+        help=f"comma-separated from {','.join(ESTIMATORS)}: one arm each, under the decoder (default: the decoder's, "
+        f"{DEFAULT_ESTIMATOR} for default)",
     )
     p.add_argument(
         "--world", default="model", help=f"world, or comma-separated worlds, from {','.join(WORLDS)} (default: model)"
@@ -75,15 +77,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         + ("--hold-action with mcts or greedy unless --hold" if MESSAGE_HOLD_ACTION else "--no-hold-action")
         + ")",
     )
-    p.add_argument(
-        "--init-modes", type=int, default=None,
-        help=f"most components per class at every arm's start, one per local minimum of eq. 21 (default: "
-        f"{DEFAULT_INIT_MODES}; 1 is the paper's prior)",
-    )  # fmt: skip
-    p.add_argument(
-        "--init-split", type=int, default=None,
-        help=f"split every start component this many times, each split triples them (default: {DEFAULT_INIT_SPLIT})",
-    )  # fmt: skip
     p.add_argument("--seed", type=int, default=0, help="run seed; episode e uses child e of it (default: 0)")
     p.add_argument(
         "--workers",
@@ -137,10 +130,6 @@ def _check(args: argparse.Namespace) -> None:
     for opt, value, low in (("--episodes", args.episodes, 1), ("--steps", args.steps, 1)):
         if value < low:
             raise InputError(f"{opt}: must be at least {low}, got {value}")
-    if args.init_modes is not None and args.init_modes < 1:
-        raise InputError(f"--init-modes: must be a whole number >= 1, got {args.init_modes}")
-    if args.init_split is not None and not 0 <= args.init_split <= 3:
-        raise InputError(f"--init-split: must be a whole number from 0 to 3, got {args.init_split}")
     # an option left out is resolved by ExperimentConfig (the defaults)
     if args.iterations is not None and args.iterations < 1:
         raise InputError(f"--iterations: must be at least 1, got {args.iterations}")
@@ -157,12 +146,14 @@ def _check(args: argparse.Namespace) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run (or resume) the experiment, then summarise, draw and print the headline table."""
-    from fg_motioncomm.cli.options import check_seed
+    from fg_motioncomm.cli.options import check_seed, decoder_from
 
     check_seed(args.seed)
     _check(args)
+    decoder = decoder_from(args)
     policies = _names(args.policies, "--policies", POLICIES)
-    estimators = _names(args.estimators, "--estimators", ESTIMATORS)
+    given = args.estimators
+    estimators = (decoder.estimator,) if given is None else _names(given, "--estimators", ESTIMATORS)
     worlds = _names(args.world, "--world", WORLDS)
     from fg_motioncomm.cli.options import MCTS_FLAGS, refuse_unused
     from fg_motioncomm.cli.send_cmd import check_hold_arguments
@@ -189,8 +180,8 @@ def run(args: argparse.Namespace) -> int:
     config = ExperimentConfig(
         codebook=codebook, episodes=args.episodes, policies=policies, estimators=estimators, worlds=worlds,
         steps=args.steps, seed=args.seed, iterations=args.iterations, codebook_spec=str(args.codebook),
-        message_length=args.message_length, executions_per_symbol=R, init_modes=args.init_modes,
-        init_split=args.init_split, hold=args.hold, hold_action=args.hold_action,
+        message_length=args.message_length, executions_per_symbol=R, decoder=decoder, hold=args.hold,
+        hold_action=args.hold_action,
     )  # fmt: skip
     err = sys.stderr
     progress = Progress(err)

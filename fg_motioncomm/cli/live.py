@@ -11,10 +11,8 @@ import argparse
 import sys
 from typing import TYPE_CHECKING, TextIO
 
-from fg_motioncomm.metrics import DECISION_THRESHOLD
-
 if TYPE_CHECKING:
-    from fg_motioncomm.estimators.isam2 import ISAM2Settings
+    from fg_motioncomm.estimators.decoder import DecoderSpec
     from fg_motioncomm.formats.codebook import Codebook
     from fg_motioncomm.models.camera import Camera
     from fg_motioncomm.planners import DPWParams
@@ -67,17 +65,16 @@ def run_live(
     args: argparse.Namespace,
     codebook: Codebook,
     true_class: str,
+    decoder: DecoderSpec,
     out: TextIO | None = None,
-    isam2_settings: ISAM2Settings | None = None,
     camera: Camera | None = None,
 ) -> ClosedLoopResult:
-    """Run the episode of ``args`` (policy, estimator, world, steps, seed, threshold), printing the step table.
+    """Run the episode of ``args`` (policy, world, steps, seed) with ``decoder``, printing the step table.
 
     ``camera`` is the receiver's (default: the paper's). With ``args.quiet`` the table is left out
     and a progress line (steps, rate, time left) goes
     to stderr once the episode takes more than a few seconds.
     """
-    from fg_motioncomm.cli.options import mixture_from
     from fg_motioncomm.cli.progress import SHOW_AFTER_S, Progress, announce_compilation
     from fg_motioncomm.reporting.tables import StepTable
     from fg_motioncomm.running.closed_loop import run_episode
@@ -85,10 +82,10 @@ def run_live(
     out = sys.stdout if out is None else out
     table = StepTable(codebook.class_names, codebook.index(true_class))
     quiet = getattr(args, "quiet", False)
-    announce_compilation(sys.stderr, *kernel_parts(args.policy, (args.estimator,)))
+    announce_compilation(sys.stderr, *kernel_parts(args.policy, (decoder.estimator,)))
     if not quiet:
         print(
-            f"policy {args.policy}, estimator {args.estimator}, world {args.world}, codebook {codebook.name}, "
+            f"policy {args.policy}, {decoder.describe()}, world {args.world}, codebook {codebook.name}, "
             f"true class {true_class}, seed {args.seed}",
             file=out,
         )
@@ -111,10 +108,8 @@ def run_live(
 
     try:
         return run_episode(
-            codebook, true_class, world=args.world, policy=args.policy, estimator=args.estimator, steps=args.steps,
-            seed=args.seed, params=params_from(args), on_init=on_init, on_step=on_step,
-            isam2_settings=isam2_settings, threshold=getattr(args, "threshold", DECISION_THRESHOLD), camera=camera,
-            **(mixture_from(args) if hasattr(args, "init_modes") else {}),
+            codebook, true_class, world=args.world, policy=args.policy, decoder=decoder, steps=args.steps,
+            seed=args.seed, params=params_from(args), on_init=on_init, on_step=on_step, camera=camera,
         )  # fmt: skip
     finally:
         if progress is not None:

@@ -6,7 +6,7 @@ import argparse
 import sys
 
 from fg_motioncomm.cli.camera_file import add_camera_option
-from fg_motioncomm.cli.options import add_estimator_option, add_isam2_options, add_threshold_option
+from fg_motioncomm.cli.options import add_decoder_options
 
 #: A trace larger than this (bytes) is announced before the replay starts.
 ANNOUNCE_TRACE_BYTES = 10e6
@@ -15,17 +15,15 @@ ANNOUNCE_TRACE_BYTES = 10e6
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``fgmc replay``."""
     p.add_argument("log", help="fgmc-episode/1 log (JSON)")
-    add_estimator_option(p)
+    add_decoder_options(p, recorded=True)
     p.add_argument(
         "--out",
         default=None,
         help="write the fgmc-trace/1 trace to this file, streamed as the replay runs; '-' writes it to stdout and the "
         "table to stderr (default: no trace, only the table)",
     )
-    add_threshold_option(p)
     p.add_argument("--quiet", action="store_true", help="print only the final line, not the per-step table")
     add_camera_option(p, "the log's camera; with it, the log's mount is kept")
-    add_isam2_options(p)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -33,19 +31,16 @@ def run(args: argparse.Namespace) -> int:
     import dataclasses
 
     from fg_motioncomm.cli.camera_file import calibration_from, note_distortion
-    from fg_motioncomm.cli.options import isam2_settings_from
+    from fg_motioncomm.cli.options import decoder_from
     from fg_motioncomm.cli.progress import SHOW_AFTER_S, Progress, announce_compilation, size_text
     from fg_motioncomm.errors import InputError
     from fg_motioncomm.formats.episode import load_episode
     from fg_motioncomm.formats.jsonio import check_output_path
     from fg_motioncomm.formats.trace import TraceWriter, estimated_trace_bytes
     from fg_motioncomm.reporting.tables import replay_summary, replay_table
-    from fg_motioncomm.running.replay import check_estimator, replay
-    from fg_motioncomm.running.verdict import check_threshold
+    from fg_motioncomm.running.replay import log_decoder, replay
 
-    check_estimator(args.estimator)
-    check_threshold(args.threshold)
-    settings = isam2_settings_from(args, args.estimator == "isam2")
+    decoder_from(args)  # a bad --decoder or --estimator is refused before the log is read
     to_stdout = args.out == "-"
     if args.out is not None and not to_stdout:
         check_output_path(args.out, "out")
@@ -57,8 +52,18 @@ def run(args: argparse.Namespace) -> int:
         except InputError as err:
             raise InputError(f"--camera: {args.log} does not fit the camera of {args.camera}: {err}") from None
         note_distortion(calibration, "the log's pixels are taken as its ideal pinhole's (logs hold undistorted pixels)")
+    try:
+        recorded = log_decoder(log)
+    except InputError as err:
+        raise InputError(f"{args.log}: {err}") from None
+    spec = decoder_from(args, recorded)
     table_stream = sys.stderr if to_stdout else sys.stdout
-    announce_compilation(sys.stderr, args.estimator)
+    source = "given" if args.decoder is not None else ("the log's" if recorded is not None else "the log records none")
+    if args.estimator is not None and args.decoder is None and recorded is not None:
+        source = "the log's, estimator given"
+    if not args.quiet:  # the trace records it too
+        print(f"{spec.describe()}: {source}", file=table_stream, flush=True)
+    announce_compilation(sys.stderr, spec.estimator)
     progress = Progress(sys.stderr, "steps", show_after_s=SHOW_AFTER_S)
     writer = None
 
@@ -77,7 +82,7 @@ def run(args: argparse.Namespace) -> int:
 
     def run_replay():
         try:
-            return replay(log, args.estimator, settings, threshold=args.threshold, on_step=on_step, keep_beliefs=False)
+            return replay(log, decoder=spec, on_step=on_step, keep_beliefs=False)
         except InputError as err:  # the options are checked: what is left is the log's (its initialisation)
             raise InputError(f"{args.log}: {err}") from None
 
@@ -87,7 +92,8 @@ def run(args: argparse.Namespace) -> int:
         else:
             message = True if log.schedule is not None else None  # symbols may change their layout: trace/2
             with TraceWriter(
-                sys.stdout if to_stdout else args.out, args.estimator, log.codebook.class_names, message
+                sys.stdout if to_stdout else args.out, spec.estimator, log.codebook.class_names, message,
+                decoder=spec.to_dict(),
             ) as w:
                 writer = w
                 result = run_replay()
@@ -117,7 +123,7 @@ def run(args: argparse.Namespace) -> int:
                 print(f"the log stops after {log.K} of {L * log.schedule.steps_per_symbol(log.codebook.n)} steps: "
                       f"symbols {len(result.symbols)}-{L} are decoded from the views it has (none after it: "
                       "uniform)", file=table_stream)  # fmt: skip
-            text, lines = block_report(log.codebook, posteriors, rate, args.threshold, log.K)
+            text, lines = block_report(log.codebook, posteriors, rate, spec.threshold, log.K)
             for line in lines:
                 print(line, file=table_stream)
             verdict = ""

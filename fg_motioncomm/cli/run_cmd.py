@@ -4,32 +4,25 @@ from __future__ import annotations
 
 import argparse
 import sys
+from typing import TYPE_CHECKING
 
-#: The policies of ``fg_motioncomm.planners.POLICIES`` (repeated here so --help stays fast).
-POLICIES = ("mcts", "greedy", "random", "stay")
+if TYPE_CHECKING:
+    from fg_motioncomm.estimators.decoder import DecoderSpec
+
+from fg_motioncomm.cli.options import POLICIES
 
 
 def add_episode_arguments(p: argparse.ArgumentParser, world_default: str) -> None:
-    """The options ``fgmc run`` and ``fgmc demo`` share: world, policy, estimator, codebook, class, steps, seed."""
-    from fg_motioncomm.cli.options import (
-        add_episode_options,
-        add_estimator_option,
-        add_isam2_options,
-        add_mcts_options,
-        add_mixture_options,
-        add_threshold_option,
-    )
+    """The options ``fgmc run`` and ``fgmc demo`` share: world, policy, decoder, codebook, class, steps, seed."""
+    from fg_motioncomm.cli.options import add_decoder_options, add_episode_options, add_mcts_options
 
     p.add_argument(
         "--world", choices=["model", "physics"], default=world_default, help=f"world (default: {world_default})"
     )
     p.add_argument("--policy", choices=POLICIES, default="mcts", help="receiver policy (default: mcts)")
-    add_estimator_option(p, "running estimator")
+    add_decoder_options(p)
     add_episode_options(p)
-    add_threshold_option(p)
     add_mcts_options(p)
-    add_isam2_options(p)
-    add_mixture_options(p)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -53,12 +46,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="print only the final summary (and a progress line on stderr)")
 
 
-def check_episode_arguments(args: argparse.Namespace):
-    """Check the shared options before any work; returns the ``ISAM2Settings`` they give.
+def check_episode_arguments(args: argparse.Namespace) -> DecoderSpec:
+    """Check the shared options before any work; returns the decoder they give.
 
-    Options that do not apply to the chosen policy or estimator are refused, alike.
+    Options that do not apply to the chosen policy are refused.
     """
-    from fg_motioncomm.cli.options import check_decoding_arguments, check_seed, isam2_settings_from, mixture_from
+    from fg_motioncomm.cli.options import check_decoding_arguments, check_seed
     from fg_motioncomm.errors import InputError
 
     check_seed(args.seed)
@@ -66,9 +59,7 @@ def check_episode_arguments(args: argparse.Namespace):
         args.steps = 30
     if args.steps < 1:
         raise InputError(f"--steps: must be at least 1, got {args.steps}")
-    check_decoding_arguments(args)
-    mixture_from(args)  # refuses impossible values before any work
-    return isam2_settings_from(args, args.estimator == "isam2")
+    return check_decoding_arguments(args)
 
 
 def run_message(args: argparse.Namespace) -> int:
@@ -80,11 +71,11 @@ def run_message(args: argparse.Namespace) -> int:
     for dest, flag in (("steps", "--steps"), ("true_class", "--class")):
         if getattr(args, dest) is not None:
             raise InputError(f"{flag}: does not apply with --message (the message sets the classes and the steps)")
-    settings = check_message_arguments(args)
+    decoder = check_message_arguments(args)
     codebook, camera = prepare(args)
     message = parse_message(args.message, codebook)
     check_flyable(args, codebook, message)
-    result = run_message_live(args, codebook, message, sys.stdout, settings, camera)
+    result = run_message_live(args, codebook, message, sys.stdout, decoder, camera)
     finish(args, result, codebook, sys.stdout)
     return 0
 
@@ -92,12 +83,6 @@ def run_message(args: argparse.Namespace) -> int:
 def run(args: argparse.Namespace) -> int:
     """Run the episode; prints one table row per step as it is taken, then a summary."""
     if args.message is not None:
-        from fg_motioncomm.cli.options import given_mixture_flags
-        from fg_motioncomm.errors import InputError
-
-        given = given_mixture_flags(args)
-        if given:
-            raise InputError(f"{given[0]}: applies to a single-class episode, which this command does not run")
         return run_message(args)
     from fg_motioncomm.cli.send_cmd import given_message_flag
 
@@ -106,7 +91,7 @@ def run(args: argparse.Namespace) -> int:
         from fg_motioncomm.errors import InputError
 
         raise InputError(f"{flag}: applies to a message (--message), which this command does not run")
-    settings = check_episode_arguments(args)
+    decoder = check_episode_arguments(args)
     import time
 
     from fg_motioncomm.cli.camera_file import calibration_from, note_distortion
@@ -125,7 +110,7 @@ def run(args: argparse.Namespace) -> int:
     note_distortion(calibration, "the world simulates its ideal pinhole (pixels as undistorted detections)")
     camera = None if calibration is None else calibration.camera()
     t0 = time.perf_counter()
-    result = run_live(args, codebook, true_class, out, isam2_settings=settings, camera=camera)
+    result = run_live(args, codebook, true_class, decoder, out, camera=camera)
     elapsed = time.perf_counter() - t0
     print(closed_loop_summary(result, elapsed), file=out)
     if not args.quiet:

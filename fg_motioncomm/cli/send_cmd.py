@@ -14,7 +14,7 @@ import sys
 from typing import TYPE_CHECKING, TextIO
 
 if TYPE_CHECKING:
-    from fg_motioncomm.estimators.isam2 import ISAM2Settings
+    from fg_motioncomm.estimators.decoder import DecoderSpec
     from fg_motioncomm.formats.codebook import Codebook
     from fg_motioncomm.geometry import Array
     from fg_motioncomm.models.camera import Camera
@@ -56,15 +56,13 @@ def add_message_options(p: argparse.ArgumentParser) -> None:
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``fgmc send``."""
     from fg_motioncomm.cli.camera_file import add_camera_option
-    from fg_motioncomm.cli.options import add_estimator_option, add_isam2_options, add_mcts_options
-    from fg_motioncomm.cli.options import add_threshold_option as add_threshold
-    from fg_motioncomm.cli.run_cmd import POLICIES
+    from fg_motioncomm.cli.options import POLICIES, add_decoder_options, add_mcts_options
     from fg_motioncomm.formats.text_code import DEFAULT_CODE_RATE
 
     p.add_argument("text", help="the text to send (its UTF-8 bytes in base C, coded at --code-rate)")
     p.add_argument("--world", choices=["model", "physics"], default="model", help="world (default: model)")
     p.add_argument("--policy", choices=POLICIES, default="mcts", help="receiver policy (default: mcts)")
-    add_estimator_option(p, "running estimator")
+    add_decoder_options(p)
     p.add_argument(
         "--codebook", default="paper", help="codebook file or built-in name: paper, separable (default: paper)"
     )
@@ -78,9 +76,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         f"(default: 1/{round(1 / DEFAULT_CODE_RATE)})",
     )
     p.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
-    add_threshold(p)
     add_mcts_options(p)
-    add_isam2_options(p)
     add_camera_option(p, "the paper's camera")
     p.add_argument(
         "--out", default=None, help="write the episode as a fgmc-episode/1 log (JSON) (default: not written)"
@@ -168,10 +164,10 @@ def run_message_live(
     codebook: Codebook,
     message: tuple[int, ...],
     out: TextIO,
-    isam2_settings: ISAM2Settings | None,
+    decoder: DecoderSpec,
     camera: Camera | None,
 ) -> MessageResult:
-    """Run the message episode of ``args``, printing the step table (unless ``--quiet``) and each symbol."""
+    """Run the message episode of ``args`` with ``decoder``; prints the step table (unless ``--quiet``), each symbol."""
     from fg_motioncomm.cli.live import kernel_parts, params_from
     from fg_motioncomm.cli.progress import announce_compilation
     from fg_motioncomm.reporting.tables import StepTable
@@ -180,10 +176,10 @@ def run_message_live(
     R = executions_from(args)
     S = R * codebook.n
     table = StepTable(codebook.class_names, message[0])
-    announce_compilation(sys.stderr, *kernel_parts(args.policy, (args.estimator,)))
+    announce_compilation(sys.stderr, *kernel_parts(args.policy, (decoder.estimator,)))
     names = codebook.class_names
     print(
-        f"policy {args.policy}{receiver_mode(args)}, estimator {args.estimator}, world {args.world}, codebook "
+        f"policy {args.policy}{receiver_mode(args)}, {decoder.describe()}, world {args.world}, codebook "
         f"{codebook.name}, {len(message)} symbols x {R} execution(s) = {len(message) * S} steps, seed {args.seed}",
         file=out,
     )
@@ -206,15 +202,11 @@ def run_message_live(
         if sym.index + 1 < len(message):
             table.true_index = message[sym.index + 1]
 
-    from fg_motioncomm.metrics import DECISION_THRESHOLD
-
     return message_episode(
-        codebook, message, world=args.world, policy=args.policy, estimator=args.estimator,
+        codebook, message, world=args.world, policy=args.policy, decoder=decoder,
         executions_per_symbol=R, seed=args.seed, camera=camera, on_init=on_init,
         params=params_from(args, hold=hold_action_from(args)),  # --hold with --hold-action is refused
-        on_step=on_step, on_symbol=on_symbol, isam2_settings=isam2_settings,
-        threshold=getattr(args, "threshold", DECISION_THRESHOLD), hold=hold_from(args),
-        hold_action=hold_action_from(args),
+        on_step=on_step, on_symbol=on_symbol, hold=hold_from(args), hold_action=hold_action_from(args),
     )  # fmt: skip
 
 
@@ -265,16 +257,15 @@ def check_hold_arguments(args: argparse.Namespace, policies: tuple[str, ...]) ->
         )
 
 
-def check_message_arguments(args: argparse.Namespace):
-    """Checks shared by ``send`` and ``run --message``; returns the ``ISAM2Settings``."""
+def check_message_arguments(args: argparse.Namespace) -> DecoderSpec:
+    """Checks shared by ``send`` and ``run --message``; returns the decoder."""
 
-    from fg_motioncomm.cli.options import check_decoding_arguments, check_seed, isam2_settings_from
+    from fg_motioncomm.cli.options import check_decoding_arguments, check_seed
 
     check_seed(args.seed)
     executions_from(args)
     check_hold_arguments(args, (args.policy,))
-    check_decoding_arguments(args)
-    return isam2_settings_from(args, args.estimator == "isam2")
+    return check_decoding_arguments(args)
 
 
 def finish(args: argparse.Namespace, result: MessageResult, codebook: Codebook, out: TextIO) -> None:
@@ -324,7 +315,7 @@ def check_flyable(args: argparse.Namespace, codebook: Codebook, message: tuple[i
 
 def run(args: argparse.Namespace) -> int:
     """Send the text; print the symbols as they are decoded, then the decoded text."""
-    settings = check_message_arguments(args)
+    decoder = check_message_arguments(args)
     rate = code_rate_from(args)
     from fg_motioncomm.errors import InputError
     from fg_motioncomm.running.message import text_from_symbols
@@ -338,7 +329,7 @@ def run(args: argparse.Namespace) -> int:
     data = args.text.encode("utf-8")
     listed = " ".join(str(b) for b in data)
     print(f"text {args.text!r}: {len(data)} bytes ({listed}), {framing} -> {len(message)} symbols", file=out)
-    result = run_message_live(args, codebook, message, out, settings, camera)
+    result = run_message_live(args, codebook, message, out, decoder, camera)
     if rate >= 1.0:
         text = text_from_symbols(result.decoded, codebook.M)
         finish(args, result, codebook, out)
@@ -380,11 +371,10 @@ def print_blocks(args: argparse.Namespace, result: MessageResult, codebook: Code
 
     import numpy as np
 
-    from fg_motioncomm.metrics import DECISION_THRESHOLD
 
     print(message_summary(codebook, result, coded=True), file=out)
     posteriors = np.array([s.posterior for s in result.symbols])
-    threshold = getattr(args, "threshold", DECISION_THRESHOLD)
+    threshold = result.decoder.threshold
     text, lines = block_report(codebook, posteriors, rate, threshold, len(result.steps))
     for line in lines:
         print(line, file=out)
