@@ -86,7 +86,8 @@ def test_replay_without_out_prints_the_table_not_json(
     monkeypatch.chdir(tmp_path)
     assert main(["replay", str(episode)]) == 0
     captured = capsys.readouterr()
-    assert captured.out.startswith("estimator ") and "final:" in captured.out and '"fgmc-trace/1"' not in captured.out
+    assert captured.out.startswith("decoder default (isam2): ") and "final:" in captured.out
+    assert '"fgmc-trace/1"' not in captured.out
     rows = [line for line in captured.out.splitlines() if line[:3].strip().isdigit()]
     assert [int(r[:3]) for r in rows] == list(range(13))
     assert list(tmp_path.iterdir()) == []  # no trace written anywhere
@@ -179,11 +180,9 @@ def test_console_script_and_exit_codes(tmp_path: Path) -> None:
         (["run", "--out", "{tmp}", "--steps", "2"], "is a folder"),
         (["simulate", "--out", "{tmp}"], "is a folder"),
         (["simulate", "--class", "nope", "--out", "{tmp}/q.json"], "--class"),
-        (["replay", "{log}", "--estimator", "isam2", "--isam2-lag", "0", "--out", "{tmp}/t.json"], "--isam2-lag"),
-        (["compare", "{log}", "{log}", "--isam2-lag", "nan", "--json", "{tmp}/c.json"], "--isam2-lag"),
-        (["replay", "{log}", "--isam2-chart", "se3", "--out", "{tmp}/t.json"], "--isam2-chart"),
-        (["replay", "{log}", "--estimator", "ekf", "--isam2-lag", "3", "--out", "{tmp}/t.json"], "does not run"),
-        (["compare", "{log}", "--estimators", "ekf,isam2", "--isam2-lag", "0.5", "--json", "{tmp}/c"], "--isam2-lag"),
+        (["replay", "{log}", "--decoder", "{tmp}/nothere.json", "--out", "{tmp}/t.json"], "no such decoder file"),
+        (["compare", "{log}", "{log}", "--decoder", "nosuch", "--json", "{tmp}/c.json"], "--decoder: unknown preset"),
+        (["replay", "{log}", "--estimator", "ukf", "--out", "{tmp}/t.json"], "--estimator: unknown estimator"),
     ],
 )
 def test_bad_options_exit_2_and_leave_nothing(
@@ -197,15 +196,24 @@ def test_bad_options_exit_2_and_leave_nothing(
     assert set(tmp_path.iterdir()) == before  # no output, no temporary file
 
 
+def _decoder_file(tmp_path: Path, name: str, obj: dict) -> str:
+    """A ``fgmc-decoder/1`` file of these keys (the rest: the default preset's)."""
+    path = tmp_path / f"{name}.json"
+    path.write_text(json.dumps(obj))
+    return str(path)
+
+
 @pytest.mark.parametrize(
-    "extra",
-    [["--isam2-lag", "2"], ["--isam2-chart", "paper"], ["--isam2-relinearize", "off"], ["--isam2-preset", "ekf-twin"]],
-    ids=lambda a: a[0],
+    "isam2",
+    [{"lag": 2}, {"chart": "paper"}, {"relinearize": False}],
+    ids=lambda d: next(iter(d)),
 )
-def test_each_isam2_option_reaches_the_estimator(extra: list[str], episode: Path, tmp_path: Path) -> None:
-    """Every option changes the numbers, through ``fgmc replay`` and ``fgmc compare`` alike."""
+def test_each_isam2_setting_of_a_decoder_file_reaches_the_estimator(
+    isam2: dict, episode: Path, tmp_path: Path
+) -> None:
+    """Every smoother setting changes the numbers, through ``fgmc replay`` and ``fgmc compare`` alike."""
     out = {}
-    for name, options in (("default", []), ("changed", extra)):
+    for name, options in (("default", []), ("changed", ["--decoder", _decoder_file(tmp_path, "d", {"isam2": isam2})])):
         trace = tmp_path / f"{name}.json"
         cmp = tmp_path / f"{name}-compare.json"
         assert main(["replay", str(episode), "--estimator", "isam2", "--quiet", "--out", str(trace), *options]) == 0
@@ -239,57 +247,56 @@ def _exit_code(argv: list[str]) -> int:
         return int(stop.code)
 
 
-def test_the_ekf_twin_preset_is_the_old_default_and_options_override_it(episode: Path, tmp_path: Path) -> None:
-    """``--isam2-preset ekf-twin`` replays exactly as the explicit chart, relinearisation and lag of the twin."""
+def test_the_ekf_twin_preset_is_its_settings_spelt_out(episode: Path, tmp_path: Path) -> None:
+    """``--decoder ekf-twin`` replays exactly as a file with the twin's chart, relinearisation and lag."""
+    spelt = _decoder_file(tmp_path, "twin", {"isam2": {"chart": "paper", "relinearize": False, "lag": 5}})
+    other = _decoder_file(tmp_path, "twin3", {"isam2": {"chart": "paper", "relinearize": False, "lag": 3}})
     traces = []
-    for i, options in enumerate(
-        (
-            ["--isam2-preset", "ekf-twin"],
-            ["--isam2-chart", "paper", "--isam2-relinearize", "off", "--isam2-lag", "5"],
-            ["--isam2-preset", "ekf-twin", "--isam2-lag", "3"],
-        )
-    ):
+    for i, decoder in enumerate(("ekf-twin", spelt, other)):
         trace = tmp_path / f"{i}.json"
-        assert main(["replay", str(episode), "--quiet", "--out", str(trace), *options]) == 0
+        assert main(["replay", str(episode), "--quiet", "--out", str(trace), "--decoder", decoder]) == 0
         traces.append(json.loads(trace.read_text())["steps"])
     assert traces[0] == traces[1]
     assert traces[0] != traces[2]
 
 
-def test_the_mixture_options_reach_the_belief(tmp_path: Path) -> None:
-    """--init-modes 1 --init-split 1 starts from 9 components; --split-above manages them; the trace says so."""
+def test_the_mixture_settings_of_a_decoder_file_reach_the_belief(tmp_path: Path) -> None:
+    """start.modes 1, start.split 1 starts from 9 components; mixture.split_above manages them; the trace says so."""
     out = tmp_path / "demo"
-    argv = ["demo", "--world", "model", "--steps", "3", "--seed", "2", "--out", str(out), "--init-modes", "1",
-            "--init-split", "1"]  # fmt: skip
-    assert main([*argv, "--split-above", "2", "--max-per-class", "4"]) == 0
+    spec = {"start": {"modes": 1, "split": 1}, "mixture": {"split_above": 2, "max_per_class": 4}}
+    argv = ["demo", "--world", "model", "--steps", "3", "--seed", "2", "--out", str(out),
+            "--decoder", _decoder_file(tmp_path, "mix", spec)]  # fmt: skip
+    assert main(argv) == 0
     trace = json.loads((out / "trace.json").read_text())
-    assert trace["format"] == "fgmc-trace/2"
+    assert trace["format"] == "fgmc-trace/2" and trace["decoder"]["start"]["split"] == 1
     counts = [len(s["components"]) for s in trace["steps"]]
     assert counts[0] == 9 and max(counts) <= 12
 
 
 @pytest.mark.parametrize(
-    ("extra", "message"),
+    ("spec", "message"),
     [
-        (["--init-modes", "0"], "--init-modes: must be a whole number >= 1, got 0"),
-        (["--init-split", "4"], "--init-split: must be a whole number from 0 to 3"),
-        (["--init-tilt", "-2"], "--init-tilt: must be a positive number of degrees, got -2.0"),
-        (["--max-per-class", "3"], "--max-per-class: applies to --split-above"),
-        (["--split-above", "2", "--max-per-class", "0"], "--max-per-class: must be a whole number >= 1, got 0"),
+        ({"start": {"modes": 0}}, "start.modes: expected a whole number >= 1, got 0"),
+        ({"start": {"split": 4}}, "start.split: expected a whole number from 0 to 3"),
+        ({"start": {"tilt_deg": -2}}, "start.tilt_deg: expected a positive number of degrees or null, got -2"),
+        ({"start": {"sigma_px": "wide"}}, "start.sigma_px: expected a positive number of pixels or 'noise'"),
+        ({"mixture": {"max_per_class": 0}}, "mixture.max_per_class: must be a whole number >= 1, got 0"),
+        ({"isam2": {"lag": 0}}, "isam2.lag: must be a number of steps >= 1, got 0"),
+        ({"isam2": {"chart": "se3"}}, "isam2.chart: expected 'paper' or 'pose3', got 'se3'"),
+        ({"threshold": 1.5}, "threshold: expected a probability between 0 and 1 (exclusive), got 1.5"),
+        ({"innovation_dof": 0}, "innovation_dof: expected a positive number or null, got 0"),
+        ({"estimator": "ukf"}, "estimator: unknown estimator 'ukf'"),
+        ({"stat": {}}, "stat: unknown key"),
+        ({"format": "fgmc-decoder/2"}, "format: expected 'fgmc-decoder/1'"),
     ],
 )
-def test_impossible_mixture_options_are_refused_in_one_line(
-    extra: list[str], message: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+def test_impossible_decoder_files_are_refused_in_one_line(
+    spec: dict, message: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    assert main(["run", "--steps", "2", "--out", str(tmp_path / "l.json"), *extra]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and message in err[0], err
-    assert list(tmp_path.iterdir()) == []
-
-
-def test_mixture_options_are_refused_with_a_message(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    """A message episode has its own symbol-boundary mixture: the single-episode mixture options are not ignored."""
-    assert main(["run", "--message", "wide,narrow", "--init-split", "1", "--out", str(tmp_path / "l.json")]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "--init-split: applies to a single-class episode" in err[0], err
-    assert list(tmp_path.iterdir()) == []
+    path = _decoder_file(tmp_path, "bad", spec)
+    out = tmp_path / "out"
+    for argv in (["run", "--steps", "2", "--out", str(out / "l.json")], ["decoder", "check"]):
+        assert main([*argv, "--decoder", path] if argv[0] == "run" else [*argv, path]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and message in err[0] and path in err[0], err
+    assert not out.exists()

@@ -4,12 +4,11 @@ apply are refused alike, and docs/cli.md matches --help."""
 from __future__ import annotations
 
 import argparse
-import re
 from pathlib import Path
 
 import pytest
 
-from fg_motioncomm.cli.main import COMMANDS, build_parser, main
+from fg_motioncomm.cli.main import build_parser, main
 from fg_motioncomm.estimators import DEFAULT_ESTIMATOR
 
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "cli.md"
@@ -57,22 +56,38 @@ def test_every_option_states_its_default(command: str) -> None:
     assert not missing, f"fgmc {command}: options whose help does not state the default: {missing}"
 
 
-@pytest.mark.parametrize("command", ["demo", "run", "replay", "render"])
-def test_one_default_estimator(command: str) -> None:
-    action = next(a for a in options(command_parsers()[command]) if a.dest == "estimator")
-    assert action.default == DEFAULT_ESTIMATOR == "isam2"
+DECODING = ["demo", "run", "send", "replay", "compare", "experiment", "render"]
+
+
+@pytest.mark.parametrize("command", DECODING)
+def test_every_decoding_command_takes_a_decoder_and_defaults_to_the_default_preset(command: str) -> None:
+    """``--decoder`` everywhere a command decodes; left out, the default preset (its estimator isam2)."""
+    from fg_motioncomm.cli.options import decoder_from
+    from fg_motioncomm.estimators.decoder import DEFAULT_DECODER
+
+    acts = {a.dest: a for a in options(command_parsers()[command])}
+    assert acts["decoder"].default is None
+    if "estimator" in acts:  # the one common override: none unless given
+        assert acts["estimator"].default is None
+    args = argparse.Namespace(decoder=None, estimator=None)
+    assert decoder_from(args) == DEFAULT_DECODER and DEFAULT_DECODER.estimator == DEFAULT_ESTIMATOR == "isam2"
+    args = argparse.Namespace(decoder="paper", estimator="isam2")
+    spec = decoder_from(args)
+    assert (spec.name, spec.estimator, spec.innovation_dof) == ("paper", "isam2", None)
 
 
 def test_experiment_and_the_api_use_the_same_default() -> None:
     import inspect
 
     from fg_motioncomm.running.closed_loop import run_closed_loop, run_episode
+    from fg_motioncomm.running.message import run_message
     from fg_motioncomm.running.replay import replay
 
     action = next(a for a in options(command_parsers()["experiment"]) if a.dest == "estimators")
-    assert action.default == DEFAULT_ESTIMATOR
-    for fn in (replay, run_episode, run_closed_loop):
-        assert inspect.signature(fn).parameters["estimator"].default == DEFAULT_ESTIMATOR
+    assert action.default is None  # the decoder's estimator
+    for fn in (replay, run_episode, run_closed_loop, run_message):
+        params = inspect.signature(fn).parameters
+        assert params["estimator"].default is None and params["decoder"].default is None
 
 
 def test_the_iterations_default_is_the_planners() -> None:
@@ -90,9 +105,10 @@ def test_the_iterations_default_is_the_planners() -> None:
         (["run", "--policy", "random", "--max-time", "1"], "--max-time: applies to the mcts policy"),
         (["demo", "--policy", "stay", "--iterations", "50", "--out", "{tmp}/d"], "--iterations: applies to the mcts"),
         (["experiment", "--policies", "greedy", "--iterations", "50", "--out", "{tmp}/e"], "--iterations: applies"),
-        (["run", "--estimator", "ekf", "--isam2-lag", "3"], "--isam2-lag: applies to the isam2 estimator"),
-        (["demo", "--estimator", "ekf", "--isam2-preset", "ekf-twin", "--out", "{tmp}/d"], "--isam2-preset: applies"),
-        (["run", "--threshold", "1.5"], "--threshold: expected a probability between 0 and 1"),
+        (["run", "--decoder", "nosuch"], "--decoder: unknown preset 'nosuch' (choose from default, paper, ekf-twin"),
+        (["demo", "--decoder", "{tmp}/d.json", "--out", "{tmp}/d"], "--decoder: {tmp}/d.json: no such decoder file"),
+        (["run", "--estimator", "ukf"], "--estimator: unknown estimator 'ukf'"),
+        (["experiment", "--decoder", "x", "--out", "{tmp}/e"], "--decoder: unknown preset 'x'"),
     ],
 )
 def test_options_that_do_not_apply_are_refused_alike(
@@ -100,6 +116,7 @@ def test_options_that_do_not_apply_are_refused_alike(
 ) -> None:
     assert main([a.replace("{tmp}", str(tmp_path)) for a in argv]) == 2
     err = capsys.readouterr().err.strip().splitlines()
+    message = message.replace("{tmp}", str(tmp_path))
     assert len(err) == 1 and message in err[0], err
     if "applies" in message:
         assert err[0].endswith("which this command does not run")
@@ -109,42 +126,37 @@ def test_options_that_do_not_apply_are_refused_alike(
 # ----------------------------------------------------------------------------- docs/cli.md
 
 
-def doc_rows() -> dict[str, str]:
-    """``{"demo": "fgmc demo [--out fgmc-demo] ...", "codebook show": ..., "import rosbag": ...}`` from docs/cli.md."""
-    rows = {}
-    for line in DOCS.read_text().splitlines():
-        m = re.match(r"\| `fgmc ([a-z]+(?: (?:show|check|analyze|design|rosbag))?)(?: |`)(.*?)` \|", line)
-        if m:
-            rows[m.group(1)] = m.group(2).replace("\\|", "|")
-    return rows
+def test_docs_carry_the_options_tables_of_help() -> None:
+    """docs/cli.md's options section is exactly what the parsers give (regenerate it when an option changes)."""
+    from fg_motioncomm.cli.reference import BEGIN, END, reference_markdown
 
-
-def test_every_command_has_a_row() -> None:
-    assert set(doc_rows()) == set(command_parsers())
-    assert {c.split()[0] for c in doc_rows()} == set(COMMANDS)
+    text = DOCS.read_text()
+    assert BEGIN in text and END in text
+    block = text[text.index(BEGIN) : text.index(END) + len(END)] + "\n"
+    assert block == reference_markdown(), "docs/cli.md: run `python -m fg_motioncomm.cli.reference` and paste it"
 
 
 @pytest.mark.parametrize("command", sorted(command_parsers()))
-def test_docs_match_help(command: str) -> None:
-    """The row names every option of --help and no other; a value written for an option is its default."""
-    row = doc_rows()[command]
-    parser = command_parsers()[command]
-    flags = {}
-    for a in options(parser):  # a --X / --no-X pair is written as both
-        pair = isinstance(a, argparse.BooleanOptionalAction)
-        flags.update({s: a for s in (a.option_strings if pair else [max(a.option_strings, key=len)])})
-    written = dict(re.findall(r"(--[a-z0-9-]+)(?: ([^\s\]]+))?", row))
-    assert set(written) == set(flags), f"docs/cli.md `fgmc {command}`: {sorted(set(written) ^ set(flags))}"
-    for flag, value in written.items():
-        a = flags[flag]
-        if not value or value.isupper() or value.startswith(("tcp:", "episode.", "LOG", "N")):
-            continue  # a metavar (FILE, N, S, PNG, ...), not a value
-        first = value.split("|")[0]
-        if a.default is None:
-            continue  # a value to give (an example), not a default
-        if isinstance(a.default, float):
-            assert float(first) == a.default, (command, flag, value)
-        else:
-            assert first == str(a.default), (command, flag, value, a.default)
-        if a.choices and "|" in value:
-            assert set(value.split("|")) <= set(a.choices), (command, flag, value)
+def test_every_command_has_its_table_and_each_option_a_row_with_its_default(command: str) -> None:
+    """Independent of the generator: each option of --help appears in the command's table, its default named."""
+    text = DOCS.read_text()
+    head = f"### `fgmc {command}`"
+    assert head in text, head
+    section = text[text.index(head) :].split("\n### ", 1)[0]
+    for a in options(command_parsers()[command]):
+        flag = max(a.option_strings, key=len)
+        row = next((line for line in section.splitlines() if f"`{flag}`" in line), None)
+        assert row is not None, f"docs/cli.md `fgmc {command}`: no row for {flag}"
+        if a.default not in (None, False, True) and not a.required:
+            shown = f"{a.default:g}" if isinstance(a.default, float) else str(a.default)
+            assert shown in row, (command, flag, a.default)
+
+
+#: The most options a command may have, ``-h`` included.
+MAX_OPTIONS = 14
+
+
+@pytest.mark.parametrize("command", sorted(command_parsers()))
+def test_no_command_has_more_than_fourteen_options(command: str) -> None:
+    n = sum(1 for a in command_parsers()[command]._actions if a.option_strings)
+    assert n <= MAX_OPTIONS, f"fgmc {command}: {n} options (with -h), more than {MAX_OPTIONS}"

@@ -15,9 +15,11 @@ import numpy as np
 import pytest
 
 from fg_motioncomm.belief import GaussianMixtureBelief, class_log_weights
+from fg_motioncomm.estimators.decoder import DEFAULT_DECODER
 from fg_motioncomm.estimators.ekf import MultiHypothesisEKF
 from fg_motioncomm.estimators.init import fit_pose, fit_pose_modes, initialise_belief
 from fg_motioncomm.estimators.isam2 import ISAM2Estimator
+from fg_motioncomm.estimators.settings import StartSettings
 from fg_motioncomm.formats.codebook import load_codebook, paper_codebook
 from fg_motioncomm.planners import BeliefMDP, make_policy
 from fg_motioncomm.running.closed_loop import run_episode, seed_sequence
@@ -180,11 +182,10 @@ def test_closed_loop_with_a_multimodal_start_runs_and_is_reproducible(estimator:
             CB,
             "narrow",
             policy="greedy",
+            decoder=DEFAULT_DECODER.replace(start=StartSettings(modes=3, split=1)),
             estimator=estimator,
             steps=8,
             seed=seed_sequence(7, 1),
-            init_modes=3,
-            init_split=1,
         )
         for _ in range(2)
     ]

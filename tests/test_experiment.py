@@ -803,19 +803,24 @@ def test_an_older_summary_still_draws_without_the_scores(tmp_path: Path) -> None
 def test_the_start_mixture_is_part_of_the_run_and_reaches_every_arm(tmp_path):
     """``--init-modes 4 --init-split 2``: recorded in experiment.json, a folder of the other start is refused,
     and the arm decodes from that start (its weights are a replay's with it, not the paper prior's)."""
-    import dataclasses
 
-    from fg_motioncomm.running.experiment import ExperimentConfig, run_arm_episode
+    from fg_motioncomm.estimators.decoder import DEFAULT_DECODER
+    from fg_motioncomm.estimators.settings import StartSettings
+    from fg_motioncomm.running.experiment import ExperimentConfig, run_arm_episode, stored_decoder
 
+    spec = DEFAULT_DECODER.replace(start=StartSettings(modes=4, split=2))
     cfg = ExperimentConfig(
-        paper_codebook(), 1, ("stay",), ("ekf",), steps=4, seed=3, codebook_spec="paper", init_modes=4, init_split=2
+        paper_codebook(), 1, ("stay",), ("ekf",), steps=4, seed=3, codebook_spec="paper", decoder=spec
     )
     d = cfg.to_dict()
-    assert (d["init_modes"], d["init_split"]) == (4, 2)
+    assert (d["decoder"]["start"]["modes"], d["decoder"]["start"]["split"]) == (4, 2)
     assert ExperimentConfig.from_dict(d) == cfg
-    assert "init_modes" not in dataclasses.replace(cfg, init_modes=1, init_split=0).to_dict()  # old folders stay valid
+    # a folder from before decoder specs: its init_modes / init_split keys, else the paper's start
+    old = {k: v for k, v in d.items() if k != "decoder"}
+    assert stored_decoder({**old, "init_modes": 4, "init_split": 2}).start == spec.start
+    assert (stored_decoder(old).start.modes, stored_decoder(old).start.split) == (1, 0)
     job = cfg.jobs()[0]
-    assert (job.init_modes, job.init_split) == (4, 2)
+    assert (job.decoder.start.modes, job.decoder.start.split, job.decoder.estimator) == (4, 2, "ekf")
     out = run_arm_episode(job)
     from fg_motioncomm.formats.episode import episode_from_dict
     from fg_motioncomm.running.receiver import Receiver
@@ -823,8 +828,8 @@ def test_the_start_mixture_is_part_of_the_run_and_reaches_every_arm(tmp_path):
     log = episode_from_dict(out["log"])
 
     def decoded(modes: int, split: int) -> np.ndarray:
-        rx = Receiver(log.codebook, log.camera, Q=log.Q, R=log.R, estimator="ekf", policy=None,
-                      init_modes=modes, init_split=split)  # fmt: skip
+        rx = Receiver(log.codebook, log.camera, rng=0, Q=log.Q, R=log.R, estimator="ekf", policy=None,
+                      decoder=DEFAULT_DECODER.replace(start=StartSettings(modes=modes, split=split)))  # fmt: skip
         for z in log.init_observations:
             rx.observe_stationary(z)
         W = [rx.posterior]
@@ -836,22 +841,54 @@ def test_the_start_mixture_is_part_of_the_run_and_reaches_every_arm(tmp_path):
     np.testing.assert_allclose(out["record"]["weights"], decoded(4, 2), rtol=1e-10, atol=1e-14)
     assert np.abs(np.log(decoded(1, 0)) - np.log(decoded(4, 2))).max() > 1e-3  # the start did change the decoding
     msg = ExperimentConfig(paper_codebook(), 1, ("stay",), ("ekf",), steps=5, message_length=1)
-    assert (msg.init_modes, msg.init_split) == (4, 0)  # a message run starts from the default start too
+    assert (msg.decoder.start.modes, msg.decoder.start.split) == (4, 0)  # a message run starts from the default start
     run = tmp_path / "run"
     assert main(["experiment", "--episodes", "1", "--policies", "stay", "--estimators", "ekf", "--steps", "2",
                  "--out", str(run), "--quiet", "--no-figures"]) == 0  # fmt: skip
     assert main(["experiment", "--episodes", "1", "--policies", "stay", "--estimators", "ekf", "--steps", "2",
-                 "--init-modes", "1", "--out", str(run), "--quiet", "--no-figures"]) == 2  # fmt: skip
-    assert json.loads((run / "experiment.json").read_text())["init_modes"] == DEFAULT_INIT_MODES  # the default start
+                 "--decoder", "paper", "--out", str(run), "--quiet", "--no-figures"]) == 2  # fmt: skip
+    stored = json.loads((run / "experiment.json").read_text())["decoder"]
+    assert stored["start"]["modes"] == DEFAULT_INIT_MODES and stored["name"] == "default"  # the default start
 
 
-def test_a_message_run_takes_any_start_and_an_old_folder_keeps_the_papers(tmp_path) -> None:
-    """``--init-modes 1`` is the paper's prior (no key, as old folders); unset is the default start, recorded."""
+def test_a_message_run_takes_any_start_and_records_it(tmp_path) -> None:
+    """A decoder file's start reaches a message run's experiment.json and rows; unset is the default start."""
     base = ["experiment", "--message-length", "1", "--episodes", "1", "--policies", "stay", "--estimators", "ekf",
             "--quiet", "--no-figures"]  # fmt: skip
-    assert main([*base, "--init-modes", "1", "--out", str(tmp_path / "a")]) == 0
+    one = tmp_path / "one.json"
+    one.write_text('{"name": "one-mode", "start": {"modes": 1}}')
+    assert main([*base, "--decoder", str(one), "--out", str(tmp_path / "a")]) == 0
     cfg = json.loads((tmp_path / "a" / "experiment.json").read_text())
-    assert "init_modes" not in cfg and cfg["message_length"] == 1  # the paper's prior: no key, as old folders
+    assert cfg["decoder"]["start"]["modes"] == 1 and cfg["message_length"] == 1
+    row = json.loads((tmp_path / "a" / "results.jsonl").read_text().splitlines()[0])
+    assert row["decoder"]["name"] == "one-mode" and row["decoder"]["estimator"] == "ekf"
     assert main([*base, "--out", str(tmp_path / "b")]) == 0
     cfg = json.loads((tmp_path / "b" / "experiment.json").read_text())
-    assert (cfg["init_modes"], cfg["init_split"]) == (4, 0)
+    assert (cfg["decoder"]["start"]["modes"], cfg["decoder"]["start"]["split"]) == (4, 0)
+
+
+def test_a_folder_is_resumed_only_by_the_same_code_version_and_decoder(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """experiment.json records the package version and the decoder; a resume with others is refused, saying which."""
+    from fg_motioncomm import __version__
+    from fg_motioncomm.estimators.decoder import DEFAULT_DECODER
+    from fg_motioncomm.estimators.settings import StartSettings
+
+    kwargs = {"codebook": CB, "episodes": 1, "policies": ("stay",), "estimators": ("ekf",), "steps": 2}
+    made = ExperimentConfig(**kwargs).to_dict()
+    assert made["version"] == __version__ and made["decoder"] == DEFAULT_DECODER.to_dict()
+    write_config(tmp_path, made)
+    check_resumable(tmp_path, made)
+    other = ExperimentConfig(decoder=DEFAULT_DECODER.replace(start=StartSettings(modes=1)), **kwargs).to_dict()
+    with pytest.raises(InputError, match=r"holds a run decoded with another decoder \(start.modes: 4 -> 1\)"):
+        check_resumable(tmp_path, other)
+    (tmp_path / "old").mkdir()
+    write_config(tmp_path / "old", {**made, "version": "0.0.1"})
+    with pytest.raises(InputError, match=f"holds a run made by fg-motioncomm '0.0.1', not '{__version__}'"):
+        check_resumable(tmp_path / "old", made)
+    argv = ["experiment", "--episodes", "1", "--policies", "stay", "--steps", "2", "--no-figures", "--quiet"]
+    assert main([*argv, "--out", str(tmp_path / "run")]) == 0
+    assert main([*argv, "--decoder", "paper", "--out", str(tmp_path / "run")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "another decoder (estimator: \"isam2\" -> \"ekf\"; innovation_dof: 4.0 -> null" in err[0]

@@ -11,6 +11,7 @@ import pytest
 
 from fg_motioncomm.belief import GaussianMixtureBelief, normalize_log_weights
 from fg_motioncomm.estimators.ekf import MultiHypothesisEKF, kalman_update
+from fg_motioncomm.estimators.init import initialise_belief
 from fg_motioncomm.estimators.isam2 import (
     HypothesisSmoother,
     ISAM2Estimator,
@@ -23,7 +24,7 @@ from fg_motioncomm.geometry import so3_exp
 from fg_motioncomm.models import paper_camera, sender_displacement
 from fg_motioncomm.running.replay import initial_belief
 from fg_motioncomm.running.simulate import simulate_episode
-from fg_motioncomm.scenario import INIT_SIGMA, PAPER_START, paper_Q, paper_R
+from fg_motioncomm.scenario import INIT_SIGMA, INNOVATION_DOF, PAPER_START, paper_Q, paper_R
 
 
 def _linear_obs(C, c, z, this, values, H):
@@ -111,7 +112,14 @@ def test_linear_gaussian_smoother_equals_kalman_filter(settings: ISAM2Settings) 
 
 
 def _low_noise_episode(seed: int, scale: float, true_class: str = "narrow"):
-    """An episode of the paper's model with ``Q, R`` scaled by ``scale`` (noise std by sqrt(scale))."""
+    """An episode of the paper's model with ``Q, R`` scaled by ``scale`` (noise std by sqrt(scale)).
+
+    The prior's class weights are eq. 22's with the paper's ``sigma = 100`` px
+    (:data:`~fg_motioncomm.scenario.INIT_SIGMA`): nearly uniform, so that the class weights are
+    decided by the estimators' innovation likelihoods. The default initialisation's ``sigma``
+    (the residuals' own noise, scaled down here too) makes the prior one-hot in the true class
+    before the first step, and a weight comparison from it holds whatever the estimators compute.
+    """
     cb = paper_codebook()
     rng = np.random.default_rng(seed)
     log = simulate_episode(cb, true_class, 30, rng, Q=paper_Q() * scale, R=paper_R() * scale)
@@ -120,7 +128,17 @@ def _low_noise_episode(seed: int, scale: float, true_class: str = "narrow"):
     mean = prior.mean.copy()
     for m in range(cb.M):
         mean[m, :6] = log.truth_states[0, :6] + rng.multivariate_normal(np.zeros(6), cov[m, :6, :6])
-    return cb, log, GaussianMixtureBelief(mean, cov, prior.log_weights)
+    open_weights = initialise_belief(
+        np.asarray(cb.waypoints), log.init_observations, log.camera, log.R, log.Q, sigma=INIT_SIGMA
+    ).log_weights
+    return cb, log, GaussianMixtureBelief(mean, cov, open_weights)
+
+
+def _assert_weights_open_then_decided(prior: GaussianMixtureBelief, final: GaussianMixtureBelief, m: int) -> None:
+    """The prior leaves the classes open and the run decides them: the likelihoods moved the weights."""
+    assert prior.weights.max() < 0.9, prior.weights
+    assert np.abs(final.weights - prior.weights).max() > 0.5, (prior.weights, final.weights)
+    assert final.weights[m] > 0.99, final.weights
 
 
 @pytest.mark.parametrize("settings", PRESETS)
@@ -129,9 +147,11 @@ def test_low_noise_agrees_with_ekf(seed: int, true_class: str, settings: ISAM2Se
     """0.01 x the paper's noise (std; Q and R x 1e-4): weights within 0.01, means within 1e-3.
 
     For both presets: near the linear limit the chart and the relinearisation no longer matter.
-    Means are compared for the true class and for every hypothesis both estimators still give
-    more than 1e-3; a hypothesis the data have rejected sits tens of sigmas from its
-    observations, where two linearisations need not agree (docs/estimators.md).
+    The prior leaves the classes open (max weight < 0.9) and the run decides the true one, so the
+    weights compared are the innovation likelihoods' doing, not the prior's. Means are compared
+    for the true class and for every hypothesis both estimators still give more than 1e-3; a
+    hypothesis the data have rejected sits tens of sigmas from its observations, where two
+    linearisations need not agree (docs/estimators.md).
     """
     cb, log, prior = _low_noise_episode(seed, 1e-4, true_class)
     est = ISAM2Estimator(cb.waypoints, prior, log.camera, log.Q, log.R, settings=settings)
@@ -146,6 +166,8 @@ def test_low_noise_agrees_with_ekf(seed: int, true_class: str, settings: ISAM2Se
         for j in {m, *live.tolist()}:
             assert np.abs(b.mean[j] - b_ekf.mean[j]).max() < 1e-3
     assert b.map_index == b_ekf.map_index == m
+    _assert_weights_open_then_decided(prior, b, m)
+    _assert_weights_open_then_decided(prior, b_ekf, m)
 
 
 @pytest.mark.parametrize("settings", PRESETS)
@@ -153,7 +175,8 @@ def test_low_noise_agrees_with_ekf(seed: int, true_class: str, settings: ISAM2Se
 def test_low_noise_variance_agrees_with_ekf(seed: int, settings: ISAM2Settings) -> None:
     """0.01 x the paper's noise *variance* (std x 0.1): weights within 0.01, true-class means within half a sigma.
 
-    The EKF's twin also keeps the true class's mean within 1e-3 of the EKF's; the relinearising
+    From a prior that leaves the classes open, which the run decides (as above). The EKF's twin
+    also keeps the true class's mean within 1e-3 of the EKF's; the relinearising
     default moves it by a few millimetres (its chart and linearisation point differ: measured
     2.6e-3), which is what relinearising is for.
     """
@@ -174,6 +197,8 @@ def test_low_noise_variance_agrees_with_ekf(seed: int, settings: ISAM2Settings) 
         assert worst < 1e-3
     else:
         assert worst < 1e-2
+    _assert_weights_open_then_decided(prior, b, m)
+    _assert_weights_open_then_decided(prior, b_ekf, m)
 
 
 def test_difference_to_ekf_shrinks_with_the_noise() -> None:
@@ -223,6 +248,88 @@ def _nominal_comparison(codebook, seeds, settings: ISAM2Settings):
             att, pos = pose_error_series(log.truth_states[[0, -1]], means)
             err[name].append((att[1], pos[1]))
     return same / total, {name: np.array(v) for name, v in err.items()}
+
+
+def _student_t_loglik(nu: np.ndarray, S: np.ndarray, dof: float) -> float:
+    """``log t_dof(nu; 0, S)`` of a 2-D innovation, written from the multivariate t density."""
+    p = nu.shape[0]
+    d = float(nu @ np.linalg.solve(S, nu))
+    return (
+        math.lgamma((dof + p) / 2.0) - math.lgamma(dof / 2.0) - 0.5 * p * math.log(dof * math.pi)
+        - 0.5 * np.linalg.slogdet(S)[1] - 0.5 * (dof + p) * math.log1p(d / dof)
+    )  # fmt: skip
+
+
+def _gauss_loglik(nu: np.ndarray, S: np.ndarray) -> float:
+    """``log N(nu; 0, S)``."""
+    d = float(nu @ np.linalg.solve(S, nu))
+    return -0.5 * (nu.shape[0] * math.log(2.0 * math.pi) + np.linalg.slogdet(S)[1] + d)
+
+
+def _isam2_predicted_observation(est: ISAM2Estimator, camera, m: int) -> tuple[np.ndarray, np.ndarray]:
+    """``z_hat, S = G Sigma G^T + R`` of hypothesis ``m`` before its observation factor is added.
+
+    After :meth:`ISAM2Estimator.step` the step's projection factor is still pending, so the
+    graph's estimate and joint marginal of the newest ``(P, X)`` are the prediction the weight
+    was computed from; ``G`` is a central difference of the projection in the graph's tangent
+    (``Pose3`` retraction, additive ``Point3``).
+    """
+    g = est.graphs[m]
+    keys = [pose_key(g.k), sender_key(g.k)]
+    pose, x = g.estimate.atPose3(keys[0]), g.estimate.atPoint3(keys[1])
+
+    def h(d: np.ndarray) -> np.ndarray:
+        return camera.pixels(camera.to_camera(pose.retract(d[0:6]).transformTo(x + d[6:9])))
+
+    eps = 1e-6
+    G = np.stack([(h(e) - h(-e)) / (2.0 * eps) for e in np.eye(9) * eps], axis=1)
+    return h(np.zeros(9)), G @ g.joint_marginal(keys) @ G.T + est.R
+
+
+@pytest.mark.parametrize("decoder", ["ekf-numba", "ekf-numpy", "isam2-relinearising", "isam2-ekf-twin"])
+def test_default_weights_score_the_innovation_with_a_student_t(decoder: str) -> None:
+    """The default estimators' weight update is the Student-t innovation density of ``INNOVATION_DOF``.
+
+    One step from the paper's prior with uniform weights and a detection 4 sigmas off class
+    0's prediction along its narrow axis (inside every class's gate): the change of the log
+    class-weight ratios equals the closed-form 2-D Student-t log density of each class's
+    innovation under its predicted ``S``, written here from the density; the Gaussian eq. 15
+    would give ratios more than a nat away. With ``innovation_dof=None`` the same estimator
+    gives the Gaussian ratios, which checks the predictions this test reads.
+    """
+    cb = paper_codebook()
+    log = simulate_episode(cb, "wide", 1, np.random.default_rng(7))
+    start = initial_belief(log, *PAPER_START)
+    prior = GaussianMixtureBelief(start.mean, start.cov, np.full(cb.M, -math.log(cb.M)))
+    u = log.controls[0]
+    ekf_pred = MultiHypothesisEKF(cb.waypoints, log.camera, log.Q, log.R).predict(prior, u)
+    w, V = np.linalg.eigh(ekf_pred.S[0])
+    z = ekf_pred.z_hat[0] + 4.0 * math.sqrt(w[0]) * V[:, 0]
+
+    def run(dof: object) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+        """The step's log-weight change and each class's ``(z_hat, S)``, with ``dof`` (or the default)."""
+        kw = {} if dof == "default" else {"innovation_dof": dof}
+        if decoder.startswith("ekf"):
+            ekf = MultiHypothesisEKF(cb.waypoints, log.camera, log.Q, log.R, backend=decoder[4:], **kw)
+            pred = ekf.predict(prior, u)
+            b = ekf.update(prior, pred, z)
+            return b.log_weights - prior.log_weights, pred.z_hat, pred.S, ekf.clutter_loglik
+        settings = ISAM2Settings() if decoder == "isam2-relinearising" else ISAM2Settings.ekf_twin()
+        est = ISAM2Estimator(cb.waypoints, prior, log.camera, log.Q, log.R, settings=settings, **kw)
+        b = est.step(u, z)
+        zs, Ss = zip(*(_isam2_predicted_observation(est, log.camera, m) for m in range(cb.M)), strict=True)
+        return b.log_weights - prior.log_weights, np.array(zs), np.array(Ss), est.clutter_loglik
+
+    change, z_hat, S, clutter = run("default")
+    t = np.array([_student_t_loglik(z - z_hat[m], S[m], INNOVATION_DOF) for m in range(cb.M)])
+    gauss = np.array([_gauss_loglik(z - z_hat[m], S[m]) for m in range(cb.M)])
+    assert np.all(gauss > clutter + 1.0)  # every class takes the detection: no gate, no clutter weight
+    assert np.abs((t - t[0]) - (gauss - gauss[0])).max() > 1.0  # the two densities are told apart
+    np.testing.assert_allclose(change - change[0], t - t[0], atol=1e-6)
+    change_gauss, z_hat_g, S_g, _ = run(None)
+    np.testing.assert_allclose(z_hat_g, z_hat, atol=1e-9)
+    np.testing.assert_allclose(S_g, S, rtol=1e-9)
+    np.testing.assert_allclose(change_gauss - change_gauss[0], gauss - gauss[0], atol=1e-6)
 
 
 @pytest.mark.parametrize("settings", PRESETS)
@@ -393,14 +500,16 @@ def _arm_episode_estimator(
     # 4.5 inflation and eq. 22's sigma = 100 px
     from functools import partial
 
-    import fg_motioncomm.running.replay as replay_mod
+    import fg_motioncomm.estimators.factory as factory_mod
+    from fg_motioncomm.estimators.decoder import DEFAULT_DECODER
+    from fg_motioncomm.estimators.settings import StartSettings
 
     monkeypatch.setattr(
-        replay_mod, "initialise_belief", partial(replay_mod.initialise_belief, sender_noise=False, sigma=INIT_SIGMA)
+        factory_mod, "initialise_belief", partial(factory_mod.initialise_belief, sender_noise=False)
     )
     modes, split = PAPER_START
-    out = run_arm_episode(ArmJob(paper_codebook(), episode, "random", "isam2", "model", 30, 0, init_modes=modes,
-                                 init_split=split))  # fmt: skip
+    spec = DEFAULT_DECODER.replace(start=StartSettings(sigma_px=INIT_SIGMA, modes=modes, split=split))
+    out = run_arm_episode(ArmJob(paper_codebook(), episode, "random", "isam2", "model", 30, 0, decoder=spec))
     assert len(made) == 1
     return out["record"], made
 

@@ -13,6 +13,8 @@ import pytest
 from fg_motioncomm.belief import GaussianMixtureBelief
 from fg_motioncomm.cli.main import main
 from fg_motioncomm.errors import InputError
+from fg_motioncomm.estimators.decoder import DEFAULT_DECODER
+from fg_motioncomm.estimators.settings import MessageSettings
 from fg_motioncomm.formats.codebook import Codebook, load_codebook
 from fg_motioncomm.formats.episode import Schedule, episode_from_dict, episode_to_dict, load_episode
 from fg_motioncomm.metrics import channel_metrics
@@ -31,6 +33,8 @@ from fg_motioncomm.running.message import (
 )
 from fg_motioncomm.running.world import make_world
 from fg_motioncomm.scenario import paper_Q
+
+NO_LOOKBACK = DEFAULT_DECODER.replace(message=MessageSettings(lookback=False))
 
 #: Two classes of 4 waypoints (n = 3), written out so that expected paths need no code under test.
 W2 = np.array(
@@ -141,7 +145,7 @@ def test_an_erased_symbol_is_decided_later_by_the_views_after_it(msg: tuple[int,
     for seed in range(3):
         log, flat = _blind_first_symbol(msg, seed)
         assert flat.weights.max() < 0.8
-        plain, *_ = replay_message(log, "ekf", prior=flat, lookback=False)
+        plain, *_ = replay_message(log, "ekf", decoder=NO_LOOKBACK, prior=flat)
         assert plain[0].decision is None  # unseen, and an erasure is final
         symbols, *_ = replay_message(log, "ekf", prior=flat)
         first = symbols[0]
@@ -386,14 +390,14 @@ def test_send_holds_by_choice_by_default_with_a_search(tmp_path: Path, capsys: p
     designed = Path(__file__).resolve().parents[1] / "examples" / "codebooks" / "designed-C4-N5.json"
     argv = ["send", "A", "--codebook", str(designed), "--estimator", "ekf", "--quiet", "--iterations", "50"]
     assert main(argv + ["--out", str(tmp_path / "a.json")]) == 0
-    assert "policy mcts (holding by choice), estimator ekf" in capsys.readouterr().out
+    assert "policy mcts (holding by choice), decoder default (ekf)" in capsys.readouterr().out
     held = json.loads((tmp_path / "a.json").read_text())["schedule"].get("held", [])
     assert len(held) > 0
     assert main(argv + ["--no-hold-action", "--out", str(tmp_path / "b.json")]) == 0
-    assert "policy mcts, estimator ekf" in capsys.readouterr().out
+    assert "policy mcts, decoder default (ekf)" in capsys.readouterr().out
     assert "held" not in json.loads((tmp_path / "b.json").read_text())["schedule"]
     assert main(argv[:-2] + ["--policy", "random"]) == 0  # no search: moving, and no complaint about --hold-action
-    assert "policy random, estimator ekf" in capsys.readouterr().out
+    assert "policy random, decoder default (ekf)" in capsys.readouterr().out
 
 
 def test_run_message_and_experiment_hold_by_choice_by_default_with_a_search(
@@ -499,7 +503,7 @@ def test_a_symbol_is_decided_at_its_end_not_at_a_crossing_its_views_overturn() -
         share = np.where(b.classes == wrong, 0.99, 0.01) / np.bincount(b.classes, minlength=cb.M)[b.classes]
         prior = GaussianMixtureBelief(b.mean, b.cov, np.log(share), 0, b.classes, b.n_classes)
         assert prior.weights[wrong] > 0.95  # the prior alone crosses the threshold, for the wrong class
-        symbols, beliefs, *_ = replay_message(log, "ekf", prior=prior, lookback=False)
+        symbols, beliefs, *_ = replay_message(log, "ekf", decoder=NO_LOOKBACK, prior=prior)
         first = symbols[0]
         assert first.decision is not None and first.decision.class_index == msg[0]
         p_sent = np.array([beliefs[k].weights[msg[0]] for k in range(cb.n + 1)])
@@ -513,7 +517,7 @@ def test_symbol_events_are_the_order_in_which_the_receiver_reported() -> None:
     from fg_motioncomm.running.message import MessageReceiver
 
     log, flat = _blind_first_symbol((1, 2, 0, 2), 0)
-    rx = MessageReceiver(log.codebook, log.camera, symbols=4, policy=None, prior=flat, Q=log.Q, R=log.R,
+    rx = MessageReceiver(log.codebook, log.camera, rng=0, symbols=4, policy=None, prior=flat, Q=log.Q, R=log.R,
                          estimator="ekf")  # fmt: skip
     reported = []
     for u, z in zip(log.controls, log.observations, strict=True):  # as run_message reports
@@ -623,7 +627,8 @@ def test_step_noise_replaces_only_the_receiver_block() -> None:
 def test_a_step_with_q_s_own_receiver_block_is_the_plain_step(estimator: str) -> None:
     """``receiver_noise`` equal to ``Q``'s receiver block changes nothing; a smaller one gives a
     tighter pose covariance after the step (both decoders)."""
-    from fg_motioncomm.running.replay import build_estimator, initial_belief
+    from fg_motioncomm.estimators.factory import make_estimator
+    from fg_motioncomm.running.replay import initial_belief
     from fg_motioncomm.running.simulate import simulate_episode
 
     cb = load_codebook("paper")
@@ -633,7 +638,7 @@ def test_a_step_with_q_s_own_receiver_block_is_the_plain_step(estimator: str) ->
     Q = np.asarray(log.Q)
 
     def after(noise: np.ndarray | None) -> GaussianMixtureBelief:
-        est = build_estimator(estimator, cb, log.camera, Q, log.R, prior)
+        est = make_estimator(DEFAULT_DECODER.with_estimator(estimator), cb, log.camera, Q, log.R, prior)
         return est.step(u, log.observations[0]) if noise is None else est.step(u, log.observations[0], noise)
 
     plain, same, held = after(None), after(Q[:6, :6]), after(Q[:6, :6] * 1e-3)
@@ -650,7 +655,7 @@ def test_a_held_step_is_refused_with_a_control_and_its_receiver_keeps_no_log(est
 
     cb = load_codebook("paper")
     log = simulate_episode(cb, "narrow", 2, np.random.default_rng(1))
-    rx = Receiver(cb, log.camera, policy=None, estimator=estimator)
+    rx = Receiver(cb, log.camera, rng=0, policy=None, estimator=estimator)
     for z in log.init_observations:
         rx.observe_stationary(z)
     with pytest.raises(InputError, match="u: a held step has no control"):

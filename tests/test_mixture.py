@@ -176,7 +176,11 @@ def test_a_managed_receiver_splits_and_merges_and_its_classes_stay_normalised(es
 
     cb = paper_codebook()
     mix = MixtureSettings(max_per_class=3, split_above=1.0)
-    res = run_episode(cb, "wide", policy="greedy", estimator=estimator, steps=8, seed=2, mixture=mix, init_modes=1)
+    from fg_motioncomm.estimators.decoder import DEFAULT_DECODER
+    from fg_motioncomm.estimators.settings import StartSettings
+
+    spec = DEFAULT_DECODER.replace(mixture=mix, start=StartSettings(modes=1))
+    res = run_episode(cb, "wide", policy="greedy", decoder=spec, estimator=estimator, steps=8, seed=2)
     counts = [b.n_hypotheses for b in res.beliefs]
     assert counts[0] == 3 and max(counts) > 3 and max(counts) <= 9
     for b in res.beliefs:
@@ -190,6 +194,9 @@ def test_an_undecided_managed_episode_gets_its_verdict() -> None:
 
     cb = paper_codebook()
     mix = MixtureSettings(max_per_class=5, split_above=1e-6)
-    res = run_episode(cb, "wide", policy="stay", estimator="ekf", steps=2, seed=2, mixture=mix, threshold=0.999999)
+    from fg_motioncomm.estimators.decoder import DEFAULT_DECODER
+
+    spec = DEFAULT_DECODER.replace(mixture=mix, threshold=0.999999)
+    res = run_episode(cb, "wide", policy="stay", decoder=spec, estimator="ekf", steps=2, seed=2)
     assert res.beliefs[-1].n_hypotheses > res.beliefs[0].n_hypotheses
     assert res.verdict.decision is None and "undecided" in res.verdict.describe()

@@ -7,13 +7,15 @@ import pytest
 
 import fg_motioncomm
 from fg_motioncomm.errors import InputError
+from fg_motioncomm.estimators.decoder import DEFAULT_DECODER
+from fg_motioncomm.estimators.factory import make_estimator
 from fg_motioncomm.estimators.init import initialise_belief
 from fg_motioncomm.formats.codebook import load_codebook
 from fg_motioncomm.metrics import final_decision
 from fg_motioncomm.models import paper_camera
 from fg_motioncomm.running.closed_loop import run_episode
 from fg_motioncomm.running.model_world import ModelWorld
-from fg_motioncomm.running.replay import build_estimator, replay
+from fg_motioncomm.running.replay import replay
 from fg_motioncomm.scenario import DEFAULT_INIT_MODES
 
 CB = load_codebook("paper")
@@ -38,7 +40,7 @@ def test_driven_by_hand_it_decodes_as_the_estimator_wired_directly(estimator: st
         assert (b0 is None) == (j < CB.n) and rx.initialised == (j == CB.n)
     prior = initialise_belief(W, views, paper_camera(), rx.R, rx.Q, class_names=CB.class_names,
                               modes=DEFAULT_INIT_MODES)  # fmt: skip
-    est = build_estimator(estimator, CB, paper_camera(), rx.Q, rx.R, prior)
+    est = make_estimator(DEFAULT_DECODER.with_estimator(estimator), CB, paper_camera(), rx.Q, rx.R, prior)
     np.testing.assert_array_equal(rx.belief.mean, prior.mean)
     for _ in range(6):
         u = rx.plan()
@@ -64,7 +66,8 @@ def test_the_decision_is_the_final_decision_of_the_history_at_every_step() -> No
     """The constant-memory decision against metrics.final_decision over the weights so far."""
     res = run_episode(CB, "narrow", policy="random", estimator="ekf", steps=20, seed=2)
     for threshold in (0.4, 0.5, 0.6):  # this episode wavers: decisions come, go and change class
-        rx = fg_motioncomm.Receiver(CB, res.log.camera, estimator="ekf", policy=None, threshold=threshold)
+        spec = DEFAULT_DECODER.replace(threshold=threshold)
+        rx = fg_motioncomm.Receiver(CB, res.log.camera, rng=0, decoder=spec, estimator="ekf", policy=None)
         for z in res.log.init_observations:
             rx.observe_stationary(z)
         history = [rx.posterior]
@@ -79,7 +82,7 @@ def test_the_decision_is_the_final_decision_of_the_history_at_every_step() -> No
 
 
 def test_it_refuses_what_a_robot_could_get_wrong() -> None:
-    rx = fg_motioncomm.Receiver(CB, paper_camera(), estimator="ekf", policy=None)
+    rx = fg_motioncomm.Receiver(CB, paper_camera(), rng=0, estimator="ekf", policy=None)
     with pytest.raises(InputError, match="not initialised: 0 of the 6 stationary views"):
         rx.step(np.zeros(6), None)
     with pytest.raises(InputError, match="not initialised"):
@@ -97,18 +100,33 @@ def test_it_refuses_what_a_robot_could_get_wrong() -> None:
         rx.step([0, 0, np.nan, 0, 0, 0], None)
     assert rx.k == 0  # nothing refused was taken
     with pytest.raises(InputError, match="policy: unknown policy 'fly'"):
-        fg_motioncomm.Receiver(CB, paper_camera(), policy="fly")
+        fg_motioncomm.Receiver(CB, paper_camera(), rng=0, policy="fly")
     with pytest.raises(InputError, match="estimator: unknown estimator"):
-        fg_motioncomm.Receiver(CB, paper_camera(), estimator="ukf")
+        fg_motioncomm.Receiver(CB, paper_camera(), rng=0, estimator="ukf")
     with pytest.raises(InputError, match="R: expected"):
-        fg_motioncomm.Receiver(CB, paper_camera(), R=np.eye(3))
+        fg_motioncomm.Receiver(CB, paper_camera(), rng=0, R=np.eye(3))
 
 
 def test_too_few_views_to_initialise_leave_it_waiting() -> None:
-    rx = fg_motioncomm.Receiver(CB, paper_camera(), estimator="ekf", policy=None)
+    rx = fg_motioncomm.Receiver(CB, paper_camera(), rng=0, estimator="ekf", policy=None)
     views = [None] * CB.n
     for z in views:
         rx.observe_stationary(z)
     with pytest.raises(InputError):
         rx.observe_stationary(None)  # 6 views, none seen: the initialisation cannot start
     assert not rx.initialised
+
+
+def test_a_receiver_without_a_seed_or_generator_is_refused() -> None:
+    """OS entropy would make a run irreproducible: the random stream must be given."""
+    from fg_motioncomm.running.message import MessageReceiver
+
+    for rng in (None, -1, 1.5, "0"):
+        with pytest.raises(InputError, match="rng: expected a numpy.random.Generator or a non-negative integer seed"):
+            fg_motioncomm.Receiver(CB, paper_camera(), rng=rng, policy=None)
+        with pytest.raises(InputError, match="rng: expected"):
+            MessageReceiver(CB, paper_camera(), rng=rng, policy=None)
+    with pytest.raises(TypeError):
+        fg_motioncomm.Receiver(CB, paper_camera(), policy=None)  # type: ignore[call-arg]
+    g = np.random.default_rng(5)
+    assert fg_motioncomm.Receiver(CB, paper_camera(), rng=g, policy=None).rng is g

@@ -211,3 +211,23 @@ def test_message_experiment_and_codebook_design(work: Path) -> None:
     fgmc("codebook", "check", str(designed))
     fgmc("codebook", "analyze", str(designed), "--grid", "2", "--out", str(work / "amap.png"))
     assert is_png(work / "amap.png")
+
+
+def test_decoder_show_and_check(work: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """``fgmc decoder show`` prints a spec that ``fgmc decoder check`` and ``--decoder`` take back."""
+    fgmc("decoder", "show", "paper")
+    shown = json.loads(capsys.readouterr().out)
+    assert shown["format"] == "fgmc-decoder/1" and shown["name"] == "paper" and shown["innovation_dof"] is None
+    path = work / "mine.json"
+    fgmc("decoder", "show", "default", "--out", str(path))
+    capsys.readouterr()
+    d = json.loads(path.read_text())
+    d.update(name="mine", threshold=0.9)
+    path.write_text(json.dumps(d))
+    fgmc("decoder", "check", str(path))
+    out = capsys.readouterr().out
+    assert "valid" in out and "threshold: 0.95 -> 0.9" in out
+    log = work / "mine-run.json"
+    fgmc("run", "--decoder", str(path), "--estimator", "ekf", "--policy", "stay", "--steps", "2", "--quiet",
+         "--out", str(log))  # fmt: skip
+    assert episode(log).decoder["name"] == "mine" and episode(log).decoder["threshold"] == 0.9

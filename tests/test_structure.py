@@ -20,6 +20,7 @@ RANKS = {
     "fg_motioncomm.errors": 0,
     "fg_motioncomm._jit": 0,
     "fg_motioncomm.geometry": 0,
+    "fg_motioncomm.randomness": 0,
     "fg_motioncomm.scenario": 1,
     "fg_motioncomm.belief": 1,
     "fg_motioncomm.metrics": 1,

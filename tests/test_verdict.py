@@ -123,15 +123,18 @@ def test_right_and_wrong_come_from_the_truth_only_after_the_posterior(log) -> No
 
 
 def test_bad_thresholds_are_refused(log) -> None:
+    from fg_motioncomm.estimators.decoder import DEFAULT_DECODER
+
     for bad in (0.0, 1.0, 1.5, math.nan, "x"):
         with pytest.raises(InputError, match="threshold"):
-            replay(log, "ekf", threshold=bad)
+            replay(log, "ekf", decoder=DEFAULT_DECODER.replace(threshold=bad))
 
 
 def test_replay_and_closed_loop_expose_the_decision(log) -> None:
+    from fg_motioncomm.estimators.decoder import DEFAULT_DECODER
     from fg_motioncomm.running.closed_loop import run_episode
 
-    res = replay(log, "ekf", threshold=0.5)
+    res = replay(log, "ekf", decoder=DEFAULT_DECODER.replace(threshold=0.5))
     assert res.decision == res.verdict.decision
     loop = run_episode(CB, "narrow", policy="stay", estimator="ekf", steps=3, seed=1)
     again = replay(loop.log, "ekf")
@@ -151,7 +154,9 @@ def test_cli_replay_of_an_all_null_log_says_undecided_and_why(
     final = next(line for line in out.splitlines() if line.startswith("final:"))
     assert "undecided: most probable" in final and "no observation in any of the 8 steps" in final
     assert "decoded" not in out
-    assert main(["replay", str(path), "--threshold", "0.3", "--quiet"]) == 0  # settable: 1/3 is above 0.3
+    low = tmp_path / "low.json"
+    low.write_text('{"threshold": 0.3}')
+    assert main(["replay", str(path), "--decoder", str(low), "--quiet"]) == 0  # settable: 1/3 is above 0.3
     assert capsys.readouterr().out.startswith("final: decoded ")
 
 
