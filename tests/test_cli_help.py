@@ -90,21 +90,22 @@ def test_experiment_and_the_api_use_the_same_default() -> None:
         assert params["estimator"].default is None and params["decoder"].default is None
 
 
-def test_the_iterations_default_is_the_planners() -> None:
-    from fg_motioncomm.cli.options import MCTS_HOLD_ITERATIONS, MCTS_ITERATIONS
-    from fg_motioncomm.planners import HOLD_ITERATIONS, DPWParams
+def test_the_cli_policies_are_the_planners() -> None:
+    from fg_motioncomm.cli.options import POLICIES as CLI_POLICIES
+    from fg_motioncomm.planners import POLICIES
 
-    assert MCTS_ITERATIONS == DPWParams().iterations
-    assert MCTS_HOLD_ITERATIONS == HOLD_ITERATIONS
+    assert CLI_POLICIES == POLICIES
 
 
 @pytest.mark.parametrize(
     ("argv", "message"),
     [
-        (["run", "--policy", "greedy", "--iterations", "50"], "--iterations: applies to the mcts policy"),
-        (["run", "--policy", "random", "--max-time", "1"], "--max-time: applies to the mcts policy"),
-        (["demo", "--policy", "stay", "--iterations", "50", "--out", "{tmp}/d"], "--iterations: applies to the mcts"),
-        (["experiment", "--policies", "greedy", "--iterations", "50", "--out", "{tmp}/e"], "--iterations: applies"),
+        (["run", "--planner", "iterations=0"], "--planner: iterations=0: iterations: expected a whole number >= 1"),
+        (["run", "--planner", "max_time_s=-1"], "--planner: max_time_s=-1: max_time_s: expected a positive number"),
+        (["demo", "--planner", "fast", "--out", "{tmp}/d"], "--planner: fast: neither a planner preset"),
+        (["experiment", "--planner", "k_ucb=x", "--out", "{tmp}/e"], "--planner: k_ucb=x: k_ucb: expected a number"),
+        (["send", "A", "--planner", "hold=true,hold_action=true"], "hold_action: the receiver already holds"),
+        (["run", "--decoder", "paper,start.modes=0"], "--decoder: paper,start.modes=0: start.modes: expected a whole"),
         (["run", "--decoder", "nosuch"], "--decoder: unknown preset 'nosuch' (choose from default, paper, ekf-twin"),
         (["demo", "--decoder", "{tmp}/d.json", "--out", "{tmp}/d"], "--decoder: {tmp}/d.json: no such decoder file"),
         (["run", "--estimator", "ukf"], "--estimator: unknown estimator 'ukf'"),

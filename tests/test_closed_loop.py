@@ -143,7 +143,7 @@ def test_cli_run_writes_a_replayable_log(tmp_path: Path, capsys: pytest.CaptureF
 
 
 def test_cli_run_quiet_and_mcts_budget(capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["run", "--policy", "mcts", "--steps", "2", "--iterations", "64", "--quiet"]) == 0
+    assert main(["run", "--policy", "mcts", "--steps", "2", "--planner", "iterations=64", "--quiet"]) == 0
     lines = capsys.readouterr().out.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("final:")
 
@@ -154,8 +154,8 @@ def test_cli_run_quiet_and_mcts_budget(capsys: pytest.CaptureFixture[str]) -> No
         (["--steps", "0"], "--steps"),
         (["--class", "square"], "--class"),
         (["--estimator", "oracle"], "--estimator"),
-        (["--iterations", "0"], "--iterations"),
-        (["--max-time", "-1"], "--max-time"),
+        (["--planner", "iterations=0"], "--planner: iterations=0: iterations"),
+        (["--planner", "max_time_s=-1"], "max_time_s"),
         (["--codebook", "/nonexistent/codebook.json"], "codebook"),
     ],
 )

@@ -115,7 +115,7 @@ def test_a_bad_spec_is_refused_with_the_field_and_the_value(obj: object, message
 def test_a_file_that_is_not_json_or_not_there_is_refused_in_one_line(tmp_path: Path) -> None:
     bad = tmp_path / "bad.json"
     bad.write_text("{not json")
-    with pytest.raises(InputError, match=r"bad.json: not JSON: .* at line 1"):
+    with pytest.raises(InputError, match=r"bad.json: not valid JSON \(line 1"):
         load_decoder(bad)
     with pytest.raises(InputError, match="no such decoder file"):
         resolve_decoder(str(tmp_path / "gone.json"))

@@ -221,7 +221,6 @@ def test_sigint_to_a_multiprocess_run(tmp_path: Path) -> None:
         "2",
         "--out",
         str(out),
-        "--no-figures",
     ]
     # a background job of a non-interactive shell starts with SIGINT ignored, and so would the child:
     # give it the default disposition, as a terminal would
@@ -421,10 +420,10 @@ def test_a_message_folder_is_resumed_only_with_its_own_message_settings(
     with pytest.raises(InputError, match="holds a run with hold false, not true"):
         check_resumable(tmp_path, {**moving, "hold": True})
     argv = ["experiment", "--episodes", "2", "--policies", "mcts", "--estimators", "ekf", "--message-length", "2"]
-    for given in ([], ["--hold-action"]):  # the default holds by choice too
-        assert main(argv + given + ["--out", str(tmp_path), "--quiet"]) == 2  # named by its flag, not --no-
+    for given in ([], ["--planner", "hold_action=true"]):  # the default holds by choice too
+        assert main(argv + given + ["--out", str(tmp_path)]) == 2
         err = capsys.readouterr().err
-        assert "holds a run with --hold-action false, not true (use another folder, or give the flag" in err
+        assert "holds a run with hold_action false, not true (use another folder, or give --planner hold_action=" in err
 
 
 @pytest.mark.parametrize(
@@ -465,14 +464,14 @@ def test_build_summary_leaves_out_arms_and_episodes_outside_the_settings(run_dir
         (["--episodes", "0"], "--episodes"),
         (["--steps", "0"], "--steps"),
         (["--seed", "-1"], "--seed"),
-        (["--iterations", "0"], "--iterations"),
+        (["--planner", "iterations=0"], "--planner"),
         (["--workers", "0"], "--workers"),
         (["--policies", "mcts,oracle"], "--policies"),
         (["--policies", "mcts,mcts"], "--policies"),
         (["--policies", ""], "--policies"),
         (["--estimators", "ukf"], "--estimators"),
         (["--world", "moon"], "--world"),
-        (["--scheduler", "localhost:8786"], "--scheduler"),
+        (["--workers", "localhost:8786"], "--workers"),
         (["--codebook", "/nonexistent/cb.json"], "cb.json"),
     ],
 )
@@ -493,10 +492,10 @@ def test_cli_refuses_a_file_as_out_and_a_foreign_run(run_dir: Path, tmp_path: Pa
     shutil.copytree(run_dir, other)
     before = (other / RESULTS_FILE).read_bytes()
     for args, needle in (
-        (["--seed", "6", "--steps", "4", "--iterations", "16"], "--seed"),
-        (["--seed", "5", "--steps", "5", "--iterations", "16"], "--steps"),
-        (["--seed", "5", "--steps", "4"], "--iterations"),
-        (["--seed", "5", "--steps", "4", "--iterations", "16", "--codebook", "separable"], "codebook"),
+        (["--seed", "6", "--steps", "4", "--planner", "iterations=16"], "--seed"),
+        (["--seed", "5", "--steps", "5", "--planner", "iterations=16"], "--steps"),
+        (["--seed", "5", "--steps", "4"], "iterations"),
+        (["--seed", "5", "--steps", "4", "--planner", "iterations=16", "--codebook", "separable"], "codebook"),
     ):
         assert main(["experiment", *args, "--episodes", "3", "--out", str(other)]) == 2
         err = capsys.readouterr().err.strip().splitlines()
@@ -560,11 +559,11 @@ def test_cli_scheduler_without_a_cluster_is_one_line(tmp_path: Path, capsys, mon
 
     monkeypatch.setattr(runner, "DASK_CONNECT_TIMEOUT_S", 1.0)
     out = tmp_path / "run"
-    argv = ["experiment", "--episodes", "1", "--steps", "1", "--policies", "stay", "--scheduler", "tcp://127.0.0.1:9",
+    argv = ["experiment", "--episodes", "1", "--steps", "1", "--policies", "stay", "--workers", "tcp://127.0.0.1:9",
             "--out", str(out)]  # fmt: skip
     assert main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "--scheduler" in err[0] and "tcp://127.0.0.1:9" in err[0]
+    assert len(err) == 1 and "--workers" in err[0] and "tcp://127.0.0.1:9" in err[0]
 
 
 @pytest.mark.skipif(os.name != "posix", reason="POSIX signals")
@@ -756,7 +755,7 @@ def test_cli_experiment_writes_the_scores_the_log_loss_figure_and_tables(
     out = tmp_path / "run"
     shutil.copytree(run_dir, out)
     argv = ["experiment", "--episodes", "3", "--policies", "mcts,random,stay", "--estimators", "ekf,isam2",
-            "--steps", "4", "--seed", "5", "--iterations", "16", "--workers", "1", "--quiet",
+            "--steps", "4", "--seed", "5", "--planner", "iterations=16", "--workers", "1",
             "--out", str(out)]  # fmt: skip
     assert main(argv) == 0  # nothing left to run: summarises and draws
     printed = capsys.readouterr().out
@@ -844,17 +843,16 @@ def test_the_start_mixture_is_part_of_the_run_and_reaches_every_arm(tmp_path):
     assert (msg.decoder.start.modes, msg.decoder.start.split) == (4, 0)  # a message run starts from the default start
     run = tmp_path / "run"
     assert main(["experiment", "--episodes", "1", "--policies", "stay", "--estimators", "ekf", "--steps", "2",
-                 "--out", str(run), "--quiet", "--no-figures"]) == 0  # fmt: skip
+                 "--out", str(run)]) == 0  # fmt: skip
     assert main(["experiment", "--episodes", "1", "--policies", "stay", "--estimators", "ekf", "--steps", "2",
-                 "--decoder", "paper", "--out", str(run), "--quiet", "--no-figures"]) == 2  # fmt: skip
+                 "--decoder", "paper", "--out", str(run)]) == 2  # fmt: skip
     stored = json.loads((run / "experiment.json").read_text())["decoder"]
     assert stored["start"]["modes"] == DEFAULT_INIT_MODES and stored["name"] == "default"  # the default start
 
 
 def test_a_message_run_takes_any_start_and_records_it(tmp_path) -> None:
     """A decoder file's start reaches a message run's experiment.json and rows; unset is the default start."""
-    base = ["experiment", "--message-length", "1", "--episodes", "1", "--policies", "stay", "--estimators", "ekf",
-            "--quiet", "--no-figures"]  # fmt: skip
+    base = ["experiment", "--message-length", "1", "--episodes", "1", "--policies", "stay", "--estimators", "ekf"]
     one = tmp_path / "one.json"
     one.write_text('{"name": "one-mode", "start": {"modes": 1}}')
     assert main([*base, "--decoder", str(one), "--out", str(tmp_path / "a")]) == 0
@@ -887,7 +885,7 @@ def test_a_folder_is_resumed_only_by_the_same_code_version_and_decoder(
     write_config(tmp_path / "old", {**made, "version": "0.0.1"})
     with pytest.raises(InputError, match=f"holds a run made by fg-motioncomm '0.0.1', not '{__version__}'"):
         check_resumable(tmp_path / "old", made)
-    argv = ["experiment", "--episodes", "1", "--policies", "stay", "--steps", "2", "--no-figures", "--quiet"]
+    argv = ["experiment", "--episodes", "1", "--policies", "stay", "--steps", "2"]
     assert main([*argv, "--out", str(tmp_path / "run")]) == 0
     assert main([*argv, "--decoder", "paper", "--out", str(tmp_path / "run")]) == 2
     err = capsys.readouterr().err.strip().splitlines()

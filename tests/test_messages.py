@@ -302,16 +302,16 @@ def test_a_message_episode_that_cannot_start_counts_as_sent_and_erased(tmp_path:
         (["run", "--message", "wide,square"], "--message: 'square' (entry 1) is not a class"),
         (["run", "--message", "wide", "--steps", "5"], "--steps: does not apply with --message"),
         (["run", "--message", "wide", "--class", "wide"], "--class: does not apply with --message"),
-        (["run", "--executions-per-symbol", "2"], "--executions-per-symbol: applies to a message"),
-        (["run", "--hold"], "--hold: applies to a message (--message)"),
-        (["experiment", "--no-hold", "--out", "{tmp}/e"], "--hold: applies to a message run (--message-length)"),
-        (["run", "--hold-action"], "--hold-action: applies to a message (--message)"),
-        (["experiment", "--hold-action", "--out", "{tmp}/e"], "--hold-action: applies to a message run"),
-        (["send", "A", "--hold", "--hold-action", "--out", "{tmp}/x.json"], "--hold-action: the receiver already"),
-        (["send", "A", "--policy", "random", "--hold-action", "--out", "{tmp}/x.json"], "--hold-action: only the"),
+        (["run", "--planner", "hold=true"], "--planner: hold: applies to a message (--message)"),
+        (["experiment", "--planner", "hold=true", "--out", "{tmp}/e"], "hold: applies to a message (--message-"),
+        (["run", "--planner", "hold_action=true"], "--planner: hold_action: applies to a message (--message)"),
+        (["experiment", "--planner", "hold_action=true", "--out", "{tmp}/e"], "hold_action: applies to a message"),
+        (["send", "A", "--planner", "hold=true,hold_action=true", "--out", "{tmp}/x.json"], "the receiver already"),
+        (["send", "A", "--policy", "random", "--planner", "hold_action=true", "--out", "{tmp}/x.json"], "only the"),
         (
-            ["experiment", "--message-length", "2", "--policies", "stay", "--hold-action", "--out", "{tmp}/e"],
-            "--hold-action: only the searches (mcts, greedy) choose to hold; the policy is stay",
+            ["experiment", "--message-length", "2", "--policies", "stay", "--planner", "hold_action=true", "--out",
+             "{tmp}/e"],
+            "--planner: hold_action: only the searches (mcts, greedy) choose to hold; the policy is stay",
         ),
         (["send", "", "--out", "{tmp}/x.json"], "text: expected a non-empty text"),
         (["send", "A", "--executions-per-symbol", "0", "--out", "{tmp}/x.json"], "--executions-per-symbol: must be"),
@@ -386,17 +386,17 @@ def test_replay_of_a_coded_log_cut_short_decodes_what_it_has(
 
 
 def test_send_holds_by_choice_by_default_with_a_search(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    """``scenario.MESSAGE_HOLD_ACTION``: mcts may hold (and holds once a symbol is decided); --no-hold-action moves."""
+    """``scenario.MESSAGE_HOLD_ACTION``: mcts may hold (and holds once a symbol is decided); hold_action=false moves."""
     designed = Path(__file__).resolve().parents[1] / "examples" / "codebooks" / "designed-C4-N5.json"
-    argv = ["send", "A", "--codebook", str(designed), "--estimator", "ekf", "--quiet", "--iterations", "50"]
-    assert main(argv + ["--out", str(tmp_path / "a.json")]) == 0
+    argv = ["send", "A", "--codebook", str(designed), "--estimator", "ekf", "--quiet"]
+    assert main(argv + ["--planner", "iterations=50", "--out", str(tmp_path / "a.json")]) == 0
     assert "policy mcts (holding by choice), decoder default (ekf)" in capsys.readouterr().out
     held = json.loads((tmp_path / "a.json").read_text())["schedule"].get("held", [])
     assert len(held) > 0
-    assert main(argv + ["--no-hold-action", "--out", str(tmp_path / "b.json")]) == 0
+    assert main(argv + ["--planner", "iterations=50,hold_action=false", "--out", str(tmp_path / "b.json")]) == 0
     assert "policy mcts, decoder default (ekf)" in capsys.readouterr().out
     assert "held" not in json.loads((tmp_path / "b.json").read_text())["schedule"]
-    assert main(argv[:-2] + ["--policy", "random"]) == 0  # no search: moving, and no complaint about --hold-action
+    assert main(argv + ["--policy", "random"]) == 0  # no search: moving, and no complaint about hold_action
     assert "policy random, decoder default (ekf)" in capsys.readouterr().out
 
 
@@ -411,10 +411,10 @@ def test_run_message_and_experiment_hold_by_choice_by_default_with_a_search(
 
     designed = Path(__file__).resolve().parents[1] / "examples" / "codebooks" / "designed-C4-N5.json"
     argv = ["run", "--message", "s1,s2", "--codebook", str(designed), "--estimator", "ekf", "--quiet"]
-    assert main(argv + ["--iterations", "50", "--out", str(tmp_path / "a.json")]) == 0
+    assert main(argv + ["--planner", "iterations=50", "--out", str(tmp_path / "a.json")]) == 0
     assert "(holding by choice)" in capsys.readouterr().out
     assert len(json.loads((tmp_path / "a.json").read_text())["schedule"].get("held", [])) > 0
-    assert main(argv + ["--hold", "--out", str(tmp_path / "b.json")]) == 0  # --hold alone: no clash with the default
+    assert main(argv + ["--planner", "hold=true", "--out", str(tmp_path / "b.json")]) == 0  # no clash with the default
     assert json.loads((tmp_path / "b.json").read_text())["schedule"].get("hold") is True
     cb = load_codebook(designed)
     config = {"codebook": cb, "episodes": 1, "estimators": ("ekf",)}
@@ -773,7 +773,7 @@ def test_with_the_hold_action_a_decided_symbol_is_held_to_its_end() -> None:
 def test_a_message_planner_that_may_hold_searches_with_the_larger_budget() -> None:
     """Without given settings, a receiver that may hold plans with ``HOLD_ITERATIONS`` iterations
     (every step the planner was asked), one that only moves with the paper's 400; ``fgmc send``'s
-    flags lay ``--iterations`` and ``--max-time`` over the same defaults."""
+    ``--planner`` lays ``iterations`` and ``max_time_s`` over the same defaults."""
     import argparse
 
     from fg_motioncomm.cli.live import params_from
@@ -788,10 +788,11 @@ def test_a_message_planner_that_may_hold_searches_with_the_larger_budget() -> No
             if asked:
                 break
         assert asked and all(p.iterations == want for p in asked)
-    args = argparse.Namespace(iterations=None, max_time=2.0)
+    args = argparse.Namespace(planner="max_time_s=2")
     assert params_from(args, hold=True) == DPWParams(iterations=HOLD_ITERATIONS, max_time_s=2.0)
     assert params_from(args) == DPWParams(max_time_s=2.0)
-    assert params_from(argparse.Namespace(iterations=50, max_time=None), hold=True) == DPWParams(iterations=50)
+    assert params_from(argparse.Namespace(planner="iterations=50"), hold=True) == DPWParams(iterations=50)
+    assert params_from(argparse.Namespace(planner="paper"), hold=True) == DPWParams()  # Table I: 400, whatever
 
 
 def test_holding_by_choice_decodes_the_paper_codebook_s_later_symbols_that_moving_erases() -> None:

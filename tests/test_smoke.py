@@ -69,7 +69,7 @@ def test_compare(logs: dict[str, Path], work: Path, capsys: pytest.CaptureFixtur
 @pytest.mark.parametrize(("world", "policy"), [("model", "mcts"), ("physics", "greedy")])
 def test_run(world: str, policy: str, work: Path) -> None:
     out = work / f"run-{world}.json"
-    budget = ["--iterations", "16"] if policy == "mcts" else []  # refused for other policies
+    budget = ["--planner", "iterations=16"] if policy == "mcts" else []  # refused for other policies
     fgmc("run", "--world", world, "--policy", policy, "--steps", "2", *budget, "--seed", "2",
          "--out", str(out), "--quiet")  # fmt: skip
     assert episode(out).K == 2
@@ -108,7 +108,7 @@ def experiment(work: Path) -> Path:
     """``fgmc experiment`` in both worlds on one run folder (4 arms x 2 episodes x 2 steps)."""
     out = work / "exp"
     fgmc("experiment", "--episodes", "2", "--steps", "2", "--policies", "mcts,stay", "--estimators", "ekf",
-         "--world", "model,physics", "--iterations", "16", "--workers", "1", "--out", str(out), "--quiet")  # fmt: skip
+         "--world", "model,physics", "--planner", "iterations=16", "--workers", "1", "--out", str(out))  # fmt: skip
     return out
 
 
@@ -136,7 +136,7 @@ def test_plot_redraws_from_the_saved_files(experiment: Path, work: Path) -> None
 def test_long_episode_draws_fig8(work: Path) -> None:
     out = work / "long"
     fgmc("experiment", "--episodes", "1", "--steps", "8", "--policies", "mcts", "--estimators", "ekf,isam2",
-         "--iterations", "16", "--workers", "1", "--out", str(out), "--quiet")  # fmt: skip
+         "--planner", "iterations=16", "--workers", "1", "--out", str(out))  # fmt: skip
     assert is_png(out / "fig8_long_episode.png")
     (out / "fig8_long_episode.png").unlink()
     fgmc("plot", str(out))
@@ -187,12 +187,12 @@ def test_send_and_run_message(world: str, work: Path) -> None:
     assert log.schedule is not None and log.schedule.symbols == 12  # 'A' = 65 = 1 0 0 1 in base 4, 8 parity
     assert log.truth_message is not None and log.truth_message[:4] == ("s1", "s0", "s0", "s1") and log.K == 12 * 4
     out2 = work / f"run-message-{world}.json"
-    fgmc("run", "--world", world, "--message", "s2,s3", "--executions-per-symbol", "2", "--codebook", str(DESIGNED),
-         "--estimator", "ekf", "--quiet", "--out", str(out2))  # fmt: skip
-    assert episode(out2).K == 2 * 2 * 4
+    fgmc("run", "--world", world, "--message", "s2,s3,s1", "--codebook", str(DESIGNED), "--estimator", "ekf",
+         "--quiet", "--out", str(out2))  # fmt: skip
+    assert episode(out2).K == 3 * 4
     trace = work / f"trace-message-{world}.json"
     fgmc("replay", str(out2), "--estimator", "ekf", "--quiet", "--out", str(trace))
-    assert len(trace_from_dict(json.loads(trace.read_text())).beliefs) == 2 * 2 * 4 + 1
+    assert len(trace_from_dict(json.loads(trace.read_text())).beliefs) == 3 * 4 + 1
     if world == "model":
         fgmc("render", str(out2), "--out", str(work / "message.gif"), "--estimator", "ekf")
 
@@ -200,7 +200,7 @@ def test_send_and_run_message(world: str, work: Path) -> None:
 def test_message_experiment_and_codebook_design(work: Path) -> None:
     run = work / "exp-message"
     fgmc("experiment", "--codebook", str(DESIGNED), "--episodes", "2", "--policies", "stay", "--estimators", "ekf",
-         "--message-length", "2", "--workers", "1", "--out", str(run), "--quiet")  # fmt: skip
+         "--message-length", "2", "--workers", "1", "--out", str(run))  # fmt: skip
     summary = validate_summary(json.loads((run / "summary.json").read_text()))
     assert summary["arms"][0]["channel"]["symbols"] == 4
     assert is_png(run / "symbol_steps.png")
@@ -231,3 +231,10 @@ def test_decoder_show_and_check(work: Path, capsys: pytest.CaptureFixture[str]) 
     fgmc("run", "--decoder", str(path), "--estimator", "ekf", "--policy", "stay", "--steps", "2", "--quiet",
          "--out", str(log))  # fmt: skip
     assert episode(log).decoder["name"] == "mine" and episode(log).decoder["threshold"] == 0.9
+
+
+def test_planner_show(work: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    fgmc("planner", "show", "default", "--out", str(work / "planner.json"))
+    assert json.loads((work / "planner.json").read_text())["format"] == "fgmc-planner/1"
+    fgmc("planner", "check", str(work / "planner.json"))
+    assert "same settings as the default preset" in capsys.readouterr().out

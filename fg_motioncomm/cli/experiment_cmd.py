@@ -28,7 +28,7 @@ SCHEDULER_RE = re.compile(r"^[a-z][a-z0-9+.-]*://\S+$")
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``fgmc experiment``."""
-    from fg_motioncomm.cli.options import add_decoder_options, add_mcts_options
+    from fg_motioncomm.cli.options import add_decoder_options, add_planner_option
 
     p.add_argument("--codebook", default="paper", help="codebook file or built-in name (default: paper)")
     p.add_argument("--episodes", type=int, default=30, help="paired episodes per arm (default: 30)")
@@ -36,6 +36,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--policies", default=",".join(POLICIES), help=f"comma-separated policies (default: {','.join(POLICIES)})"
     )
     add_decoder_options(p, estimator=False)
+    add_planner_option(p)
     p.add_argument(
         "--estimators",
         default=None,
@@ -59,40 +60,28 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=None,
         help="executions per symbol R of a message run (default: 1)",
     )
-    from fg_motioncomm.scenario import MESSAGE_HOLD, MESSAGE_HOLD_ACTION
-
-    p.add_argument(
-        "--hold",
-        action=argparse.BooleanOptionalAction,
-        default=None,
-        help="in a message run, the receiver holds still through the whole message, as in the stationary "
-        f"execution (default: {'--hold' if MESSAGE_HOLD else '--no-hold'})",
-    )
-    p.add_argument(
-        "--hold-action",
-        action=argparse.BooleanOptionalAction,
-        default=None,
-        help="in a message run, the searches (mcts, greedy) may choose at every step to hold still instead of "
-        "moving (default: "
-        + ("--hold-action with mcts or greedy unless --hold" if MESSAGE_HOLD_ACTION else "--no-hold-action")
-        + ")",
-    )
     p.add_argument("--seed", type=int, default=0, help="run seed; episode e uses child e of it (default: 0)")
     p.add_argument(
         "--workers",
-        type=int,
         default=None,
-        help=f"local worker processes (default: all cores, {os.cpu_count()}); ignored with --scheduler",
+        metavar="N|ADDRESS",
+        help="local worker processes, or the address of a Dask scheduler to run on instead, e.g. tcp://host:8786 "
+        f"(pip extra 'dask') (default: all cores, {os.cpu_count()})",
     )
     p.add_argument(
-        "--scheduler",
-        default=None,
-        help="run on a Dask cluster instead, e.g. tcp://host:8786 (pip extra 'dask') (default: none, local processes)",
+        "--out", required=True, help="run folder: results.jsonl, logs/, summary.json, figures and tables.md (required)"
     )
-    p.add_argument("--out", required=True, help="run folder: results.jsonl, logs/, summary.json, figures (required)")
-    p.add_argument("--no-figures", action="store_true", help="do not draw the figures (fgmc plot OUT draws them)")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    add_mcts_options(p, max_time=False)
+
+
+#: Set to 1 to show the progress line on a stream that is not a terminal (a log file, CI).
+PROGRESS_ENV = "FGMC_PROGRESS"
+
+
+def show_progress(stream) -> bool:
+    """Whether to draw the progress line: on a terminal, or where ``FGMC_PROGRESS=1`` asks for it."""
+    if os.environ.get(PROGRESS_ENV, "") == "1":
+        return True
+    return bool(getattr(stream, "isatty", lambda: False)())
 
 
 def _names(value: str, option: str, allowed: tuple[str, ...]) -> tuple[str, ...]:
@@ -130,13 +119,17 @@ def _check(args: argparse.Namespace) -> None:
     for opt, value, low in (("--episodes", args.episodes, 1), ("--steps", args.steps, 1)):
         if value < low:
             raise InputError(f"{opt}: must be at least {low}, got {value}")
-    # an option left out is resolved by ExperimentConfig (the defaults)
-    if args.iterations is not None and args.iterations < 1:
-        raise InputError(f"--iterations: must be at least 1, got {args.iterations}")
-    if args.workers is not None and args.workers < 1:
-        raise InputError(f"--workers: must be at least 1, got {args.workers}")
-    if args.scheduler is not None and not SCHEDULER_RE.match(args.scheduler):
-        raise InputError(f"--scheduler: expected an address like tcp://host:8786, got {args.scheduler!r}")
+    args.scheduler = None
+    if args.workers is not None:
+        if SCHEDULER_RE.match(args.workers):
+            args.scheduler, args.workers = args.workers, None
+        elif args.workers.isdigit() and int(args.workers) >= 1:
+            args.workers = int(args.workers)
+        else:
+            raise InputError(
+                "--workers: expected a number of processes >= 1 or an address like tcp://host:8786, "
+                f"got {args.workers!r}"
+            )
     if os.path.exists(args.out) and not os.path.isdir(args.out):
         raise InputError(f"--out: {args.out!r} exists and is not a folder")
     from fg_motioncomm.formats.jsonio import check_output_folder
@@ -146,21 +139,21 @@ def _check(args: argparse.Namespace) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run (or resume) the experiment, then summarise, draw and print the headline table."""
-    from fg_motioncomm.cli.options import check_seed, decoder_from
+    from fg_motioncomm.cli.options import check_seed, decoder_from, planner_from
 
     check_seed(args.seed)
     _check(args)
     decoder = decoder_from(args)
+    planner = args.planner_spec = planner_from(args)
     policies = _names(args.policies, "--policies", POLICIES)
     given = args.estimators
     estimators = (decoder.estimator,) if given is None else _names(given, "--estimators", ESTIMATORS)
     worlds = _names(args.world, "--world", WORLDS)
-    from fg_motioncomm.cli.options import MCTS_FLAGS, refuse_unused
-    from fg_motioncomm.cli.send_cmd import check_hold_arguments
+    from fg_motioncomm.cli.send_cmd import check_hold_arguments, refuse_holds_without_a_message
 
+    if args.message_length is None:
+        refuse_holds_without_a_message(args, "--message-length")
     check_hold_arguments(args, policies)
-
-    refuse_unused(args, MCTS_FLAGS, "mcts" in policies, "the mcts policy")
     from fg_motioncomm.formats.codebook_check import load_checked_codebook
     from fg_motioncomm.reporting.summary import summarise_run
     from fg_motioncomm.reporting.tables import format_table, headline_rows
@@ -179,13 +172,13 @@ def run(args: argparse.Namespace) -> int:
             make_world("physics", codebook, 0, message=tuple(range(codebook.M)), steps_per_symbol=R * codebook.n)
     config = ExperimentConfig(
         codebook=codebook, episodes=args.episodes, policies=policies, estimators=estimators, worlds=worlds,
-        steps=args.steps, seed=args.seed, iterations=args.iterations, codebook_spec=str(args.codebook),
-        message_length=args.message_length, executions_per_symbol=R, decoder=decoder, hold=args.hold,
-        hold_action=args.hold_action,
+        steps=args.steps, seed=args.seed, iterations=planner.iterations, codebook_spec=str(args.codebook),
+        message_length=args.message_length, executions_per_symbol=R, decoder=decoder,
+        hold=planner.hold, hold_action=planner.hold_action,
     )  # fmt: skip
     err = sys.stderr
     progress = Progress(err)
-    quiet = args.quiet
+    quiet = not show_progress(err)
 
     def on_start(outcome) -> None:
         if not quiet:
@@ -246,9 +239,8 @@ def run(args: argparse.Namespace) -> int:
         f"{outcome.finished} arm episodes run, {outcome.done_before} already done; {wall:.1f} s; "
         f"wrote {args.out}/summary.json"
     )
-    if not args.no_figures:
-        from fg_motioncomm.reporting.figures import draw_all
+    from fg_motioncomm.reporting.figures import draw_all
 
-        paths = draw_all(args.out)
-        print(f"wrote {', '.join(str(p) for p in paths)}")
+    paths = draw_all(args.out)
+    print(f"wrote {', '.join(str(p) for p in paths)}")
     return 0

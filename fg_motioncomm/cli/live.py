@@ -20,22 +20,11 @@ if TYPE_CHECKING:
 
 
 def params_from(args: argparse.Namespace, hold: bool = False) -> DPWParams:
-    """The ``DPWParams`` of ``--iterations`` and ``--max-time``, over the default for the action set.
+    """MCTS-DPW's settings of ``--planner`` for a search without or with (``hold``) the hold action."""
+    from fg_motioncomm.cli.options import planner_from
 
-    ``hold``: whether the search may choose to hold (``--hold-action``); the defaults are then
-    :data:`~fg_motioncomm.planners.HOLD_ITERATIONS` iterations, else the paper's settings
-    (:meth:`~fg_motioncomm.planners.DPWParams.for_actions`).
-    """
-    import dataclasses
-
-    from fg_motioncomm.planners import DPWParams
-
-    params = DPWParams.for_actions(hold)
-    if getattr(args, "iterations", None) is not None:
-        params = dataclasses.replace(params, iterations=args.iterations)
-    if getattr(args, "max_time", None) is not None:
-        params = dataclasses.replace(params, max_time_s=args.max_time)
-    return params
+    spec = getattr(args, "planner_spec", None) or planner_from(args)
+    return spec.dpw(hold)
 
 
 def pick_class(codebook: Codebook, given: str | None, seed: int) -> str:

@@ -21,6 +21,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "compare": ("compare_cmd", "replay episode logs with several estimators and compare them"),
     "codebook": ("codebook_cmd", "check a trajectory codebook (can the model decode it?) or show it"),
     "decoder": ("decoder_cmd", "print a decoder preset to copy and edit, or check a decoder file"),
+    "planner": ("planner_cmd", "print a planner preset to copy and edit, or check a planner file"),
     "run": ("run_cmd", "run one closed-loop episode (plan, act, observe, update) and write a fgmc-episode/1 log"),
     "send": ("send_cmd", "send a text as a symbol stream in one closed-loop episode and print what was decoded"),
     "bench": ("bench_cmd", "benchmark belief updates (median of repeated runs)"),
@@ -36,6 +37,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
 PARAMETER_FLAGS: dict[str, str] = {
     "path": "--out",
     "out_dir": "--out",
+    "scheduler": "--workers",
 }
 
 

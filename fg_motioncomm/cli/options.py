@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import argparse
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from fg_motioncomm.estimators.decoder import DecoderSpec
+    from fg_motioncomm.planners.spec import PlannerSpec
 
 
 #: The policies of ``fg_motioncomm.planners.POLICIES`` (repeated here so --help stays fast; a test holds them equal).
@@ -34,31 +35,6 @@ def add_episode_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
 
 
-#: ``DPWParams().iterations`` and ``planners.HOLD_ITERATIONS``, repeated so that ``--help`` does not
-#: import the planners (a test holds them equal).
-MCTS_ITERATIONS = 400
-MCTS_HOLD_ITERATIONS = 4000
-
-
-def add_mcts_options(p: argparse.ArgumentParser, max_time: bool = True) -> None:
-    """``--iterations`` (and ``--max-time``): settings of the mcts policy, refused for other policies."""
-    g = p.add_argument_group("mcts policy (docs/planners.md)")
-    g.add_argument(
-        "--iterations",
-        type=int,
-        default=None,
-        help=f"MCTS iterations per action (default: {MCTS_ITERATIONS}; {MCTS_HOLD_ITERATIONS} where the receiver "
-        "may choose to hold, --hold-action)",
-    )
-    if max_time:
-        g.add_argument(
-            "--max-time",
-            type=float,
-            default=None,
-            help="MCTS wall-clock budget per action, seconds (default: none; the iterations decide)",
-        )
-
-
 def refuse_unused(args: argparse.Namespace, options: dict[str, str], used: bool, applies_to: str) -> None:
     """Refuse an option given for something the command does not run (rather than ignore it).
 
@@ -81,8 +57,53 @@ def refuse_unused(args: argparse.Namespace, options: dict[str, str], used: bool,
             raise InputError(f"{flag}: applies to {applies_to}, which this command does not run")
 
 
+def spec_argument(text: str) -> tuple[str | None, dict[str, Any]]:
+    """``NAME|FILE[,key=value,...]`` as ``(base, overrides)``: the preset or file, and the keys changed.
+
+    A ``key`` may be dotted (``start.modes=1`` sets ``modes`` of ``start``); a value is read as JSON
+    (``4``, ``null``, ``true``, ``"pose3"``) and otherwise taken as a string. ``base`` is ``None``
+    when only overrides are given (the default preset is their base). A text that names an
+    existing file is that file, commas and all.
+    """
+    import json
+    import os
+
+    from fg_motioncomm.errors import InputError
+
+    if os.path.exists(text):
+        return text, {}
+    base: str | None = None
+    overrides: dict[str, Any] = {}
+    for item in (part.strip() for part in text.split(",")):
+        if "=" not in item:
+            if base is not None or not item:
+                raise InputError(f"expected NAME|FILE[,key=value,...], got {text!r}")
+            base = item
+            continue
+        key, _, raw = item.partition("=")
+        try:
+            value = json.loads(raw)
+        except json.JSONDecodeError:
+            value = raw
+        node = overrides
+        *parents, leaf = key.strip().split(".")
+        for name in parents:
+            node = node.setdefault(name, {})
+            if not isinstance(node, dict):
+                raise InputError(f"{key}: {name} is given a value and keys, in {text!r}")
+        node[leaf] = value
+    return base, overrides
+
+
+def _merged(d: dict[str, Any], overrides: dict[str, Any]) -> dict[str, Any]:
+    out = dict(d)
+    for k, v in overrides.items():
+        out[k] = _merged(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
 def add_decoder_options(p: argparse.ArgumentParser, recorded: bool = False, estimator: bool = True) -> None:
-    """``--decoder NAME|FILE`` and ``--estimator``, the one common override of the decoder's estimator.
+    """``--decoder NAME|FILE[,key=value]`` and ``--estimator``, the one common override of the decoder's estimator.
 
     ``recorded``: the command decodes a log, whose recorded decoder is the default.
     """
@@ -92,9 +113,10 @@ def add_decoder_options(p: argparse.ArgumentParser, recorded: bool = False, esti
     p.add_argument(
         "--decoder",
         default=None,
-        metavar="NAME|FILE",
-        help="how to decode: a preset (default, paper, ekf-twin) or a fgmc-decoder/1 file; `fgmc decoder show NAME` "
-        f"prints one to copy and edit (default: {default})",
+        metavar="SPEC",
+        help="how to decode: a preset (default, paper, ekf-twin) or a fgmc-decoder/1 file, optionally followed by "
+        "changed keys, e.g. paper,start.modes=4 (`fgmc decoder show NAME` prints one to copy and edit) "
+        f"(default: {default})",
     )
     if estimator:
         p.add_argument(
@@ -105,15 +127,33 @@ def add_decoder_options(p: argparse.ArgumentParser, recorded: bool = False, esti
         )
 
 
+def add_planner_option(p: argparse.ArgumentParser) -> None:
+    """``--planner NAME|FILE[,key=value]``: the search's settings and how a message's receiver may hold."""
+    p.add_argument(
+        "--planner",
+        default=None,
+        metavar="SPEC",
+        help="how to plan: a preset (default, paper) or a fgmc-planner/1 file, optionally followed by changed keys, "
+        "e.g. default,iterations=100 or hold=true (docs/planners.md) (default: default: 400 MCTS iterations "
+        "moving, 4000 where the receiver may hold; a message's searches hold by choice)",
+    )
+
+
 def decoder_from(args: argparse.Namespace, recorded: DecoderSpec | None = None) -> DecoderSpec:
     """The decoder of ``--decoder`` (or ``recorded``, else the default) with ``--estimator`` applied, checked."""
     from fg_motioncomm.errors import InputError
-    from fg_motioncomm.estimators.decoder import DEFAULT_DECODER, resolve_decoder
+    from fg_motioncomm.estimators.decoder import DEFAULT_DECODER, decoder_from_dict, resolve_decoder
     from fg_motioncomm.running.replay import check_estimator
 
     given = getattr(args, "decoder", None)
     try:
-        spec = resolve_decoder(given) if given is not None else (recorded or DEFAULT_DECODER)
+        if given is None:
+            spec = recorded or DEFAULT_DECODER
+        else:
+            base, overrides = spec_argument(given)
+            spec = resolve_decoder(base)
+            if overrides:
+                spec = decoder_from_dict(_merged(spec.to_dict(), overrides), given)
     except InputError as err:
         raise InputError(f"--decoder: {str(err).removeprefix('decoder: ')}") from None
     estimator = getattr(args, "estimator", None)
@@ -125,24 +165,29 @@ def decoder_from(args: argparse.Namespace, recorded: DecoderSpec | None = None) 
     return spec.with_estimator(estimator)
 
 
-def check_decoding_arguments(args: argparse.Namespace) -> DecoderSpec:
-    """The checks ``run``, ``demo`` and ``send`` share: the decoder and the mcts options, one line each.
-
-    Returns the decoder (:func:`decoder_from`), and sets ``args.estimator`` to its estimator.
-    """
-    import math
-
+def planner_from(args: argparse.Namespace) -> PlannerSpec:
+    """The planner of ``--planner`` (the default preset when not given), checked."""
     from fg_motioncomm.errors import InputError
+    from fg_motioncomm.planners.spec import DEFAULT_PLANNER, planner_from_dict, resolve_planner
 
+    given = getattr(args, "planner", None)
+    if given is None:
+        return DEFAULT_PLANNER
+    try:
+        base, overrides = spec_argument(given)
+        spec = resolve_planner(base)
+        return planner_from_dict(_merged(spec.to_dict(), overrides), given) if overrides else spec
+    except InputError as err:
+        raise InputError(f"--planner: {str(err).removeprefix('planner: ')}") from None
+
+
+def check_decoding_arguments(args: argparse.Namespace) -> DecoderSpec:
+    """The checks ``run``, ``demo`` and ``send`` share: the decoder and the planner, one line each.
+
+    Returns the decoder (:func:`decoder_from`); sets ``args.estimator`` to its estimator and
+    ``args.planner_spec`` to the planner (:func:`planner_from`).
+    """
     spec = decoder_from(args)
     args.estimator = spec.estimator
-    refuse_unused(args, MCTS_FLAGS, args.policy == "mcts", "the mcts policy")
-    if args.iterations is not None and args.iterations < 1:
-        raise InputError(f"--iterations: must be at least 1, got {args.iterations}")
-    if args.max_time is not None and not (math.isfinite(args.max_time) and args.max_time > 0):
-        raise InputError(f"--max-time: must be a positive number of seconds, got {args.max_time}")
+    args.planner_spec = planner_from(args)
     return spec
-
-
-#: Destination -> flag of the mcts options.
-MCTS_FLAGS = {"iterations": "--iterations", "max_time": "--max-time"}

@@ -14,31 +14,30 @@ from fg_motioncomm.cli.options import POLICIES
 
 def add_episode_arguments(p: argparse.ArgumentParser, world_default: str) -> None:
     """The options ``fgmc run`` and ``fgmc demo`` share: world, policy, decoder, codebook, class, steps, seed."""
-    from fg_motioncomm.cli.options import add_decoder_options, add_episode_options, add_mcts_options
+    from fg_motioncomm.cli.options import add_decoder_options, add_episode_options, add_planner_option
 
     p.add_argument(
         "--world", choices=["model", "physics"], default=world_default, help=f"world (default: {world_default})"
     )
     p.add_argument("--policy", choices=POLICIES, default="mcts", help="receiver policy (default: mcts)")
     add_decoder_options(p)
+    add_planner_option(p)
     add_episode_options(p)
-    add_mcts_options(p)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``fgmc run``."""
     from fg_motioncomm.cli.camera_file import add_camera_option
-    from fg_motioncomm.cli.send_cmd import add_message_options
 
     add_episode_arguments(p, "model")
-    p.set_defaults(steps=None)  # 30, or L R n with --message (the help says 30)
+    p.set_defaults(steps=None, executions_per_symbol=None)  # steps: 30, or n per symbol with --message
     p.add_argument(
         "--message",
         default=None,
-        help="send this list of classes, CLASS,CLASS,..., one symbol each, instead of one class for --steps "
-        "(docs/messages.md) (default: none)",
+        help="send this list of classes, CLASS,CLASS,..., one execution each, instead of one class for --steps "
+        "(docs/messages.md; `fgmc send` and `fgmc experiment --message-length` fly more executions per symbol) "
+        "(default: none)",
     )
-    add_message_options(p)
     add_camera_option(p, "the paper's camera")
     p.add_argument(
         "--out", default=None, help="write the episode as a fgmc-episode/1 log (JSON) (default: not written)"
@@ -84,14 +83,10 @@ def run(args: argparse.Namespace) -> int:
     """Run the episode; prints one table row per step as it is taken, then a summary."""
     if args.message is not None:
         return run_message(args)
-    from fg_motioncomm.cli.send_cmd import given_message_flag
-
-    flag = given_message_flag(args)
-    if flag is not None:
-        from fg_motioncomm.errors import InputError
-
-        raise InputError(f"{flag}: applies to a message (--message), which this command does not run")
     decoder = check_episode_arguments(args)
+    from fg_motioncomm.cli.send_cmd import refuse_holds_without_a_message
+
+    refuse_holds_without_a_message(args, "--message")
     import time
 
     from fg_motioncomm.cli.camera_file import calibration_from, note_distortion

@@ -25,44 +25,26 @@ ERASED = "_"
 
 
 def add_message_options(p: argparse.ArgumentParser) -> None:
-    """``--executions-per-symbol``: how long each symbol is flown; ``--hold``, ``--hold-action``: holding still."""
-    from fg_motioncomm.scenario import MESSAGE_HOLD, MESSAGE_HOLD_ACTION
-
+    """``--executions-per-symbol``: how long each symbol is flown."""
     p.add_argument(
         "--executions-per-symbol",
         type=int,
         default=None,
         help="executions of the trajectory per symbol, R (R n steps per symbol) (default: 1)",
     )
-    p.add_argument(
-        "--hold",
-        action=argparse.BooleanOptionalAction,
-        default=None,
-        help=f"the receiver holds still through the whole message, as in the stationary execution "
-        f"(docs/messages.md) (default: {'--hold' if MESSAGE_HOLD else '--no-hold'})",
-    )
-    p.add_argument(
-        "--hold-action",
-        action=argparse.BooleanOptionalAction,
-        default=None,
-        help="the planner (mcts, greedy) may choose at every step to hold still instead of moving, a hold "
-        "predicted with the hover's noise, and the receiver holds, unasked, once the current symbol is decided "
-        "(docs/messages.md) (default: "
-        + ("--hold-action with mcts and greedy unless --hold" if MESSAGE_HOLD_ACTION else "--no-hold-action")
-        + ")",
-    )
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``fgmc send``."""
     from fg_motioncomm.cli.camera_file import add_camera_option
-    from fg_motioncomm.cli.options import POLICIES, add_decoder_options, add_mcts_options
+    from fg_motioncomm.cli.options import POLICIES, add_decoder_options, add_planner_option
     from fg_motioncomm.formats.text_code import DEFAULT_CODE_RATE
 
     p.add_argument("text", help="the text to send (its UTF-8 bytes in base C, coded at --code-rate)")
     p.add_argument("--world", choices=["model", "physics"], default="model", help="world (default: model)")
     p.add_argument("--policy", choices=POLICIES, default="mcts", help="receiver policy (default: mcts)")
     add_decoder_options(p)
+    add_planner_option(p)
     p.add_argument(
         "--codebook", default="paper", help="codebook file or built-in name: paper, separable (default: paper)"
     )
@@ -76,7 +58,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         f"(default: 1/{round(1 / DEFAULT_CODE_RATE)})",
     )
     p.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
-    add_mcts_options(p)
     add_camera_option(p, "the paper's camera")
     p.add_argument(
         "--out", default=None, help="write the episode as a fgmc-episode/1 log (JSON) (default: not written)"
@@ -218,42 +199,50 @@ def receiver_mode(args: argparse.Namespace) -> str:
 
 
 def given_message_flag(args: argparse.Namespace) -> str | None:
-    """The first of :func:`add_message_options`' flags given on the command line, or ``None``."""
-    for flag, dest in (
-        ("--executions-per-symbol", "executions_per_symbol"), ("--hold", "hold"), ("--hold-action", "hold_action")
-    ):  # fmt: skip
-        if getattr(args, dest, None) is not None:
-            return flag
-    return None
+    """``--executions-per-symbol`` if it was given, else ``None``."""
+    return "--executions-per-symbol" if getattr(args, "executions_per_symbol", None) is not None else None
+
+
+def _planner(args: argparse.Namespace):
+    from fg_motioncomm.cli.options import planner_from
+
+    return getattr(args, "planner_spec", None) or planner_from(args)
 
 
 def hold_from(args: argparse.Namespace) -> bool:
-    """``--hold`` / ``--no-hold``, or the default (:data:`~fg_motioncomm.scenario.MESSAGE_HOLD`)."""
-    from fg_motioncomm.scenario import MESSAGE_HOLD
-
-    return MESSAGE_HOLD if getattr(args, "hold", None) is None else bool(args.hold)
+    """The planner's ``hold``: the receiver holds still through the whole message."""
+    return bool(_planner(args).hold)
 
 
 def hold_action_from(args: argparse.Namespace) -> bool:
-    """``--hold-action`` / ``--no-hold-action``, or ``running.message.default_hold_action`` for ``args.policy``."""
+    """The planner's ``hold_action``, or ``running.message.default_hold_action`` for ``args.policy``."""
     from fg_motioncomm.running.message import default_hold_action
 
-    value = getattr(args, "hold_action", None)
+    value = _planner(args).hold_action
     if value is not None:
         return bool(value)
     return default_hold_action(hold_from(args), (args.policy,))
 
 
+def refuse_holds_without_a_message(args: argparse.Namespace, where: str) -> None:
+    """A planner that asks for ``hold`` or ``hold_action`` where no message is flown is refused, not ignored."""
+    from fg_motioncomm.errors import InputError
+
+    spec = _planner(args)
+    for key in ("hold", "hold_action"):
+        if getattr(spec, key):
+            raise InputError(f"--planner: {key}: applies to a message ({where}), which this command does not run")
+
+
 def check_hold_arguments(args: argparse.Namespace, policies: tuple[str, ...]) -> None:
-    """``--hold`` and ``--hold-action`` exclude each other; ``--hold-action`` needs a search among ``policies``."""
+    """A planner's ``hold_action`` needs a search among ``policies`` (the spec refuses it with ``hold``)."""
     from fg_motioncomm.errors import InputError
     from fg_motioncomm.running.message import SEARCHES
 
-    if getattr(args, "hold_action", None) and hold_from(args):
-        raise InputError("--hold-action: the receiver already holds through the whole message (--hold); give one")
-    if getattr(args, "hold_action", None) and not set(SEARCHES) & set(policies):
+    if _planner(args).hold_action and not set(SEARCHES) & set(policies):
         raise InputError(
-            f"--hold-action: only the searches (mcts, greedy) choose to hold; the policy is {', '.join(policies)}"
+            "--planner: hold_action: only the searches (mcts, greedy) choose to hold; the policy is "
+            + ", ".join(policies)
         )
 
 

@@ -37,7 +37,7 @@ from fg_motioncomm.estimators import ESTIMATORS
 from fg_motioncomm.estimators.mixture import MixtureSettings
 from fg_motioncomm.estimators.settings import NOISE_SIGMA, ISAM2Settings, MessageSettings, StartSettings
 from fg_motioncomm.formats.episode import DECODER_FORMAT, EpisodeLog
-from fg_motioncomm.formats.jsonio import json_differences, write_json_atomic
+from fg_motioncomm.formats.jsonio import json_differences, read_json, write_json_atomic
 from fg_motioncomm.scenario import INIT_SIGMA, INNOVATION_DOF
 
 #: The decision threshold of the default decoder and of the paper (Sec. VI-A).
@@ -243,16 +243,9 @@ def decoder_from_dict(d: object, where: str = "decoder") -> DecoderSpec:
 def load_decoder(path: str | os.PathLike[str]) -> DecoderSpec:
     """Read a ``fgmc-decoder/1`` file; a refusal names the file and the field."""
     where = os.fspath(path)
-    try:
-        with open(path, encoding="utf-8") as f:
-            d = json.load(f)
-    except FileNotFoundError:
-        raise InputError(f"{where}: no such decoder file (or give a preset: {', '.join(PRESETS)})") from None
-    except (OSError, UnicodeDecodeError) as err:
-        raise InputError(f"{where}: cannot read: {err}") from None
-    except json.JSONDecodeError as err:
-        raise InputError(f"{where}: not JSON: {err.msg} at line {err.lineno} column {err.colno}") from None
-    return decoder_from_dict(d, where)
+    if not os.path.exists(where):
+        raise InputError(f"{where}: no such decoder file (or give a preset: {', '.join(PRESETS)})")
+    return decoder_from_dict(read_json(path), where)
 
 
 def resolve_decoder(name_or_path: str | os.PathLike[str] | DecoderSpec | None) -> DecoderSpec:

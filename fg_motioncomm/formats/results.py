@@ -72,7 +72,7 @@ RESULT_SETTINGS = (
 #: Settings stored only when true (``experiment.json``): absent is false.
 FLAG_SETTINGS = ("hold", "hold_action")
 #: How to go on with a folder whose flag differs from today's default.
-FLAG_HINT = ", or give the flag as the folder has it"
+FLAG_HINT = ", or give --planner {key}={value} as the folder has it"
 #: Per-step series of a summary arm.
 STEP_SERIES = ("class_error", "entropy", "attitude_error_deg", "position_error")
 #: Optional per-step scores of a summary arm (added after the first summaries) and the range of
@@ -334,7 +334,8 @@ def check_resumable(out_dir: str | os.PathLike[str], config: dict[str, Any]) -> 
                     f"out_dir: {os.fspath(out_dir)} holds a run decoded with another decoder ({'; '.join(changed)}); "
                     "use another folder, or give its decoder (the decoder object of its experiment.json as a file)"
                 )
-            hint = FLAG_HINT if key in FLAG_SETTINGS else ""
+            stored_value = "true" if shown else "false"
+            hint = FLAG_HINT.format(key=key, value=stored_value) if key in FLAG_SETTINGS else ""
             raise InputError(
                 f"out_dir: {os.fspath(out_dir)} holds a run with {key} {short_repr(shown)}, not "
                 f"{short_repr(config.get(key, absent))} (use another folder{hint})",
