@@ -21,10 +21,16 @@ from fractions import Fraction
 
 import numpy as np
 
+from fg_motioncomm.codebooks.check import load_checked_codebook
 from fg_motioncomm.errors import InputError
-from fg_motioncomm.formats.codebook_check import load_checked_codebook
-from fg_motioncomm.formats.text_code import decode_text, encode_text
-from fg_motioncomm.running.message import bytes_from_symbols, message_episode, text_from_symbols, text_to_symbols
+from fg_motioncomm.formats.text_code import (
+    bytes_from_symbols,
+    decode_text,
+    encode_text,
+    text_from_symbols,
+    text_to_symbols,
+)
+from fg_motioncomm.running.message import message_episode
 
 
 def one(job: tuple[str, str, str, float, int, int]) -> tuple[str, int, str, bool, int, str]:

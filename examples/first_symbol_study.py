@@ -14,16 +14,17 @@ import argparse
 import numpy as np
 
 from fg_motioncomm.belief import GaussianMixtureBelief
-from fg_motioncomm.formats.codebook_check import load_checked_codebook
+from fg_motioncomm.codebooks.check import load_checked_codebook
+from fg_motioncomm.estimators.mixture import moment_match
 from fg_motioncomm.running.closed_loop import episode_header, seed_sequence
-from fg_motioncomm.running.message import MessageReceiver, _moment_match
+from fg_motioncomm.running.message import MessageReceiver
 from fg_motioncomm.running.replay import initial_belief
 from fg_motioncomm.running.world import make_world
 
 
 def shared_pose(prior: GaussianMixtureBelief) -> GaussianMixtureBelief:
     """The initialisation's components moment-matched into one Gaussian, given to every class."""
-    mu, P = _moment_match(prior.weights, prior.mean, prior.cov)
+    mu, P = moment_match(prior.weights, prior.mean, prior.cov)
     M = prior.n_classes
     return GaussianMixtureBelief(np.tile(mu, (M, 1)), np.tile(P, (M, 1, 1)), np.full(M, -np.log(M)), 0)
 

@@ -4,7 +4,7 @@
         [--ambiguous-starts N]
 
 A later symbol of a message starts every class from one shared pose (``docs/messages.md``). Per
-codebook this prints the expected evidence ``E[a, b]`` (nats, ``running.design.symbol_evidence``:
+codebook this prints the expected evidence ``E[a, b]`` (nats, ``codebooks.design.symbol_evidence``:
 the batched EKF on the noise-free views of class ``a`` flown once from the nominal start, every
 class starting from the covariance the initialisation leaves there) against the closest class
 ``b``, for each class ``a`` sent, twice: with the scenario's process noise ``Q`` in every
@@ -28,9 +28,9 @@ import sys
 
 import numpy as np
 
+from fg_motioncomm.codebooks.check import load_checked_codebook
+from fg_motioncomm.codebooks.design import init_pose_cov, symbol_evidence
 from fg_motioncomm.errors import InputError, first_line
-from fg_motioncomm.formats.codebook_check import load_checked_codebook
-from fg_motioncomm.running.design import init_pose_cov, symbol_evidence
 from fg_motioncomm.running.world import WORLDS, default_Q, default_R
 from fg_motioncomm.scenario import nominal_start
 

@@ -41,8 +41,8 @@ import numpy as np
 
 from fg_motioncomm.belief import GaussianMixtureBelief
 from fg_motioncomm.errors import InputError
+from fg_motioncomm.estimators.reference import MixtureDensity
 from fg_motioncomm.formats.codebook import load_codebook
-from fg_motioncomm.running.reference import MixtureDensity
 from fg_motioncomm.running.replay import initial_belief
 from fg_motioncomm.running.simulate import simulate_episode
 from fg_motioncomm.scenario import DEFAULT_INIT_MODES, PAPER_START

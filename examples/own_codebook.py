@@ -15,8 +15,8 @@ import argparse
 
 import numpy as np
 
+from fg_motioncomm.codebooks.check import check_codebook
 from fg_motioncomm.formats.codebook import Codebook, load_codebook, save_codebook
-from fg_motioncomm.formats.codebook_check import check_codebook
 from fg_motioncomm.reporting.plots import plot_codebook
 from fg_motioncomm.running.replay import initial_belief, replay
 from fg_motioncomm.running.simulate import simulate_episode

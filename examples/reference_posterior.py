@@ -2,7 +2,7 @@
 
 python examples/reference_posterior.py LOG_OR_FOLDER [...] [--particles 10000] [--runs 2] [--seed 0] [--save ref.npz]
 
-A thin script over :func:`fg_motioncomm.running.reference.reference_posterior` (the method and
+A thin script over :func:`fg_motioncomm.estimators.reference.reference_posterior` (the method and
 its target: that module's docstring, ``docs/estimators.md``). Run r on log i draws from
 ``numpy.random.default_rng([seed, i, r])``. With ``--runs`` >= 2 it prints the spread between
 runs (MAP agreement over steps 1..K, mean and largest total-variation distance) and the
@@ -25,15 +25,15 @@ import numpy as np
 from fg_motioncomm.errors import EstimatorError, InputError, first_line
 from fg_motioncomm.estimators.decoder import DEFAULT_DECODER
 from fg_motioncomm.estimators.isam2 import ISAM2Settings
-from fg_motioncomm.formats.episode import load_episode
-from fg_motioncomm.running.compare import expand_log_paths
-from fg_motioncomm.running.reference import (
+from fg_motioncomm.estimators.reference import (
     DEFAULT_ITERATIONS,
     kl_from_reference,
     map_agreement,
     reference_posterior,
     total_variation,
 )
+from fg_motioncomm.formats.episode import load_episode
+from fg_motioncomm.running.compare import expand_log_paths
 from fg_motioncomm.running.replay import replay
 
 #: (label, estimator, iSAM2 settings) of the replayed estimators.

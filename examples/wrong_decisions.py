@@ -8,7 +8,7 @@ Every ``fgmc-episode/1`` log of the folder (with a truth class, e.g. ``fgmc expe
 class's most probable component at ``d`` and at the start: the NEES (9 dof) and the pose block's
 (6 dof) of the true state, the attitude error (deg) and position error (m), and the attitude
 standard deviation (deg). For the wrong decisions it also runs the particle reference
-(:func:`fg_motioncomm.running.reference.reference_posterior`, same prior) and reports its
+(:func:`fg_motioncomm.estimators.reference.reference_posterior`, same prior) and reports its
 P(true class) at ``d`` and whether it decides, and rightly: a wrong decision that the reference
 makes too is the data's (and the prior's), not the decoder's approximation.
 """
@@ -23,10 +23,10 @@ from functools import partial
 
 import numpy as np
 
+from fg_motioncomm.estimators.reference import reference_posterior
 from fg_motioncomm.formats.episode import load_episode
 from fg_motioncomm.geometry import rotation_angle_between
 from fg_motioncomm.metrics import decision_step
-from fg_motioncomm.running.reference import reference_posterior
 from fg_motioncomm.running.replay import replay
 
 

@@ -151,6 +151,25 @@ def pose_error_series(true_states: ArrayLike, map_means: ArrayLike) -> tuple[Arr
     return att, pos
 
 
+def above_threshold(p: ArrayLike | float, threshold: float) -> np.ndarray | bool:
+    """The decision rule, in one place: a class is decided while its probability is strictly above ``threshold``.
+
+    Parameters
+    ----------
+    p : float or array-like
+        Class (or block) probabilities.
+    threshold : float
+        The decision threshold, in (0, 1).
+
+    Returns
+    -------
+    bool or ndarray of bool
+        ``p > threshold``, elementwise.
+    """
+    out = np.asarray(p, dtype=float) > threshold
+    return bool(out) if out.ndim == 0 else out
+
+
 def decision_step(weights: ArrayLike, threshold: float = DECISION_THRESHOLD) -> int | None:
     """First step whose MAP probability exceeds ``threshold``, or ``None``.
 
@@ -165,7 +184,7 @@ def decision_step(weights: ArrayLike, threshold: float = DECISION_THRESHOLD) -> 
         ``k`` in ``0 .. K``.
     """
     p = np.asarray(weights, dtype=float).max(axis=1)
-    hits = np.flatnonzero(p > threshold)
+    hits = np.flatnonzero(above_threshold(p, threshold))
     return int(hits[0]) if hits.size else None
 
 
@@ -215,7 +234,7 @@ def final_decision(
     w = np.asarray(weights, dtype=float)
     m = int(np.argmax(w[-1]))
     p = w[:, m]
-    held = (p > threshold) & (w.argmax(axis=1) == m)
+    held = above_threshold(p, threshold) & (w.argmax(axis=1) == m)
     if not held[-1]:
         return None
     broken = np.flatnonzero(~held)

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from fg_motioncomm.cli.main import build_parser, main
+from fg_motioncomm.cli.main import main
 from fg_motioncomm.estimators import DEFAULT_ESTIMATOR
 
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "cli.md"
@@ -16,18 +16,9 @@ DOCS = Path(__file__).resolve().parents[1] / "docs" / "cli.md"
 
 def command_parsers() -> dict[str, argparse.ArgumentParser]:
     """``{"demo": parser, ..., "codebook show": parser, "codebook check": parser}``."""
-    out: dict[str, argparse.ArgumentParser] = {}
+    from fg_motioncomm.cli.reference import command_parsers as parsers
 
-    def walk(parser: argparse.ArgumentParser, prefix: str) -> None:
-        subs = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
-        if not subs:
-            out[prefix] = parser
-        for a in subs:
-            for name, sub in a.choices.items():
-                walk(sub, f"{prefix} {name}".strip())
-
-    walk(build_parser(), "")
-    return out
+    return parsers()
 
 
 def options(parser: argparse.ArgumentParser) -> list[argparse.Action]:
@@ -102,7 +93,7 @@ def test_the_cli_policies_are_the_planners() -> None:
     [
         (["run", "--planner", "iterations=0"], "--planner: iterations=0: iterations: expected a whole number >= 1"),
         (["run", "--planner", "max_time_s=-1"], "--planner: max_time_s=-1: max_time_s: expected a positive number"),
-        (["demo", "--planner", "fast", "--out", "{tmp}/d"], "--planner: fast: neither a planner preset"),
+        (["demo", "--planner", "fast", "--out", "{tmp}/d"], "--planner: unknown preset 'fast' (choose from"),
         (["experiment", "--planner", "k_ucb=x", "--out", "{tmp}/e"], "--planner: k_ucb=x: k_ucb: expected a number"),
         (["send", "A", "--planner", "hold=true,hold_action=true"], "hold_action: the receiver already holds"),
         (["run", "--decoder", "paper,start.modes=0"], "--decoder: paper,start.modes=0: start.modes: expected a whole"),

@@ -12,11 +12,11 @@ import numpy as np
 import pytest
 
 from fg_motioncomm.cli.main import main
+from fg_motioncomm.codebooks import check as codebook_check
+from fg_motioncomm.codebooks.check import check_codebook, load_checked_codebook, rigid_distance
 from fg_motioncomm.errors import InputError
 from fg_motioncomm.estimators.init import MIN_OBSERVATIONS, PLANAR_TOL
-from fg_motioncomm.formats import codebook_check
 from fg_motioncomm.formats.codebook import BUILTINS, builtin_codebook, codebook_from_dict, paper_codebook
-from fg_motioncomm.formats.codebook_check import check_codebook, load_checked_codebook, rigid_distance
 
 PAPER = paper_codebook().to_dict()
 

@@ -34,7 +34,6 @@ from fg_motioncomm.formats.episode import episode_from_dict, episode_to_dict
 from fg_motioncomm.running.replay import replay
 
 CB = paper_codebook()
-CONVENTIONS = Path(__file__).resolve().parents[2] / "shared" / "spec" / "CONVENTIONS.md"
 
 #: The paper preset as ``CONVENTIONS.md`` writes it (typed here from the spec, not from the code).
 PAPER_JSON = {

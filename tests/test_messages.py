@@ -17,6 +17,7 @@ from fg_motioncomm.estimators.decoder import DEFAULT_DECODER
 from fg_motioncomm.estimators.settings import MessageSettings
 from fg_motioncomm.formats.codebook import Codebook, load_codebook
 from fg_motioncomm.formats.episode import Schedule, episode_from_dict, episode_to_dict, load_episode
+from fg_motioncomm.formats.text_code import text_from_symbols, text_to_symbols
 from fg_motioncomm.metrics import channel_metrics
 from fg_motioncomm.models import message_via
 from fg_motioncomm.running.message import (
@@ -28,8 +29,6 @@ from fg_motioncomm.running.message import (
     replay_message,
     run_message,
     symbol_events,
-    text_from_symbols,
-    text_to_symbols,
 )
 from fg_motioncomm.running.world import make_world
 from fg_motioncomm.scenario import paper_Q
@@ -530,8 +529,8 @@ def test_symbol_events_are_the_order_in_which_the_receiver_reported() -> None:
 
 
 def test_design_is_seeded_valid_and_better_than_its_start() -> None:
-    from fg_motioncomm.formats.codebook_check import check_codebook
-    from fg_motioncomm.running.design import design_codebook
+    from fg_motioncomm.codebooks.check import check_codebook
+    from fg_motioncomm.codebooks.design import design_codebook
 
     a = design_codebook(4, 4, extent=1.2, seed=3, iterations=40)
     b = design_codebook(4, 4, extent=1.2, seed=3, iterations=40)
@@ -547,7 +546,7 @@ def test_design_is_seeded_valid_and_better_than_its_start() -> None:
 
 def test_analyze_orders_a_separable_codebook_before_a_look_alike_one() -> None:
     """The proxy must say that the look-alike paper codebook needs more steps than the separable one."""
-    from fg_motioncomm.running.design import analyze_codebook
+    from fg_motioncomm.codebooks.design import analyze_codebook
 
     paper = analyze_codebook(load_codebook("paper"), grid=2)
     separable = analyze_codebook(load_codebook("separable"), grid=2)

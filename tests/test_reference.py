@@ -1,4 +1,4 @@
-"""The particle reference (``running/reference.py``): exact where the answer is known, its moves
+"""The particle reference (``estimators/reference.py``): exact where the answer is known, its moves
 invariant, reproducible, and refusing bad input in one line."""
 
 from __future__ import annotations
@@ -11,9 +11,7 @@ import pytest
 from fg_motioncomm.belief import GaussianMixtureBelief
 from fg_motioncomm.errors import InputError
 from fg_motioncomm.estimators.ekf import MultiHypothesisEKF
-from fg_motioncomm.formats.codebook import paper_codebook, separable_codebook
-from fg_motioncomm.models.joint import observe
-from fg_motioncomm.running.reference import (
+from fg_motioncomm.estimators.reference import (
     kl_from_reference,
     linearised_proposal,
     map_agreement,
@@ -21,6 +19,8 @@ from fg_motioncomm.running.reference import (
     reference_posterior,
     total_variation,
 )
+from fg_motioncomm.formats.codebook import paper_codebook, separable_codebook
+from fg_motioncomm.models.joint import observe
 from fg_motioncomm.running.replay import initial_belief, replay
 from fg_motioncomm.running.simulate import simulate_episode
 from fg_motioncomm.scenario import PAPER_START, paper_Q, paper_R
@@ -266,7 +266,7 @@ def test_compare_reference_bad_options(small_log, extra, needle, capsys: pytest.
 def test_a_class_of_several_components_is_sampled_from_its_mixture() -> None:
     """MixtureDensity: its log-density is the weighted sum of its Gaussians', and its draws have the
     mixture's mean and covariance (within 5 standard errors over 40 000 draws)."""
-    from fg_motioncomm.running.reference import MixtureDensity
+    from fg_motioncomm.estimators.reference import MixtureDensity
 
     means = np.array([[0.0, 0.0], [3.0, -1.0]])
     covs = np.array([[[1.0, 0.3], [0.3, 0.5]], [[0.2, 0.0], [0.0, 2.0]]])

@@ -27,6 +27,7 @@ RANKS = {
     "fg_motioncomm.models": 1,
     "fg_motioncomm.formats": 2,
     "fg_motioncomm.estimators": 3,
+    "fg_motioncomm.codebooks": 4,
     "fg_motioncomm.planners": 4,
     "sim": 5,
     "fg_motioncomm.running": 6,

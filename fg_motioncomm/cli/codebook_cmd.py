@@ -47,8 +47,8 @@ def run_analyze(args: argparse.Namespace) -> int:
     """``fgmc codebook analyze``: the steps proxy at the nominal start, the confusions, the map."""
     import numpy as np
 
+    from fg_motioncomm.codebooks.check import load_checked_codebook
     from fg_motioncomm.errors import InputError
-    from fg_motioncomm.formats.codebook_check import load_checked_codebook
     from fg_motioncomm.formats.jsonio import check_output_path
 
     if args.grid < 2:
@@ -56,7 +56,7 @@ def run_analyze(args: argparse.Namespace) -> int:
     if args.out is not None:
         check_output_path(args.out, "out")
     cb, _ = load_checked_codebook(args.codebook)
-    from fg_motioncomm.running.design import analyze_codebook
+    from fg_motioncomm.codebooks.design import analyze_codebook
 
     amap = analyze_codebook(cb, grid=args.grid)
     names = cb.class_names
@@ -93,7 +93,7 @@ def run_design(args: argparse.Namespace) -> int:
 
     check_seed(args.seed)
     check_output_path(args.out, "out")
-    from fg_motioncomm.running.design import design_codebook
+    from fg_motioncomm.codebooks.design import design_codebook
 
     result = design_codebook(
         args.classes, args.waypoints, extent=args.extent, seed=args.seed, iterations=args.iterations
@@ -109,7 +109,7 @@ def run_design(args: argparse.Namespace) -> int:
 
 def run(args: argparse.Namespace) -> int:
     """Check the codebook; ``show`` then prints the waypoint table and writes the drawing."""
-    from fg_motioncomm.formats.codebook_check import load_checked_codebook
+    from fg_motioncomm.codebooks.check import load_checked_codebook
 
     if args.action == "analyze":
         return run_analyze(args)

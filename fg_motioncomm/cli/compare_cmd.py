@@ -83,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
             if args.reference:
                 import numpy as np
 
-                from fg_motioncomm.running.reference import DEFAULT_PARTICLES, reference_posterior
+                from fg_motioncomm.estimators.reference import DEFAULT_PARTICLES, reference_posterior
 
                 particles = DEFAULT_PARTICLES if args.particles is None else args.particles
                 ref = reference_posterior(log, np.random.default_rng([args.reference_seed, i]), particles=particles)

@@ -26,7 +26,7 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from fg_motioncomm.cli.live import pick_class, run_live
-    from fg_motioncomm.formats.codebook_check import load_checked_codebook
+    from fg_motioncomm.codebooks.check import load_checked_codebook
     from fg_motioncomm.formats.jsonio import check_output_folder
     from fg_motioncomm.reporting.demo import write_demo
     from fg_motioncomm.reporting.tables import closed_loop_summary

@@ -154,7 +154,7 @@ def run(args: argparse.Namespace) -> int:
     if args.message_length is None:
         refuse_holds_without_a_message(args, "--message-length")
     check_hold_arguments(args, policies)
-    from fg_motioncomm.formats.codebook_check import load_checked_codebook
+    from fg_motioncomm.codebooks.check import load_checked_codebook
     from fg_motioncomm.reporting.summary import summarise_run
     from fg_motioncomm.reporting.tables import format_table, headline_rows
     from fg_motioncomm.running.experiment import ExperimentConfig, run_experiment

@@ -13,7 +13,8 @@ BEGIN = "<!-- options: made by `python -m fg_motioncomm.cli.reference`; do not e
 END = "<!-- end of options -->"
 
 
-def _commands() -> dict[str, argparse.ArgumentParser]:
+def command_parsers() -> dict[str, argparse.ArgumentParser]:
+    """Every command's parser by its name (``"run"``, ``"codebook show"``, ...), sub-commands walked."""
     from fg_motioncomm.cli.main import build_parser
 
     out: dict[str, argparse.ArgumentParser] = {}
@@ -64,7 +65,7 @@ def option_rows(parser: argparse.ArgumentParser) -> list[tuple[str, str, str]]:
 def reference_markdown() -> str:
     """The generated options reference: one short table per command."""
     parts = [BEGIN]
-    for name, parser in _commands().items():
+    for name, parser in command_parsers().items():
         parts.append(f"\n### `fgmc {name}`\n\n{_cell(parser.description or '')}\n")
         parts.append("| option | default | what |\n|---|---|---|")
         for flags, default, what in option_rows(parser):

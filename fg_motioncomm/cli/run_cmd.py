@@ -91,7 +91,7 @@ def run(args: argparse.Namespace) -> int:
 
     from fg_motioncomm.cli.camera_file import calibration_from, note_distortion
     from fg_motioncomm.cli.live import pick_class, run_live
-    from fg_motioncomm.formats.codebook_check import load_checked_codebook
+    from fg_motioncomm.codebooks.check import load_checked_codebook
     from fg_motioncomm.formats.episode import save_episode
     from fg_motioncomm.formats.jsonio import check_output_path
     from fg_motioncomm.reporting.tables import closed_loop_summary

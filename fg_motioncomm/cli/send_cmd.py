@@ -283,7 +283,7 @@ def write_out(args: argparse.Namespace, result: MessageResult, out: TextIO) -> N
 def prepare(args: argparse.Namespace):
     """Output path, camera and codebook of a message command (checked before any work)."""
     from fg_motioncomm.cli.camera_file import calibration_from, note_distortion
-    from fg_motioncomm.formats.codebook_check import load_checked_codebook
+    from fg_motioncomm.codebooks.check import load_checked_codebook
     from fg_motioncomm.formats.jsonio import check_output_path
 
     if args.out is not None:
@@ -307,7 +307,7 @@ def run(args: argparse.Namespace) -> int:
     decoder = check_message_arguments(args)
     rate = code_rate_from(args)
     from fg_motioncomm.errors import InputError
-    from fg_motioncomm.running.message import text_from_symbols
+    from fg_motioncomm.formats.text_code import text_from_symbols
 
     if not args.text:
         raise InputError("text: expected a non-empty text, got ''")
@@ -334,7 +334,7 @@ def run(args: argparse.Namespace) -> int:
 def framing_of(text: str, n_classes: int, rate: float) -> tuple[tuple[int, ...], str]:
     """The symbols that send ``text`` at code ``rate`` (1: uncoded) and a phrase saying how."""
     from fg_motioncomm.formats import text_code
-    from fg_motioncomm.running.message import digits_per_byte, text_to_symbols
+    from fg_motioncomm.formats.text_code import digits_per_byte, text_to_symbols
 
     C = int(n_classes)
     if rate >= 1.0:

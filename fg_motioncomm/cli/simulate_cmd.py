@@ -33,8 +33,8 @@ def run(args: argparse.Namespace) -> int:
 
     from fg_motioncomm.cli.camera_file import calibration_from, note_distortion
     from fg_motioncomm.cli.progress import SHOW_AFTER_S, Progress
+    from fg_motioncomm.codebooks.check import load_checked_codebook
     from fg_motioncomm.errors import InputError
-    from fg_motioncomm.formats.codebook_check import load_checked_codebook
     from fg_motioncomm.formats.episode import save_episode
     from fg_motioncomm.formats.jsonio import check_output_path
     from fg_motioncomm.running.simulate import simulate_episode

@@ -37,7 +37,7 @@ from fg_motioncomm.estimators import ESTIMATORS
 from fg_motioncomm.estimators.mixture import MixtureSettings
 from fg_motioncomm.estimators.settings import NOISE_SIGMA, ISAM2Settings, MessageSettings, StartSettings
 from fg_motioncomm.formats.episode import DECODER_FORMAT, EpisodeLog
-from fg_motioncomm.formats.jsonio import json_differences, read_json, write_json_atomic
+from fg_motioncomm.formats.jsonio import json_differences, read_spec_file, resolve_named, write_json_atomic
 from fg_motioncomm.scenario import INIT_SIGMA, INNOVATION_DOF
 
 #: The decision threshold of the default decoder and of the paper (Sec. VI-A).
@@ -165,15 +165,6 @@ PRESETS: dict[str, DecoderSpec] = {
 DEFAULT_DECODER = PRESETS["default"]
 
 
-def preset(name: str) -> DecoderSpec:
-    """The named preset; an unknown name is an ``InputError`` that lists the names."""
-    try:
-        return PRESETS[name]
-    except KeyError:
-        names = ", ".join(PRESETS)
-        raise InputError(f"decoder: unknown preset {name!r} (choose from {names}, or give a file)") from None
-
-
 def _section(d: object, key: str, kind: type, base: object) -> object:
     """A settings group from its JSON object, keys left out taken from ``base``."""
     if d is None and kind is MixtureSettings:
@@ -242,24 +233,22 @@ def decoder_from_dict(d: object, where: str = "decoder") -> DecoderSpec:
 
 def load_decoder(path: str | os.PathLike[str]) -> DecoderSpec:
     """Read a ``fgmc-decoder/1`` file; a refusal names the file and the field."""
-    where = os.fspath(path)
-    if not os.path.exists(where):
-        raise InputError(f"{where}: no such decoder file (or give a preset: {', '.join(PRESETS)})")
-    return decoder_from_dict(read_json(path), where)
+    return read_spec_file(path, decoder_from_dict, "decoder", PRESETS)
 
 
 def resolve_decoder(name_or_path: str | os.PathLike[str] | DecoderSpec | None) -> DecoderSpec:
-    """A spec from a preset name, a file path, or a spec (returned as is); ``None``: the default."""
+    """A spec from a preset name, a file path, or a spec (returned as is); ``None``: the default.
+
+    Raises
+    ------
+    InputError
+        An unknown preset (the message lists them), a missing file, or a file that is not a spec.
+    """
     if name_or_path is None:
         return DEFAULT_DECODER
     if isinstance(name_or_path, DecoderSpec):
         return name_or_path
-    text = os.fspath(name_or_path)
-    if text in PRESETS:
-        return PRESETS[text]
-    if os.path.splitext(text)[1] == "" and not os.path.exists(text):
-        preset(text)  # an unknown name: the error lists the presets
-    return load_decoder(text)
+    return resolve_named(os.fspath(name_or_path), PRESETS, decoder_from_dict, "decoder")
 
 
 def log_decoder(log: EpisodeLog) -> DecoderSpec | None:
@@ -293,7 +282,6 @@ __all__ = [
     "decoder_json",
     "load_decoder",
     "log_decoder",
-    "preset",
     "resolve_decoder",
     "save_decoder",
 ]

@@ -174,8 +174,9 @@ def moment_match(weights: ArrayLike, means: ArrayLike, covs: ArrayLike) -> tuple
     """
     w = np.asarray(weights, dtype=float)
     w = w / w.sum()
-    mu = np.einsum("i,ij->j", w, np.asarray(means, dtype=float))
-    d = np.asarray(means, dtype=float) - mu
+    means = np.asarray(means, dtype=float)
+    mu = w @ means
+    d = means - mu
     cov = np.einsum("i,ijk->jk", w, np.asarray(covs, dtype=float)) + np.einsum("i,ij,ik->jk", w, d, d)
     return mu, 0.5 * (cov + cov.T)
 

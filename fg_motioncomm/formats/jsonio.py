@@ -332,6 +332,28 @@ def _flatten(value: Any) -> _Node:
     return json.dumps(value, allow_nan=False, ensure_ascii=False), None, None
 
 
+def read_spec_file(path: str | os.PathLike[str], read: Callable[[Any, str], T], kind: str, presets: Iterable[str]) -> T:
+    """A spec read from a JSON file by ``read(obj, where)``; a missing file is one line that lists the presets."""
+    where = os.fspath(path)
+    if not os.path.exists(where):
+        raise InputError(f"{where}: no such {kind} file (or give a preset: {', '.join(presets)})")
+    return read(read_json(path), where)
+
+
+def resolve_named(text: str, presets: Mapping[str, T], read: Callable[[Any, str], T], kind: str) -> T:
+    """A spec by preset name, else from the file ``text`` (:func:`read_spec_file`).
+
+    A name without a file extension that is neither a preset nor a file is refused as an unknown
+    preset (``decoder: unknown preset 'papr' (choose from default, paper, ...)``).
+    """
+    if text in presets:
+        return presets[text]
+    if os.path.splitext(text)[1] == "" and not os.path.exists(text):
+        names = ", ".join(presets)
+        raise InputError(f"{kind}: unknown preset {text!r} (choose from {names}, or give a file)")
+    return read_spec_file(text, read, kind, presets)
+
+
 def json_differences(old: Any, new: Any, key: str = "") -> list[str]:
     """``"key: old -> new"`` (dotted keys, JSON values, sorted) for every value that differs between two
     JSON objects; a group present on one side only (or ``null`` on the other) is one entry."""

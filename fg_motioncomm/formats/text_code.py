@@ -45,7 +45,7 @@ import numpy as np
 from fg_motioncomm.errors import InputError
 from fg_motioncomm.formats.jsonio import short_repr
 from fg_motioncomm.geometry import Array
-from fg_motioncomm.metrics import DECISION_THRESHOLD
+from fg_motioncomm.metrics import DECISION_THRESHOLD, above_threshold
 
 #: Bytes per code block: 2 (65536 values, each scored in a soft decoding).
 BLOCK_BYTES = 2
@@ -422,7 +422,7 @@ def decode_block(
     )
     best = int(score.argmax())
     p = 1.0 / float(np.exp(score - score[best]).sum())
-    return BlockDecoding(at, int(n_bytes), best, p, p > threshold)
+    return BlockDecoding(at, int(n_bytes), best, p, bool(above_threshold(p, threshold)))
 
 
 def decode_text(
@@ -455,3 +455,50 @@ def decode_text(
         for b, positions in zip(block_sizes(n_bytes), symbol_positions(n_bytes, n_classes, rate), strict=True)
     ]
     return text_from_bytes([x for blk in blocks for x in blk.data]), blocks
+
+
+# ----------------------------------------------------------------------------- uncoded text <-> symbols
+
+
+def digits_per_byte(n_classes: int) -> int:
+    """Base-``C`` digits needed for one byte: the smallest ``D`` with ``C ** D >= 256``."""
+    return data_digits(1, n_classes)
+
+
+def text_to_symbols(text: str, n_classes: int) -> tuple[int, ...]:
+    """The symbols (class indices) that send ``text``: its UTF-8 bytes in base ``C``, most significant digit first.
+
+    Raises
+    ------
+    InputError
+        An empty text, or fewer than 2 classes.
+    """
+    if not isinstance(text, str) or not text:
+        raise InputError(f"text: expected a non-empty text, got {short_repr(text)}")
+    C, D = int(n_classes), digits_per_byte(n_classes)
+    out: list[int] = []
+    for byte in text.encode("utf-8"):
+        out += [(byte // C ** (D - 1 - i)) % C for i in range(D)]
+    return tuple(out)
+
+
+def bytes_from_symbols(symbols: Sequence[int | None], n_classes: int) -> list[int | None]:
+    """The bytes of decoded symbols (``None`` = erased); a byte with an erased digit, or above 255, is ``None``.
+
+    Trailing symbols that do not fill a byte are ignored.
+    """
+    C, D = int(n_classes), digits_per_byte(n_classes)
+    out: list[int | None] = []
+    for i in range(0, len(symbols) - D + 1, D):
+        group = symbols[i : i + D]
+        if any(s is None for s in group):
+            out.append(None)
+            continue
+        value = sum(int(s) * C ** (D - 1 - j) for j, s in enumerate(group))  # type: ignore[arg-type]
+        out.append(value if value < 256 else None)
+    return out
+
+
+def text_from_symbols(symbols: Sequence[int | None], n_classes: int) -> str:
+    """The text of decoded symbols: UTF-8 with every unknown byte (erased or out of range) as U+FFFD."""
+    return text_from_bytes(bytes_from_symbols(symbols, n_classes))

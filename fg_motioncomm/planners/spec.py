@@ -25,7 +25,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from fg_motioncomm.errors import InputError
-from fg_motioncomm.formats.jsonio import read_json, write_json_atomic
+from fg_motioncomm.formats.jsonio import resolve_named, write_json_atomic
 from fg_motioncomm.planners.mcts_dpw import DPWParams
 
 #: The ``format`` of a planner object.
@@ -164,13 +164,7 @@ def resolve_planner(name_or_path: str | os.PathLike[str] | PlannerSpec | None) -
         return DEFAULT_PLANNER
     if isinstance(name_or_path, PlannerSpec):
         return name_or_path
-    text = os.fspath(name_or_path)
-    if text in PLANNER_PRESETS:
-        return PLANNER_PRESETS[text]
-    if not os.path.exists(text):
-        names = ", ".join(PLANNER_PRESETS)
-        raise InputError(f"{text}: neither a planner preset ({names}) nor a file")
-    return planner_from_dict(read_json(text), text)
+    return resolve_named(os.fspath(name_or_path), PLANNER_PRESETS, planner_from_dict, "planner")
 
 
 def save_planner(spec: PlannerSpec, path: str | os.PathLike[str]) -> None:

@@ -236,7 +236,7 @@ def plot_probabilities(
 
 
 def plot_ambiguity_map(codebook, amap, path: str | os.PathLike[str]) -> Path:
-    """Draw :class:`~fg_motioncomm.running.design.AmbiguityMap`: the steps proxy over viewpoints, and the confusions.
+    """Draw :class:`~fg_motioncomm.codebooks.design.AmbiguityMap`: the steps proxy over viewpoints, and the confusions.
 
     Left: expected steps to a 0.95 decision (proxy) from each viewpoint of the grid (top view,
     trajectory frame; the codebook's plane is the line ``x = 0``), the nominal start marked.

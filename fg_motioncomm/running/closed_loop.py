@@ -29,7 +29,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -161,6 +161,96 @@ class ClosedLoopResult:
         return float(np.mean([s.z is None for s in self.steps])) if self.steps else 0.0
 
 
+@dataclass(frozen=True)
+class Flight:
+    """What one flown episode gave: the log before its steps, and per step the belief, state and record.
+
+    Attributes
+    ----------
+    header : EpisodeLog
+        The log of the stationary execution (no steps).
+    beliefs : list of GaussianMixtureBelief
+        After 0, 1, ..., K steps.
+    states : list of ndarray, shape (9,)
+        The true joint state after 0, 1, ..., K steps.
+    steps : list of StepRecord
+    """
+
+    header: EpisodeLog
+    beliefs: list[GaussianMixtureBelief]
+    states: list[Array]
+    steps: list[StepRecord]
+
+    def log(self, **changes: Any) -> EpisodeLog:
+        """The header with the steps flown and ``changes`` (truth, schedule, decoder, planner)."""
+        return dataclasses.replace(
+            self.header, controls=np.array([r.u for r in self.steps]), observations=tuple(r.z for r in self.steps),
+            **changes,
+        )  # fmt: skip
+
+
+def fly(
+    receiver: Any,
+    world: World,
+    codebook: Codebook,
+    Q: Array,
+    R: Array,
+    steps: int,
+    seed: int | np.random.SeedSequence,
+    on_init: Callable[[GaussianMixtureBelief], None] | None = None,
+    on_step: Callable[[StepRecord], None] | None = None,
+    after_step: Callable[[], None] | None = None,
+) -> Flight:
+    """The one episode loop: reset the world, feed the stationary views, then plan -> act -> observe -> update.
+
+    Parameters
+    ----------
+    receiver : Receiver or MessageReceiver
+        Fed the views; a receiver that is ``holding`` (a message's) has the world hold still for
+        the step instead of applying the control.
+    world : World
+    codebook : Codebook
+    Q, R : ndarray, shapes (9, 9) and (2, 2)
+        The noise model the log declares.
+    steps : int
+        Steps after the stationary execution.
+    seed : int or SeedSequence
+        Episode seed: world reset ``(0, 0)``, world step ``k`` ``(0, k + 1)`` (module docstring).
+    on_init, on_step : callable, optional
+        Called with the initial belief, and with each :class:`StepRecord` as soon as it is done.
+    after_step : callable, optional
+        Called after every step (a message reports its symbols).
+
+    Returns
+    -------
+    Flight
+    """
+    init_obs = world.reset(np.random.default_rng(seed_sequence(seed, 0, 0)))
+    for z in init_obs:
+        receiver.observe_stationary(z)
+    header = episode_header(codebook, world, Q, R, init_obs)
+    beliefs = [receiver.belief]
+    states = [world.true_state()]
+    records: list[StepRecord] = []
+    if on_init is not None:
+        on_init(receiver.belief)
+    for k in range(steps):
+        u = receiver.plan()
+        world_rng = np.random.default_rng(seed_sequence(seed, 0, k + 1))
+        z = world.hold(world_rng) if getattr(receiver, "holding", False) else world.step(u, world_rng)
+        b = receiver.step(u, z)
+        beliefs.append(b)
+        states.append(world.true_state())
+        assert receiver.last_plan is not None
+        rec = StepRecord(k + 1, u, z, b, receiver.last_plan, receiver.last_step_seconds)
+        records.append(rec)
+        if on_step is not None:
+            on_step(rec)
+        if after_step is not None:
+            after_step()
+    return Flight(header, beliefs, states, records)
+
+
 def run_closed_loop(
     codebook: Codebook,
     world: World,
@@ -227,43 +317,22 @@ def run_closed_loop(
     R = np.asarray(world.R if R is None else R, dtype=float)
     if isinstance(policy, str):
         policy = make_receiver_policy(policy, codebook, world.camera, world.Q, world.R, params, decoder=spec)
-    init_obs = world.reset(np.random.default_rng(seed_sequence(seed, 0, 0)))
     receiver = Receiver(
         codebook, world.camera, rng=np.random.default_rng(seed_sequence(seed, 1)), decoder=spec, Q=Q, R=R,
         policy=policy, Q_hold=getattr(world, "Q_hold", None),
     )  # fmt: skip
-    for z in init_obs:
-        receiver.observe_stationary(z)
-    header = episode_header(codebook, world, Q, R, init_obs)
-    beliefs = [receiver.belief]
-    states = [world.true_state()]
-    records: list[StepRecord] = []
-    if on_init is not None:
-        on_init(receiver.belief)
-    for k in range(steps):
-        u = receiver.plan()
-        z = world.step(u, np.random.default_rng(seed_sequence(seed, 0, k + 1)))
-        b = receiver.step(u, z)
-        beliefs.append(b)
-        states.append(world.true_state())
-        assert receiver.last_plan is not None
-        rec = StepRecord(k + 1, u, z, b, receiver.last_plan, receiver.last_step_seconds)
-        records.append(rec)
-        if on_step is not None:
-            on_step(rec)
-    log = dataclasses.replace(
-        header,
-        controls=np.array([r.u for r in records]),
-        observations=tuple(r.z for r in records),
+    flight = fly(receiver, world, codebook, Q, R, steps, seed, on_init, on_step)
+    beliefs = flight.beliefs
+    log = flight.log(
         truth_class=true_class,
-        truth_states=np.array(states) if true_class is not None else None,
+        truth_states=np.array(flight.states) if true_class is not None else None,
         decoder=spec.to_dict(),
         planner=planner_record(policy),
     )
     restarts = receiver.restarts
     weights = np.array([b.weights for b in beliefs])
     verdict = episode_verdict(log, weights, beliefs[0], beliefs[-1], restarts, spec.threshold)
-    return ClosedLoopResult(log, policy.name, receiver.estimator, beliefs, records, verdict, restarts, spec)
+    return ClosedLoopResult(log, policy.name, receiver.estimator, beliefs, flight.steps, verdict, restarts, spec)
 
 
 def run_episode(

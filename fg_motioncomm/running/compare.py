@@ -3,7 +3,7 @@
 For each log, every estimator replays it from the same prior; per log we report the largest
 class-weight difference to the first estimator, the steps where the MAP classes differ, the MAP
 hypothesis' final attitude and normalised position errors (when the log has ``truth``) and the
-median time per step. Given a particle reference (:mod:`fg_motioncomm.running.reference`), also
+median time per step. Given a particle reference (:mod:`fg_motioncomm.estimators.reference`), also
 each estimator's mean KL(reference || estimator) over steps 1..K and its share of steps with the
 reference's MAP class.
 """
@@ -26,7 +26,7 @@ from fg_motioncomm.running.replay import ReplayResult, replay
 
 if TYPE_CHECKING:
     from fg_motioncomm.estimators.decoder import DecoderSpec
-    from fg_motioncomm.running.reference import ReferencePosterior
+    from fg_motioncomm.estimators.reference import ReferencePosterior
 
 
 @dataclass(frozen=True)
@@ -91,7 +91,7 @@ def compare_log(
     on_step : callable, optional
         Called with every belief of every replay (progress output), as :func:`~.replay.replay` does.
     reference : ReferencePosterior, optional
-        The log's particle reference (:func:`~fg_motioncomm.running.reference.reference_posterior`);
+        The log's particle reference (:func:`~fg_motioncomm.estimators.reference.reference_posterior`);
         fills :attr:`LogComparison.reference`.
     """
     label = name if name is not None else (str(log) if not isinstance(log, EpisodeLog) else "log")
@@ -123,7 +123,7 @@ def compare_log(
         series[e] = ser
     against = None
     if reference is not None:
-        from fg_motioncomm.running.reference import kl_from_reference, map_agreement
+        from fg_motioncomm.estimators.reference import kl_from_reference, map_agreement
 
         p = reference.probabilities[1:]
         if p.shape != (log.K, log.codebook.M):

@@ -53,13 +53,13 @@ from numpy.typing import ArrayLike
 from fg_motioncomm.belief import GaussianMixtureBelief, normalize_log_weights
 from fg_motioncomm.errors import InputError
 from fg_motioncomm.estimators.decoder import DEFAULT_DECODER, DecoderSpec, resolve_decoder
+from fg_motioncomm.estimators.mixture import moment_match
 from fg_motioncomm.estimators.settings import MessageSettings
 from fg_motioncomm.formats.codebook import Codebook
 from fg_motioncomm.formats.episode import EpisodeLog, Schedule
 from fg_motioncomm.formats.jsonio import join_list, short_repr
-from fg_motioncomm.formats.text_code import data_digits, text_from_bytes
 from fg_motioncomm.geometry import Array
-from fg_motioncomm.metrics import Decision
+from fg_motioncomm.metrics import Decision, above_threshold
 from fg_motioncomm.models.camera import Camera
 from fg_motioncomm.planners.base import PlanInfo, Policy
 from fg_motioncomm.randomness import require_rng
@@ -111,53 +111,6 @@ def default_hold_action(hold: bool, policies: Sequence[object]) -> bool:
     return MESSAGE_HOLD_ACTION and not hold and any(isinstance(p, str) and p in SEARCHES for p in policies)
 
 
-# ----------------------------------------------------------------------------- text <-> symbols
-
-
-def digits_per_byte(n_classes: int) -> int:
-    """Base-``C`` digits needed for one byte: the smallest ``D`` with ``C ** D >= 256``."""
-    return data_digits(1, n_classes)
-
-
-def text_to_symbols(text: str, n_classes: int) -> tuple[int, ...]:
-    """The symbols (class indices) that send ``text``: its UTF-8 bytes in base ``C``, most significant digit first.
-
-    Raises
-    ------
-    InputError
-        An empty text, or fewer than 2 classes.
-    """
-    if not isinstance(text, str) or not text:
-        raise InputError(f"text: expected a non-empty text, got {short_repr(text)}")
-    C, D = int(n_classes), digits_per_byte(n_classes)
-    out: list[int] = []
-    for byte in text.encode("utf-8"):
-        out += [(byte // C ** (D - 1 - i)) % C for i in range(D)]
-    return tuple(out)
-
-
-def bytes_from_symbols(symbols: Sequence[int | None], n_classes: int) -> list[int | None]:
-    """The bytes of decoded symbols (``None`` = erased); a byte with an erased digit, or above 255, is ``None``.
-
-    Trailing symbols that do not fill a byte are ignored.
-    """
-    C, D = int(n_classes), digits_per_byte(n_classes)
-    out: list[int | None] = []
-    for i in range(0, len(symbols) - D + 1, D):
-        group = symbols[i : i + D]
-        if any(s is None for s in group):
-            out.append(None)
-            continue
-        value = sum(int(s) * C ** (D - 1 - j) for j, s in enumerate(group))  # type: ignore[arg-type]
-        out.append(value if value < 256 else None)
-    return out
-
-
-def text_from_symbols(symbols: Sequence[int | None], n_classes: int) -> str:
-    """The text of decoded symbols: UTF-8 with every unknown byte (erased or out of range) as U+FFFD."""
-    return text_from_bytes(bytes_from_symbols(symbols, n_classes))
-
-
 def parse_message(value: str, codebook: Codebook) -> tuple[int, ...]:
     """Class indices of ``"CLASS,CLASS,..."`` (``fgmc run --message``).
 
@@ -190,14 +143,6 @@ def check_executions_per_symbol(R: int) -> int:
 # ----------------------------------------------------------------------------- the symbol boundary
 
 
-def _moment_match(w: Array, mean: Array, cov: Array) -> tuple[Array, Array]:
-    """Mean (9,) and covariance (9, 9) of the mixture ``sum_i w_i N(mean_i, cov_i)`` (``w`` sums to 1)."""
-    mu = w @ mean
-    d = mean - mu
-    P = np.einsum("i,ijk->jk", w, cov) + np.einsum("i,ij,ik->jk", w, d, d)
-    return mu, 0.5 * (P + P.T)
-
-
 def _group_modes(
     mean: Array, cov: Array, weights: Array, groups: Array, max_modes: int, gate: float, drop: float
 ) -> list[tuple[float, Array, Array, list[int]]]:
@@ -226,7 +171,7 @@ def _group_modes(
         total = float(wm.sum())
         if modes and total < drop:
             break
-        mu, P = _moment_match(wm / total, mean[members], cov[members])
+        mu, P = moment_match(wm, mean[members], cov[members])
         modes.append((total, mu, P, members))
     return modes
 
@@ -614,7 +559,7 @@ class MessageReceiver:
         keep = []
         for col, j in enumerate(self._open):
             m = int(np.argmax(p[col]))
-            if p[col, m] > self.threshold:
+            if above_threshold(p[col, m], self.threshold):
                 sym = self.symbols[j]
                 step = self._first_step + self._rx.k - sym.first_step
                 decision = Decision(self.codebook.class_names[m], m, float(p[col, m]), step)
@@ -886,7 +831,7 @@ def run_message(
     InputError
         An empty message, a class index outside the codebook, a bad ``R``, decoder or estimator.
     """
-    from fg_motioncomm.running.closed_loop import StepRecord, episode_header, seed_sequence
+    from fg_motioncomm.running.closed_loop import fly, seed_sequence
 
     msg = tuple(int(c) for c in message)
     if not msg or not all(0 <= c < codebook.M for c in msg):
@@ -903,54 +848,35 @@ def run_message(
         policy = make_receiver_policy(
             policy, codebook, world.camera, world.Q, world.R, params, held_noise, decoder=spec
         )
-    init_obs = world.reset(np.random.default_rng(seed_sequence(seed, 0, 0)))
     rx = MessageReceiver(
         codebook, world.camera, rng=np.random.default_rng(seed_sequence(seed, 1)), decoder=spec,
         executions_per_symbol=R_exec, symbols=len(msg), policy=policy, Q=Q, R=R, Q_hold=Q_hold, hold=hold,
         hold_action=hold_action,
     )  # fmt: skip
-    for z in init_obs:
-        rx.observe_stationary(z)
-    header = episode_header(codebook, world, Q, R, init_obs)
-    beliefs = [rx.belief]
-    states = [world.true_state()]
-    records: list[StepRecord] = []
-    if on_init is not None:
-        on_init(rx.belief)
-    K = len(msg) * R_exec * codebook.n
-    for k in range(K):
-        u = rx.plan()
-        world_rng = np.random.default_rng(seed_sequence(seed, 0, k + 1))
-        z = world.hold(world_rng) if rx.holding else world.step(u, world_rng)
-        closed = len(rx.symbols)
-        before = [s.decision for s in rx.symbols]
-        b = rx.step(u, z)
-        beliefs.append(b)
-        states.append(world.true_state())
-        assert rx.last_plan is not None
-        rec = StepRecord(k + 1, u, z, b, rx.last_plan, rx.last_step_seconds)
-        records.append(rec)
-        if on_step is not None:
-            on_step(rec)
+    seen: list[Decision | None] = []  # the symbols' decisions as last reported
+
+    def report_symbols() -> None:
         if on_symbol is not None:
-            for j, d in enumerate(before):  # erased symbols decided by this step's views
+            for j, d in enumerate(seen):  # erased symbols decided by this step's views
                 if rx.symbols[j].decision is not d:
                     on_symbol(rx.symbols[j])
-            if len(rx.symbols) > closed:
+            if len(rx.symbols) > len(seen):
                 on_symbol(rx.symbols[-1])
+        seen[:] = [s.decision for s in rx.symbols]
+
+    K = len(msg) * R_exec * codebook.n
+    flight = fly(rx, world, codebook, Q, R, K, seed, on_init, on_step, report_symbols)
     names = codebook.class_names
-    held_steps = tuple(i for i, r in enumerate(records) if r.plan.hold)
-    log = dataclasses.replace(
-        header,
-        controls=np.array([r.u for r in records]),
-        observations=tuple(r.z for r in records),
+    held_steps = tuple(i for i, r in enumerate(flight.steps) if r.plan.hold)
+    log = flight.log(
         truth_class=names[msg[0]],
-        truth_states=np.array(states),
+        truth_states=np.array(flight.states),
         schedule=Schedule(R_exec, len(msg), hold=bool(hold), held=() if hold else held_steps),
         truth_message=tuple(names[c] for c in msg),
         decoder=spec.to_dict(),
         planner=planner_record(policy, rx.hold_action, rx.hold),
     )
+    beliefs, records = flight.beliefs, flight.steps
     return MessageResult(log, msg, list(rx.symbols), beliefs, records, policy.name, rx.estimator, rx.restarts, spec)
 
 

@@ -40,7 +40,7 @@ from fg_motioncomm.formats.codebook import Codebook
 from fg_motioncomm.formats.episode import EpisodeLog, check_hold
 from fg_motioncomm.formats.jsonio import check_spd, finite_array
 from fg_motioncomm.geometry import Array
-from fg_motioncomm.metrics import Decision
+from fg_motioncomm.metrics import Decision, above_threshold
 from fg_motioncomm.models.camera import Camera
 from fg_motioncomm.planners.base import PlanInfo, Policy
 from fg_motioncomm.randomness import require_rng
@@ -404,7 +404,7 @@ class Receiver:
         """
         w = b.weights
         m = int(np.argmax(w))
-        if not w[m] > self.threshold:
+        if not above_threshold(w[m], self.threshold):
             self._held = None
         elif self._held is None or self._held[0] != m:
             self._held = (m, b.k)

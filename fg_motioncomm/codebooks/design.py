@@ -36,9 +36,9 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from fg_motioncomm.belief import GaussianMixtureBelief
+from fg_motioncomm.codebooks.check import check_codebook
 from fg_motioncomm.errors import InputError
 from fg_motioncomm.formats.codebook import Codebook
-from fg_motioncomm.formats.codebook_check import check_codebook
 from fg_motioncomm.geometry import Array, so3_exp, so3_log
 from fg_motioncomm.models import Camera, observe, paper_camera
 from fg_motioncomm.scenario import START_BEARING_MAX_DEG, START_DISTANCE, paper_Q, paper_R

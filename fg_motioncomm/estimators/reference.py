@@ -1,7 +1,7 @@
 """A particle reference for the class posterior of a recorded log: the standard the estimators are judged by.
 
 **Target.** For class ``m`` the package's own model, exactly as the estimators state it (Sec. II):
-``s_0 ~ N(mu_m, Sigma_m)`` (the prior of :func:`~fg_motioncomm.running.replay.initial_belief`: the
+``s_0 ~ N(mu_m, Sigma_m)`` (the prior of :func:`~fg_motioncomm.estimators.factory.start_belief`: the
 log's ``prior`` or the Sec. IV initialisation; with several components per class, the class's
 Gaussian mixture, :class:`MixtureDensity`), ``s_k+1 = g(s_k, u_k, m) + w_k`` with
 ``w_k ~ N(0, Q)`` additive on ``(omega, t, x)`` (``transition``, ``sender_displacement``), and
@@ -62,12 +62,12 @@ from numpy.typing import ArrayLike
 
 from fg_motioncomm.belief import GaussianMixtureBelief
 from fg_motioncomm.errors import EstimatorError, InputError
+from fg_motioncomm.estimators.factory import start_belief
 from fg_motioncomm.formats.episode import EpisodeLog, load_episode
 from fg_motioncomm.geometry import Array
 from fg_motioncomm.models.camera import Camera
 from fg_motioncomm.models.joint import observe, observe_jacobian, transition
 from fg_motioncomm.models.sender import sender_displacement
-from fg_motioncomm.running.replay import initial_belief
 
 #: Default particles per class (the run-to-run spread of ``docs/estimators.md``'s reference section).
 DEFAULT_PARTICLES = 10000
@@ -684,7 +684,7 @@ def reference_posterior(
         Linearisation points of the proposal, >= 1 (1: at the prediction, the EKF's; more:
         Gauss-Newton steps towards each particle's posterior mode, the iterated EKF).
     prior : GaussianMixtureBelief, optional
-        The prior (default: :func:`~fg_motioncomm.running.replay.initial_belief` of the log).
+        The prior (default: :func:`~fg_motioncomm.estimators.factory.start_belief` of the log).
     progress : callable, optional
         Called as ``progress(m, M)`` after class ``m`` (0-based) is done.
 
@@ -723,7 +723,7 @@ def reference_posterior(
     if log.K == 0:
         raise InputError("log: steps: the log has no steps")
     if prior is None:
-        prior = initial_belief(log)
+        prior = start_belief(log)
     M = log.codebook.M
     if prior.n_classes != M:
         raise InputError(f"prior: has {prior.n_classes} classes, the codebook {M}")
