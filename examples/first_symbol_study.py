@@ -17,7 +17,7 @@ from fg_motioncomm.belief import GaussianMixtureBelief
 from fg_motioncomm.codebooks.check import load_checked_codebook
 from fg_motioncomm.estimators.mixture import moment_match
 from fg_motioncomm.running.closed_loop import episode_header, seed_sequence
-from fg_motioncomm.running.message import MessageReceiver
+from fg_motioncomm.running.receiver import Receiver
 from fg_motioncomm.running.replay import initial_belief
 from fg_motioncomm.running.world import make_world
 
@@ -38,7 +38,7 @@ def first_symbol_step(codebook, e: int, R: int, estimator: str, shared: bool) ->
     prior = initial_belief(episode_header(codebook, world, world.Q, world.R, views))
     if shared:
         prior = shared_pose(prior)
-    rx = MessageReceiver(
+    rx = Receiver(
         codebook, world.camera, executions_per_symbol=R, symbols=1, policy="mcts", estimator=estimator,
         rng=np.random.default_rng(seed_sequence(seed, 1)), prior=prior, Q=world.Q, R=world.R,
         hold_action=False,  # moving, as measured (the loop below never holds the world)

@@ -7,7 +7,7 @@ EKF or per-hypothesis iSAM2 graphs) and moves so as to disambiguate (MCTS-DPW).
 
 __version__ = "0.2.0"
 
-__all__ = ["MessageReceiver", "Receiver", "replay"]
+__all__ = ["Receiver", "replay"]
 
 
 def __getattr__(name: str):
@@ -20,8 +20,4 @@ def __getattr__(name: str):
         from fg_motioncomm.running.receiver import Receiver
 
         return Receiver
-    if name == "MessageReceiver":
-        from fg_motioncomm.running.message import MessageReceiver
-
-        return MessageReceiver
     raise AttributeError(f"module 'fg_motioncomm' has no attribute {name!r}")

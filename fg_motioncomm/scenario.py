@@ -27,7 +27,7 @@ INIT_SIGMA = 100.0
 #: measures both).
 INNOVATION_DOF = 4.0
 #: Whether a message's receiver holds still through the whole message after the stationary
-#: execution (``--hold``, ``running.message.MessageReceiver``), instead of moving by its policy
+#: execution (``--hold``, ``running.receiver.Receiver``), instead of moving by its policy
 #: (``docs/messages.md`` measures both).
 MESSAGE_HOLD = False
 #: Whether a message's search planner (mcts, greedy) may choose, step by step, to hold still

@@ -20,16 +20,8 @@ from fg_motioncomm.formats.episode import Schedule, episode_from_dict, episode_t
 from fg_motioncomm.formats.text_code import text_from_symbols, text_to_symbols
 from fg_motioncomm.metrics import channel_metrics
 from fg_motioncomm.models import message_via
-from fg_motioncomm.running.message import (
-    collapse_modes,
-    lookback_prior,
-    message_episode,
-    next_symbol_prior,
-    parse_message,
-    replay_message,
-    run_message,
-    symbol_events,
-)
+from fg_motioncomm.running.boundary import collapse_modes, lookback_prior, next_symbol_prior, symbol_events
+from fg_motioncomm.running.message import message_episode, parse_message, replay_message, run_message
 from fg_motioncomm.running.world import make_world
 from fg_motioncomm.scenario import paper_Q
 
@@ -406,7 +398,7 @@ def test_run_message_and_experiment_hold_by_choice_by_default_with_a_search(
     and the library: on with mcts or greedy, off with ``--hold``, with random and stay alone, for a
     policy object, and for a single-class experiment."""
     from fg_motioncomm.running.experiment import ExperimentConfig
-    from fg_motioncomm.running.message import default_hold_action
+    from fg_motioncomm.running.receiver import default_hold_action
 
     designed = Path(__file__).resolve().parents[1] / "examples" / "codebooks" / "designed-C4-N5.json"
     argv = ["run", "--message", "s1,s2", "--codebook", str(designed), "--estimator", "ekf", "--quiet"]
@@ -513,10 +505,10 @@ def test_a_symbol_is_decided_at_its_end_not_at_a_crossing_its_views_overturn() -
 
 def test_symbol_events_are_the_order_in_which_the_receiver_reported() -> None:
     """What ``fgmc replay`` prints (``symbol_events``) is what ``fgmc send`` printed step by step."""
-    from fg_motioncomm.running.message import MessageReceiver
+    from fg_motioncomm.running.receiver import Receiver
 
     log, flat = _blind_first_symbol((1, 2, 0, 2), 0)
-    rx = MessageReceiver(log.codebook, log.camera, rng=0, symbols=4, policy=None, prior=flat, Q=log.Q, R=log.R,
+    rx = Receiver(log.codebook, log.camera, rng=0, symbols=4, policy=None, prior=flat, Q=log.Q, R=log.R,
                          estimator="ekf")  # fmt: skip
     reported = []
     for u, z in zip(log.controls, log.observations, strict=True):  # as run_message reports

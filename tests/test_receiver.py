@@ -119,13 +119,12 @@ def test_too_few_views_to_initialise_leave_it_waiting() -> None:
 
 def test_a_receiver_without_a_seed_or_generator_is_refused() -> None:
     """OS entropy would make a run irreproducible: the random stream must be given."""
-    from fg_motioncomm.running.message import MessageReceiver
 
     for rng in (None, -1, 1.5, "0"):
         with pytest.raises(InputError, match="rng: expected a numpy.random.Generator or a non-negative integer seed"):
             fg_motioncomm.Receiver(CB, paper_camera(), rng=rng, policy=None)
         with pytest.raises(InputError, match="rng: expected"):
-            MessageReceiver(CB, paper_camera(), rng=rng, policy=None)
+            fg_motioncomm.Receiver(CB, paper_camera(), rng=rng, policy=None, symbols=2)
     with pytest.raises(TypeError):
         fg_motioncomm.Receiver(CB, paper_camera(), policy=None)  # type: ignore[call-arg]
     g = np.random.default_rng(5)

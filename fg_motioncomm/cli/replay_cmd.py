@@ -101,7 +101,7 @@ def run(args: argparse.Namespace) -> int:
         progress.close()
     if result.symbols is not None:  # a message log: the per-symbol decisions, then the verdict on the last
         from fg_motioncomm.cli.send_cmd import symbol_line
-        from fg_motioncomm.running.message import symbol_events
+        from fg_motioncomm.running.boundary import symbol_events
 
         sent = [log.codebook.index(c) for c in log.truth_message] if log.truth_message is not None else None
         for sym in symbol_events(result.symbols):  # as the run printed them: late decisions when they came

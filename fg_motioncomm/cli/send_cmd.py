@@ -215,8 +215,8 @@ def hold_from(args: argparse.Namespace) -> bool:
 
 
 def hold_action_from(args: argparse.Namespace) -> bool:
-    """The planner's ``hold_action``, or ``running.message.default_hold_action`` for ``args.policy``."""
-    from fg_motioncomm.running.message import default_hold_action
+    """The planner's ``hold_action``, or ``running.receiver.default_hold_action`` for ``args.policy``."""
+    from fg_motioncomm.running.receiver import default_hold_action
 
     value = _planner(args).hold_action
     if value is not None:
@@ -237,7 +237,7 @@ def refuse_holds_without_a_message(args: argparse.Namespace, where: str) -> None
 def check_hold_arguments(args: argparse.Namespace, policies: tuple[str, ...]) -> None:
     """A planner's ``hold_action`` needs a search among ``policies`` (the spec refuses it with ``hold``)."""
     from fg_motioncomm.errors import InputError
-    from fg_motioncomm.running.message import SEARCHES
+    from fg_motioncomm.running.receiver import SEARCHES
 
     if _planner(args).hold_action and not set(SEARCHES) & set(policies):
         raise InputError(

@@ -183,10 +183,10 @@ class MessageSettings:
     ----------
     max_modes : int
         Most pose modes carried across a symbol boundary, >= 1
-        (:func:`~fg_motioncomm.running.message.next_symbol_prior`).
+        (:func:`~fg_motioncomm.running.boundary.next_symbol_prior`).
     lookback : bool
         An erased symbol stays open to the evidence of the symbols after it and may be decided
-        late (:func:`~fg_motioncomm.running.message.lookback_prior`); ``False``: an erasure is
+        late (:func:`~fg_motioncomm.running.boundary.lookback_prior`); ``False``: an erasure is
         final at the symbol's end.
     """
 

@@ -42,7 +42,8 @@ from fg_motioncomm.geometry import Array
 from fg_motioncomm.metrics import Decision
 from fg_motioncomm.models.camera import Camera
 from fg_motioncomm.planners.base import PlanInfo, Policy
-from fg_motioncomm.running.receiver import Receiver, make_receiver_policy, planner_record
+from fg_motioncomm.running.receiver import Receiver
+from fg_motioncomm.running.symbol import make_receiver_policy, planner_record
 from fg_motioncomm.running.verdict import Verdict, episode_verdict
 from fg_motioncomm.running.world import World, make_world
 
@@ -205,7 +206,7 @@ def fly(
 
     Parameters
     ----------
-    receiver : Receiver or MessageReceiver
+    receiver : Receiver
         Fed the views; a receiver that is ``holding`` (a message's) has the world hold still for
         the step instead of applying the control.
     world : World
@@ -279,7 +280,7 @@ def run_closed_loop(
     policy : Policy or str
         ``plan(belief, rng) -> (u, info)``, or a policy name (``"mcts"``, ``"greedy"``, ``"random"``,
         ``"stay"``) planning on a belief MDP over the EKF with the world's camera and declared
-        ``Q``, ``R`` (:func:`~fg_motioncomm.running.receiver.make_receiver_policy`).
+        ``Q``, ``R`` (:func:`~fg_motioncomm.running.symbol.make_receiver_policy`).
     decoder : DecoderSpec or str, optional
         How the receiver decodes (a spec, a preset name or a file; default the ``default``
         preset); recorded in the log.

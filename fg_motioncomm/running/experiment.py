@@ -91,12 +91,12 @@ class ExperimentConfig:
         ``R`` of a message run.
     hold : bool
         In a message run, the receiver holds still through the whole message
-        (:class:`~fg_motioncomm.running.message.MessageReceiver`); default
+        (:class:`~fg_motioncomm.running.receiver.Receiver`); default
         ``scenario.MESSAGE_HOLD`` for a message run; stored only when true (a stored
         ``experiment.json`` without it did not hold).
     hold_action : bool
         In a message run, the planner may choose to hold still at any step
-        (:class:`~fg_motioncomm.running.message.MessageReceiver` ``hold_action``); default
+        (:class:`~fg_motioncomm.running.receiver.Receiver` ``hold_action``); default
         ``scenario.MESSAGE_HOLD_ACTION`` for a message run with a search (mcts, greedy) among the
         policies and without ``hold``; stored only when true.
     decoder : DecoderSpec
@@ -126,7 +126,7 @@ class ExperimentConfig:
         if self.hold is None:  # the default for a message run; a single-class run has nothing to hold
             object.__setattr__(self, "hold", MESSAGE_HOLD and self.message_length is not None)
         if self.hold_action is None:  # a message run's default: its searches may hold, unless it holds throughout
-            from fg_motioncomm.running.message import default_hold_action
+            from fg_motioncomm.running.receiver import default_hold_action
 
             default = self.message_length is not None and default_hold_action(bool(self.hold), self.policies)
             object.__setattr__(self, "hold_action", default)
@@ -203,7 +203,7 @@ class ExperimentConfig:
 
         Episode-major order keeps an interrupted run's finished episodes paired across arms.
         """
-        from fg_motioncomm.running.message import SEARCHES
+        from fg_motioncomm.running.receiver import SEARCHES
 
         extra = self._message
         return [
