@@ -11,7 +11,7 @@ __all__ = ["Receiver", "replay"]
 
 
 def __getattr__(name: str):
-    """Lazy top-level API: ``fg_motioncomm.replay(log)``, ``fg_motioncomm.Receiver(codebook, camera)``."""
+    """Lazy top-level API: ``fg_motioncomm.replay(log)``, ``fg_motioncomm.Receiver(codebook, camera, rng=0)``."""
     if name == "replay":
         from fg_motioncomm.running.replay import replay
 

@@ -170,6 +170,38 @@ def above_threshold(p: ArrayLike | float, threshold: float) -> np.ndarray | bool
     return bool(out) if out.ndim == 0 else out
 
 
+def threshold_text(threshold: float) -> str:
+    """A threshold as printed: the shortest text that reads back to it (``0.95``, ``0.9999999``)."""
+    return repr(float(threshold))
+
+
+def probability_text(p: float, threshold: float | None = None, decimals: int = 3) -> str:
+    """A probability as printed: ``decimals`` places, or as many more as it takes to stay true.
+
+    The text never reads 1 (or 0) for a probability that is not exactly 1 (or 0), and, with a
+    ``threshold``, sits on the same side of it as ``p`` (``0.9999999`` decided above a threshold
+    of 0.9999999 does not print as ``1.000 > 0.9999999``, nor 0.9499 as ``0.950, not above 0.95``).
+
+    Parameters
+    ----------
+    p : float
+        In [0, 1].
+    threshold : float, optional
+    decimals : int
+        The fewest decimal places.
+    """
+    p = float(p)
+    for places in range(decimals, 18):
+        text = f"{p:.{places}f}"
+        v = float(text)
+        true = (v != 1.0 or p == 1.0) and (v != 0.0 or p == 0.0)
+        if threshold is not None:
+            true = true and (v > threshold) == (p > threshold)
+        if true:
+            return text
+    return repr(p)
+
+
 def decision_step(weights: ArrayLike, threshold: float = DECISION_THRESHOLD) -> int | None:
     """First step whose MAP probability exceeds ``threshold``, or ``None``.
 
@@ -436,8 +468,8 @@ def arm_metrics(
         Pose errors (deg; normalised).
     plan_s : array-like, shape (N, K)
         Planning time of each action (s). ``plan_time_s_median`` and ``_mean`` are taken over the
-        actions with a positive time, those a planner chose: a held step (``--hold``, or
-        ``--hold-action`` once a symbol is decided) and ``stay``'s zero control record 0 s and are
+        actions with a positive time, those a planner chose: a held step (the planner's ``hold``, or
+        ``hold_action`` once a symbol is decided) and ``stay``'s zero control record 0 s and are
         left out (0 when no action was planned).
     observed : array-like of bool, shape (N, K)
         Whether the observation after each action was taken.

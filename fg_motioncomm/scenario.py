@@ -27,12 +27,12 @@ INIT_SIGMA = 100.0
 #: measures both).
 INNOVATION_DOF = 4.0
 #: Whether a message's receiver holds still through the whole message after the stationary
-#: execution (``--hold``, ``running.receiver.Receiver``), instead of moving by its policy
+#: execution (the planner's ``hold``, ``running.receiver.Receiver``), instead of moving by its policy
 #: (``docs/messages.md`` measures both).
 MESSAGE_HOLD = False
 #: Whether a message's search planner (mcts, greedy) may choose, step by step, to hold still
-#: instead of moving (``--hold-action``, ``planners.with_hold``), unless the receiver holds
-#: throughout (``--hold``): a hold predicted with the hover's noise, so the search weighs holding
+#: instead of moving (the planner's ``hold_action``, ``planners.with_hold``), unless the receiver
+#: holds throughout (``hold``): a hold predicted with the hover's noise, so the search weighs holding
 #: against the paper's moves. On by default in ``send``, ``run --message`` and ``experiment
 #: --message-length`` since 2026-12-24 (``send`` since 2026-12-20). Against moving, paired: the
 #: look-alike codebooks of the model world decode 4-5 times the symbols with no more wrong; the

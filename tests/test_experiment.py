@@ -875,7 +875,8 @@ def test_a_folder_is_resumed_only_by_the_same_code_version_and_decoder(
 
     kwargs = {"codebook": CB, "episodes": 1, "policies": ("stay",), "estimators": ("ekf",), "steps": 2}
     made = ExperimentConfig(**kwargs).to_dict()
-    assert made["version"] == __version__ and made["decoder"] == DEFAULT_DECODER.to_dict()
+    assert made["version"] == __version__
+    assert made["decoder"] == {k: v for k, v in DEFAULT_DECODER.to_dict().items() if k != "estimator"}
     write_config(tmp_path, made)
     check_resumable(tmp_path, made)
     other = ExperimentConfig(decoder=DEFAULT_DECODER.replace(start=StartSettings(modes=1)), **kwargs).to_dict()
@@ -889,4 +890,4 @@ def test_a_folder_is_resumed_only_by_the_same_code_version_and_decoder(
     assert main([*argv, "--out", str(tmp_path / "run")]) == 0
     assert main([*argv, "--decoder", "paper", "--out", str(tmp_path / "run")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "another decoder (estimator: \"isam2\" -> \"ekf\"; innovation_dof: 4.0 -> null" in err[0]
+    assert len(err) == 1 and "another decoder (innovation_dof: 4.0 -> null; outlier_gate: true -> false" in err[0]

@@ -293,9 +293,9 @@ def test_a_message_episode_that_cannot_start_counts_as_sent_and_erased(tmp_path:
         (["run", "--message", "wide,square"], "--message: 'square' (entry 1) is not a class"),
         (["run", "--message", "wide", "--steps", "5"], "--steps: does not apply with --message"),
         (["run", "--message", "wide", "--class", "wide"], "--class: does not apply with --message"),
-        (["run", "--planner", "hold=true"], "--planner: hold: applies to a message (--message)"),
+        (["run", "--planner", "hold=true"], "--planner: hold: applies to a message (--message of fgmc run"),
         (["experiment", "--planner", "hold=true", "--out", "{tmp}/e"], "hold: applies to a message (--message-"),
-        (["run", "--planner", "hold_action=true"], "--planner: hold_action: applies to a message (--message)"),
+        (["run", "--planner", "hold_action=true"], "--planner: hold_action: applies to a message (--message of"),
         (["experiment", "--planner", "hold_action=true", "--out", "{tmp}/e"], "hold_action: applies to a message"),
         (["send", "A", "--planner", "hold=true,hold_action=true", "--out", "{tmp}/x.json"], "the receiver already"),
         (["send", "A", "--policy", "random", "--planner", "hold_action=true", "--out", "{tmp}/x.json"], "only the"),
@@ -331,7 +331,7 @@ def test_send_then_replay_prints_the_same_symbols(tmp_path: Path, capsys: pytest
     assert main(argv + ["--out", str(log)]) == 0
     sent = capsys.readouterr().out
     assert "text 'A': 1 bytes (65)" in sent and "decoded text:" in sent
-    assert main(["replay", str(log), "--estimator", "ekf", "--quiet"]) == 0
+    assert main(["replay", str(log), "--estimator", "ekf"]) == 0  # --quiet would keep only the decoded lists
     replayed = capsys.readouterr().out
     symbol_lines = [line for line in sent.splitlines() if line.startswith(("symbol ", "decoded: "))]
     assert symbol_lines and symbol_lines == [
@@ -368,7 +368,7 @@ def test_replay_of_a_coded_log_cut_short_decodes_what_it_has(
     d = json.loads(log.read_text())
     d["steps"], d["truth"]["states"] = d["steps"][:30], d["truth"]["states"][:31]  # 7 of 12 symbols and 2 steps
     log.write_text(json.dumps(d))
-    assert main(["replay", str(log), "--estimator", "ekf", "--quiet"]) == 0
+    assert main(["replay", str(log), "--estimator", "ekf"]) == 0
     out = capsys.readouterr().out
     assert "the log stops after 30 of 48 steps: symbols 8-12" in out
     block = re.search(r"^block 1 of 1 \(12 symbols\): (.*)$", out, re.M)

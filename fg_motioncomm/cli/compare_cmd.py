@@ -64,8 +64,10 @@ def run(args: argparse.Namespace) -> int:
     check_seed(args.reference_seed, "--reference-seed")
     paths = expand_log_paths(args.logs)
     logs = [load_episode(path) for path in paths]  # validate every file before the work
-    source = "given" if decoder is not None else "each log's, else default"
-    print(f"decoder {'default' if decoder is None else decoder.name}: {source}", flush=True)
+    if decoder is not None:
+        print(f"{decoder.describe()}: given, for every log", flush=True)
+    else:
+        print("decoder: each log's own (default where a log records none)", flush=True)
     announce_compilation(sys.stderr, *kernel_parts(None, tuple(names)))
     progress = Progress(sys.stderr, "steps", show_after_s=SHOW_AFTER_S)
     progress.start(sum(log.K + 1 for log in logs) * len(names))
@@ -86,7 +88,12 @@ def run(args: argparse.Namespace) -> int:
                 from fg_motioncomm.estimators.reference import DEFAULT_PARTICLES, reference_posterior
 
                 particles = DEFAULT_PARTICLES if args.particles is None else args.particles
-                ref = reference_posterior(log, np.random.default_rng([args.reference_seed, i]), particles=particles)
+                from fg_motioncomm.estimators.decoder import DEFAULT_DECODER, log_decoder
+                from fg_motioncomm.estimators.factory import start_belief
+
+                spec = decoder or log_decoder(log) or DEFAULT_DECODER  # the start the estimators decode from
+                rng = np.random.default_rng([args.reference_seed, i])
+                ref = reference_posterior(log, rng, particles=particles, prior=start_belief(log, spec.start))
             results.append(compare_log(log, names, name=path, decoder=decoder, on_step=on_step, reference=ref))
             if ref is not None:
                 print(

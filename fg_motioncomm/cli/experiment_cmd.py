@@ -174,7 +174,7 @@ def run(args: argparse.Namespace) -> int:
         codebook=codebook, episodes=args.episodes, policies=policies, estimators=estimators, worlds=worlds,
         steps=args.steps, seed=args.seed, iterations=planner.iterations, codebook_spec=str(args.codebook),
         message_length=args.message_length, executions_per_symbol=R, decoder=decoder,
-        hold=planner.hold, hold_action=planner.hold_action,
+        hold=planner.hold, hold_action=planner.hold_action, planner=planner,
     )  # fmt: skip
     err = sys.stderr
     progress = Progress(err)

@@ -44,6 +44,23 @@ def pick_class(codebook: Codebook, given: str | None, seed: int) -> str:
     return given
 
 
+def compile_first(policy: str, codebook: Codebook, decoder: DecoderSpec) -> None:
+    """Compile the kernels with a throwaway one-step episode, so that no step's planning time counts the compilation.
+
+    Called only when :func:`~fg_motioncomm.cli.progress.announce_compilation` said the kernels are
+    not compiled yet; the episode of the command is not touched (its own seed, its own streams).
+    """
+    from fg_motioncomm.errors import InputError
+    from fg_motioncomm.planners import DPWParams
+    from fg_motioncomm.running.closed_loop import run_episode
+
+    try:
+        run_episode(codebook, codebook.class_names[0], world="model", policy=policy, decoder=decoder, steps=1, seed=0,
+                    params=DPWParams(iterations=8))  # fmt: skip
+    except (InputError, RuntimeError):  # a start the model world cannot make: the episode compiles as it goes
+        pass
+
+
 def kernel_parts(policy: str | None, estimators: tuple[str, ...]) -> tuple[str, ...]:
     """The compiled-kernel parts (``fg_motioncomm.running.warmup.KERNEL_MODULES``) a run of these uses."""
     parts = tuple(e for e in estimators if e in ("ekf", "isam2"))
@@ -71,7 +88,8 @@ def run_live(
     out = sys.stdout if out is None else out
     table = StepTable(codebook.class_names, codebook.index(true_class))
     quiet = getattr(args, "quiet", False)
-    announce_compilation(sys.stderr, *kernel_parts(args.policy, (decoder.estimator,)))
+    if announce_compilation(sys.stderr, *kernel_parts(args.policy, (decoder.estimator,))):
+        compile_first(args.policy, codebook, decoder)
     if not quiet:
         print(
             f"policy {args.policy}, {decoder.describe()}, world {args.world}, codebook {codebook.name}, "

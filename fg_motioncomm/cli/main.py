@@ -120,10 +120,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         mod.add_arguments(sub.add_parser(command, help=help_text, description=help_text))
     else:
         parser = build_parser()
-    args = parser.parse_args(argv)
+    args, unknown = parser.parse_known_args(argv)
     if args.command is None:
         parser.print_help()
         return 2
+    if unknown:  # the command's own usage, not the top level's (the action's, for codebook show and the like)
+        sub_parser = _command_parser(parser, args.command)
+        action = getattr(args, "action", None)
+        if action is not None:
+            sub_parser = _command_parser(sub_parser, action)
+        sub_parser.error(f"unrecognized arguments: {' '.join(unknown)}")
     from fg_motioncomm.errors import EstimatorError, InputError
 
     mod = importlib.import_module(f"fg_motioncomm.cli.{COMMANDS[args.command][0]}")

@@ -104,7 +104,7 @@ def run(args: argparse.Namespace) -> int:
         from fg_motioncomm.running.boundary import symbol_events
 
         sent = [log.codebook.index(c) for c in log.truth_message] if log.truth_message is not None else None
-        for sym in symbol_events(result.symbols):  # as the run printed them: late decisions when they came
+        for sym in [] if args.quiet else symbol_events(result.symbols):  # as the run printed them, late ones late
             print(symbol_line(log.codebook, sym, None if sent is None else sent[sym.index]), file=table_stream)
         names = log.codebook.class_names
         decoded = ",".join("_" if s.decoded is None else names[s.decoded] for s in result.symbols)
@@ -124,7 +124,7 @@ def run(args: argparse.Namespace) -> int:
                       f"symbols {len(result.symbols)}-{L} are decoded from the views it has (none after it: "
                       "uniform)", file=table_stream)  # fmt: skip
             text, lines = block_report(log.codebook, posteriors, rate, spec.threshold, log.K)
-            for line in lines:
+            for line in [] if args.quiet else lines:
                 print(line, file=table_stream)
             verdict = ""
             if sent is not None:  # the text sent: the truth's symbols decoded as if certain

@@ -58,7 +58,11 @@ def check_episode_arguments(args: argparse.Namespace) -> DecoderSpec:
         args.steps = 30
     if args.steps < 1:
         raise InputError(f"--steps: must be at least 1, got {args.steps}")
-    return check_decoding_arguments(args)
+    decoder = check_decoding_arguments(args)
+    from fg_motioncomm.cli.send_cmd import refuse_holds_without_a_message
+
+    refuse_holds_without_a_message(args, "--message of fgmc run, or fgmc send")
+    return decoder
 
 
 def run_message(args: argparse.Namespace) -> int:
@@ -84,9 +88,6 @@ def run(args: argparse.Namespace) -> int:
     if args.message is not None:
         return run_message(args)
     decoder = check_episode_arguments(args)
-    from fg_motioncomm.cli.send_cmd import refuse_holds_without_a_message
-
-    refuse_holds_without_a_message(args, "--message")
     import time
 
     from fg_motioncomm.cli.camera_file import calibration_from, note_distortion

@@ -103,19 +103,21 @@ def symbol_line(codebook: Codebook, sym, sent: int | None) -> str:
     A late decision reads ``... at step 7 (P = ..., 2 steps after its end, ...)``, an erasure
     ``... -> erased (most probable ..., P = ... at its end)``.
     """
+    from fg_motioncomm.metrics import probability_text
+
     names = codebook.class_names
     head = f"symbol {sym.index + 1}: "
     head += "" if sent is None else f"sent {names[sent]} -> "
     d = sym.decision
     if d is None:
         m = int(sym.posterior.argmax())
-        return head + f"erased (most probable {names[m]}, P = {sym.posterior[m]:.2f} at its end)"
+        return head + f"erased (most probable {names[m]}, P = {probability_text(sym.posterior[m])} at its end)"
     verdict = "" if sent is None else (", right" if d.class_index == sent else ", WRONG")
     after = d.step - sym.steps
     if after <= 0:
-        return head + f"{d.class_name} since step {d.step} (P = {d.probability:.3f} at its end){verdict}"
+        return head + f"{d.class_name} since step {d.step} (P = {probability_text(d.probability)} at its end){verdict}"
     late = f", {after} step{'' if after == 1 else 's'} after its end, from the views after it"
-    return head + f"{d.class_name} at step {d.step} (P = {d.probability:.3f}{late}){verdict}"
+    return head + f"{d.class_name} at step {d.step} (P = {probability_text(d.probability)}{late}){verdict}"
 
 
 def message_summary(codebook: Codebook, result: MessageResult, coded: bool = False) -> str:
@@ -149,7 +151,7 @@ def run_message_live(
     camera: Camera | None,
 ) -> MessageResult:
     """Run the message episode of ``args`` with ``decoder``; prints the step table (unless ``--quiet``), each symbol."""
-    from fg_motioncomm.cli.live import kernel_parts, params_from
+    from fg_motioncomm.cli.live import compile_first, kernel_parts, params_from
     from fg_motioncomm.cli.progress import announce_compilation
     from fg_motioncomm.reporting.tables import StepTable
     from fg_motioncomm.running.message import message_episode
@@ -157,7 +159,8 @@ def run_message_live(
     R = executions_from(args)
     S = R * codebook.n
     table = StepTable(codebook.class_names, message[0])
-    announce_compilation(sys.stderr, *kernel_parts(args.policy, (decoder.estimator,)))
+    if announce_compilation(sys.stderr, *kernel_parts(args.policy, (decoder.estimator,))):
+        compile_first(args.policy, codebook, decoder)
     names = codebook.class_names
     print(
         f"policy {args.policy}{receiver_mode(args)}, {decoder.describe()}, world {args.world}, codebook "
@@ -186,7 +189,7 @@ def run_message_live(
     return message_episode(
         codebook, message, world=args.world, policy=args.policy, decoder=decoder,
         executions_per_symbol=R, seed=args.seed, camera=camera, on_init=on_init,
-        params=params_from(args, hold=hold_action_from(args)),  # --hold with --hold-action is refused
+        params=params_from(args, hold=hold_action_from(args)),  # hold with hold_action is refused
         on_step=on_step, on_symbol=on_symbol, hold=hold_from(args), hold_action=hold_action_from(args),
     )  # fmt: skip
 
@@ -258,13 +261,22 @@ def check_message_arguments(args: argparse.Namespace) -> DecoderSpec:
 
 
 def finish(args: argparse.Namespace, result: MessageResult, codebook: Codebook, out: TextIO) -> None:
-    """Print the summary (with a hint when symbols were erased) and write ``--out``."""
+    """Print the summary (a hint when symbols were erased), the verdict line of ``fgmc replay``; write ``--out``."""
+    import numpy as np
+
+    from fg_motioncomm.running.message import last_symbol_verdict
+
     print(message_summary(codebook, result), file=out)
+    verdict = last_symbol_verdict(result.log, result.symbols, result.beliefs, result.restarts, result.decoder.threshold)
+    ms = 1e3 * float(np.median([s.estimator_s for s in result.steps])) if result.steps else 0.0
+    print(f"final: {verdict.describe()}; H = {result.beliefs[-1].entropy:.3f} nats; {ms:.3f} ms per step (median)",
+          file=out)  # fmt: skip
     if result.erasures:
         R = result.log.schedule.executions_per_symbol if result.log.schedule is not None else 1
         print(
             f"hint: {result.erasures} of {len(result.message)} symbols erased (no class above the threshold at "
-            f"their end); flying each symbol more times (--executions-per-symbol {R + 1} or more) gives the "
+            f"their end); flying each symbol more times (--executions-per-symbol {R + 1} or more"
+            f"{' of fgmc send or fgmc experiment' if getattr(args, 'command', None) == 'run' else ''}) gives the "
             "receiver more views of it (docs/messages.md)",
             file=out,
         )
@@ -394,6 +406,7 @@ def block_report(
         Sender steps flown after the initialisation (7 s each), for the goodput.
     """
     from fg_motioncomm.formats.text_code import decode_text
+    from fg_motioncomm.metrics import probability_text, threshold_text
 
     text, blocks = decode_text(posteriors, codebook.M, rate, threshold)
     lines = []
@@ -404,7 +417,8 @@ def block_report(
         if blk.decided:
             lines.append(head + f"{value!r} (P = {blk.probability:.4f}), decided")
         else:
-            lines.append(head + f"erased (most probable {value!r}, P = {blk.probability:.3f} < {threshold:g})")
+            p, t = probability_text(blk.probability, threshold), threshold_text(threshold)
+            lines.append(head + f"erased (most probable {value!r}, P = {p}, not above {t})")
     decided = [b for b in blocks if b.decided]
     bits = 8 * sum(b.n_bytes for b in decided)
     from fg_motioncomm.running.message import STEP_SECONDS

@@ -152,6 +152,9 @@ class MixtureSettings:
         """Refuse impossible settings (one line naming the field)."""
         from fg_motioncomm.errors import InputError
 
+        for key in ("prune_below", "merge_below", "max_per_class", "split_above"):
+            if isinstance(getattr(self, key), bool):  # a bool is an int to Python, never a setting here
+                raise InputError(f"{key}: expected a number, got {getattr(self, key)!r}")
         if not (isinstance(self.prune_below, int | float) and 0.0 <= self.prune_below < 1.0):
             raise InputError(f"prune_below: must be a share in [0, 1), got {self.prune_below!r}")
         merge = self.merge_below

@@ -74,18 +74,22 @@ class ISAM2Settings:
 
     def __post_init__(self) -> None:
         """Refuse impossible settings (one line naming the field, as ``DPWParams`` does)."""
-        if not (isinstance(self.lag, int | float) and math.isfinite(self.lag) and self.lag >= 1):
-            raise InputError(f"lag: must be a number of steps >= 1, got {self.lag}")
+        if not (_is_number(self.lag) and math.isfinite(self.lag) and self.lag >= 1):
+            raise InputError(f"lag: must be a number of steps >= 1, got {self.lag!r}")
         if self.chart not in ("paper", "pose3"):
             raise InputError(f"chart: expected 'paper' or 'pose3', got {self.chart!r}")
         if not isinstance(self.relinearize, bool | np.bool_):
             raise InputError(f"relinearize: expected True or False, got {self.relinearize!r}")
         if self.projection not in ("builtin", "custom"):
             raise InputError(f"projection: expected 'builtin' or 'custom', got {self.projection!r}")
-        if not (math.isfinite(self.relinearize_threshold) and self.relinearize_threshold > 0):
-            raise InputError(f"relinearize_threshold: must be a positive number, got {self.relinearize_threshold}")
-        if not (isinstance(self.relinearize_skip, int) and self.relinearize_skip >= 1):
-            raise InputError(f"relinearize_skip: must be an integer >= 1, got {self.relinearize_skip!r}")
+        t = self.relinearize_threshold
+        if not (_is_number(t) and math.isfinite(t) and t > 0):
+            raise InputError(f"relinearize_threshold: must be a positive number, got {t!r}")
+        skip = self.relinearize_skip
+        if not (isinstance(skip, int | np.integer) and not isinstance(skip, bool) and skip >= 1):
+            raise InputError(f"relinearize_skip: must be an integer >= 1, got {skip!r}")
+        if not isinstance(self.reuse_factor_slots, bool | np.bool_):
+            raise InputError(f"reuse_factor_slots: expected True or False, got {self.reuse_factor_slots!r}")
 
     @classmethod
     def ekf_twin(cls, **changes: object) -> ISAM2Settings:

@@ -498,8 +498,8 @@ def episode_from_dict(d: Any) -> EpisodeLog:
         schedule=schedule,
         truth_message=truth_message,
         Q_hold=Q_hold,
-        decoder=d.get("decoder"),
-        planner=d.get("planner"),
+        decoder=expect_object(d["decoder"], "decoder") if "decoder" in d else None,
+        planner=expect_object(d["planner"], "planner") if "planner" in d else None,
     )
 
 

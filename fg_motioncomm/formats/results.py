@@ -62,6 +62,7 @@ RESULT_SETTINGS = (
     "steps",
     "iterations",
     "decoder",
+    "planner",
     "version",
     "message_length",
     "executions_per_symbol",
@@ -293,6 +294,14 @@ def read_config(out_dir: str | os.PathLike[str]) -> dict[str, Any] | None:
     return d
 
 
+#: Settings of ``experiment.json`` that are spec objects, compared key by key without their ``name``.
+SPEC_SETTINGS = ("decoder", "planner")
+
+
+def _settings_of(spec: Any) -> Any:
+    return {k: v for k, v in spec.items() if k not in ("name", "format")} if isinstance(spec, dict) else spec
+
+
 def check_resumable(out_dir: str | os.PathLike[str], config: dict[str, Any]) -> None:
     """Refuse to add results to a folder whose stored run has other result-changing settings.
 
@@ -314,8 +323,18 @@ def check_resumable(out_dir: str | os.PathLike[str], config: dict[str, Any]) -> 
         return
     for key in RESULT_SETTINGS:
         absent = False if key in FLAG_SETTINGS else None
-        if stored.get(key, absent) != config.get(key, absent):
-            shown = stored.get(key, absent)
+        mine, theirs = stored.get(key, absent), config.get(key, absent)
+        if key in SPEC_SETTINGS:  # a spec's name is a label: equal settings decode (and plan) alike
+            changed = json_differences(_settings_of(mine), _settings_of(theirs))
+            if changed:
+                what = "decoded with another decoder" if key == "decoder" else "planned with another planner"
+                raise InputError(
+                    f"out_dir: {os.fspath(out_dir)} holds a run {what} ({'; '.join(changed)}); use another "
+                    f"folder, or give its {key} (the {key} object of its experiment.json as a file)"
+                )
+            continue
+        if mine != theirs:
+            shown = mine
             if key == "codebook":
                 shown = expect_object(shown, "codebook").get("name", "?")
                 want = config["codebook"].get("name", "?")
@@ -327,12 +346,6 @@ def check_resumable(out_dir: str | os.PathLike[str], config: dict[str, Any]) -> 
                 raise InputError(
                     f"out_dir: {os.fspath(out_dir)} holds a run made by fg-motioncomm {short_repr(shown)}, not "
                     f"{config.get(key)!r}: its results may not be those of this code (use another folder)"
-                )
-            if key == "decoder":
-                changed = json_differences(shown or {}, config.get(key) or {})
-                raise InputError(
-                    f"out_dir: {os.fspath(out_dir)} holds a run decoded with another decoder ({'; '.join(changed)}); "
-                    "use another folder, or give its decoder (the decoder object of its experiment.json as a file)"
                 )
             stored_value = "true" if shown else "false"
             hint = FLAG_HINT.format(key=key, value=stored_value) if key in FLAG_SETTINGS else ""

@@ -62,6 +62,17 @@ def stored_decoder(d: dict[str, Any]) -> DecoderSpec:
     return DEFAULT_DECODER.replace(start=StartSettings(modes=modes, split=split))
 
 
+#: The planner's keys that ``experiment.json`` stores on their own (``iterations``, ``hold``, ``hold_action``).
+PLANNER_RUN_KEYS = ("iterations", "hold", "hold_action")
+
+
+def stored_planner(d: dict[str, Any]) -> Any:
+    """The planner of a stored ``experiment.json``: its ``planner``, or the ``default`` preset."""
+    from fg_motioncomm.planners.spec import DEFAULT_PLANNER, planner_from_dict
+
+    return planner_from_dict(d["planner"], "experiment.json: planner") if "planner" in d else DEFAULT_PLANNER
+
+
 @dataclass(frozen=True)
 class ExperimentConfig:
     """What an experiment runs.
@@ -99,6 +110,10 @@ class ExperimentConfig:
         (:class:`~fg_motioncomm.running.receiver.Receiver` ``hold_action``); default
         ``scenario.MESSAGE_HOLD_ACTION`` for a message run with a search (mcts, greedy) among the
         policies and without ``hold``; stored only when true.
+    planner : PlannerSpec, optional
+        How the searches plan (``planners.spec``; default the ``default`` preset). Its budget and
+        holds are the fields ``iterations``, ``hold`` and ``hold_action`` above; its other
+        settings (MCTS-DPW's constants, ``max_time_s``) apply to every mcts arm as given.
     decoder : DecoderSpec
         How every arm decodes, single-class and message runs alike (default the ``default``
         preset); each arm decodes with it under its own estimator (``estimators``), and every
@@ -119,10 +134,15 @@ class ExperimentConfig:
     decoder: DecoderSpec = DEFAULT_DECODER
     hold: bool | None = None
     hold_action: bool | None = None
+    planner: Any = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.decoder, DecoderSpec):
             raise InputError(f"decoder: expected a DecoderSpec, got {self.decoder!r}")
+        if self.planner is None:
+            from fg_motioncomm.planners.spec import DEFAULT_PLANNER
+
+            object.__setattr__(self, "planner", DEFAULT_PLANNER)
         if self.hold is None:  # the default for a message run; a single-class run has nothing to hold
             object.__setattr__(self, "hold", MESSAGE_HOLD and self.message_length is not None)
         if self.hold_action is None:  # a message run's default: its searches may hold, unless it holds throughout
@@ -160,7 +180,10 @@ class ExperimentConfig:
             "steps": self.steps,
             "seed": self.seed,
             "iterations": self.iterations,
-            "decoder": self.decoder.to_dict(),
+            # the arms' estimators are "estimators"; the spec's own estimator decodes no arm
+            "decoder": {k: v for k, v in self.decoder.to_dict().items() if k != "estimator"},
+            # the search's settings; its budget and holds are "iterations", "hold", "hold_action"
+            "planner": {k: v for k, v in self.planner.to_dict().items() if k not in PLANNER_RUN_KEYS},
             "version": __version__,
             **(
                 {}
@@ -190,6 +213,7 @@ class ExperimentConfig:
             message_length=d.get("message_length"),
             executions_per_symbol=int(d.get("executions_per_symbol", 1)),
             decoder=stored_decoder(d),
+            planner=stored_planner(d),
             hold=bool(d.get("hold", False)),
             hold_action=bool(d.get("hold_action", False)),
         )
@@ -218,6 +242,7 @@ class ExperimentConfig:
                 self.iterations,
                 *extra,
                 decoder=self.decoder.with_estimator(est),
+                planner=self.planner,
                 hold=self.hold,
                 hold_action=self.hold_action and p in SEARCHES,  # random and stay only move
             )
@@ -245,6 +270,7 @@ class ArmJob:
     decoder: DecoderSpec = DEFAULT_DECODER
     hold: bool = False
     hold_action: bool = False
+    planner: Any = None
 
     @property
     def key(self) -> ResultKey:
@@ -273,7 +299,7 @@ class ArmJob:
 
 
 def search_iterations(job: ArmJob) -> int | None:
-    """MCTS iterations per action of an mcts arm (``--iterations``, else the default for its action
+    """MCTS iterations per action of an mcts arm (the planner's ``iterations``, else the default for its action
     set, :meth:`~fg_motioncomm.planners.DPWParams.for_actions`); ``job.iterations`` for the others."""
     if job.policy != "mcts" or job.iterations is not None:
         return job.iterations
@@ -325,8 +351,11 @@ def run_arm_episode(job: ArmJob) -> dict[str, Any]:
         base["message"] = [cb.class_names[c] for c in message]
         base["executions_per_symbol"] = job.executions_per_symbol
     t0 = time.perf_counter()
-    # No --iterations: the planner's default for its action set (DPWParams.for_actions).
-    params = None if job.iterations is None else DPWParams(iterations=job.iterations)
+    # No iterations given: the planner's default for its action set (DPWParams.for_actions).
+    if job.planner is None:
+        params = None if job.iterations is None else DPWParams(iterations=job.iterations)
+    else:  # the planner's settings over the budget of its action set (DPWParams.for_actions)
+        params = job.planner.replace(iterations=job.iterations).dpw(job.hold_action)
     try:
         if message is None:
             res = run_episode(

@@ -56,6 +56,7 @@ from fg_motioncomm.scenario import MESSAGE_HOLD
 if TYPE_CHECKING:
     from fg_motioncomm.planners import DPWParams
     from fg_motioncomm.running.closed_loop import StepRecord
+    from fg_motioncomm.running.verdict import Verdict
     from fg_motioncomm.running.world import World
 
 #: Seconds per step (one waypoint segment), for the bit rate.
@@ -297,6 +298,41 @@ def message_episode(
 
 
 # ----------------------------------------------------------------------------- replay
+
+
+def last_symbol_verdict(
+    log: EpisodeLog,
+    symbols: Sequence[SymbolDecoding],
+    beliefs: Sequence[GaussianMixtureBelief],
+    restarts: tuple[tuple[int, int, str], ...],
+    threshold: float,
+) -> Verdict:
+    """A message's verdict line: its last symbol's, as a single-class episode of that symbol's steps.
+
+    Parameters
+    ----------
+    log : EpisodeLog
+        With ``schedule`` (and, for right or wrong, ``truth.message``).
+    symbols : sequence of SymbolDecoding
+        The closed symbols.
+    beliefs : sequence of GaussianMixtureBelief
+        After 0, 1, ..., K global steps.
+    restarts : tuple of (step, hypothesis, message)
+    threshold : float
+    """
+    import dataclasses
+
+    from fg_motioncomm.running.verdict import episode_verdict
+
+    last = log.truth_message[len(symbols) - 1] if log.truth_message is not None and symbols else log.truth_class
+    first = symbols[-1].first_step if symbols else 0
+    view = dataclasses.replace(
+        log, controls=log.controls[first:], observations=log.observations[first:], truth_class=last,
+        truth_states=None if log.truth_states is None else log.truth_states[first:], schedule=None,
+        truth_message=None,
+    )  # fmt: skip
+    weights = np.array([b.weights for b in beliefs[first:]])
+    return episode_verdict(view, weights, beliefs[first], beliefs[-1], restarts, threshold)
 
 
 def replay_message(

@@ -65,7 +65,7 @@ def default_hold_action(hold: bool, policies: Sequence[object]) -> bool:
     Parameters
     ----------
     hold : bool
-        The receiver holds throughout (``--hold``): then there is nothing to choose.
+        The receiver holds throughout (the planner's ``hold``): then there is nothing to choose.
     policies : sequence of str or Policy
         The run's policies, by name or as objects.
 

@@ -229,23 +229,13 @@ def _replay_message(
     keep_beliefs: bool,
 ) -> ReplayResult:
     """:func:`replay` of a message log: symbol by symbol (:func:`~fg_motioncomm.running.message.replay_message`)."""
-    import dataclasses
-
-    from fg_motioncomm.running.message import replay_message
+    from fg_motioncomm.running.message import last_symbol_verdict, replay_message
 
     symbols, beliefs, seconds, restarts = replay_message(log, decoder=spec, prior=prior, on_step=on_step)
     log_w = np.array([b.class_log_weights for b in beliefs])
     map_means = np.array([b.mean[b.map_component] for b in beliefs])
     names = tuple(log.codebook.class_names)
-    last = log.truth_message[len(symbols) - 1] if log.truth_message is not None and symbols else log.truth_class
-    first = symbols[-1].first_step if symbols else 0
-    view = dataclasses.replace(
-        log, controls=log.controls[first:], observations=log.observations[first:], truth_class=last,
-        truth_states=None if log.truth_states is None else log.truth_states[first:], schedule=None,
-        truth_message=None,
-    )  # fmt: skip
-    weights = np.exp(log_w[first:])
-    verdict = episode_verdict(view, weights, beliefs[first], beliefs[-1], restarts, spec.threshold)
+    verdict = last_symbol_verdict(log, symbols, beliefs, restarts, spec.threshold)
     kept = beliefs if keep_beliefs else []
     return ReplayResult(
         spec.estimator, names, kept, np.array(seconds), log_w, map_means, prior, beliefs[-1], verdict, restarts,

@@ -205,11 +205,11 @@ class SymbolDecoder:
     Raises
     ------
     InputError
-        An unknown estimator or policy, a bad threshold, noise of the wrong shape.
+        An unknown estimator, decoder or policy, noise of the wrong shape, no ``rng``.
 
     Examples
     --------
-    >>> rx = Receiver(load_codebook("paper"), paper_camera(), estimator="ekf")   # doctest: +SKIP
+    >>> rx = SymbolDecoder(load_codebook("paper"), paper_camera(), rng=0, estimator="ekf")   # doctest: +SKIP
     >>> for z in views:                   # n + 1 pixels (or None) of the stationary execution
     ...     rx.observe_stationary(z)
     >>> u = rx.plan()                     # apply it, then:

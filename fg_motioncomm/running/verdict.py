@@ -26,7 +26,7 @@ from numpy.typing import ArrayLike
 from fg_motioncomm.belief import GaussianMixtureBelief
 from fg_motioncomm.errors import InputError
 from fg_motioncomm.formats.episode import EpisodeLog
-from fg_motioncomm.metrics import DECISION_THRESHOLD, Decision, final_decision
+from fg_motioncomm.metrics import DECISION_THRESHOLD, Decision, final_decision, probability_text, threshold_text
 from fg_motioncomm.models import observe
 
 
@@ -91,13 +91,15 @@ class Verdict:
         """
         d = self.decision
         if d is not None:
-            text = f"decoded {d.class_name}: P = {d.probability:.3f} > {self.threshold:g} since step {d.step}"
+            p, t = probability_text(d.probability, self.threshold), threshold_text(self.threshold)
+            text = f"decoded {d.class_name}: P = {p} > {t} since step {d.step}"
             if self.true_class is not None:
                 text += f"; {'right' if self.correct else 'WRONG'} (sent: {self.true_class})"
             return text
-        text = f"undecided: most probable {self.map_class}, P = {self.probability:.3f}, not above {self.threshold:g}"
+        p, t = probability_text(self.probability, self.threshold), threshold_text(self.threshold)
+        text = f"undecided: most probable {self.map_class}, P = {p}, not above {t}"
         if self.true_class is not None and self.true_probability is not None:
-            text += f"; sent: {self.true_class}, P = {self.true_probability:.3f}"
+            text += f"; sent: {self.true_class}, P = {probability_text(self.true_probability)}"
         if self.reason:
             text += f" ({self.reason})"
         return text

@@ -1,0 +1,101 @@
+"""What the commands print is true: probabilities against thresholds, erased symbols, quiet replays, usage."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fg_motioncomm.cli.main import main
+from fg_motioncomm.formats.codebook import paper_codebook
+from fg_motioncomm.metrics import probability_text, threshold_text
+
+
+@pytest.mark.parametrize(
+    ("p", "threshold", "text"),
+    [
+        (0.991, 0.95, "0.991"),
+        (0.99999995, 0.9999999, "0.99999995"),  # 1.000 would read above 1, and not be the number
+        (0.95004, 0.95, "0.95004"),  # 0.950 would read "not above"
+        (0.9499, 0.95, "0.950"),  # 0.950 is not above 0.95: true as printed
+        (0.9999996, None, "0.9999996"),
+        (1.0, None, "1.000"),
+        (1e-9, None, "0.000000001"),
+        (0.0, None, "0.000"),
+    ],
+)
+def test_a_probability_prints_with_the_digits_it_needs_to_stay_true(p: float, threshold, text: str) -> None:
+    assert probability_text(p, threshold) == text
+
+
+def test_a_threshold_prints_as_given() -> None:
+    assert [threshold_text(t) for t in (0.95, 0.9999999, 0.5)] == ["0.95", "0.9999999", "0.5"]
+
+
+def test_an_erased_symbol_prints_three_decimals_as_a_decided_one() -> None:
+    from fg_motioncomm.cli.send_cmd import symbol_line
+    from fg_motioncomm.metrics import Decision
+    from fg_motioncomm.running.boundary import SymbolDecoding
+
+    cb = paper_codebook()
+    erased = SymbolDecoding(0, 0, 5, np.array([0.6, 0.3, 0.1]), None)
+    assert symbol_line(cb, erased, 0) == "symbol 1: sent wide -> erased (most probable wide, P = 0.600 at its end)"
+    decided = SymbolDecoding(1, 5, 5, np.array([0.02, 0.97, 0.01]), Decision("narrow", 1, 0.97, 2))
+    assert symbol_line(cb, decided, 1) == "symbol 2: sent narrow -> narrow since step 2 (P = 0.970 at its end), right"
+
+
+@pytest.fixture(scope="module")
+def message_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("printing") / "m.json"
+    assert main(["run", "--message", "wide,narrow,tilted", "--estimator", "ekf", "--policy", "random", "--quiet",
+                 "--out", str(out)]) == 0  # fmt: skip
+    return out
+
+
+def test_a_quiet_replay_of_a_message_prints_the_decoded_list_and_the_verdict_only(
+    message_log: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    capsys.readouterr()
+    assert main(["replay", str(message_log), "--quiet"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert [line.split(":")[0] for line in lines] == ["decoded", "final"], lines
+
+
+def test_run_message_ends_with_the_verdict_line_its_replay_prints(
+    message_log: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    capsys.readouterr()
+    assert main(["run", "--message", "wide,narrow,tilted", "--estimator", "ekf", "--policy", "random", "--quiet"]) == 0
+    run_final = next(line for line in capsys.readouterr().out.splitlines() if line.startswith("final:"))
+    assert main(["replay", str(message_log), "--quiet"]) == 0
+    replay_final = next(line for line in capsys.readouterr().out.splitlines() if line.startswith("final:"))
+    strip = re.compile(r"; [0-9.]+ ms per step \(median\)$")
+    assert strip.sub("", run_final) == strip.sub("", replay_final)
+
+
+def test_a_verdict_against_a_high_threshold_reads_true(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    log = tmp_path / "l.json"
+    assert main(["run", "--steps", "12", "--estimator", "ekf", "--policy", "stay", "--seed", "3", "--quiet",
+                 "--out", str(log)]) == 0  # fmt: skip
+    for threshold in ("0.9999999", "0.999999999999", "0.5"):
+        capsys.readouterr()
+        assert main(["replay", str(log), "--decoder", f"default,threshold={threshold}", "--quiet"]) == 0
+        final = capsys.readouterr().out.strip().splitlines()[-1]
+        m = re.search(r"P = (\S+?),? (>|not above) (\S+?)[ ;]", final)
+        assert m is not None, final
+        p, t = float(m.group(1)), float(m.group(3))
+        assert t == float(threshold) and (p > t) == (m.group(2) == ">"), final
+        assert m.group(1) != "1.000" or "decoded" not in final or p == 1.0
+
+
+def test_a_bad_option_prints_the_commands_usage(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as stop:
+        main(["run", "--bogus"])
+    assert stop.value.code == 2
+    err = capsys.readouterr().err
+    assert err.startswith("usage: fgmc run ") and "fgmc run: error: unrecognized arguments: --bogus" in err
+    with pytest.raises(SystemExit):
+        main(["codebook", "show", "paper", "--bogus"])
+    assert capsys.readouterr().err.startswith("usage: fgmc codebook show ")
