@@ -5,9 +5,9 @@ an unknown relative pose decodes which codebook trajectory it is watching (multi
 EKF or per-hypothesis iSAM2 graphs) and moves so as to disambiguate (MCTS-DPW).
 """
 
-__version__ = "0.2.0"
+from fg_motioncomm.version import __version__
 
-__all__ = ["Receiver", "replay"]
+__all__ = ["Receiver", "__version__", "replay"]
 
 
 def __getattr__(name: str):

@@ -21,6 +21,7 @@ RANKS = {
     "fg_motioncomm._jit": 0,
     "fg_motioncomm.geometry": 0,
     "fg_motioncomm.randomness": 0,
+    "fg_motioncomm.version": 0,
     "fg_motioncomm.scenario": 1,
     "fg_motioncomm.belief": 1,
     "fg_motioncomm.metrics": 1,
@@ -104,3 +105,13 @@ def test_the_check_sees_a_lazy_upward_import(tmp_path: Path) -> None:
     mods = [m for _, m in imported_modules(probe, package="fg_motioncomm.models")]
     assert "fg_motioncomm.running.replay" in mods
     assert RANKS[part_of("fg_motioncomm.running.replay")] > RANKS[part_of("fg_motioncomm.models.probe")]
+
+
+def test_the_package_version_is_the_projects() -> None:
+    """``fgmc --version`` and experiment folders record the version pyproject.toml installs."""
+    import re
+
+    from fg_motioncomm.version import __version__
+
+    text = (ROOT / "pyproject.toml").read_text()
+    assert re.search(r'^version = "([^"]+)"', text, re.M).group(1) == __version__

@@ -29,7 +29,6 @@ from typing import Any
 
 import numpy as np
 
-from fg_motioncomm import __version__
 from fg_motioncomm.errors import InputError, first_line
 from fg_motioncomm.estimators.decoder import DEFAULT_DECODER, DecoderSpec, decoder_from_dict
 from fg_motioncomm.estimators.settings import StartSettings
@@ -47,6 +46,7 @@ from fg_motioncomm.formats.results import (
     write_config,
 )
 from fg_motioncomm.scenario import MESSAGE_HOLD, PAPER_START
+from fg_motioncomm.version import __version__
 
 #: Seconds to wait for a Dask scheduler to answer.
 DASK_CONNECT_TIMEOUT_S = 20.0

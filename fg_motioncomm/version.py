@@ -1,0 +1,3 @@
+"""The package's version: what ``fgmc --version`` prints and an experiment folder records."""
+
+__version__ = "0.2.0"
