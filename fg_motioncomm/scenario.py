@@ -41,11 +41,10 @@ MESSAGE_HOLD = False
 MESSAGE_HOLD_ACTION = True
 #: The start's components per class (local minima of eq. 21, ``estimators.init.fit_pose_modes``)
 #: and how often each is split along its most informative direction
-#: (``estimators.mixture.split_informative``), by default in ``run``, ``replay``, ``demo``,
-#: ``experiment`` and the ``Receiver``: up to 4 minima per class, those eq. 22 (with the noise's
-#: ``sigma``) leaves plausible, unsplit. ``docs/results.md`` measures it against the paper's prior
-#: (``PAPER_START``, one Gaussian per class): neutral in the model world, the physics world's
-#: wrong decisions 10.5 % -> 3.6 % on the same logs.
+#: (``estimators.mixture.split_informative``) of the ``default`` decoder
+#: (``estimators.settings.StartSettings``): up to 4 minima per class, those eq. 22 (with the
+#: noise's ``sigma``) leaves plausible, unsplit. ``docs/results.md`` measures it against the
+#: paper's prior (``PAPER_START``, one Gaussian per class).
 DEFAULT_INIT_MODES = 4
 DEFAULT_INIT_SPLIT = 0
 #: ``(init_modes, init_split)`` of the paper's prior: what a run folder without these keys started

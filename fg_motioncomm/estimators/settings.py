@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from fg_motioncomm.errors import InputError
+from fg_motioncomm.scenario import DEFAULT_INIT_MODES, DEFAULT_INIT_SPLIT
 
 if TYPE_CHECKING:
     import gtsam
@@ -150,8 +151,8 @@ class StartSettings:
     """
 
     sigma_px: float | str = NOISE_SIGMA
-    modes: int = 4
-    split: int = 0
+    modes: int = DEFAULT_INIT_MODES
+    split: int = DEFAULT_INIT_SPLIT
     tilt_deg: float | None = None
 
     def __post_init__(self) -> None:
