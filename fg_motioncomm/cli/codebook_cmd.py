@@ -41,6 +41,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--iterations", type=int, default=400, help="waypoint moves the optimisation tries (default: 400)"
     )
     design.add_argument("--out", required=True, help="the fgmc-codebook/1 file to write (required)")
+    look_help = "draw a seeded look-alike codebook (affine, projective, depth or loop copies of a random loop)"
+    look = sub.add_parser(
+        "lookalike", help=look_help, description=look_help + ", for evaluations on codebooks no setting was chosen on"
+    )
+    look.add_argument(
+        "--family", choices=("affine", "projective", "depth", "loop"), default="affine",
+        help="how the classes resemble one another (default: affine)",
+    )  # fmt: skip
+    look.add_argument("--seed", type=int, default=0, help="the instance: one seed, one codebook (default: 0)")
+    look.add_argument("--classes", type=int, default=3, help="number of classes, 2-8 (default: 3)")
+    look.add_argument("--waypoints", type=int, default=6, help="waypoints per class, 4-12 (default: 6)")
+    look.add_argument("--out", required=True, help="the fgmc-codebook/1 file to write (required)")
 
 
 def run_analyze(args: argparse.Namespace) -> int:
@@ -107,10 +119,34 @@ def run_design(args: argparse.Namespace) -> int:
     return 0
 
 
+def run_lookalike(args: argparse.Namespace) -> int:
+    """``fgmc codebook lookalike``: draw an instance of a family, write it."""
+    from fg_motioncomm.cli.options import check_seed
+    from fg_motioncomm.codebooks.lookalike import lookalike_codebook
+    from fg_motioncomm.formats.codebook import save_codebook
+    from fg_motioncomm.formats.jsonio import check_output_path
+
+    check_seed(args.seed)
+    check_output_path(args.out, "out")
+    cb = lookalike_codebook(
+        args.family, args.seed, classes=args.classes, waypoints=args.waypoints,
+        name=f"lookalike-{args.family}-{args.seed}",
+    )  # fmt: skip
+    save_codebook(cb, args.out)
+    planar = "in the plane x = 0 (the physics world can fly it)" if args.family in ("affine", "projective") else (
+        "leaving the plane x = 0 (the model world only)"
+    )
+    print(f"codebook {cb.name}: {cb.M} classes, {cb.n + 1} waypoints each, {planar}; passes fgmc codebook check")
+    print(f"wrote {args.out}")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     """Check the codebook; ``show`` then prints the waypoint table and writes the drawing."""
     from fg_motioncomm.codebooks.check import load_checked_codebook
 
+    if args.action == "lookalike":
+        return run_lookalike(args)
     if args.action == "analyze":
         return run_analyze(args)
     if args.action == "design":
