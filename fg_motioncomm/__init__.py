@@ -10,6 +10,11 @@ from fg_motioncomm.version import __version__
 __all__ = ["Receiver", "__version__", "replay"]
 
 
+def __dir__() -> list[str]:
+    """The lazy names too, so that ``fg_motioncomm.Receiver`` completes in an interactive shell."""
+    return sorted({*globals(), *__all__})
+
+
 def __getattr__(name: str):
     """Lazy top-level API: ``fg_motioncomm.replay(log)``, ``fg_motioncomm.Receiver(codebook, camera, rng=0)``."""
     if name == "replay":

@@ -16,7 +16,7 @@ def test_demo_writes_log_trace_and_pictures(tmp_path: Path, capsys: pytest.Captu
     out = tmp_path / "demo"
     assert main(["demo", "--out", str(out), "--steps", "4", "--seed", "2"]) == 0
     text = capsys.readouterr().out
-    assert "P(wide)" in text and "final:" in text
+    assert "P(wide)" in text and "final:" in text and "(* = MAP class is the true class)" in text
     log = episode_from_dict(json.loads((out / "episode.json").read_text()))
     trace = trace_from_dict(json.loads((out / "trace.json").read_text()))
     assert log.K == 4 and len(trace.beliefs) == 5

@@ -99,3 +99,16 @@ def test_a_bad_option_prints_the_commands_usage(capsys: pytest.CaptureFixture[st
     with pytest.raises(SystemExit):
         main(["codebook", "show", "paper", "--bogus"])
     assert capsys.readouterr().err.startswith("usage: fgmc codebook show ")
+
+
+def test_the_lazy_api_shows_in_dir() -> None:
+    import fg_motioncomm
+
+    assert {"Receiver", "replay", "__version__"} <= set(dir(fg_motioncomm))
+
+
+def test_the_top_level_help_names_what_codebook_does(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    line = next(line for line in capsys.readouterr().out.splitlines() if line.strip().startswith("codebook"))
+    assert all(word in line for word in ("check", "show", "analyze", "design"))

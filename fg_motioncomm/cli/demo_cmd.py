@@ -42,6 +42,7 @@ def run(args: argparse.Namespace) -> int:
     true_class = pick_class(codebook, args.true_class, args.seed)
     result = run_live(args, codebook, true_class, decoder)
     print(closed_loop_summary(result, time.perf_counter() - t0))
+    print("(* = MAP class is the true class)")
     paths = write_demo(result, out, world=args.world)
     print(f"wrote {', '.join(str(p) for p in paths)} ({time.perf_counter() - t0:.0f} s in all)")
     return 0

@@ -218,7 +218,8 @@ def run(args: argparse.Namespace) -> int:
         summary = summarise_run(args.out)
         done = sum(a["episodes"] for a in summary["arms"]) + len(summary["skipped"])
         print(
-            f"fgmc experiment: interrupted; {done} arm episodes are in {args.out}/results.jsonl and summary.json; "
+            f"fgmc experiment: interrupted; {done} arm episode{' is' if done == 1 else 's are'} in "
+            f"{args.out}/results.jsonl and summary.json; "
             "rerun the same command to resume",
             file=err,
         )

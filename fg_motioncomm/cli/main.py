@@ -19,7 +19,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "simulate": ("simulate_cmd", "sample an episode from a world and write a fgmc-episode/1 log"),
     "replay": ("replay_cmd", "run an estimator over an episode log: per-step table, verdict, fgmc-trace/1 trace"),
     "compare": ("compare_cmd", "replay episode logs with several estimators and compare them"),
-    "codebook": ("codebook_cmd", "check a trajectory codebook (can the model decode it?) or show it"),
+    "codebook": (
+        "codebook_cmd",
+        "check, show, analyze or design a trajectory codebook, or draw a seeded look-alike one",
+    ),
     "decoder": ("decoder_cmd", "print a decoder preset to copy and edit, or check a decoder file"),
     "planner": ("planner_cmd", "print a planner preset to copy and edit, or check a planner file"),
     "run": ("run_cmd", "run one closed-loop episode (plan, act, observe, update) and write a fgmc-episode/1 log"),
