@@ -88,10 +88,10 @@ def run(args: argparse.Namespace) -> int:
                 from fg_motioncomm.estimators.reference import DEFAULT_PARTICLES, reference_posterior
 
                 particles = DEFAULT_PARTICLES if args.particles is None else args.particles
-                from fg_motioncomm.estimators.decoder import DEFAULT_DECODER, log_decoder
+                from fg_motioncomm.estimators.decoder import decoder_for
                 from fg_motioncomm.estimators.factory import start_belief
 
-                spec = decoder or log_decoder(log) or DEFAULT_DECODER  # the start the estimators decode from
+                spec = decoder_for(log, decoder)  # the start the estimators decode from
                 rng = np.random.default_rng([args.reference_seed, i])
                 ref = reference_posterior(log, rng, particles=particles, prior=start_belief(log, spec.start))
             results.append(compare_log(log, names, name=path, decoder=decoder, on_step=on_step, reference=ref))

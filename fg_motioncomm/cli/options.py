@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
@@ -139,6 +140,18 @@ def add_planner_option(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _spec_from(given: str, kind: str, resolve: Callable[[str | None], Any], from_dict: Callable[..., Any]) -> Any:
+    """The spec of ``--<kind> NAME|FILE[,key=value,...]``: the base resolved, the changed keys laid over it."""
+    from fg_motioncomm.errors import InputError
+
+    try:
+        base, overrides = spec_argument(given)
+        spec = resolve(base)
+        return from_dict(_merged(spec.to_dict(), overrides), given) if overrides else spec
+    except InputError as err:
+        raise InputError(f"--{kind}: {str(err).removeprefix(f'{kind}: ')}") from None
+
+
 def decoder_from(args: argparse.Namespace, recorded: DecoderSpec | None = None) -> DecoderSpec:
     """The decoder of ``--decoder`` (or ``recorded``, else the default) with ``--estimator`` applied, checked."""
     from fg_motioncomm.errors import InputError
@@ -146,16 +159,10 @@ def decoder_from(args: argparse.Namespace, recorded: DecoderSpec | None = None) 
     from fg_motioncomm.running.replay import check_estimator
 
     given = getattr(args, "decoder", None)
-    try:
-        if given is None:
-            spec = recorded or DEFAULT_DECODER
-        else:
-            base, overrides = spec_argument(given)
-            spec = resolve_decoder(base)
-            if overrides:
-                spec = decoder_from_dict(_merged(spec.to_dict(), overrides), given)
-    except InputError as err:
-        raise InputError(f"--decoder: {str(err).removeprefix('decoder: ')}") from None
+    if given is None:
+        spec = recorded or DEFAULT_DECODER
+    else:
+        spec = _spec_from(given, "decoder", resolve_decoder, decoder_from_dict)
     estimator = getattr(args, "estimator", None)
     if estimator is not None:
         try:
@@ -167,18 +174,10 @@ def decoder_from(args: argparse.Namespace, recorded: DecoderSpec | None = None) 
 
 def planner_from(args: argparse.Namespace) -> PlannerSpec:
     """The planner of ``--planner`` (the default preset when not given), checked."""
-    from fg_motioncomm.errors import InputError
     from fg_motioncomm.planners.spec import DEFAULT_PLANNER, planner_from_dict, resolve_planner
 
     given = getattr(args, "planner", None)
-    if given is None:
-        return DEFAULT_PLANNER
-    try:
-        base, overrides = spec_argument(given)
-        spec = resolve_planner(base)
-        return planner_from_dict(_merged(spec.to_dict(), overrides), given) if overrides else spec
-    except InputError as err:
-        raise InputError(f"--planner: {str(err).removeprefix('planner: ')}") from None
+    return DEFAULT_PLANNER if given is None else _spec_from(given, "planner", resolve_planner, planner_from_dict)
 
 
 def check_decoding_arguments(args: argparse.Namespace) -> DecoderSpec:

@@ -262,15 +262,12 @@ def check_message_arguments(args: argparse.Namespace) -> DecoderSpec:
 
 def finish(args: argparse.Namespace, result: MessageResult, codebook: Codebook, out: TextIO) -> None:
     """Print the summary (a hint when symbols were erased), the verdict line of ``fgmc replay``; write ``--out``."""
-    import numpy as np
-
+    from fg_motioncomm.reporting.tables import final_line
     from fg_motioncomm.running.message import last_symbol_verdict
 
     print(message_summary(codebook, result), file=out)
     verdict = last_symbol_verdict(result.log, result.symbols, result.beliefs, result.restarts, result.decoder.threshold)
-    ms = 1e3 * float(np.median([s.estimator_s for s in result.steps])) if result.steps else 0.0
-    print(f"final: {verdict.describe()}; H = {result.beliefs[-1].entropy:.3f} nats; {ms:.3f} ms per step (median)",
-          file=out)  # fmt: skip
+    print(final_line(verdict, result.beliefs[-1].entropy, [s.estimator_s for s in result.steps]), file=out)
     if result.erasures:
         R = result.log.schedule.executions_per_symbol if result.log.schedule is not None else 1
         print(

@@ -262,6 +262,17 @@ def log_decoder(log: EpisodeLog) -> DecoderSpec | None:
     return None if log.decoder is None else decoder_from_dict(log.decoder, "decoder")
 
 
+def decoder_for(
+    log: EpisodeLog, decoder: DecoderSpec | str | None = None, estimator: str | None = None
+) -> DecoderSpec:
+    """The spec a log decodes with: ``decoder`` when given, else the one it records, else ``default``.
+
+    ``estimator`` (``None``: the spec's) overrides the spec's estimator.
+    """
+    spec = resolve_decoder(decoder) if decoder is not None else (log_decoder(log) or DEFAULT_DECODER)
+    return spec.with_estimator(estimator)
+
+
 def decoder_json(spec: DecoderSpec) -> str:
     """The spec as indented JSON text (``fgmc decoder show``), ending with a newline."""
     return json.dumps(spec.to_dict(), indent=2) + "\n"
@@ -280,6 +291,7 @@ __all__ = [
     "DecoderSpec",
     "decoder_from_dict",
     "decoder_json",
+    "decoder_for",
     "load_decoder",
     "log_decoder",
     "resolve_decoder",

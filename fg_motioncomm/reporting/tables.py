@@ -7,6 +7,7 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from fg_motioncomm.belief import entropy_from_log_weights
 from fg_motioncomm.formats.episode import EpisodeLog
@@ -15,6 +16,7 @@ from fg_motioncomm.reporting.summary import comparison_summary
 from fg_motioncomm.running.closed_loop import ClosedLoopResult
 from fg_motioncomm.running.compare import LogComparison
 from fg_motioncomm.running.replay import ReplayResult
+from fg_motioncomm.running.verdict import Verdict
 
 #: ``fgmc replay`` prints every step of a log up to this many; a longer log gets about this many
 #: evenly spaced rows (and always the first and the last), the trace keeps every step.
@@ -87,10 +89,16 @@ def replay_table(log: EpisodeLog, result: ReplayResult, max_rows: int | None = T
     return "\n".join(lines)
 
 
+def final_line(verdict: Verdict, entropy_nats: float, step_seconds: ArrayLike) -> str:
+    """``final: <verdict>; H = ... nats; ... ms per step (median)``: what ``replay`` and a message run end with."""
+    seconds = np.asarray(step_seconds, dtype=float)
+    ms = 1e3 * float(np.median(seconds)) if seconds.size else 0.0
+    return f"final: {verdict.describe()}; H = {entropy_nats:.3f} nats; {ms:.3f} ms per step (median)"
+
+
 def replay_summary(result: ReplayResult) -> str:
     """The final line of ``fgmc replay``: the verdict, the final entropy and the time per step."""
-    ms = 1e3 * float(np.median(result.step_seconds)) if result.step_seconds.size else 0.0
-    return f"final: {result.verdict.describe()}; H = {result.final.entropy:.3f} nats; {ms:.3f} ms per step (median)"
+    return final_line(result.verdict, result.final.entropy, result.step_seconds)
 
 
 def _time(s: float) -> str:

@@ -369,11 +369,10 @@ def replay_message(
     """
     if log.schedule is None:
         raise InputError("schedule: the log is not a message (no schedule)")
-    from fg_motioncomm.estimators.decoder import log_decoder
+    from fg_motioncomm.estimators.decoder import decoder_for
     from fg_motioncomm.estimators.factory import start_belief
 
-    spec = (resolve_decoder(decoder) if decoder is not None else log_decoder(log) or DEFAULT_DECODER)
-    spec = spec.with_estimator(estimator)
+    spec = decoder_for(log, decoder, estimator)
     start = start_belief(log, spec.start) if prior is None else prior
     rx = Receiver(
         log.codebook, log.camera, rng=0, decoder=spec, executions_per_symbol=log.schedule.executions_per_symbol,

@@ -19,7 +19,7 @@ from fg_motioncomm.belief import GaussianMixtureBelief
 from fg_motioncomm.errors import InputError
 from fg_motioncomm.estimators import DEFAULT_ESTIMATOR, ESTIMATORS, factory
 from fg_motioncomm.estimators.base import Estimator
-from fg_motioncomm.estimators.decoder import DEFAULT_DECODER, DecoderSpec, log_decoder, resolve_decoder
+from fg_motioncomm.estimators.decoder import DEFAULT_DECODER, DecoderSpec, decoder_for, log_decoder
 from fg_motioncomm.estimators.settings import StartSettings
 from fg_motioncomm.formats.episode import EpisodeLog, load_episode
 from fg_motioncomm.metrics import Decision
@@ -180,10 +180,7 @@ def replay(
     if estimator is not None:
         check_estimator(estimator)
     try:
-        recorded = log_decoder(log)
-        spec = (resolve_decoder(decoder) if decoder is not None else recorded or DEFAULT_DECODER).with_estimator(
-            estimator
-        )
+        spec = decoder_for(log, decoder, estimator)
         prior = factory.start_belief(log, spec.start)
     except InputError as err:
         if source is None:

@@ -30,7 +30,7 @@ from numpy.typing import ArrayLike
 from fg_motioncomm.belief import GaussianMixtureBelief
 from fg_motioncomm.errors import InputError
 from fg_motioncomm.estimators.base import Estimator
-from fg_motioncomm.estimators.decoder import DEFAULT_DECODER, DecoderSpec, resolve_decoder
+from fg_motioncomm.estimators.decoder import DEFAULT_DECODER, DecoderSpec
 from fg_motioncomm.estimators.factory import make_estimator, start_belief
 from fg_motioncomm.estimators.mixture import manage_mixture
 from fg_motioncomm.formats.codebook import Codebook
@@ -179,22 +179,16 @@ class SymbolDecoder:
     rng : numpy.random.Generator or int
         The policy's random stream (a seed is turned into ``default_rng(seed)``): required, so
         that a seed reproduces a run bit for bit.
-    decoder : DecoderSpec or str, optional
-        How it decodes: a spec, a preset name (``"default"``, ``"paper"``, ``"ekf-twin"``) or a
-        ``fgmc-decoder/1`` file (:func:`~fg_motioncomm.estimators.decoder.resolve_decoder`);
-        default the ``default`` preset.
-    estimator : {"isam2", "ekf"}, optional
-        Overrides the spec's estimator (``None``: the spec's).
+    decoder : DecoderSpec
+        How it decodes, resolved (the :class:`~fg_motioncomm.running.receiver.Receiver` resolves
+        names, files and the estimator override).
     Q : array-like, shape (9, 9), optional
         Process noise on ``s = (omega, t, x)`` (rad^2, m^2); the paper's by default.
     R : array-like, shape (2, 2), optional
         Observation noise (px^2); the paper's ``diag(10, 10)`` by default.
-    policy : str or Policy or None
-        ``"mcts"`` (default), ``"greedy"``, ``"random"``, ``"stay"``, any object with
-        ``plan(belief, rng) -> (u, PlanInfo)``, or ``None`` (then :meth:`plan` is refused: the
-        robot chooses its moves itself).
-    params : DPWParams, optional
-        MCTS settings when ``policy="mcts"`` (default: the paper's).
+    policy : Policy or None
+        Any object with ``plan(belief, rng) -> (u, PlanInfo)`` (the ``Receiver`` builds a named one,
+        :func:`make_receiver_policy`), or ``None`` (then :meth:`plan` is refused).
     prior : GaussianMixtureBelief, optional
         Start from this belief (k = 0) instead of the stationary execution.
     Q_hold : array-like, shape (2, 6, 6), optional
@@ -205,11 +199,11 @@ class SymbolDecoder:
     Raises
     ------
     InputError
-        An unknown estimator, decoder or policy, noise of the wrong shape, no ``rng``.
+        Noise of the wrong shape, no ``rng``.
 
     Examples
     --------
-    >>> rx = SymbolDecoder(load_codebook("paper"), paper_camera(), rng=0, estimator="ekf")   # doctest: +SKIP
+    >>> rx = SymbolDecoder(load_codebook("paper"), paper_camera(), rng=0, decoder=PRESETS["paper"])   # doctest: +SKIP
     >>> for z in views:                   # n + 1 pixels (or None) of the stationary execution
     ...     rx.observe_stationary(z)
     >>> u = rx.plan()                     # apply it, then:
@@ -223,12 +217,10 @@ class SymbolDecoder:
         camera: Camera,
         *,
         rng: np.random.Generator | int,
-        decoder: DecoderSpec | str | None = None,
-        estimator: str | None = None,
+        decoder: DecoderSpec = DEFAULT_DECODER,
         Q: ArrayLike | None = None,
         R: ArrayLike | None = None,
-        policy: str | Policy | None = "mcts",
-        params: DPWParams | None = None,
+        policy: Policy | None = None,
         prior: GaussianMixtureBelief | None = None,
         Q_hold: ArrayLike | None = None,
     ) -> None:
@@ -239,9 +231,7 @@ class SymbolDecoder:
         check_spd(self.Q, "Q")
         check_spd(self.R, "R")
         self.Q_hold = None if Q_hold is None else check_hold(Q_hold, "Q_hold")
-        self.decoder = resolve_decoder(decoder).with_estimator(estimator)
-        if isinstance(policy, str):
-            policy = make_receiver_policy(policy, codebook, camera, self.Q, self.R, params, decoder=self.decoder)
+        self.decoder = decoder
         self.policy: Policy | None = policy
         self.rng = require_rng(rng)
         self._views: list[Array | None] = []
