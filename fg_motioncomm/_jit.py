@@ -39,6 +39,7 @@ KERNEL_MODULES = (
     "_jit.py",
     "estimators/_ekf_kernels.py",
     "estimators/_smoother_kernels.py",
+    "estimators/_smc_kernels.py",
     "planners/_kernels.py",
 )
 

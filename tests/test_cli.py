@@ -211,9 +211,15 @@ def _decoder_file(tmp_path: Path, name: str, obj: dict) -> str:
 def test_each_isam2_setting_of_a_decoder_file_reaches_the_estimator(
     isam2: dict, episode: Path, tmp_path: Path
 ) -> None:
-    """Every smoother setting changes the numbers, through ``fgmc replay`` and ``fgmc compare`` alike."""
+    """Every smoother setting changes the numbers, through ``fgmc replay`` and ``fgmc compare`` alike.
+
+    The class weights are the smoothers' own here (``particles.count`` 0), so that they show the change.
+    """
     out = {}
-    for name, options in (("default", []), ("changed", ["--decoder", _decoder_file(tmp_path, "d", {"isam2": isam2})])):
+    own = {"particles": {"count": 0}}
+    arms = (("default", ["--decoder", _decoder_file(tmp_path, "o", own)]),
+            ("changed", ["--decoder", _decoder_file(tmp_path, "d", {**own, "isam2": isam2})]))  # fmt: skip
+    for name, options in arms:
         trace = tmp_path / f"{name}.json"
         cmp = tmp_path / f"{name}-compare.json"
         assert main(["replay", str(episode), "--estimator", "isam2", "--quiet", "--out", str(trace), *options]) == 0

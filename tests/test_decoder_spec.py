@@ -28,7 +28,7 @@ from fg_motioncomm.estimators.decoder import (
 )
 from fg_motioncomm.estimators.isam2 import ISAM2Settings
 from fg_motioncomm.estimators.mixture import MixtureSettings
-from fg_motioncomm.estimators.settings import MessageSettings, StartSettings
+from fg_motioncomm.estimators.settings import MessageSettings, ParticleSettings, StartSettings
 from fg_motioncomm.formats.codebook import paper_codebook
 from fg_motioncomm.formats.episode import episode_from_dict, episode_to_dict
 from fg_motioncomm.running.replay import replay
@@ -62,9 +62,20 @@ def test_the_default_preset_is_the_library_default() -> None:
     assert d.start == StartSettings(sigma_px="noise", modes=4, split=0, tilt_deg=None)
     assert d.isam2 == ISAM2Settings(lag=15.0, chart="pose3", relinearize=True)
     assert d.mixture is None and d.message == MessageSettings(max_modes=2, lookback=True)
+    assert d.particles == ParticleSettings(count=4000, window=2, moves=1, iterations=3, clutter_share=0.01)
     twin = PRESETS["ekf-twin"]
     assert (twin.isam2.chart, twin.isam2.relinearize, twin.isam2.lag) == ("paper", False, 5.0)
-    assert twin.replace(name="default", isam2=ISAM2Settings()) == d
+    assert not twin.particles.enabled
+    assert twin.replace(name="default", isam2=ISAM2Settings(), particles=d.particles) == d
+
+
+def test_keys_left_out_take_the_named_preset_s_values() -> None:
+    """A file naming ``paper`` is the paper's receiver where it is silent; any other name fills from ``default``."""
+    assert decoder_from_dict({"name": "paper", "start": {"modes": 2}}) == PRESETS["paper"].replace(
+        start=StartSettings(sigma_px=PRESETS["paper"].start.sigma_px, modes=2, split=0)
+    )
+    mine = decoder_from_dict({"name": "mine", "estimator": "ekf"})
+    assert mine.particles == DEFAULT_DECODER.particles and mine.innovation_dof == DEFAULT_DECODER.innovation_dof
 
 
 @pytest.mark.parametrize("name", sorted(PRESETS))

@@ -93,6 +93,7 @@ def test_bench_json(capsys: pytest.CaptureFixture[str]) -> None:
     d = json.loads(capsys.readouterr().out)
     assert d["format"] == "fgmc-bench/1" and set(d["plan_time_s"]) >= {"mcts", "greedy", "random"}
     assert {"ekf", "isam2", "isam2_late"} <= set(d["estimator_step_ms"]) and d["belief_update_us"] > 0
+    assert 0 < d["decoder_step_ms"]["median"] <= d["decoder_step_ms"]["worst"]
 
 
 def test_demo(work: Path) -> None:

@@ -28,7 +28,7 @@ def run(args: argparse.Namespace) -> int:
 
     if args.repeats < 1:
         raise InputError(f"--repeats: must be at least 1, got {args.repeats}")
-    announce_compilation(sys.stderr, "ekf", "isam2", "planner")
+    announce_compilation(sys.stderr, "ekf", "isam2", "particles", "planner")
     result = run_benchmarks(repeats=args.repeats, seed=args.seed, breakdown=not args.json)
     if args.json:
         print(json.dumps(result, indent=2))
@@ -39,6 +39,9 @@ def run(args: argparse.Namespace) -> int:
     print(f"  estimator step ekf (30-step episode)     {steps['ekf'] * 1e3:10.1f} us")
     print(f"  estimator step isam2 (steps 1-100)       {steps['isam2']:10.2f} ms")
     print(f"  estimator step isam2 (steps 900-1000)    {steps['isam2_late']:10.2f} ms")
+    dec = result["decoder_step_ms"]
+    print(f"  decoder step default (median, 30 steps)  {dec['median']:10.1f} ms  (real time: 7 s)")
+    print(f"  decoder step default (slowest step)      {dec['worst']:10.1f} ms")
     plan = result["plan_time_s"]
     print(f"  plan mcts (400 iterations, depth 3)      {plan['mcts'] * 1e3:10.2f} ms per action")
     print(f"  plan greedy (35 actions x 10 samples)    {plan['greedy'] * 1e3:10.2f} ms per action")

@@ -68,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"{decoder.describe()}: given, for every log", flush=True)
     else:
         print("decoder: each log's own (default where a log records none)", flush=True)
-    announce_compilation(sys.stderr, *kernel_parts(None, tuple(names)))
+    announce_compilation(sys.stderr, *kernel_parts(None, tuple(names), decoder is None or decoder.particles.enabled))
     progress = Progress(sys.stderr, "steps", show_after_s=SHOW_AFTER_S)
     progress.start(sum(log.K + 1 for log in logs) * len(names))
     done = 0

@@ -202,7 +202,7 @@ def run(args: argparse.Namespace) -> int:
         from fg_motioncomm.cli.progress import announce_compilation
 
         planning = "mcts" if any(p in ("mcts", "greedy") for p in policies) else None
-        announce_compilation(err, *kernel_parts(planning, estimators))
+        announce_compilation(err, *kernel_parts(planning, estimators, decoder.particles.enabled))
     t0 = time.perf_counter()
     try:
         outcome = run_experiment(

@@ -61,9 +61,12 @@ def compile_first(policy: str, codebook: Codebook, decoder: DecoderSpec) -> None
         pass
 
 
-def kernel_parts(policy: str | None, estimators: tuple[str, ...]) -> tuple[str, ...]:
-    """The compiled-kernel parts (``fg_motioncomm.running.warmup.KERNEL_MODULES``) a run of these uses."""
-    parts = tuple(e for e in estimators if e in ("ekf", "isam2"))
+def kernel_parts(policy: str | None, estimators: tuple[str, ...], particles: bool = False) -> tuple[str, ...]:
+    """The compiled-kernel parts (``fg_motioncomm.running.warmup.KERNEL_MODULES``) a run of these uses.
+
+    ``particles``: the decoder's class weights come from its samplers (``DecoderSpec.particles``).
+    """
+    parts = tuple(e for e in estimators if e in ("ekf", "isam2")) + (("particles",) if particles else ())
     return parts + (("planner",) if policy in ("mcts", "greedy") else ())
 
 
@@ -88,7 +91,7 @@ def run_live(
     out = sys.stdout if out is None else out
     table = StepTable(codebook.class_names, codebook.index(true_class))
     quiet = getattr(args, "quiet", False)
-    if announce_compilation(sys.stderr, *kernel_parts(args.policy, (decoder.estimator,))):
+    if announce_compilation(sys.stderr, *kernel_parts(args.policy, (decoder.estimator,), decoder.particles.enabled)):
         compile_first(args.policy, codebook, decoder)
     if not quiet:
         print(

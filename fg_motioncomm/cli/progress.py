@@ -125,7 +125,7 @@ def announce_compilation(stream: TextIO, *parts: str) -> bool:
     """Print the one-off compilation notice when the kernels of ``parts`` are not compiled yet.
 
     ``parts`` are keys of :data:`fg_motioncomm.running.warmup.KERNEL_MODULES` (``"ekf"``,
-    ``"isam2"``, ``"planner"``); returns whether the notice was printed.
+    ``"isam2"``, ``"particles"``, ``"planner"``); returns whether the notice was printed.
     """
     from fg_motioncomm.running.warmup import COMPILE_NOTICE, kernels_to_compile
 

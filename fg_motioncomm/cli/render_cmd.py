@@ -40,7 +40,7 @@ def run(args: argparse.Namespace) -> int:
     out, plot = check_render_outputs(log, args.out, args.plot, args.fps)  # before the replay
     check_output_path(out, "out")
     check_output_path(plot, "plot")
-    announce_compilation(sys.stderr, spec.estimator)
+    announce_compilation(sys.stderr, spec.estimator, *(("particles",) if spec.particles.enabled else ()))
     result = replay(log, decoder=spec)
     anim, plot = render_episode(log, result.beliefs, out, plot=plot, seed=args.seed, fps=args.fps)
     print(f"wrote {anim} ({log.K + 1} frames, steps 0..{log.K}) and {plot}")

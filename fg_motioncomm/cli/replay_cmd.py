@@ -63,7 +63,7 @@ def run(args: argparse.Namespace) -> int:
         source = "the log's, estimator given"
     if not args.quiet:  # the trace records it too
         print(f"{spec.describe()}: {source}", file=table_stream, flush=True)
-    announce_compilation(sys.stderr, spec.estimator)
+    announce_compilation(sys.stderr, spec.estimator, *(("particles",) if spec.particles.enabled else ()))
     progress = Progress(sys.stderr, "steps", show_after_s=SHOW_AFTER_S)
     writer = None
 

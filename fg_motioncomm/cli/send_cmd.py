@@ -159,7 +159,7 @@ def run_message_live(
     R = executions_from(args)
     S = R * codebook.n
     table = StepTable(codebook.class_names, message[0])
-    if announce_compilation(sys.stderr, *kernel_parts(args.policy, (decoder.estimator,))):
+    if announce_compilation(sys.stderr, *kernel_parts(args.policy, (decoder.estimator,), decoder.particles.enabled)):
         compile_first(args.policy, codebook, decoder)
     names = codebook.class_names
     print(

@@ -35,13 +35,22 @@ from typing import Any
 from fg_motioncomm.errors import InputError
 from fg_motioncomm.estimators import ESTIMATORS
 from fg_motioncomm.estimators.mixture import MixtureSettings
-from fg_motioncomm.estimators.settings import NOISE_SIGMA, ISAM2Settings, MessageSettings, StartSettings
+from fg_motioncomm.estimators.settings import (
+    NOISE_SIGMA,
+    ISAM2Settings,
+    MessageSettings,
+    ParticleSettings,
+    StartSettings,
+)
 from fg_motioncomm.formats.episode import DECODER_FORMAT, EpisodeLog
 from fg_motioncomm.formats.jsonio import json_differences, read_spec_file, resolve_named, write_json_atomic
 from fg_motioncomm.scenario import INIT_SIGMA, INNOVATION_DOF
 
 #: The decision threshold of the default decoder and of the paper (Sec. VI-A).
 DEFAULT_THRESHOLD = 0.95
+#: The default decoder's class weights: online SMC samplers (``docs/estimators.md``, "The
+#: decoder of record"); a false-alarm share keeps one bad detection from removing a class.
+DEFAULT_PARTICLE_SETTINGS = ParticleSettings(count=4000, clutter_share=0.01)
 
 
 @dataclass(frozen=True)
@@ -70,6 +79,9 @@ class DecoderSpec:
         those of the start.
     message : MessageSettings
         What a message's receiver carries from one symbol to the next.
+    particles : ParticleSettings
+        Class weights from one online SMC sampler per class (``count`` > 0), or from the
+        hypotheses' own marginal likelihoods (``count`` 0).
     threshold : float
         The decision threshold, in (0, 1): a class is decided while its probability exceeds it.
     """
@@ -82,6 +94,7 @@ class DecoderSpec:
     isam2: ISAM2Settings = field(default_factory=ISAM2Settings)
     mixture: MixtureSettings | None = None
     message: MessageSettings = field(default_factory=MessageSettings)
+    particles: ParticleSettings = field(default_factory=lambda: DEFAULT_PARTICLE_SETTINGS)
     threshold: float = DEFAULT_THRESHOLD
 
     def __post_init__(self) -> None:
@@ -97,7 +110,8 @@ class DecoderSpec:
             object.__setattr__(self, "innovation_dof", float(dof))
         if not isinstance(self.outlier_gate, bool):
             raise InputError(f"outlier_gate: expected true or false, got {self.outlier_gate!r}")
-        for key, kind in (("start", StartSettings), ("isam2", ISAM2Settings), ("message", MessageSettings)):
+        for key, kind in (("start", StartSettings), ("isam2", ISAM2Settings), ("message", MessageSettings),
+                          ("particles", ParticleSettings)):  # fmt: skip
             if not isinstance(getattr(self, key), kind):
                 raise InputError(f"{key}: expected {kind.__name__}, got {getattr(self, key)!r}")
         if self.mixture is not None and not isinstance(self.mixture, MixtureSettings):
@@ -128,6 +142,7 @@ class DecoderSpec:
             "isam2": dataclasses.asdict(self.isam2),
             "mixture": None if self.mixture is None else dataclasses.asdict(self.mixture),
             "message": dataclasses.asdict(self.message),
+            "particles": dataclasses.asdict(self.particles),
             "threshold": self.threshold,
         }
 
@@ -158,8 +173,9 @@ PRESETS: dict[str, DecoderSpec] = {
         innovation_dof=None,
         outlier_gate=False,
         start=StartSettings(sigma_px=INIT_SIGMA, modes=1, split=0),
+        particles=ParticleSettings(),
     ),
-    "ekf-twin": DecoderSpec(name="ekf-twin", isam2=ISAM2Settings.ekf_twin()),
+    "ekf-twin": DecoderSpec(name="ekf-twin", isam2=ISAM2Settings.ekf_twin(), particles=ParticleSettings()),
 }
 #: The default decoder of every command and of the Python API.
 DEFAULT_DECODER = PRESETS["default"]
@@ -189,7 +205,11 @@ def _section(d: object, key: str, kind: type, base: object) -> object:
 
 
 def decoder_from_dict(d: object, where: str = "decoder") -> DecoderSpec:
-    """A spec from its ``fgmc-decoder/1`` object; keys left out take the ``default`` preset's values.
+    """A spec from its ``fgmc-decoder/1`` object; keys left out take the values of the preset it names.
+
+    A ``name`` that is a preset (``paper``, ``ekf-twin``) fills the keys left out from that
+    preset, any other name (or none) from ``default``: so CONVENTIONS' ``paper`` object, written
+    before the ``particles`` key existed, is still exactly the paper's receiver.
 
     Parameters
     ----------
@@ -213,7 +233,10 @@ def decoder_from_dict(d: object, where: str = "decoder") -> DecoderSpec:
     unknown = sorted(set(d) - known)
     if unknown:
         raise InputError(f"{where}: {unknown[0]}: unknown key (known: {', '.join(sorted(known))})")
-    base = DEFAULT_DECODER
+    # Keys left out take the named preset's values (``default`` for any other name): the
+    # CONVENTIONS object of ``paper`` predates the particle weights and must stay the paper's receiver.
+    named = d.get("name")
+    base = PRESETS.get(named, DEFAULT_DECODER) if isinstance(named, str) else DEFAULT_DECODER
     try:
         values: dict[str, Any] = {
             "name": d.get("name", base.name),
@@ -222,7 +245,8 @@ def decoder_from_dict(d: object, where: str = "decoder") -> DecoderSpec:
             "outlier_gate": d.get("outlier_gate", base.outlier_gate),
             "threshold": d.get("threshold", base.threshold),
         }
-        for key, kind in (("start", StartSettings), ("isam2", ISAM2Settings), ("message", MessageSettings)):
+        for key, kind in (("start", StartSettings), ("isam2", ISAM2Settings), ("message", MessageSettings),
+                          ("particles", ParticleSettings)):  # fmt: skip
             values[key] = _section(d[key], key, kind, getattr(base, key)) if key in d else getattr(base, key)
         if "mixture" in d:
             values["mixture"] = _section(d["mixture"], "mixture", MixtureSettings, MixtureSettings())

@@ -35,7 +35,10 @@ def make_estimator(
     Parameters
     ----------
     spec : DecoderSpec
-        ``estimator``, ``innovation_dof``, ``outlier_gate`` and (for ``isam2``) ``isam2`` apply.
+        ``estimator``, ``innovation_dof``, ``outlier_gate``, (for ``isam2``) ``isam2`` and
+        ``particles`` apply: with ``particles.count > 0`` the hypotheses' estimator is wrapped in
+        :class:`~fg_motioncomm.estimators.particle.ParticleWeighted` (its random stream from
+        :func:`~fg_motioncomm.estimators.particle.sampler_rng`, so that a replay draws alike).
     codebook : Codebook
     camera : Camera
     Q, R : ndarray, shapes (9, 9) and (2, 2)
@@ -48,16 +51,26 @@ def make_estimator(
     Estimator
     """
     waypoints = np.asarray(codebook.waypoints)
+    inner: Estimator
     if spec.estimator == "ekf":
         ekf = MultiHypothesisEKF(
             waypoints, camera=camera, Q=Q, R=R, outlier_gate=spec.outlier_gate, innovation_dof=spec.innovation_dof
         )
-        return EKFEstimator(ekf, prior)
-    from fg_motioncomm.estimators.isam2 import ISAM2Estimator
+        inner = EKFEstimator(ekf, prior)
+    else:
+        from fg_motioncomm.estimators.isam2 import ISAM2Estimator
 
-    return ISAM2Estimator(
-        waypoints, prior, camera=camera, Q=Q, R=R, settings=spec.isam2, outlier_gate=spec.outlier_gate,
-        innovation_dof=spec.innovation_dof,
+        inner = ISAM2Estimator(
+            waypoints, prior, camera=camera, Q=Q, R=R, settings=spec.isam2, outlier_gate=spec.outlier_gate,
+            innovation_dof=spec.innovation_dof,
+        )  # fmt: skip
+    if not spec.particles.enabled:
+        return inner
+    from fg_motioncomm.estimators.particle import ParticleWeighted, sampler_rng
+
+    return ParticleWeighted(
+        inner, prior, waypoints, camera, Q, R, spec.particles, sampler_rng(spec.particles, prior),
+        class_names=tuple(codebook.class_names),
     )  # fmt: skip
 
 

@@ -205,3 +205,65 @@ class MessageSettings:
             raise InputError(f"message.max_modes: expected a whole number >= 1, got {m!r}")
         if not isinstance(self.lookback, bool | np.bool_):
             raise InputError(f"message.lookback: expected true or false, got {self.lookback!r}")
+
+
+@dataclass(frozen=True)
+class ParticleSettings:
+    """The class weights from one online SMC sampler per class (``estimators.particle``).
+
+    The smoothers (or the EKF) keep the pose hypotheses; the class posterior they carry is
+    replaced at every step by the samplers' ``P(m | z_1:k)`` (eq. 22's start weights times each
+    class's evidence estimate), the same target as the particle reference.
+
+    Parameters
+    ----------
+    count : int
+        Particles per class, 0 (the weights are the hypotheses' own marginal likelihoods,
+        eq. 15) or >= 100.
+    window : int
+        Newest states each Metropolis-Hastings move updates jointly, >= 1.
+    moves : int
+        Moves after each resampling, >= 0.
+    iterations : int
+        Linearisation points of the proposal, >= 1 (the iterated EKF's).
+    clutter_share : float
+        Share of a detection's likelihood that is a false alarm uniform over the image, in
+        [0, 0.5]: ``(1 - e) N(z; h(s), R) + e / (W H)``. 0 is eq. 10 exactly.
+    seed : int
+        With the start's numbers, the seed of the samplers' random stream (a replay of a log
+        draws the same particles), >= 0.
+    """
+
+    count: int = 0
+    window: int = 2
+    moves: int = 1
+    iterations: int = 3
+    clutter_share: float = 0.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        """Refuse impossible settings (one line naming the field)."""
+
+        def whole(key: str, low: int) -> None:
+            v = getattr(self, key)
+            if not (isinstance(v, int | np.integer) and not isinstance(v, bool) and v >= low):
+                raise InputError(f"particles.{key}: expected a whole number >= {low}, got {v!r}")
+            object.__setattr__(self, key, int(v))
+
+        c = self.count
+        if not (isinstance(c, int | np.integer) and not isinstance(c, bool) and (c == 0 or c >= 100)):
+            raise InputError(f"particles.count: expected 0 (off) or a whole number >= 100, got {c!r}")
+        object.__setattr__(self, "count", int(c))
+        whole("window", 1)
+        whole("moves", 0)
+        whole("iterations", 1)
+        whole("seed", 0)
+        e = self.clutter_share
+        if not (_is_number(e) and 0.0 <= float(e) <= 0.5):
+            raise InputError(f"particles.clutter_share: expected a number in [0, 0.5], got {e!r}")
+        object.__setattr__(self, "clutter_share", float(e))
+
+    @property
+    def enabled(self) -> bool:
+        """Whether the samplers weigh the classes."""
+        return self.count > 0

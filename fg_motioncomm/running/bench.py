@@ -157,6 +157,32 @@ def isam2_step_benchmark(repeats: int, seed: int, steps: int = 1000) -> dict[str
     return {"isam2": float(np.median(early)) * 1e3, "isam2_late": float(np.median(late)) * 1e3}
 
 
+def decoder_step_benchmark(repeats: int, seed: int, steps: int = 30) -> dict[str, float]:
+    """Per-step time (ms) of the default decoder (iSAM2 hypotheses, particle class weights), M = 3.
+
+    Replays of one recorded ``steps``-step model-world episode of the paper codebook with the
+    ``default`` preset, as the receiver runs it. Returns ``{"median", "worst"}``: the median
+    over ``repeats`` replays of each replay's median step time and of its slowest step.
+    """
+    from fg_motioncomm.estimators.decoder import DEFAULT_DECODER
+    from fg_motioncomm.estimators.factory import make_estimator, start_belief
+
+    cb = paper_codebook()
+    log = simulate_episode(cb, cb.class_names[2], steps, np.random.default_rng(seed + 1))
+    prior = start_belief(log, DEFAULT_DECODER.start)
+    medians, worst = [], []
+    for _ in range(repeats):
+        est = make_estimator(DEFAULT_DECODER, cb, log.camera, log.Q, log.R, prior)
+        times = np.empty(steps)
+        for i, (u, z) in enumerate(zip(log.controls, log.observations, strict=True)):
+            t0 = time.perf_counter()
+            est.step(u, z)
+            times[i] = time.perf_counter() - t0
+        medians.append(np.median(times))
+        worst.append(np.max(times))
+    return {"median": float(np.median(medians)) * 1e3, "worst": float(np.median(worst)) * 1e3}
+
+
 def run_benchmarks(repeats: int = 7, seed: int = 0, breakdown: bool = False) -> dict:
     """Measure the figures of ``fgmc-bench/1``.
 
@@ -174,7 +200,7 @@ def run_benchmarks(repeats: int = 7, seed: int = 0, breakdown: bool = False) -> 
     dict
         ``{"format": "fgmc-bench/1", "cpu", "cores", "belief_update_us",
         "plan_time_s": {"mcts", "greedy", "random"},
-        "estimator_step_ms": {"ekf", "isam2", "isam2_late"}}``. The iSAM2 figures take the median
+        "estimator_step_ms": {"ekf", "isam2", "isam2_late"}, "decoder_step_ms": {"median", "worst"}}``. The iSAM2 figures take the median
         over ``min(repeats, 3)`` replays of a 1000-step episode (about 3 s each).
     """
     cb = paper_codebook()
@@ -199,6 +225,7 @@ def run_benchmarks(repeats: int = 7, seed: int = 0, breakdown: bool = False) -> 
         "belief_update_us": update_s * 1e6,
         "plan_time_s": plan_s,
         "estimator_step_ms": {"ekf": episode_s * 1e3, **isam2_step_benchmark(max(1, min(repeats, 3)), seed)},
+        "decoder_step_ms": decoder_step_benchmark(max(1, min(repeats, 3)), seed),
     }
     if breakdown:
         result["mcts_breakdown"] = parts

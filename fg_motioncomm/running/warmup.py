@@ -1,6 +1,6 @@
 """Will this run compile the numba kernels first? (``fgmc`` announces the one-off pause.)
 
-The compiled kernels (:mod:`fg_motioncomm.estimators._ekf_kernels`, ``_smoother_kernels``,
+The compiled kernels (:mod:`fg_motioncomm.estimators._ekf_kernels`, ``_smoother_kernels``, ``_smc_kernels``,
 :mod:`fg_motioncomm.planners._kernels`) are cached on disk by numba; the first run after an
 install, or after a kernel's source changed, compiles them, which takes seconds.
 :func:`kernels_to_compile` looks at numba's cache index of every cached kernel a run needs
@@ -15,6 +15,7 @@ import importlib
 KERNEL_MODULES: dict[str, tuple[str, ...]] = {
     "ekf": ("fg_motioncomm.estimators._ekf_kernels",),
     "isam2": ("fg_motioncomm.estimators._ekf_kernels", "fg_motioncomm.estimators._smoother_kernels"),
+    "particles": ("fg_motioncomm.estimators._ekf_kernels", "fg_motioncomm.estimators._smc_kernels"),
     "planner": ("fg_motioncomm.estimators._ekf_kernels", "fg_motioncomm.planners._kernels"),
 }
 #: What a command prints before compiling (measured on the 2-core machine: 10-20 s for all kernels).
