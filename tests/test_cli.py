@@ -254,9 +254,12 @@ def _exit_code(argv: list[str]) -> int:
 
 
 def test_the_ekf_twin_preset_is_its_settings_spelt_out(episode: Path, tmp_path: Path) -> None:
-    """``--decoder ekf-twin`` replays exactly as a file with the twin's chart, relinearisation and lag."""
-    spelt = _decoder_file(tmp_path, "twin", {"isam2": {"chart": "paper", "relinearize": False, "lag": 5}})
-    other = _decoder_file(tmp_path, "twin3", {"isam2": {"chart": "paper", "relinearize": False, "lag": 3}})
+    """``--decoder ekf-twin`` replays exactly as a file with the twin's chart, relinearisation, lag and own weights."""
+    own = {"count": 0}
+    spelt = _decoder_file(tmp_path, "twin", {"isam2": {"chart": "paper", "relinearize": False, "lag": 5},
+                                             "particles": own})  # fmt: skip
+    other = _decoder_file(tmp_path, "twin3", {"isam2": {"chart": "paper", "relinearize": False, "lag": 3},
+                                              "particles": own})  # fmt: skip
     traces = []
     for i, decoder in enumerate(("ekf-twin", spelt, other)):
         trace = tmp_path / f"{i}.json"

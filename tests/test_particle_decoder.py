@@ -26,7 +26,7 @@ def _sampler(log, prior, m: int, seed: int, **kw) -> ClassSampler:
 
 
 def test_dropping_old_columns_changes_no_bit() -> None:
-    """A sampler that keeps only the window's columns (a long message) draws and weighs exactly as one that keeps all."""
+    """A sampler that keeps only its window's columns (a long message) draws and weighs as one that keeps all."""
     cb = paper_codebook()
     log = simulate_episode(cb, "narrow", 25, np.random.default_rng(4))
     from fg_motioncomm.estimators.factory import start_belief
@@ -65,7 +65,7 @@ def test_online_evidence_equals_the_linear_gaussian_limit() -> None:
 
 
 def test_a_held_step_uses_the_hold_noise() -> None:
-    """``advance(..., Q=...)`` replaces the process noise: a step held with a tiny receiver noise barely spreads the pose."""
+    """``advance(..., Q=...)`` replaces the process noise: a step held with a tiny receiver noise keeps the pose."""
     cb = paper_codebook()
     log = simulate_episode(cb, "wide", 2, np.random.default_rng(1))
     from fg_motioncomm.estimators.factory import start_belief
@@ -83,7 +83,7 @@ def test_a_held_step_uses_the_hold_noise() -> None:
 
 
 def test_the_false_alarm_share_bounds_a_detection_s_likelihood() -> None:
-    """With ``clutter_share = e`` a detection far from every prediction costs ``log(e / (W H))``, not the Gaussian's tail."""
+    """With ``clutter_share = e`` a far detection costs ``log(e / (W H))``, not the Gaussian's tail."""
     cb = paper_codebook()
     log = simulate_episode(cb, "wide", 1, np.random.default_rng(2))
     s = np.asarray(log.truth_states[1:2])
@@ -91,7 +91,8 @@ def test_the_false_alarm_share_bounds_a_detection_s_likelihood() -> None:
 
     pixel = GaussianDensity(np.asarray(log.R))
     cam = log.camera
-    far = np.array([1.0, 1.0]) if log.observations[0] is None or log.observations[0][0] > 320 else np.array([630.0, 470.0])
+    z0 = log.observations[0]
+    far = np.array([1.0, 1.0]) if z0 is None or z0[0] > 320 else np.array([630.0, 470.0])
     plain = pixel_log_likelihood_mixed(s, far, cam, pixel, 0.0)[0]
     mixed = pixel_log_likelihood_mixed(s, far, cam, pixel, 0.01)[0]
     floor = math.log(0.01 / (cam.width * cam.height))
@@ -106,8 +107,8 @@ def test_replay_reproduces_the_particle_weights_bit_for_bit() -> None:
     spec = PRESETS["default"].replace(particles=ParticleSettings(count=300, clutter_share=0.01))
     a = [b.log_weights for b in replay(log, decoder=spec).beliefs]
     b = [b.log_weights for b in replay(log, decoder=spec).beliefs]
-    other = [b.log_weights for b in replay(log, decoder=spec.replace(particles=ParticleSettings(count=300, seed=1,
-                                                                                                  clutter_share=0.01))).beliefs]  # fmt: skip
+    reseeded = spec.replace(particles=ParticleSettings(count=300, seed=1, clutter_share=0.01))
+    other = [b.log_weights for b in replay(log, decoder=reseeded).beliefs]
     assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
     assert not all(np.array_equal(x, y) for x, y in zip(a, other, strict=True))
 
@@ -136,7 +137,7 @@ def test_the_paper_s_receiver_has_no_samplers() -> None:
 
 @pytest.mark.parametrize("iterations", [1, 3])
 def test_the_compiled_proposal_is_the_numpy_one(iterations: int) -> None:
-    """``linearised_proposal`` (numba) equals ``linearised_proposal_numpy`` to 1e-9, particles behind the camera included."""
+    """The compiled ``linearised_proposal`` is the numpy one to 1e-9, particles behind the camera included."""
     from fg_motioncomm.estimators.smc import linearised_proposal, linearised_proposal_numpy
     from fg_motioncomm.scenario import paper_R
 

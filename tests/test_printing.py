@@ -112,3 +112,36 @@ def test_the_top_level_help_names_what_codebook_does(capsys: pytest.CaptureFixtu
         main(["--help"])
     line = next(line for line in capsys.readouterr().out.splitlines() if line.strip().startswith("codebook"))
     assert all(word in line for word in ("check", "show", "analyze", "design"))
+
+
+def test_a_long_unicode_codebook_name_draws_without_warning_or_clipping(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``fgmc codebook show`` of a long non-Latin name: no warning, the title and legend inside the figure."""
+    import json
+    import warnings
+
+    import fg_motioncomm.reporting.plots as plots
+
+    d = paper_codebook().to_dict()
+    d["name"] = "Ünïcödé кодовая книга with a very, very long name — for titles that would not fit in one line"
+    d["classes"] = {f"класс-{k}-с-очень-длинным-именем": v for k, v in d["classes"].items()}
+    src = tmp_path / "cb.json"
+    src.write_text(json.dumps(d, ensure_ascii=False), encoding="utf-8")
+    figures = []
+    real_save = plots.save_figure
+    monkeypatch.setattr(plots, "save_figure", lambda fig, path: (figures.append(fig), real_save(fig, path))[1])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert main(["codebook", "show", str(src), "--out", str(tmp_path / "cb.png")]) == 0
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    fig = figures[0]
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    renderer = canvas.get_renderer()
+    box = fig.bbox
+    ax = fig.axes[0]
+    for artist in (ax.title, ax.get_legend()):
+        ext = artist.get_window_extent(renderer)
+        assert box.x0 - 1 <= ext.x0 and ext.x1 <= box.x1 + 1 and ext.y1 <= box.y1 + 1, artist

@@ -415,12 +415,13 @@ class ClassSampler:
         self.wide = MixtureDensity(means, wide_covs, lw)
         self.defensive_share = defensive_share
         self.k0 = prior.k  # the belief's step at the start: the sender's schedule continues from it
-        #: per transition into state j (index j - 1): control, sender displacement, noise density
-        self.u: list[Array] = []
-        self.disp: list[Array] = []
-        self.qs: list[GaussianDensity] = []
-        #: per state j >= 1 (index j - 1): its observation or None
-        self.z: list[Array | None] = []
+        #: per transition out of state j (key j): control, sender displacement, and the noise
+        #: density into state j + 1; per state j + 1 (key j) its observation or None. Only the
+        #: keys the window reads are kept.
+        self.u: dict[int, Array] = {}
+        self.disp: dict[int, Array] = {}
+        self.qs: dict[int, GaussianDensity] = {}
+        self.z: dict[int, Array | None] = {}
         self.base = 0  # state index of column 0
         self._cap = max(2 * (window + 2), 16)
         self.S = np.zeros((n, self._cap, 9))
@@ -634,10 +635,13 @@ class ClassSampler:
         """
         self._make_room()
         k = self.j + 1
-        self.u.append(np.asarray(u, dtype=float))
-        self.disp.append(sender_displacement(self.waypoints, self.k0 + self.j)[self.m])
-        self.qs.append(self.q0 if Q is None else GaussianDensity(np.asarray(Q, dtype=float)))
-        self.z.append(None if z is None else np.asarray(z, dtype=float))
+        self.u[self.j] = np.asarray(u, dtype=float)
+        self.disp[self.j] = sender_displacement(self.waypoints, self.k0 + self.j)[self.m]
+        self.qs[self.j] = self.q0 if Q is None else GaussianDensity(np.asarray(Q, dtype=float))
+        self.z[self.j] = None if z is None else np.asarray(z, dtype=float)
+        old = k - self.window - 2  # the window of step k reads keys k - window .. k - 1
+        for store in (self.u, self.disp, self.qs, self.z):
+            store.pop(old, None)
         self.j = k
         ck, cp = self._c(k), self._c(k - 1)
         lo = max(0, k - self.window + 1)

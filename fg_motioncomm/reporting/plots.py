@@ -104,7 +104,7 @@ def plot_codebook(codebook: Codebook, path: str | os.PathLike[str]) -> Path:
     colors = [f"C{m}" for m in range(codebook.M)]
     for m, name in enumerate(codebook.class_names):
         pts, c = uv[m], colors[m]
-        ax.plot(pts[:, 0], pts[:, 1], "-o", color=c, lw=1.8, ms=5, label=drawable(name))
+        ax.plot(pts[:, 0], pts[:, 1], "-o", color=c, lw=1.8, ms=5, label=wrapped(drawable(name), 24))
         ax.plot(pts[[-1, 0], 0], pts[[-1, 0], 1], "--", color=c, lw=1.0, alpha=0.6)
         for j in range(len(pts) - 1):
             a, b = pts[j], pts[j + 1]
@@ -128,7 +128,7 @@ def plot_codebook(codebook: Codebook, path: str | os.PathLike[str]) -> Path:
     ax.grid(True, alpha=0.3)
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
-    ax.set_title(drawable(f"codebook {codebook.name!r}: {codebook.M} classes, n = {codebook.n}"))
+    ax.set_title(wrapped(drawable(f"codebook {codebook.name!r}: {codebook.M} classes, n = {codebook.n}"), 56))
     ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=9)
     return save_figure(fig, path)
 
@@ -136,6 +136,13 @@ def plot_codebook(codebook: Codebook, path: str | os.PathLike[str]) -> Path:
 #: A probability plot names at most this many classes in its legend (the true class and the most
 #: probable at the end); the others are drawn thin and grey under one legend entry.
 LEGEND_CLASSES = 8
+
+
+def wrapped(text: str, width: int) -> str:
+    """``text`` broken into lines of at most ``width`` characters (a long name would be clipped)."""
+    import textwrap
+
+    return "\n".join(textwrap.wrap(text, width, break_long_words=True)) or text
 
 
 def drawable(text: str) -> str:

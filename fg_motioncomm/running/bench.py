@@ -200,7 +200,8 @@ def run_benchmarks(repeats: int = 7, seed: int = 0, breakdown: bool = False) -> 
     dict
         ``{"format": "fgmc-bench/1", "cpu", "cores", "belief_update_us",
         "plan_time_s": {"mcts", "greedy", "random"},
-        "estimator_step_ms": {"ekf", "isam2", "isam2_late"}, "decoder_step_ms": {"median", "worst"}}``. The iSAM2 figures take the median
+        "estimator_step_ms": {"ekf", "isam2", "isam2_late"},
+        "decoder_step_ms": {"median", "worst"}}``. The iSAM2 figures take the median
         over ``min(repeats, 3)`` replays of a 1000-step episode (about 3 s each).
     """
     cb = paper_codebook()
