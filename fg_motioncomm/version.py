@@ -1,3 +1,3 @@
 """The package's version: what ``fgmc --version`` prints and an experiment folder records."""
 
-__version__ = "0.2.0"
+__version__ = "0.3.0"

@@ -145,3 +145,15 @@ def test_a_long_unicode_codebook_name_draws_without_warning_or_clipping(
     for artist in (ax.title, ax.get_legend()):
         ext = artist.get_window_extent(renderer)
         assert box.x0 - 1 <= ext.x0 and ext.x1 <= box.x1 + 1 and ext.y1 <= box.y1 + 1, artist
+
+
+def test_send_quiet_shows_its_progress(capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
+    """``fgmc send --quiet`` hides the step table but not how far the run is (issue 33, item 10)."""
+    import fg_motioncomm.cli.progress as progress
+
+    monkeypatch.setattr(progress, "SHOW_AFTER_S", 0.0)
+    assert main(["send", "H", "--quiet", "--decoder", "paper", "--policy", "random", "--seed", "1"]) == 0
+    captured = capsys.readouterr()
+    bars = [line for line in captured.err.splitlines() if re.match(r"\[[#-]+\] \d+/\d+ steps", line)]
+    assert bars and bars[-1].split()[1].split("/")[0] == bars[-1].split()[1].split("/")[1]  # it reaches the end
+    assert "policy" in captured.out and "decoded text" in captured.out

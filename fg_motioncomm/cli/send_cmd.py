@@ -152,7 +152,7 @@ def run_message_live(
 ) -> MessageResult:
     """Run the message episode of ``args`` with ``decoder``; prints the step table (unless ``--quiet``), each symbol."""
     from fg_motioncomm.cli.live import compile_first, kernel_parts, params_from
-    from fg_motioncomm.cli.progress import announce_compilation
+    from fg_motioncomm.cli.progress import SHOW_AFTER_S, Progress, announce_compilation
     from fg_motioncomm.reporting.tables import StepTable
     from fg_motioncomm.running.message import message_episode
 
@@ -172,26 +172,38 @@ def run_message_live(
         head = table.header()
         print(head, file=out)
         print("-" * len(head), file=out, flush=True)
+    # --quiet hides the step table; a long run (the physics world) still shows how far it is
+    progress = Progress(sys.stderr, "steps", show_after_s=SHOW_AFTER_S) if args.quiet else None
+    if progress is not None:
+        progress.start(len(message) * S)
 
     def on_init(b) -> None:
         if not args.quiet:
             print(table.row(0, None, None, b, None), file=out, flush=True)
 
     def on_step(rec) -> None:
-        if not args.quiet:
+        if progress is not None:
+            progress.update(rec.k)
+        else:
             print(table.row(rec.k, rec.u, rec.z, rec.belief, rec.plan.search_time_s), file=out, flush=True)
 
     def on_symbol(sym) -> None:
+        if progress is not None and progress.tty and progress._drawn:
+            progress.close()  # the symbol's line below the bar, not over it
         print(symbol_line(codebook, sym, message[sym.index]), file=out, flush=True)
         if sym.index + 1 < len(message):
             table.true_index = message[sym.index + 1]
 
-    return message_episode(
-        codebook, message, world=args.world, policy=args.policy, decoder=decoder,
-        executions_per_symbol=R, seed=args.seed, camera=camera, on_init=on_init,
-        params=params_from(args, hold=hold_action_from(args)),  # hold with hold_action is refused
-        on_step=on_step, on_symbol=on_symbol, hold=hold_from(args), hold_action=hold_action_from(args),
-    )  # fmt: skip
+    try:
+        return message_episode(
+            codebook, message, world=args.world, policy=args.policy, decoder=decoder,
+            executions_per_symbol=R, seed=args.seed, camera=camera, on_init=on_init,
+            params=params_from(args, hold=hold_action_from(args)),  # hold with hold_action is refused
+            on_step=on_step, on_symbol=on_symbol, hold=hold_from(args), hold_action=hold_action_from(args),
+        )  # fmt: skip
+    finally:
+        if progress is not None:
+            progress.close()
 
 
 def receiver_mode(args: argparse.Namespace) -> str:

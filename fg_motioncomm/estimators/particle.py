@@ -21,7 +21,6 @@ never ruled out by a numerical accident alone.
 from __future__ import annotations
 
 import math
-import zlib
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -31,20 +30,20 @@ from fg_motioncomm.errors import EstimatorError
 from fg_motioncomm.estimators.base import Estimator
 from fg_motioncomm.estimators.ekf import step_noise
 from fg_motioncomm.estimators.settings import ParticleSettings
-from fg_motioncomm.estimators.smc import ClassSampler
+from fg_motioncomm.estimators.smc import ClassSampler, one_blas_thread
 from fg_motioncomm.geometry import Array
 from fg_motioncomm.models.camera import Camera
 
 
 def sampler_rng(settings: ParticleSettings, prior: GaussianMixtureBelief) -> np.random.Generator:
-    """The samplers' random stream: seeded by ``settings.seed`` and the start's numbers.
+    """The samplers' random stream: seeded by ``settings.seed`` and the start's step.
 
-    A replay of a log starts from the same prior and so draws the same particles; two episodes
-    with different stationary views draw independent ones.
+    Every episode draws the same standard normals (common random numbers), so a replay draws the
+    run's particles and two logs that differ in their last bits (a recording imported back, a
+    start computed on another machine) decode alike instead of with independent Monte Carlo
+    errors.
     """
-    digest = zlib.crc32(np.ascontiguousarray(prior.mean, dtype=float).tobytes())
-    digest = zlib.crc32(np.ascontiguousarray(prior.cov, dtype=float).tobytes(), digest)
-    return np.random.default_rng([settings.seed, digest, prior.k])
+    return np.random.default_rng([settings.seed, prior.k])
 
 
 class ParticleWeighted:
@@ -64,7 +63,7 @@ class ParticleWeighted:
     settings : ParticleSettings
         ``count`` > 0 particles per class and the sampler's settings.
     rng : numpy.random.Generator
-        Every draw of the samplers (:func:`sampler_rng` makes the one that replays).
+        Every draw of the samplers (:func:`sampler_rng` makes the one a replay draws again).
     class_names : sequence of str, optional
         For errors.
     """
@@ -121,14 +120,15 @@ class ParticleWeighted:
         with np.errstate(invalid="ignore"):  # a class the hypotheses ruled out: -inf - -inf
             gained = b.class_log_weights - inner_before  # the hypotheses' log-posterior change of this step
         inc = np.full(len(self.samplers), np.nan)
-        for m, sampler in enumerate(self.samplers):
-            if sampler is None or self.failed[m]:
-                continue
-            try:
-                inc[m] = sampler.advance(uu, zz, Q).log_increment
-                self._log_ev[m] = sampler.log_evidence
-            except EstimatorError:
-                self.failed[m] = True
+        with one_blas_thread():
+            for m, sampler in enumerate(self.samplers):
+                if sampler is None or self.failed[m]:
+                    continue
+                try:
+                    inc[m] = sampler.advance(uu, zz, Q).log_increment
+                    self._log_ev[m] = sampler.log_evidence
+                except EstimatorError:
+                    self.failed[m] = True
         for m in np.flatnonzero(self.failed):
             # the hypotheses' evidence ratio to the most probable class a sampler still follows
             live = np.flatnonzero(np.isfinite(inc))

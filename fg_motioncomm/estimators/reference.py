@@ -77,6 +77,7 @@ from fg_motioncomm.estimators.smc import (
     check_float,
     check_int,
     linearised_proposal,
+    one_blas_thread,
     pcn_proposal,
     systematic_resample,
 )
@@ -221,7 +222,10 @@ def reference_posterior(
         if not np.isfinite(class_lw[m]):
             # no pose fits the class (the initialisation gave it no component, or weight 0): no sampler
             log_ev[:, m], ess[:, m], acceptance[:, m] = -np.inf, 0.0, 0.0
-        else:
+            if progress is not None:
+                progress(m, M)
+            continue
+        with one_blas_thread():
             sampler = ClassSampler(
                 prior, m, waypoints, log.camera, log.Q, log.R, particles=n, window=window, moves=moves,
                 ess_target=ess_target, defensive_share=defensive_share, defensive_scale=defensive_scale,

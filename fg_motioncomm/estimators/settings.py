@@ -230,8 +230,8 @@ class ParticleSettings:
         Share of a detection's likelihood that is a false alarm uniform over the image, in
         [0, 0.5]: ``(1 - e) N(z; h(s), R) + e / (W H)``. 0 is eq. 10 exactly.
     seed : int
-        With the start's numbers, the seed of the samplers' random stream (a replay of a log
-        draws the same particles), >= 0.
+        The seed of the samplers' random stream, >= 0 (a replay of a log draws the same
+        particles; every episode draws the same normals).
     """
 
     count: int = 0

@@ -20,6 +20,7 @@ remove a class. ``e = 0`` is eq. 10 exactly (the reference's target).
 from __future__ import annotations
 
 import math
+from contextlib import AbstractContextManager
 from dataclasses import dataclass
 
 import numpy as np
@@ -58,6 +59,23 @@ _BETA_LIMITS = (1e-3, 1.0)
 #: Most tempering stages of one step (a guard: the adaptive rule needs far fewer).
 MAX_STAGES = 2000
 LOG_2PI = math.log(2.0 * math.pi)
+
+
+_BLAS_CONTROLLER = None
+
+
+def one_blas_thread() -> AbstractContextManager:
+    """A context in which BLAS runs on one thread (``threadpoolctl``).
+
+    The sampler's products are small ((N, 18) by (18, 18)); OpenBLAS's threads cost more than they
+    save there, many times more on a busy machine, and numpy offers no way to say so per call.
+    """
+    global _BLAS_CONTROLLER
+    from threadpoolctl import ThreadpoolController
+
+    if _BLAS_CONTROLLER is None:
+        _BLAS_CONTROLLER = ThreadpoolController()
+    return _BLAS_CONTROLLER.limit(limits=1, user_api="blas")
 
 
 def check_int(name: str, value: object, low: int) -> int:
