@@ -157,3 +157,25 @@ def test_send_quiet_shows_its_progress(capsys: pytest.CaptureFixture[str], monke
     bars = [line for line in captured.err.splitlines() if re.match(r"\[[#-]+\] \d+/\d+ steps", line)]
     assert bars and bars[-1].split()[1].split("/")[0] == bars[-1].split()[1].split("/")[1]  # it reaches the end
     assert "policy" in captured.out and "decoded text" in captured.out
+
+
+def test_tables_md_explains_every_column_and_compare_names_its_units(tmp_path: Path) -> None:
+    """Every column of the headline table is explained above it; ``fgmc compare``'s summary has no raw key names."""
+    import json
+
+    from fg_motioncomm.reporting.tables import comparison_table, headline_rows
+    from fg_motioncomm.running.compare import compare_log
+    from fg_motioncomm.running.simulate import simulate_episode
+
+    out_dir = tmp_path / "run"
+    argv = ["experiment", "--episodes", "2", "--steps", "2", "--policies", "random", "--decoder", "paper",
+            "--workers", "1", "--out", str(out_dir)]  # fmt: skip
+    assert main(argv) == 0
+    summary = json.loads((out_dir / "summary.json").read_text())
+    legend = (out_dir / "tables.md").read_text().split("|")[0].lower()
+    for column in headline_rows(summary)[0][4:]:
+        name = column.split(" (")[0].split(" / ")[0].lower().removeprefix("final ")  # "final": the last step
+        assert name in legend, column
+    log = simulate_episode(paper_codebook(), "wide", 4, np.random.default_rng(0))
+    text = comparison_table([compare_log(log, ("ekf", "isam2"))])
+    assert "final_" not in text and "final attitude error (deg)" in text and "final P(true class)" in text

@@ -168,7 +168,7 @@ def headline_rows(summary: dict[str, Any]) -> list[list[str]]:
     rows = [[
         "policy", "estimator", "world", "episodes", "final class error", "final entropy (nats)",
         "final log loss (nats)", "ECE", "decoding accuracy", "steps to decision", "wrong decisions",
-        "plan time / action", "steps w/o obs.",
+        "plan time / action", "share of steps w/o obs.",
     ]]  # fmt: skip
     for arm in summary["arms"]:
         last = arm["steps"][-1]
@@ -248,7 +248,10 @@ def tables_markdown(summary: dict[str, Any]) -> str:
         "(nats; a uniform belief scores ln M, 1.10 for 3 classes). ECE: expected calibration error of "
         "P(MAP) over all steps, in the 10 bins of the reliability diagram. A decision is the first step "
         "with P(MAP) > 0.95; wrong decisions: the share (count) of those whose MAP class was not the "
-        "true class.",
+        "true class. Class error: 1 - P(true class). Entropy: of the class posterior (eq. 26). Decoding "
+        "accuracy: share of episodes whose MAP class at the last step is the true class. Steps to "
+        "decision: median over the deciding episodes (how many decide). Plan time: median per planned "
+        "action. Share of steps w/o obs.: steps whose view had no detection, over all steps and episodes.",
         "",
         format_table(headline_rows(summary), markdown=True),
         "",
@@ -340,13 +343,18 @@ def comparison_table(results: Sequence[LogComparison]) -> str:
             f"  {e}: same MAP class as {ref} on {100 * s['same_map_share'][e]:.1f}% of steps, "
             f"largest weight difference {s['max_weight_diff'][e]:.3f}"
         )
-    for key, unit in (("final_attitude_error_deg", "deg"), ("final_position_error", "/ d0"), ("final_true_prob", "")):
+    labels = (
+        ("final_attitude_error_deg", "final attitude error (deg)"),
+        ("final_position_error", "final position error (/ d0)"),
+        ("final_true_prob", "final P(true class)"),
+    )
+    for key, label in labels:
         if key not in s:
             continue
         vals = ", ".join(f"{e} {s[key][e]['mean']:.3f} +- {s[key][e]['sem']:.3f}" for e in names)
         diff = s["paired_minus_reference"]
         pairs = ", ".join(f"{e} - {ref} = {diff[e][key]['mean']:+.3f} +- {diff[e][key]['sem']:.3f}" for e in names[1:])
-        lines.append(f"  {key} {unit}: {vals}; paired {pairs}")
+        lines.append(f"  {label}: {vals}; paired {pairs}")
     lines.append("  median ms per step: " + ", ".join(f"{e} {s['step_ms_median'][e]:.3f}" for e in names))
     return "\n".join(lines)
 
