@@ -27,7 +27,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "planner": ("planner_cmd", "print a planner preset to copy and edit, or check a planner file"),
     "run": ("run_cmd", "run one closed-loop episode (plan, act, observe, update) and write a fgmc-episode/1 log"),
     "send": ("send_cmd", "send a text as a symbol stream in one closed-loop episode and print what was decoded"),
-    "bench": ("bench_cmd", "benchmark belief updates (median of repeated runs)"),
+    "bench": ("bench_cmd", "time the belief update, the estimators, the decoder and the planners (median of runs)"),
     "render": ("render_cmd", "draw an episode log: camera view per step (GIF/MP4) and a top-down plot (PNG)"),
     "experiment": ("experiment_cmd", "paired evaluation: episodes x policies x estimators x worlds (resumable)"),
     "plot": ("plot_cmd", "redraw the figures of an experiment run from its saved files"),
