@@ -2,6 +2,7 @@
 
     python examples/heldout_report.py RUN_FOLDER [RUN_FOLDER ...] [--reference-logs 30]
         [--particles 10000] [--workers 2] [--arms mcts] [--json out.json] [--figure out.png]
+        [--previous earlier.json]
 
 Each ``RUN_FOLDER`` is an ``fgmc experiment`` folder (its ``results.jsonl``, ``summary.json`` and
 ``logs/``). Per folder and arm it reports the accuracy at the last step, the final log loss, the
@@ -18,7 +19,8 @@ log's own start):
 The reference's stream for a log is ``default_rng(episode)``, so a rerun gives the same numbers.
 ``--figure`` draws, per decoder (the arms' ``decoder`` with particle class weights or without),
 the reliability diagram pooled over every step of every episode of the folders, and per codebook
-the wrong first decisions split into information and approximation.
+the wrong first decisions split into information and approximation. ``--previous`` adds the rows
+of an earlier ``--json`` (its references are not computed again).
 """
 
 from __future__ import annotations
@@ -154,6 +156,8 @@ def figure(rows: list[dict], path: str) -> None:
     left.legend(fontsize=8, frameon=False, loc="upper left")
     left.set_title("reliability, pooled over the codebooks", fontsize=10)
     right.axhline(3.0, color="k", lw=0.8, ls=":")
+    tops = [100 * r["wrong"] / max(r["decided"], 1) for r in rows]
+    right.set_ylim(0.0, 1.45 * max(tops + [3.0]))
     right.set_xticks(range(len(codebooks)), [c.replace("lookalike-", "") for c in codebooks], fontsize=8)
     right.set_ylabel("wrong first P > 0.95 decisions (% of decided)")
     right.set_title("where the wrong decisions come from (solid: information, hatched: approximation)", fontsize=10)
@@ -171,10 +175,12 @@ def main() -> None:
     ap.add_argument("--arms", default=None, help="comma-separated policies to report (default: all)")
     ap.add_argument("--json", default=None)
     ap.add_argument("--figure", default=None)
+    ap.add_argument("--previous", default=None, help="rows of an earlier --json to report with these")
     args = ap.parse_args()
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     arms = None if args.arms is None else set(args.arms.split(","))
-    rows = [row for f in args.folders for row in report(f, args.reference_logs, args.particles, args.workers, arms)]
+    rows = json.loads(Path(args.previous).read_text()) if args.previous else []
+    rows += [row for f in args.folders for row in report(f, args.reference_logs, args.particles, args.workers, arms)]
     print("| codebook | arm | accuracy | final log loss | ECE | wrong first decisions "
           "| reference: wrong / right / undecided | KL(ref \\|\\| decoder), mean ± se (median) "
           "| MAP agreement | wrong on the KL logs: decoder / reference |")  # fmt: skip
