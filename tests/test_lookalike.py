@@ -62,7 +62,7 @@ def test_the_depth_copies_look_like_the_base_from_the_start_but_are_not_it() -> 
 
 def test_bad_arguments_are_refused_in_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     for kwargs, message in (
-        ({"family": "mirror"}, "family: unknown family 'mirror'"),
+        ({"family": "spiral"}, "family: unknown family 'spiral'"),
         ({"family": "affine", "classes": 1}, "classes: expected a whole number from 2 to 8, got 1"),
         ({"family": "affine", "waypoints": 3}, "waypoints: expected a whole number from 4 to 12, got 3"),
     ):
@@ -81,3 +81,25 @@ def test_the_command_writes_the_instance_of_its_seed(tmp_path: Path) -> None:
     assert d["name"] == "lookalike-loop-4" and len(d["classes"]) == 4
     want = lookalike_codebook("loop", 4, classes=4)
     np.testing.assert_array_equal(np.array(list(d["classes"].values())), want.waypoints)
+
+
+def test_the_cli_offers_every_family() -> None:
+    from fg_motioncomm.cli.reference import command_parsers
+
+    look = command_parsers()["codebook lookalike"]
+    family = next(a for a in look._actions if a.dest == "family")
+    assert tuple(family.choices) == FAMILIES
+
+
+def _signed_area(points: np.ndarray) -> float:
+    """Shoelace area of a loop in the (y, z) plane: its sign is the sense it runs round."""
+    y, z = points[:, 1], points[:, 2]
+    return 0.5 * float(np.sum(y * np.roll(z, -1) - np.roll(y, -1) * z))
+
+
+def test_mirror_copies_run_the_other_way_round() -> None:
+    """``mirror``: copy 1 (and every odd copy) runs round the other way, copy 2 the same way as the base."""
+    for seed in SEEDS:
+        W = np.asarray(lookalike_codebook("mirror", seed, classes=3).waypoints)
+        base, odd, even = (_signed_area(W[m]) for m in range(3))
+        assert base * odd < 0 < base * even

@@ -41,12 +41,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--iterations", type=int, default=400, help="waypoint moves the optimisation tries (default: 400)"
     )
     design.add_argument("--out", required=True, help="the fgmc-codebook/1 file to write (required)")
-    look_help = "draw a seeded look-alike codebook (affine, projective, depth or loop copies of a random loop)"
+    look_help = "draw a seeded look-alike codebook (affine, mirror, projective, depth or loop copies of a random loop)"
     look = sub.add_parser(
         "lookalike", help=look_help, description=look_help + ", for evaluations on codebooks no setting was chosen on"
     )
     look.add_argument(
-        "--family", choices=("affine", "projective", "depth", "loop"), default="affine",
+        "--family", choices=("affine", "mirror", "projective", "depth", "loop"), default="affine",
         help="how the classes resemble one another (default: affine)",
     )  # fmt: skip
     look.add_argument("--seed", type=int, default=0, help="the instance: one seed, one codebook (default: 0)")
@@ -121,6 +121,8 @@ def run_design(args: argparse.Namespace) -> int:
 
 def run_lookalike(args: argparse.Namespace) -> int:
     """``fgmc codebook lookalike``: draw an instance of a family, write it."""
+    import numpy as np
+
     from fg_motioncomm.cli.options import check_seed
     from fg_motioncomm.codebooks.lookalike import lookalike_codebook
     from fg_motioncomm.formats.codebook import save_codebook
@@ -133,7 +135,8 @@ def run_lookalike(args: argparse.Namespace) -> int:
         name=f"lookalike-{args.family}-{args.seed}",
     )  # fmt: skip
     save_codebook(cb, args.out)
-    planar = "in the plane x = 0 (the physics world can fly it)" if args.family in ("affine", "projective") else (
+    flat = bool(np.all(np.asarray(cb.waypoints)[..., 0] == 0.0))
+    planar = "in the plane x = 0 (the physics world can fly it)" if flat else (
         "leaving the plane x = 0 (the model world only)"
     )
     print(f"codebook {cb.name}: {cb.M} classes, {cb.n + 1} waypoints each, {planar}; passes fgmc codebook check")

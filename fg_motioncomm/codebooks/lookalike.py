@@ -9,6 +9,11 @@ setting was chosen on:
     ``w0 = (0, 0, 1)``, and copies under random affine maps of the plane that keep ``w0`` (a squeeze
     of 0.65-0.9 along a random direction, a shear of up to 0.3): what the loop looks like from a
     viewpoint off its normal, so an oblique receiver cannot tell them apart.
+``mirror``
+    The loop and copies reflected about its vertical axis (``y -> -y``, so that they run the other
+    way round) under a random affine map as above, alternating with plain affine copies. The
+    reflection alone would be the loop seen from behind, which no receiver can tell apart; with
+    the map it is a loop whose order of turns is the only clue.
 ``projective``
     The loop and copies under random plane homographies that keep ``w0`` (the affine part as above
     and a perspective term of up to 0.25 per metre): the image of the loop under another viewpoint.
@@ -22,7 +27,7 @@ setting was chosen on:
 
 Every instance is checked as ``fgmc codebook check`` checks a file
 (:func:`~fg_motioncomm.codebooks.check.check_codebook`); an instance that fails is redrawn from
-the same stream. The planar families (``affine``, ``projective``) lie in ``x = 0``, which the
+the same stream. The planar families (``affine``, ``mirror``, ``projective``) lie in ``x = 0``, which the
 physics world can fly.
 """
 
@@ -40,7 +45,7 @@ from fg_motioncomm.randomness import require_rng
 from fg_motioncomm.scenario import START_DISTANCE
 
 #: The families :func:`lookalike_codebook` draws from.
-FAMILIES = ("affine", "projective", "depth", "loop")
+FAMILIES = ("affine", "mirror", "projective", "depth", "loop")
 #: The shared first waypoint (m): the top of every loop.
 W0 = np.array([0.0, 0.0, 1.0])
 #: Draws of one instance before the family is given up on (each fails ``check_codebook``).
@@ -91,8 +96,10 @@ def _image_preserving_depth(points: Array, depth: Array) -> Array:
 def _copy(family: str, base: Array, index: int, rng: np.random.Generator) -> Array:
     """Class ``index`` (>= 1) of a family, drawn from ``base``."""
     offsets = base[:, 1:] - W0[1:]
-    if family == "affine" or (family == "depth" and index == 1):
+    if family == "affine" or (family == "depth" and index == 1) or (family == "mirror" and index % 2 == 0):
         return _in_plane(base, offsets @ _affine_matrix(rng).T)
+    if family == "mirror":
+        return _in_plane(base, (offsets * np.array([-1.0, 1.0])) @ _affine_matrix(rng).T)
     if family == "projective":
         g = rng.uniform(-0.25, 0.25, 2)
         mapped = offsets @ _affine_matrix(rng).T
@@ -116,7 +123,7 @@ def lookalike_codebook(
 
     Parameters
     ----------
-    family : {"affine", "projective", "depth", "loop"}
+    family : {"affine", "mirror", "projective", "depth", "loop"}
     rng : numpy.random.Generator or int
         The stream (a seed is ``default_rng(seed)``): one seed, one instance.
     classes : int
