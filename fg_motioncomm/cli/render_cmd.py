@@ -21,6 +21,7 @@ def run(args: argparse.Namespace) -> int:
     """Replay the log, render every step, write the animation and the plot."""
     import sys
 
+    from fg_motioncomm.cli.live import kernel_parts
     from fg_motioncomm.cli.options import check_seed, decoder_from
     from fg_motioncomm.cli.progress import announce_compilation
 
@@ -40,7 +41,7 @@ def run(args: argparse.Namespace) -> int:
     out, plot = check_render_outputs(log, args.out, args.plot, args.fps)  # before the replay
     check_output_path(out, "out")
     check_output_path(plot, "plot")
-    announce_compilation(sys.stderr, spec.estimator, *(("particles",) if spec.particles.enabled else ()))
+    announce_compilation(sys.stderr, *kernel_parts(None, (spec.estimator,), spec.particles.enabled))
     result = replay(log, decoder=spec)
     anim, plot = render_episode(log, result.beliefs, out, plot=plot, seed=args.seed, fps=args.fps)
     print(f"wrote {anim} ({log.K + 1} frames, steps 0..{log.K}) and {plot}")

@@ -31,6 +31,7 @@ def run(args: argparse.Namespace) -> int:
     import dataclasses
 
     from fg_motioncomm.cli.camera_file import calibration_from, note_distortion
+    from fg_motioncomm.cli.live import kernel_parts
     from fg_motioncomm.cli.options import decoder_from
     from fg_motioncomm.cli.progress import SHOW_AFTER_S, Progress, announce_compilation, size_text
     from fg_motioncomm.errors import InputError
@@ -63,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
         source = "the log's, estimator given"
     if not args.quiet:  # the trace records it too
         print(f"{spec.describe()}: {source}", file=table_stream, flush=True)
-    announce_compilation(sys.stderr, spec.estimator, *(("particles",) if spec.particles.enabled else ()))
+    announce_compilation(sys.stderr, *kernel_parts(None, (spec.estimator,), spec.particles.enabled))
     progress = Progress(sys.stderr, "steps", show_after_s=SHOW_AFTER_S)
     writer = None
 

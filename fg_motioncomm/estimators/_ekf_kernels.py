@@ -161,6 +161,19 @@ def symmetrise(A: np.ndarray, n: int) -> None:
 
 
 @kernel
+def camera_maps(Kcam, R_cb, t_cb):
+    """``P = K R_cb^T`` (3, 3) and ``Pt = P t_cb`` (3,): body point to homogeneous pixel (eq. 6)."""
+    P = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            P[i, j] = Kcam[i, 0] * R_cb[j, 0] + Kcam[i, 1] * R_cb[j, 1] + Kcam[i, 2] * R_cb[j, 2]
+    Pt = np.empty(3)
+    for i in range(3):
+        Pt[i] = P[i, 0] * t_cb[0] + P[i, 1] * t_cb[1] + P[i, 2] * t_cb[2]
+    return P, Pt
+
+
+@kernel
 def predict_kernel(mean, cov, u, disp, Q, Kcam, R_cb, t_cb, Rz, mean_bar, cov_bar, z_hat, depth, G, S):
     """Lines 2-6 of Algorithm 1 for every hypothesis, written into the output arrays.
 
@@ -183,13 +196,7 @@ def predict_kernel(mean, cov, u, disp, Q, Kcam, R_cb, t_cb, Rz, mean_bar, cov_ba
     ut = u[3:6]
     Ut = np.empty((3, 3))
     _skew(ut, Ut)
-    P = np.empty((3, 3))  # K R_cb^T: body point -> homogeneous pixel
-    for i in range(3):
-        for j in range(3):
-            P[i, j] = Kcam[i, 0] * R_cb[j, 0] + Kcam[i, 1] * R_cb[j, 1] + Kcam[i, 2] * R_cb[j, 2]
-    Pt = np.empty(3)  # K R_cb^T t_cb
-    for i in range(3):
-        Pt[i] = P[i, 0] * t_cb[0] + P[i, 1] * t_cb[1] + P[i, 2] * t_cb[2]
+    P, Pt = camera_maps(Kcam, R_cb, t_cb)  # body point -> homogeneous pixel
     for m in range(M):
         w = mean[m, 0:3]
         _exp(w, W, Rw)

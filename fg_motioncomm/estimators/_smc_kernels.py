@@ -1,7 +1,7 @@
 """Compiled (numba) kernels of the SMC sampler: the fast path of :mod:`fg_motioncomm.estimators.smc`.
 
-The same equations as ``models.joint.observe`` / ``observe_jacobian`` (eqs. 6-9, 17) and the
-numpy ``smc.linearised_proposal_numpy``, written as one loop over the particles, so that the
+The same equations as ``models.joint.observe_jacobian`` (eqs. 6-9, 17) and the numpy
+``smc.linearised_proposal_numpy``, written as one loop over the particles, so that the
 sampler's per-step cost is arithmetic rather than numpy call overhead on (N, 2, 2) arrays.
 ``tests/test_particle_decoder.py`` holds the kernels to the numpy path to 1e-9.
 """
@@ -13,7 +13,7 @@ import math
 import numpy as np
 
 from fg_motioncomm._jit import kernel
-from fg_motioncomm.estimators._ekf_kernels import _exp, _jr, _skew
+from fg_motioncomm.estimators._ekf_kernels import _exp, _jr, _skew, camera_maps
 
 
 @kernel(inline="always")
@@ -31,35 +31,6 @@ def _project(s, P, Pt, R_cb, t_cb, Rw, pb):
         R_cb[0, 2] * (pb[0] - t_cb[0]) + R_cb[1, 2] * (pb[1] - t_cb[1]) + R_cb[2, 2] * (pb[2] - t_cb[2])
     )
     return q0, q1, q2, depth
-
-
-@kernel
-def camera_maps(Kcam, R_cb, t_cb):
-    """``P = K R_cb^T`` (3, 3) and ``Pt = P t_cb`` (3,): body point to homogeneous pixel."""
-    P = np.empty((3, 3))
-    for i in range(3):
-        for j in range(3):
-            P[i, j] = Kcam[i, 0] * R_cb[j, 0] + Kcam[i, 1] * R_cb[j, 1] + Kcam[i, 2] * R_cb[j, 2]
-    Pt = np.empty(3)
-    for i in range(3):
-        Pt[i] = P[i, 0] * t_cb[0] + P[i, 1] * t_cb[1] + P[i, 2] * t_cb[2]
-    return P, Pt
-
-
-@kernel
-def observe_kernel(S, Kcam, R_cb, t_cb, z_out, depth_out):
-    """``h(s)`` (N, 2) and the camera depth (N,) of every row of ``S`` (N, 9), written into the outputs."""
-    P, Pt = camera_maps(Kcam, R_cb, t_cb)
-    W = np.empty((3, 3))
-    Rw = np.empty((3, 3))
-    pb = np.empty(3)
-    for n in range(S.shape[0]):
-        s = S[n]
-        _exp(s[0:3], W, Rw)
-        q0, q1, q2, depth = _project(s, P, Pt, R_cb, t_cb, Rw, pb)
-        depth_out[n] = depth
-        z_out[n, 0] = q0 / q2
-        z_out[n, 1] = q1 / q2
 
 
 @kernel

@@ -20,12 +20,10 @@ never ruled out by a numerical accident alone.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from numpy.typing import ArrayLike
 
-from fg_motioncomm.belief import GaussianMixtureBelief
+from fg_motioncomm.belief import GaussianMixtureBelief, normalize_log_weights
 from fg_motioncomm.errors import EstimatorError
 from fg_motioncomm.estimators.base import Estimator
 from fg_motioncomm.estimators.ekf import step_noise
@@ -95,7 +93,7 @@ class ParticleWeighted:
             )
         #: per class: the sampler failed (then the hypotheses' evidence stands in for it)
         self.failed = np.zeros(M, dtype=bool)
-        self._log_ev = np.zeros(M)
+        self._log_ev = np.where([s is None for s in self.samplers], -np.inf, 0.0)
         self._belief = prior
 
     @property
@@ -106,9 +104,7 @@ class ParticleWeighted:
     @property
     def class_log_posterior(self) -> Array:
         """``log P(m | z_1:k)`` of the samplers, shape (M,)."""
-        lp = self._prior_lw + self._log_ev
-        top = np.max(lp)
-        return lp - (top + math.log(float(np.sum(np.exp(lp - top)))))
+        return normalize_log_weights(self._prior_lw + self._log_ev)
 
     def step(self, u: ArrayLike, z: ArrayLike | None, receiver_noise: ArrayLike | None = None) -> GaussianMixtureBelief:
         """Step the hypotheses and every class's sampler; the belief with the samplers' class weights."""
@@ -129,17 +125,14 @@ class ParticleWeighted:
                     self._log_ev[m] = sampler.log_evidence
                 except EstimatorError:
                     self.failed[m] = True
+        live = np.flatnonzero(np.isfinite(inc))
         for m in np.flatnonzero(self.failed):
             # the hypotheses' evidence ratio to the most probable class a sampler still follows
-            live = np.flatnonzero(np.isfinite(inc))
             if live.size == 0:
                 self._log_ev[m] += gained[m]
                 continue
             ref = live[np.argmax(self._prior_lw[live] + self._log_ev[live])]
             self._log_ev[m] += gained[m] - gained[ref] + inc[ref]
-        for m, sampler in enumerate(self.samplers):
-            if sampler is None:
-                self._log_ev[m] = -np.inf
         self._belief = self._reweighted(b)
         return self._belief
 
@@ -156,8 +149,7 @@ class ParticleWeighted:
         top = np.max(new)
         if not np.isfinite(top):
             return b  # no class keeps a hypothesis the samplers allow: the hypotheses' weights stand
-        new = new - (top + math.log(float(np.sum(np.exp(new - top)))))
-        return GaussianMixtureBelief.trusted(b.mean, b.cov, new, b.k, b.classes, b.n_classes)
+        return GaussianMixtureBelief.trusted(b.mean, b.cov, normalize_log_weights(new), b.k, b.classes, b.n_classes)
 
     def replace_belief(self, belief: GaussianMixtureBelief, origin: ArrayLike) -> None:
         """Carry on from ``belief`` (the hypotheses change; the samplers are untouched)."""

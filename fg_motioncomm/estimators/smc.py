@@ -27,6 +27,7 @@ import numpy as np
 
 from fg_motioncomm.belief import GaussianMixtureBelief
 from fg_motioncomm.errors import EstimatorError, InputError
+from fg_motioncomm.estimators._smc_kernels import linearised_proposal_kernel
 from fg_motioncomm.geometry import Array
 from fg_motioncomm.models.camera import Camera
 from fg_motioncomm.models.joint import observe, observe_jacobian, transition
@@ -253,8 +254,6 @@ def linearised_proposal(
     f: Array, z: Array, camera: Camera, Q: Array, Rp: Array, iterations: int = DEFAULT_ITERATIONS
 ) -> tuple[Array, Array, Array, Array, Array]:
     """:func:`linearised_proposal_numpy` compiled (``estimators._smc_kernels``): the same pieces, per particle."""
-    from fg_motioncomm.estimators._smc_kernels import linearised_proposal_kernel
-
     f = np.ascontiguousarray(f, dtype=float)
     n = f.shape[0]
     ok = np.empty(n, dtype=np.bool_)
