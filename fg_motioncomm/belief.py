@@ -143,18 +143,24 @@ class GaussianMixtureBelief:
         k: int,
         classes: Array | None = None,
         n_classes: int | None = None,
+        like: GaussianMixtureBelief | None = None,
     ) -> GaussianMixtureBelief:
         """Wrap freshly computed arrays without validating or copying them (estimators' hot path).
 
         The arrays are made read-only; the caller must not keep writable references to them.
         ``classes`` and ``n_classes`` are those of the belief the arrays came from (``None``: one
-        component per class).
+        component per class); ``like``, that belief itself, passes them on unexamined.
         """
         self = object.__new__(cls)
         for name, a in (("mean", mean), ("cov", cov), ("log_weights", log_weights)):
             a.setflags(write=False)
             object.__setattr__(self, name, a)
         object.__setattr__(self, "k", int(k))
+        if like is not None:
+            object.__setattr__(self, "classes", like.classes)
+            object.__setattr__(self, "n_classes", like.n_classes)
+            object.__setattr__(self, "_one", like._one)
+            return self
         if classes is None:
             classes, n_classes = _component_classes(None, None, mean.shape[0])
         n_classes = int(n_classes) if n_classes is not None else int(classes.max()) + 1

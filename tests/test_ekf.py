@@ -129,6 +129,58 @@ def test_numba_kernels_equal_numpy_reference(seed: int) -> None:
         assert np.all(bf.mean[1] == pf.mean[1])  # behind the camera: prediction only
 
 
+STEP_CASES = ["plain", "behind", "wrap", "components", "hold", "off-image", "first-step", "gaussian"]
+
+
+@pytest.mark.parametrize("case", STEP_CASES)
+def test_one_call_step_equals_the_numpy_step(case: str) -> None:
+    """``step`` with a detection runs one compiled call; it must equal the numpy twin's predict + update."""
+    rng = np.random.default_rng(STEP_CASES.index(case))
+    dof = None if case == "gaussian" else 4.0
+    fast = MultiHypothesisEKF(ELLIPSES, innovation_dof=dof)
+    ref = MultiHypothesisEKF(ELLIPSES, backend="numpy", innovation_dof=dof)
+    b = random_belief(rng, M=6 if case == "components" else 3)
+    mean = b.mean.copy()
+    classes, k = None, b.k
+    if case == "behind":
+        mean[1, 6:9] = mean[1, 3:6] - [2.0, 0.0, 0.0]
+    if case == "wrap":
+        mean[0, 0:3] = [0.0, 0.0, 3.1]
+    if case == "off-image":  # predicts its sender far beyond the explain margin: prediction only
+        mean[2, 6:9] = mean[2, 3:6] + [0.5, 0.0, 30.0]
+    if case == "components":
+        classes = [0, 2, 1, 1, 2, 0]
+    if case == "first-step":
+        k = 0
+    b = GaussianMixtureBelief(mean, b.cov, b.log_weights, k, classes=classes, n_classes=3 if classes else None)
+    u = np.array([0, 0, 0.4 if case == "wrap" else rng.uniform(-0.8, 0.8), 0, rng.uniform(-1, 1), 0])
+    noise = np.diag([1e-6] * 3 + [1e-4] * 3) if case == "hold" else None
+    for z in (np.array([300.0, 210.0]), np.array([5.0, 470.0])):
+        bf = fast.step(b, u, z, receiver_noise=noise)
+        br = ref.step(b, u, z, receiver_noise=noise)
+        np.testing.assert_allclose(bf.mean, br.mean, atol=1e-10, rtol=0)
+        np.testing.assert_allclose(bf.cov, br.cov, atol=1e-10, rtol=0)
+        np.testing.assert_allclose(bf.log_weights, br.log_weights, atol=1e-10, rtol=0)
+        assert bf.k == b.k + 1 and np.array_equal(bf.classes, b.classes) and bf.n_classes == b.n_classes
+        if case == "off-image":
+            pred = ref.predict(b, u)
+            assert np.array_equal(bf.mean[2], ref.update(b, pred, None).mean[2])
+            assert not fast.camera.can_explain(pred.z_hat[2], pred.depth[2])
+
+
+def test_step_refuses_misshapen_inputs() -> None:
+    """The one-call step indexes raw memory: a wrong shape must be refused before it."""
+    ekf = MultiHypothesisEKF(ELLIPSES)
+    b = random_belief(np.random.default_rng(0))
+    with pytest.raises(ValueError, match="shapes"):
+        ekf.step(b, np.zeros(6), np.zeros(3))
+    with pytest.raises(ValueError, match="shapes"):
+        ekf.step(b, np.zeros(5), np.zeros(2))
+    four = GaussianMixtureBelief(np.tile(b.mean[:1], (4, 1)), np.tile(b.cov[:1], (4, 1, 1)), np.log(np.full(4, 0.25)))
+    with pytest.raises(ValueError, match="4 classes"):
+        ekf.step(four, np.zeros(6), np.array([300.0, 200.0]))
+
+
 @pytest.mark.parametrize("gate", [False, True])
 @pytest.mark.parametrize("backend", ["numba", "numpy"])
 def test_batched_equals_one_hypothesis_at_a_time(backend: str, gate: bool) -> None:

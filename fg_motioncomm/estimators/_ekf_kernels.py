@@ -386,3 +386,98 @@ def wrap_kernel(mean, cov):
         _mm(J, cov[m], JS)
         _mmt(JS, J, cov[m])
         symmetrise(cov[m], 9)
+
+
+@kernel
+def step_kernel(
+    mean, cov, logw, u, table, k, classes, z, Q, Kcam, R_cb, t_cb, Rz, limits, gate, dof, mean_out, cov_out, logw_out
+):
+    """One whole step of Algorithm 1 with an observation (lines 2-12 and the wrap) in one call.
+
+    :func:`predict_kernel`, the estimators' explain rule, :func:`update_kernel` and
+    :func:`wrap_kernel`, number for number as ``MultiHypothesisEKF.update`` runs them after
+    ``predict``; one call instead of four and no Python between them, because the step's
+    arithmetic is a few microseconds and each crossing into Python costs as much.
+
+    Shapes: mean (M, 9), cov (M, 9, 9), logw (M,), u (6,), z (2,), Q (9, 9),
+    Kcam, R_cb (3, 3), t_cb (3,), Rz (2, 2); ``limits`` (5,) = ``(min_depth, clutter_loglik,
+    width, height, margin)`` (m, log px^-2, px, px, image sizes: a hypothesis that predicts its
+    sender behind the camera or beyond ``margin`` image sizes off the image keeps its prediction
+    and scores ``clutter_loglik``, ``Camera.can_explain``); outputs ``mean_out, cov_out, logw_out``
+    shaped as the inputs. The sender moves by ``table[j(k), classes[m]]`` (``table`` (n + 1, C, 3),
+    the displacement per schedule position ``j(k) = (k - 1) mod n + 1``, ``j(0) = 0``, and class
+    (m); ``classes`` (M,) the class of each component), for the belief after ``k`` steps.
+    """
+    M = mean.shape[0]
+    n = table.shape[0] - 1
+    j = 0 if k == 0 else (k - 1) % n + 1
+    disp = np.empty((M, 3))
+    for m in range(M):
+        for i in range(3):
+            disp[m, i] = table[j, classes[m], i]
+    pmean = np.empty((M, 9))
+    pcov = np.empty((M, 9, 9))
+    z_hat = np.empty((M, 2))
+    depth = np.empty(M)
+    G = np.empty((M, 2, 9))
+    S = np.empty((M, 2, 2))
+    predict_kernel(mean, cov, u, disp, Q, Kcam, R_cb, t_cb, Rz, pmean, pcov, z_hat, depth, G, S)
+    min_depth, clutter = limits[0], limits[1]
+    mw, mh = limits[4] * limits[2], limits[4] * limits[3]
+    for m in range(M):
+        zu, zv = z_hat[m, 0], z_hat[m, 1]
+        inside = -mw <= zu < limits[2] + mw and -mh <= zv < limits[3] + mh
+        if not (depth[m] > min_depth and inside and math.isfinite(zu) and math.isfinite(zv)):
+            depth[m] = -1.0
+    update_kernel(
+        pmean, pcov, z_hat, depth, G, S, logw, z, Rz, min_depth, clutter, gate, dof, mean_out, cov_out, logw_out
+    )
+    wrap_kernel(mean_out, cov_out)
+
+
+@kernel
+def step_floor(
+    reps,
+    mean,
+    cov,
+    logw,
+    u,
+    table,
+    k,
+    classes,
+    z,
+    Q,
+    Kcam,
+    R_cb,
+    t_cb,
+    Rz,
+    limits,
+    gate,
+    dof,
+    mean_out,
+    cov_out,
+    logw_out,
+):
+    """:func:`step_kernel` ``reps`` times inside compiled code: the step's cost without Python (``fgmc bench``)."""
+    for _ in range(reps):
+        step_kernel(
+            mean,
+            cov,
+            logw,
+            u,
+            table,
+            k,
+            classes,
+            z,
+            Q,
+            Kcam,
+            R_cb,
+            t_cb,
+            Rz,
+            limits,
+            gate,
+            dof,
+            mean_out,
+            cov_out,
+            logw_out,
+        )

@@ -54,6 +54,7 @@ from fg_motioncomm.models import (
     transition_jacobian,
     waypoint_index,
 )
+from fg_motioncomm.models.camera import EXPLAIN_MARGIN
 from fg_motioncomm.scenario import INNOVATION_DOF, paper_Q, paper_R
 
 _LOG_2PI = math.log(2.0 * math.pi)
@@ -138,6 +139,8 @@ class MultiHypothesisEKF:
     backend: str = "numba"
     explain_margin: float | None = None
     _displacements: Array = field(init=False, repr=False)
+    _limits: Array = field(init=False, repr=False)
+    _dof: float = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         w = np.array(self.waypoints, dtype=float)
@@ -162,6 +165,12 @@ class MultiHypothesisEKF:
         if self.clutter_loglik is None:
             object.__setattr__(self, "clutter_loglik", self.camera.clutter_log_density())
         object.__setattr__(self, "innovation_dof", check_innovation_dof(self.innovation_dof))
+        cam = self.camera
+        margin = EXPLAIN_MARGIN if self.explain_margin is None else float(self.explain_margin)
+        limits = np.array([cam.min_depth, self.clutter_loglik, cam.width, cam.height, margin], dtype=float)
+        limits.setflags(write=False)
+        object.__setattr__(self, "_limits", limits)
+        object.__setattr__(self, "_dof", kernel_dof(self.innovation_dof))
 
     @property
     def n_hypotheses(self) -> int:
@@ -237,7 +246,52 @@ class MultiHypothesisEKF:
         GaussianMixtureBelief
             Belief after ``belief.k + 1`` steps.
         """
+        if self.backend == "numba" and z is not None:
+            return self._step_numba(belief, u, z, receiver_noise)
         return self.update(belief, self.predict(belief, u, receiver_noise), z)
+
+    def _step_numba(
+        self, belief: GaussianMixtureBelief, u: ArrayLike, z: ArrayLike, receiver_noise: ArrayLike | None
+    ) -> GaussianMixtureBelief:
+        """:meth:`step` with an observation as one compiled call (``_ekf_kernels.step_kernel``)."""
+        u = np.asarray(u, dtype=float)
+        z = np.asarray(z, dtype=float)
+        if u.shape != (6,) or z.shape != (2,):
+            raise ValueError(f"u, z: expected shapes (6,) and (2,), got {u.shape} and {z.shape}")
+        if belief.n_classes > self._displacements.shape[1]:
+            raise ValueError(f"belief: {belief.n_classes} classes, the codebook has {self._displacements.shape[1]}")
+        Q = self.Q if receiver_noise is None else step_noise(self.Q, receiver_noise)
+        M = belief.mean.shape[0]
+        mean, cov, log_w = np.empty((M, 9)), np.empty((M, 9, 9)), np.empty(M)
+        cam = self.camera
+        _k.step_kernel(
+            belief.mean, belief.cov, belief.log_weights, u, self._displacements, belief.k, belief.classes, z, Q,
+            cam.K, cam.R_cb, cam.t_cb, self.R,
+            self._limits, self.outlier_gate, self._dof, mean, cov, log_w,
+        )  # fmt: skip
+        return GaussianMixtureBelief.trusted(mean, cov, log_w, belief.k + 1, like=belief)
+
+    def compiled_step_seconds(self, belief: GaussianMixtureBelief, u: ArrayLike, z: ArrayLike, reps: int) -> float:
+        """Time (s) of one :meth:`step` with observation ``z`` repeated ``reps`` times inside compiled code.
+
+        The floor of the step's cost: the same kernel :meth:`step` calls, without the crossing
+        from Python and the belief's wrapping (``fgmc bench`` reports both side by side).
+        """
+        import time
+
+        u = np.asarray(u, dtype=float)
+        z = np.asarray(z, dtype=float)
+        M = belief.mean.shape[0]
+        mean, cov, log_w = np.empty((M, 9)), np.empty((M, 9, 9)), np.empty(M)
+        cam = self.camera
+        args = (
+            belief.mean, belief.cov, belief.log_weights, u, self._displacements, belief.k, belief.classes, z, self.Q,
+            cam.K, cam.R_cb, cam.t_cb, self.R, self._limits, self.outlier_gate, self._dof, mean, cov, log_w,
+        )  # fmt: skip
+        _k.step_floor(1, *args)
+        t0 = time.perf_counter()
+        _k.step_floor(int(reps), *args)
+        return (time.perf_counter() - t0) / int(reps)
 
     def update(self, belief: GaussianMixtureBelief, pred: Prediction, z: ArrayLike | None) -> GaussianMixtureBelief:
         """Lines 7-12 of Algorithm 1 given a :meth:`predict` result."""
