@@ -137,7 +137,8 @@ def test_bench_prints_shares(capsys: pytest.CaptureFixture[str], monkeypatch: py
     from fg_motioncomm.running.bench import mcts_breakdown
 
     fake = {"format": "fgmc-bench/1", "cpu": "x", "cores": 2, "belief_update_us": 30.0,
-            "plan_time_s": {"mcts": 0.001, "greedy": 0.003, "random": 1e-5},
+            "belief_update_floor_us": 20.0,
+            "plan_time_s": {"mcts": 0.001, "mcts_paper": 0.001, "mcts_hold": 0.002, "greedy": 0.003, "random": 1e-5},
             "estimator_step_ms": {"ekf": 0.05, "isam2": 1.2, "isam2_late": 1.3},
             "decoder_step_ms": {"median": 90.0, "worst": 200.0},
             "mcts_breakdown": mcts_breakdown(0.001, 400, 10e-6)}  # fmt: skip

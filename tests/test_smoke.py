@@ -91,8 +91,10 @@ def test_codebook_show(work: Path) -> None:
 def test_bench_json(capsys: pytest.CaptureFixture[str]) -> None:
     fgmc("bench", "--repeats", "1", "--json")
     d = json.loads(capsys.readouterr().out)
-    assert d["format"] == "fgmc-bench/1" and set(d["plan_time_s"]) >= {"mcts", "greedy", "random"}
+    assert d["format"] == "fgmc-bench/1"
+    assert set(d["plan_time_s"]) >= {"mcts", "mcts_paper", "mcts_hold", "greedy", "random"}
     assert {"ekf", "isam2", "isam2_late"} <= set(d["estimator_step_ms"]) and d["belief_update_us"] > 0
+    assert 0 < d["belief_update_floor_us"]
     assert 0 < d["decoder_step_ms"]["median"] <= d["decoder_step_ms"]["worst"]
 
 

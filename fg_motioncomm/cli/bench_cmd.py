@@ -34,7 +34,9 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(result, indent=2))
         return 0
     print(f"machine: {result['cpu']}, {result['cores']} cores; median of {args.repeats} runs")
-    print(f"  belief update (EKF step, M = 3, numba)   {result['belief_update_us']:10.1f} us")
+    up, floor = result["belief_update_us"], result["belief_update_floor_us"]
+    print(f"  belief update (EKF step, M = 3, numba)   {up:10.1f} us  ({up / floor:.1f} x its compiled floor)")
+    print(f"  belief update, compiled floor            {floor:10.1f} us  (the same step inside compiled code)")
     steps = result["estimator_step_ms"]
     print(f"  estimator step ekf (30-step episode)     {steps['ekf'] * 1e3:10.1f} us")
     print(f"  estimator step isam2 (steps 1-100)       {steps['isam2']:10.2f} ms")
@@ -43,7 +45,15 @@ def run(args: argparse.Namespace) -> int:
     print(f"  decoder step default (median, 30 steps)  {dec['median']:10.1f} ms  (real time: 7 s)")
     print(f"  decoder step default (slowest step)      {dec['worst']:10.1f} ms")
     plan = result["plan_time_s"]
-    print(f"  plan mcts (400 iterations, depth 3)      {plan['mcts'] * 1e3:10.2f} ms per action")
+    from fg_motioncomm.planners.spec import PLANNER_PRESETS
+
+    default, paper = PLANNER_PRESETS["default"], PLANNER_PRESETS["paper"]
+    for key, label, it in (
+        ("mcts", "mcts default", default.dpw(False).iterations),
+        ("mcts_paper", "mcts paper, Table I", paper.dpw(False).iterations),
+        ("mcts_hold", "mcts default, may hold", default.dpw(True).iterations),
+    ):
+        print(f"  plan {label + f' ({it} it.)':36s}{plan[key] * 1e3:10.2f} ms per action")
     print(f"  plan greedy (35 actions x 10 samples)    {plan['greedy'] * 1e3:10.2f} ms per action")
     print(f"  plan random                              {plan['random'] * 1e6:10.2f} us per action")
     parts = result["mcts_breakdown"]

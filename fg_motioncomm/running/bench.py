@@ -48,7 +48,7 @@ def _plan_beliefs(ekf: MultiHypothesisEKF, prior, log) -> list:
 
 
 def plan_benchmarks(ekf: MultiHypothesisEKF, beliefs: list, repeats: int, seed: int) -> tuple[dict, dict]:
-    """Median planning time per action (s) of mcts (paper settings), greedy (350 samples), random.
+    """Median planning time per action (s) of each planner preset, the hold search, greedy and random.
 
     Each run plans once at every belief of ``beliefs`` (fresh ``default_rng(seed + run)``) and
     takes the mean; the figure is the median over ``repeats`` runs, after one warm-up run.
@@ -56,18 +56,32 @@ def plan_benchmarks(ekf: MultiHypothesisEKF, beliefs: list, repeats: int, seed: 
     Returns
     -------
     plan_time_s : dict
-        ``{"mcts", "greedy", "random"}`` (s).
+        ``{"mcts"`` (the ``default`` planner preset, moves only), ``"mcts_paper"`` (the
+        ``paper`` preset, Table I), ``"mcts_hold"`` (the ``default`` preset's search where the
+        receiver may hold, as in a message, the hold's noise that of the model world's exact
+        hold), ``"greedy"`` (350 samples), ``"random"}`` (s).
     breakdown : dict
-        Where an MCTS search spends its time (:func:`mcts_breakdown`): ``plan_ms``,
+        Where the default MCTS search spends its time (:func:`mcts_breakdown`): ``plan_ms``,
         ``generative_calls`` (mean per search), ``algorithm2_us`` (one Algorithm-2 call, timed
         inside greedy's batch), ``algorithm2_ms`` (= calls x that, capped at the search time),
         ``tree_and_overhead_ms`` (the rest: tree descent, UCB, widening, random draws, Python),
         ``algorithm2_share`` and ``capped``.
     """
-    from fg_motioncomm.planners import BeliefMDP, GreedyPlanner, MCTSDPWPlanner, RandomPolicy
+    from fg_motioncomm.planners import BeliefMDP, GreedyPlanner, MCTSDPWPlanner, RandomPolicy, with_hold
+    from fg_motioncomm.planners.spec import PLANNER_PRESETS
+    from fg_motioncomm.running.symbol import hold_noise
 
     mdp = BeliefMDP(ekf)
-    policies = {"mcts": MCTSDPWPlanner(mdp), "greedy": GreedyPlanner(mdp), "random": RandomPolicy(mdp.actions)}
+    table, row = with_hold()
+    hold_mdp = BeliefMDP(ekf, table, hold_action=row, hold_noise=hold_noise(None))
+    default, paper = PLANNER_PRESETS["default"], PLANNER_PRESETS["paper"]
+    policies = {
+        "mcts": MCTSDPWPlanner(mdp, default.dpw(False)),
+        "mcts_paper": MCTSDPWPlanner(mdp, paper.dpw(False)),
+        "mcts_hold": MCTSDPWPlanner(hold_mdp, default.dpw(True)),
+        "greedy": GreedyPlanner(mdp),
+        "random": RandomPolicy(mdp.actions),
+    }
     times: dict[str, float] = {}
     calls: list[int] = []
     for name, pol in policies.items():
@@ -198,8 +212,9 @@ def run_benchmarks(repeats: int = 7, seed: int = 0, breakdown: bool = False) -> 
     Returns
     -------
     dict
-        ``{"format": "fgmc-bench/1", "cpu", "cores", "belief_update_us",
-        "plan_time_s": {"mcts", "greedy", "random"},
+        ``{"format": "fgmc-bench/1", "cpu", "cores", "belief_update_us", "belief_update_floor_us"
+        (the same step repeated inside compiled code: the cost without Python),
+        "plan_time_s": {"mcts", "mcts_paper", "mcts_hold", "greedy", "random"},
         "estimator_step_ms": {"ekf", "isam2", "isam2_late"},
         "decoder_step_ms": {"median", "worst"}}``. The iSAM2 figures take the median
         over ``min(repeats, 3)`` replays of a 1000-step episode (about 3 s each).
@@ -211,6 +226,7 @@ def run_benchmarks(repeats: int = 7, seed: int = 0, breakdown: bool = False) -> 
     ekf = MultiHypothesisEKF(np.asarray(cb.waypoints), camera=log.camera, Q=log.Q, R=log.R)
     u, z = log.controls[0], next(z for z in log.observations if z is not None)
     update_s = _median_per_call(lambda: ekf.step(prior, u, z), 2000, repeats)
+    floor_s = float(np.median([ekf.compiled_step_seconds(prior, u, z, 2000) for _ in range(repeats)]))
 
     def episode() -> None:
         b = prior
@@ -224,6 +240,7 @@ def run_benchmarks(repeats: int = 7, seed: int = 0, breakdown: bool = False) -> 
         "cpu": cpu_name(),
         "cores": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count(),
         "belief_update_us": update_s * 1e6,
+        "belief_update_floor_us": floor_s * 1e6,
         "plan_time_s": plan_s,
         "estimator_step_ms": {"ekf": episode_s * 1e3, **isam2_step_benchmark(max(1, min(repeats, 3)), seed)},
         "decoder_step_ms": decoder_step_benchmark(max(1, min(repeats, 3)), seed),
