@@ -244,8 +244,8 @@ def toy_step(model, store, parent, a, child, u, n0, n1):
     return _kernels.reward_kernel(H[parent], H[child], floor)
 
 
-def toy_kernel(model, store, tree, par, depth, U, Z, P):
-    return _kernels.dpw_search(toy_step, model, store, tree, par, depth, U, Z, P)
+def toy_kernel(model, store, tree, par, depth, U, Z, P, R):
+    return _kernels.dpw_search(toy_step, model, store, tree, par, depth, U, Z, P, R)
 
 
 def expectimax(acc, side, p1: float, place: int, d: int) -> list[float]:
@@ -300,6 +300,95 @@ def test_mcts_finds_the_expectimax_action(toy) -> None:
     best = int(np.argmax(expectimax(acc, side, 0.5, 0, 3)))
     picks = [toy_search(acc, side, DPWParams(), seed)[1] for seed in range(10)]
     assert sum(p == best for p in picks) >= 9, picks
+
+
+@pytest.mark.parametrize("toy", TOYS, ids=["move-first", "side-look", "look-here"])
+@pytest.mark.parametrize("final", ["mean", "lcb", "visits"])
+def test_mcts_with_common_numbers_finds_the_expectimax_action(toy, final: str) -> None:
+    """Common random numbers at the root and each final rule keep the expectimax action (>= 9 of 10 seeds).
+
+    ``visits`` and ``lcb`` rank by how often and how surely an action paid, so they run with an
+    exploration constant that lets visits follow the means (k_ucb 1; at 10 the root is uniform).
+    """
+    acc, side = toy
+    best = int(np.argmax(expectimax(acc, side, 0.5, 0, 3)))
+    params = DPWParams(crn=True, final=final, k_ucb=10.0 if final == "mean" else 1.0)
+    picks = [toy_search(acc, side, params, seed)[1] for seed in range(10)]
+    assert sum(p == best for p in picks) >= 9, picks
+
+
+@numba.njit
+def recording_step(model, store, parent, a, child, u, n0, n1):
+    """The toy's step, recording the draws each new node was made with (``store[3]``: (S, 3))."""
+    drawn = store[3]
+    drawn[child, 0] = u
+    drawn[child, 1] = n0
+    drawn[child, 2] = n1
+    return toy_step(model, store[:3], parent, a, child, u, n0, n1)
+
+
+def recording_kernel(model, store, tree, par, depth, U, Z, P, R):
+    return _kernels.dpw_search(recording_step, model, store, tree, par, depth, U, Z, P, R)
+
+
+def root_draws(crn: bool, seed: int) -> tuple[DPWTree, np.ndarray]:
+    params = DPWParams(crn=crn, iterations=600)
+    cap = 1 + params.iterations * params.depth
+    tree = DPWTree.empty(cap, 3)
+    store = (np.zeros(cap), np.zeros(cap, np.int64), np.zeros(cap), np.full((cap, 3), np.nan))
+    store[0][0], store[2][0] = 0.5, _h2(0.5)
+    grow_tree(tree, store, (np.array([0.6, 0.95]), 0.75, FLOOR), params, np.random.default_rng(seed), recording_kernel)
+    return tree, store[3]
+
+
+def test_common_numbers_give_every_root_action_the_same_draws() -> None:
+    """With ``crn`` the i-th successor of every root action is drawn with the same (u, n0, n1); the u
+    of successive successors spread over [0, 1) (a Weyl sequence); without, the draws differ."""
+    tree, drawn = root_draws(True, 5)
+    per_action = []
+    for slot in range(3):
+        kids = tree.children(0, slot)[::-1]  # oldest first: the i-th successor made
+        assert len(kids) >= 3
+        per_action.append(drawn[kids])
+    shortest = min(len(d) for d in per_action)
+    for d in per_action[1:]:
+        np.testing.assert_array_equal(d[:shortest], per_action[0][:shortest])
+    u = per_action[0][:, 0]
+    gaps = np.diff(np.sort(np.concatenate([u, [u.min() + 1.0]])))
+    # evenly spread (the golden-ratio sequence's gaps lie within a factor 2.6 of 1/N), where N
+    # independent uniforms would leave a smallest gap of about 1/N^2
+    assert 1 / (3 * u.size) < gaps.min() and gaps.max() < 3 / u.size and np.all((u >= 0) & (u < 1))
+    deeper = [c for c in range(1, tree.n_nodes) if tree.parent[c] != 0]
+    assert len(set(drawn[deeper, 0])) > len(deeper) // 2  # below the root, fresh draws
+    tree, drawn = root_draws(False, 5)
+    first = [drawn[tree.children(0, slot)[-1]] for slot in range(3)]
+    assert not np.array_equal(first[0], first[1]) and not np.array_equal(first[1], first[2])
+
+
+def test_lcb_prefers_a_sure_action_to_a_lucky_one() -> None:
+    """Root rule ``lcb``: mean - sd / sqrt(n). Hand-made root: action 0 mean 1.0 from returns
+    (3, -1) (sd 2.83, LCB -1.0); action 1 mean 0.8 from ten returns of 0.8 (LCB 0.8); action 2
+    tried once (no spread: never preferred). ``mean`` takes action 0, ``visits`` and ``lcb`` action 1."""
+    tree = DPWTree.empty(4, 3)
+    tree.reset(np.zeros(3))
+    tree.widened[0] = 3
+    tree.order[0] = [0, 1, 2]
+    tree.n_sa[0] = [2, 10, 1]
+    tree.total_sa[0] = [2.0, 8.0, 5.0]
+    tree.square_sa[0] = [10.0, 6.4, 25.0]
+    n, q, sd = tree.root_spread()
+    np.testing.assert_allclose(sd[:2], [math.sqrt(8.0), 0.0], atol=1e-12)
+    assert np.isnan(sd[2])
+    rng = np.random.default_rng(0)
+    assert choose_action(tree, "mean", rng)[0] == 2  # the single lucky sample wins on the mean
+    assert choose_action(tree, "lcb", rng)[0] == 1
+    assert choose_action(tree, "visits", rng)[0] == 1
+
+
+@pytest.mark.parametrize("bad", [{"final": "best"}, {"crn": 1}, {"crn": "yes"}])
+def test_impossible_root_rules_are_refused(bad: dict) -> None:
+    with pytest.raises(ValueError, match=next(iter(bad))):
+        DPWParams(**bad)
 
 
 # ------------------------------------------------------------------------------ tree invariants

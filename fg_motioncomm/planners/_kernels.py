@@ -45,7 +45,7 @@ from fg_motioncomm._jit import kernel
 from fg_motioncomm.estimators._ekf_kernels import predict_kernel, update_kernel, wrap_kernel
 
 # Indices into the float parameter vector of dpw_search.
-P_KUCB, P_C, P_ALPHA, P_CU, P_ALPHAU = 0, 1, 2, 3, 4
+P_KUCB, P_C, P_ALPHA, P_CU, P_ALPHAU, P_CRN = 0, 1, 2, 3, 4, 5
 
 
 class BeliefModel(NamedTuple):
@@ -97,6 +97,7 @@ class TreeArrays(NamedTuple):
     order: np.ndarray  #: (S, A) the node's widening order (a random permutation, :func:`init_node`)
     n_sa: np.ndarray  #: (S, A) n(b, u) per widening slot
     total_sa: np.ndarray  #: (S, A) totalReward(b, u)
+    square_sa: np.ndarray  #: (S, A) sum of the squared returns backed up through the edge
     first_child: np.ndarray  #: (S, A) first child of the edge (-1: none)
     n_children: np.ndarray  #: (S, A) children of the edge
     n_trans: np.ndarray  #: (S,) n(b, u, b') of the transition into each node
@@ -291,12 +292,14 @@ def init_node(tree, c: int, parent: int, slot: int, u_perm) -> None:
     order = tree.order
     A = order.shape[1]
     n_sa, total_sa, first_child, n_children = tree.n_sa, tree.total_sa, tree.first_child, tree.n_children
+    square_sa = tree.square_sa
     tree.visits[c] = 0
     tree.widened[c] = 0
     for q in range(A):
         order[c, q] = q
         n_sa[c, q] = 0
         total_sa[c, q] = 0.0
+        square_sa[c, q] = 0.0
         first_child[c, q] = -1
         n_children[c, q] = 0
     for w in range(A - 1):
@@ -353,7 +356,7 @@ def may_add_child(n_children: int, n: int, C: float, alpha: float) -> bool:
 
 
 @kernel(inline="always", cache=False)
-def dpw_search(step, model, store, tree, par, depth_max: int, U, Z, P) -> int:
+def dpw_search(step, model, store, tree, par, depth_max: int, U, Z, P, R) -> int:
     """Run ``U.shape[0]`` MCTS-DPW iterations from node 0 (Sec. V-B), growing ``tree`` in place.
 
     Parameters
@@ -365,8 +368,8 @@ def dpw_search(step, model, store, tree, par, depth_max: int, U, Z, P) -> int:
         Passed through to ``step`` (for Algorithm 2: :class:`BeliefModel`, :class:`BeliefStore`).
     tree : TreeArrays
         Capacity S state nodes, A actions.
-    par : ndarray, shape (5,)
-        ``k_ucb, C, alpha, C_u, alpha_u``.
+    par : ndarray, shape (6,)
+        ``k_ucb, C, alpha, C_u, alpha_u, crn`` (``crn > 0``: common random numbers at the root).
     depth_max : int
         Maximum number of actions along a path; the value at the depth limit is 0.
     U : ndarray, shape (I, depth_max, 2)
@@ -375,6 +378,10 @@ def dpw_search(step, model, store, tree, par, depth_max: int, U, Z, P) -> int:
         Standard normals: the pixel noise of eq. 25.
     P : ndarray, shape (I, depth_max, A)
         Uniforms for the widening order of a node created at that iteration and level.
+    R : ndarray, shape (J, 3)
+        With ``crn``: the draws ``(u, n0, n1)`` of the root's children, the i-th child of every
+        root action taking row i (the last row beyond J), so that the actions' first returns
+        differ by the action and not by the luck of their samples; unused without.
 
     Returns
     -------
@@ -390,6 +397,8 @@ def dpw_search(step, model, store, tree, par, depth_max: int, U, Z, P) -> int:
     alpha = par[P_ALPHA]
     C_u = par[P_CU]
     alpha_u = par[P_ALPHAU]
+    crn = par[P_CRN] > 0.0
+    square_sa = tree.square_sa
     path_s = np.empty(depth_max, dtype=np.int64)
     path_k = np.empty(depth_max, dtype=np.int64)
     path_r = np.empty(depth_max)
@@ -417,7 +426,11 @@ def dpw_search(step, model, store, tree, par, depth_max: int, U, Z, P) -> int:
                 first_child[s, kb] = c
                 n_children[s, kb] += 1
                 n_trans[c] = 1
-                r = step(model, store, s, order[s, kb], c, U[it, d, 1], Z[it, d, 0], Z[it, d, 1])
+                if crn and d == 0:
+                    i = min(n_children[s, kb] - 1, R.shape[0] - 1)
+                    r = step(model, store, s, order[s, kb], c, R[i, 0], R[i, 1], R[i, 2])
+                else:
+                    r = step(model, store, s, order[s, kb], c, U[it, d, 1], Z[it, d, 0], Z[it, d, 1])
                 reward_in[c] = r
                 calls += 1
             else:
@@ -439,10 +452,11 @@ def dpw_search(step, model, store, tree, par, depth_max: int, U, Z, P) -> int:
             g += path_r[d]
             n_sa[path_s[d], path_k[d]] += 1
             total_sa[path_s[d], path_k[d]] += g
+            square_sa[path_s[d], path_k[d]] += g * g
     return calls
 
 
 @kernel
-def dpw_search_belief(model, store, tree, par, depth_max: int, U, Z, P) -> int:
+def dpw_search_belief(model, store, tree, par, depth_max: int, U, Z, P, R) -> int:
     """:func:`dpw_search` with Algorithm 2 (:func:`belief_step`) as the generative model (cached)."""
-    return dpw_search(belief_step, model, store, tree, par, depth_max, U, Z, P)
+    return dpw_search(belief_step, model, store, tree, par, depth_max, U, Z, P, R)

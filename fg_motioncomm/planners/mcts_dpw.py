@@ -21,8 +21,15 @@ The search continues through new nodes down to the depth limit, where the value 
 return of an iteration is the sum of its rewards (undiscounted: with eq. 27 it telescopes to
 ``log H(b_0) - log H(b_depth)``), backed up into ``n(b,u)`` and ``totalReward(b,u)`` of every edge
 on the path. The action chosen at the root is the one with the best mean return
-``totalReward / n`` (``final="mean"``, default) or the most visits (``final="visits"``); see
-``docs/planners.md`` for why.
+``totalReward / n`` (``final="mean"``, default), the most visits (``final="visits"``), or the
+best lower confidence bound ``mean - sd / sqrt(n)`` (``final="lcb"``); see ``docs/planners.md``
+for why.
+
+**Common random numbers at the root** (``crn``): every root action's i-th sampled successor
+takes the same draws (the uniform that picks the hypothesis of eq. 25, from a low-discrepancy
+sequence, and the two pixel normals). Each action's first return is still an unbiased sample of
+its own, but the actions are compared on the same simulated truths, so the difference of two
+actions' means is far less noisy than with independent draws: the comparison the root makes.
 
 The whole loop runs compiled (:func:`._kernels.dpw_search_belief`), in chunks of
 :data:`CHUNK` iterations, between which the wall-clock budget is checked; the random numbers of
@@ -48,6 +55,13 @@ from fg_motioncomm.planners.belief_mdp import BeliefMDP, require_compiled
 
 #: Iterations per compiled call; the wall-clock budget is checked between chunks.
 CHUNK = 64
+
+#: The rules for the root's final choice (:attr:`DPWParams.final`).
+FINAL_RULES = ("mean", "visits", "lcb")
+
+#: Fractional part of the golden ratio: ``frac(v + i g)`` spreads the root's hypothesis picks
+#: evenly over [0, 1) whatever their number (a Weyl sequence).
+_GOLDEN = 0.6180339887498949
 
 #: Default iteration budget of a search whose action set has the hold (``planners.with_hold``).
 #: With ``k_ucb = 10`` the root's visits are nearly uniform, so each of the 36 actions' mean
@@ -82,8 +96,12 @@ class DPWParams:
     max_time_s : float or None
         Optional wall-clock budget (s), checked every :data:`CHUNK` iterations; the search stops
         at whichever budget is reached first.
-    final : {"mean", "visits"}
-        Root action chosen by best mean return (default) or by most visits.
+    final : {"mean", "visits", "lcb"}
+        Root action chosen by best mean return (default), by most visits, or by the best lower
+        confidence bound ``mean - sd / sqrt(n)`` of its returns (actions tried once are not chosen
+        while another was tried more often).
+    crn : bool
+        Common random numbers at the root (module docstring); off in the paper.
     """
 
     k_ucb: float = 10.0
@@ -95,6 +113,7 @@ class DPWParams:
     iterations: int = 400
     max_time_s: float | None = None
     final: str = "mean"
+    crn: bool = False
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.k_ucb) and self.k_ucb >= 0):
@@ -113,8 +132,10 @@ class DPWParams:
             raise ValueError(f"iterations: must be a positive integer, got {self.iterations!r}")
         if self.max_time_s is not None and not self.max_time_s > 0:
             raise ValueError(f"max_time_s: must be positive or None, got {self.max_time_s!r}")
-        if self.final not in ("mean", "visits"):
-            raise ValueError(f"final: expected 'mean' or 'visits', got {self.final!r}")
+        if self.final not in FINAL_RULES:
+            raise ValueError(f"final: expected one of {', '.join(FINAL_RULES)}, got {self.final!r}")
+        if not isinstance(self.crn, bool | np.bool_):
+            raise ValueError(f"crn: expected true or false, got {self.crn!r}")
 
     @classmethod
     def for_actions(cls, hold: bool) -> DPWParams:
@@ -125,8 +146,12 @@ class DPWParams:
         return cls(iterations=HOLD_ITERATIONS) if hold else cls()
 
     def vector(self) -> Array:
-        """``(k_ucb, C, alpha, C_u, alpha_u)`` for the kernel."""
-        return np.array([self.k_ucb, self.C, self.alpha, self.C_u, self.alpha_u], dtype=float)
+        """``(k_ucb, C, alpha, C_u, alpha_u, crn)`` for the kernel."""
+        return np.array([self.k_ucb, self.C, self.alpha, self.C_u, self.alpha_u, float(self.crn)], dtype=float)
+
+    def root_children(self) -> int:
+        """The most successors a root action can get: ``ceil(C n^alpha) + 1`` at ``n = iterations``."""
+        return int(math.ceil(self.C * self.iterations**self.alpha)) + 1
 
 
 @dataclass(frozen=True, eq=False)
@@ -148,6 +173,8 @@ class DPWTree:
         ``n(b, u)``.
     total_sa : ndarray, shape (S, A)
         ``totalReward(b, u)`` (sum of returns backed up through the edge).
+    square_sa : ndarray, shape (S, A)
+        Sum of the squared returns backed up through the edge (the root's ``final="lcb"``).
     first_child : ndarray of int, shape (S, A)
         First child of the edge (-1: none); siblings chain through ``next_sibling``.
     n_children : ndarray of int, shape (S, A)
@@ -167,6 +194,7 @@ class DPWTree:
     order: Array
     n_sa: Array
     total_sa: Array
+    square_sa: Array
     first_child: Array
     n_children: Array
     n_trans: Array
@@ -187,6 +215,7 @@ class DPWTree:
             order=np.zeros((S, A), i),
             n_sa=np.zeros((S, A), i),
             total_sa=np.zeros((S, A)),
+            square_sa=np.zeros((S, A)),
             first_child=np.full((S, A), -1, i),
             n_children=np.zeros((S, A), i),
             n_trans=np.zeros(S, i),
@@ -227,15 +256,30 @@ class DPWTree:
 
     def root_statistics(self) -> tuple[Array, Array]:
         """Per-action (by action id) root visits ``n`` and mean returns (``nan`` if never tried)."""
+        n, q, _ = self.root_spread()
+        return n, q
+
+    def root_spread(self) -> tuple[Array, Array, Array]:
+        """Root visits ``n``, mean returns and their sample standard deviations, by action id.
+
+        The mean is ``nan`` for an action never tried, the standard deviation for one tried
+        fewer than twice.
+        """
         A = self.order.shape[1]
         n = np.zeros(A, np.int64)
         q = np.full(A, np.nan)
+        sd = np.full(A, np.nan)
         w = int(self.widened[0])
         ids = self.order[0, :w]
-        n[ids] = self.n_sa[0, :w]
-        tried = self.n_sa[0, :w] > 0
-        q[ids[tried]] = self.total_sa[0, :w][tried] / self.n_sa[0, :w][tried]
-        return n, q
+        n_w = self.n_sa[0, :w]
+        n[ids] = n_w
+        tried = n_w > 0
+        q[ids[tried]] = self.total_sa[0, :w][tried] / n_w[tried]
+        two = n_w > 1
+        m = self.total_sa[0, :w][two] / n_w[two]
+        var = (self.square_sa[0, :w][two] - n_w[two] * m * m) / (n_w[two] - 1)
+        sd[ids[two]] = np.sqrt(np.maximum(var, 0.0))
+        return n, q, sd
 
 
 class MCTSDPWPlanner:
@@ -315,11 +359,13 @@ def grow_tree(
         constants.
     params : DPWParams
     rng : numpy.random.Generator
-        Draws, in this order: the root's widening order (A uniforms), then per chunk of
+        Draws, in this order: the root's widening order (A uniforms); with ``params.crn`` the
+        root's common draws (one uniform offset of the Weyl sequence of hypothesis picks, then
+        ``(J, 2)`` normals, J = :meth:`DPWParams.root_children`); then per chunk of
         :data:`CHUNK` iterations the uniforms ``(c, depth, 2)``, normals ``(c, depth, 2)`` and
         widening-order uniforms ``(c, depth, A)`` of :func:`._kernels.dpw_search`.
     kernel : callable, optional
-        ``kernel(model, store, tree_tuple, par, depth, U, Z, P) -> calls``; default
+        ``kernel(model, store, tree_tuple, par, depth, U, Z, P, R) -> calls``; default
         :func:`._kernels.dpw_search_belief` (Algorithm 2). Tests pass other generative models.
 
     Returns
@@ -332,6 +378,13 @@ def grow_tree(
     t0 = time.perf_counter()
     A = tree.order.shape[1]
     tree.reset(rng.random(A))
+    if params.crn:
+        J = params.root_children()
+        R = np.empty((J, 3))
+        R[:, 0] = (rng.random() + _GOLDEN * np.arange(J)) % 1.0
+        R[:, 1:] = rng.standard_normal((J, 2))
+    else:
+        R = np.zeros((1, 3))
     arrays, par = tree.as_tuple(), params.vector()
     done = calls = 0
     while done < params.iterations:
@@ -339,7 +392,7 @@ def grow_tree(
         U = rng.random((c, params.depth, 2))
         Z = rng.standard_normal((c, params.depth, 2))
         P = rng.random((c, params.depth, A))
-        calls += int(kernel(model, store, arrays, par, params.depth, U, Z, P))
+        calls += int(kernel(model, store, arrays, par, params.depth, U, Z, P, R))
         done += c
         if params.max_time_s is not None and time.perf_counter() - t0 >= params.max_time_s:
             break
@@ -347,7 +400,9 @@ def grow_tree(
 
 
 def choose_action(tree: DPWTree, final: str, rng: np.random.Generator) -> tuple[int, Array, Array]:
-    """The root action to take: best mean return (``"mean"``) or most visits (``"visits"``).
+    """The root action to take: best mean return (``"mean"``), most visits (``"visits"``), or best
+    lower confidence bound ``mean - sd / sqrt(n)`` (``"lcb"``, among the actions tried most
+    often if none was tried twice).
 
     Exact ties are broken uniformly with ``rng`` (``"visits"``: by mean return first).
 
@@ -360,8 +415,13 @@ def choose_action(tree: DPWTree, final: str, rng: np.random.Generator) -> tuple[
     values : ndarray, shape (A,)
         Mean return per action id (``nan`` if never tried).
     """
-    n, q = tree.root_statistics()
+    n, q, sd = tree.root_spread()
     if final == "visits":
         top = np.flatnonzero(n == n.max())
         return int(top[argmax_random_ties(q[top], rng)]), n, q
+    if final == "lcb":
+        lcb = np.where(n > 1, q - sd / np.sqrt(np.maximum(n, 1)), np.nan)
+        if np.all(np.isnan(lcb)):
+            return argmax_random_ties(q, rng), n, q
+        return argmax_random_ties(lcb, rng), n, q
     return argmax_random_ties(q, rng), n, q

@@ -54,8 +54,9 @@ class PlannerSpec:
         :data:`~fg_motioncomm.planners.mcts_dpw.HOLD_ITERATIONS` where the search may hold).
     max_time_s : float or None
         MCTS wall-clock budget per action (s, > 0); ``None``: the iterations decide.
-    k_ucb, C, alpha, C_u, alpha_u, depth, final
-        MCTS-DPW's settings (eq. 28, Table I; :class:`~fg_motioncomm.planners.mcts_dpw.DPWParams`).
+    k_ucb, C, alpha, C_u, alpha_u, depth, final, crn
+        MCTS-DPW's settings (eq. 28, Table I; the root's final rule and its common random
+        numbers: :class:`~fg_motioncomm.planners.mcts_dpw.DPWParams`).
     hold_action : bool or None
         In a message, the searches (mcts, greedy) may choose at every step to hold still, and
         the receiver holds once the current symbol is decided; ``None``: the default
@@ -75,6 +76,7 @@ class PlannerSpec:
     alpha_u: float = _PAPER.alpha_u
     depth: int = _PAPER.depth
     final: str = _PAPER.final
+    crn: bool = _PAPER.crn
     hold_action: bool | None = None
     hold: bool = False
 
@@ -92,6 +94,8 @@ class PlannerSpec:
                 raise InputError(f"{key}: expected a number, got {getattr(self, key)!r}")
         if not _whole(self.depth):
             raise InputError(f"depth: expected a whole number >= 1, got {self.depth!r}")
+        if not isinstance(self.crn, bool):
+            raise InputError(f"crn: expected true or false, got {self.crn!r}")
         if self.hold_action is not None and not isinstance(self.hold_action, bool):
             raise InputError(f"hold_action: expected true, false or null, got {self.hold_action!r}")
         if not isinstance(self.hold, bool):
@@ -109,7 +113,7 @@ class PlannerSpec:
         return DPWParams(
             k_ucb=self.k_ucb, C=self.C, alpha=self.alpha, C_u=self.C_u, alpha_u=self.alpha_u, depth=self.depth,
             iterations=base.iterations if self.iterations is None else self.iterations, max_time_s=self.max_time_s,
-            final=self.final,
+            final=self.final, crn=self.crn,
         )  # fmt: skip
 
     def replace(self, **changes: Any) -> PlannerSpec:
