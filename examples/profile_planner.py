@@ -31,8 +31,8 @@ def _predict_loop(reps, model, store):
         store.mean[0], store.cov[0], store.pred_mean, store.pred_cov, store.z_hat, store.depth, store.G, store.S
     )  # fmt: skip
     for i in range(reps):
-        u = actions[i % actions.shape[0]]
-        predict_kernel(mean, cov, u, disp, Q, K, R_cb, t_cb, R, pmean, pcov, z_hat, depth, G, S)
+        a = i % actions.shape[0]
+        predict_kernel(mean, cov, actions[a], disp, Q[a], K, R_cb, t_cb, R, pmean, pcov, z_hat, depth, G, S)
 
 
 @numba.njit

@@ -259,3 +259,26 @@ def test_late_decisions_scores_every_decided_symbol_against_the_truth(tmp_path: 
     assert len(rows) == 6 and all(r["right"] and not r["late"] for r in rows)
     assert all(0.0 <= r["nees_sent"] < 22.46 and r["nees_sent"] == r["nees_decided"] for r in rows)
     assert text.startswith("run: on time: 6 decisions, 0 wrong")
+
+
+def test_planner_arms_pairs_episodes(tmp_path: Path) -> None:
+    """Hand-made rows: the arm ends 0.2 and 0.0 further from the truth than the reference (mean 0.1,
+    standard error 0.1); an episode only the arm has (decided wrong) and a failed one are left out."""
+    import json
+
+    def row(policy: str, episode: int, p_true: float, plan: float) -> dict:
+        w = [[0.5, 0.5], [p_true, 1.0 - p_true]]
+        return {"policy": policy, "episode": episode, "class": "a", "classes": ["a", "b"], "weights": w,
+                "entropy": [0.69, 0.1], "plan_time_s": [plan]}  # fmt: skip
+
+    rows = [row("mcts", 0, 0.9, 0.01), row("mcts", 1, 0.8, 0.01),
+            row("greedy", 0, 0.7, 0.003), row("greedy", 1, 0.8, 0.005), row("greedy", 2, 0.01, 0.004)]  # fmt: skip
+    rows.append(row("greedy", 3, 0.5, 0.004) | {"error": "failed"})
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "results.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    run_dir = tmp_path / "run"
+    text = run("planner_arms.py", "--group", f"{run_dir}:mcts", f"{run_dir}:greedy", "--labels", "greedy", cwd=tmp_path)
+    line = next(x for x in text.splitlines() if x.strip().startswith("greedy"))
+    assert line.split()[1:5] == ["2", "0.250", "+0.100", "±"] and line.split()[5] == "0.100"
+    assert "0/0" in line  # neither of its two common episodes crossed 0.95
+    assert line.split()[-1] == "4.00"  # the median plan time (ms)
