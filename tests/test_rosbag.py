@@ -327,14 +327,25 @@ def test_bad_recordings_are_refused_in_one_line(
 
 
 def test_what_is_not_a_bag_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Each in the importer's own words (which file, what is wrong with it), never rosbags' sentence."""
     (tmp_path / "notes.txt").write_text("hello\n")
-    _refused(_import(tmp_path / "notes.txt", tmp_path), "notes.txt: not a ROS 2 bag", tmp_path, capsys)
     (tmp_path / "folder").mkdir()
-    _refused(_import(tmp_path / "folder", tmp_path), "folder: not a ROS 2 bag", tmp_path, capsys)
-    (tmp_path / "broken").mkdir()
-    (tmp_path / "broken" / "metadata.yaml").write_text("rosbag2_bagfile_information: [1, 2\n")
-    _refused(_import(tmp_path / "broken", tmp_path), "broken: not a ROS 2 bag", tmp_path, capsys)
-    _refused(_import(tmp_path / "absent", tmp_path), "absent: no such file or folder", tmp_path, capsys)
+    for name, text in (
+        ("broken", "rosbag2_bagfile_information: [1, 2\n"),
+        ("keyless", "rosbag2_bagfile_information:\n  a: 5\n"),
+    ):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "metadata.yaml").write_text(text)
+    (tmp_path / "fake.mcap").write_text("not mcap\n")
+    for bag, needle in (
+        ("notes.txt", "notes.txt: not a ROS 2 bag: expected a bag folder (with metadata.yaml) or a .mcap / .db3 file"),
+        ("folder", "folder: not a ROS 2 bag: the folder has no metadata.yaml"),
+        ("broken", "broken/metadata.yaml: not a ROS 2 bag: its metadata.yaml does not parse as YAML"),
+        ("keyless", "keyless/metadata.yaml: not a ROS 2 bag: the metadata has no key"),
+        ("fake.mcap", "fake.mcap: not a ROS 2 bag: the file does not start as an MCAP file does"),
+        ("absent", "absent: no such file or folder"),
+    ):
+        _refused(_import(tmp_path / bag, tmp_path), needle, tmp_path, capsys)
 
 
 def test_bad_options_are_refused(source: EpisodeLog, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

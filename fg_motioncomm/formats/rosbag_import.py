@@ -123,18 +123,41 @@ class _Connections:
 def _open(reader_cls: Any, bag: str) -> Any:
     from rosbags.rosbag2 import ReaderError
 
-    if not Path(bag).exists():
+    path = Path(bag)
+    if not path.exists():
         raise InputError(f"{bag}: no such file or folder")
+    if path.is_dir() and not (path / "metadata.yaml").is_file():
+        raise InputError(f"{bag}: not a ROS 2 bag: the folder has no metadata.yaml")
+    if path.is_file() and path.suffix not in (".mcap", ".db3"):
+        raise InputError(f"{bag}: not a ROS 2 bag: expected a bag folder (with metadata.yaml) or a .mcap / .db3 file")
     try:
-        reader = reader_cls(Path(bag))
+        reader = reader_cls(path)
         reader.open()
     except Exception as err:  # noqa: BLE001 - whatever rosbags or its storage libraries raise on a non-bag
         if isinstance(err, ReaderError | OSError | ValueError | KeyError | TypeError | AttributeError):
-            raise InputError(
-                f"{bag}: not a ROS 2 bag (a folder with metadata.yaml, or a .mcap / .db3 file): {_one_line(err)}"
-            ) from None
+            where = f"{bag}/metadata.yaml" if path.is_dir() else bag
+            raise InputError(f"{where}: not a ROS 2 bag: {_reason(err)}") from None
         raise
     return reader
+
+
+def _reason(err: BaseException) -> str:
+    """Why rosbags could not open a bag, in the importer's words where the cause is known."""
+    cause: BaseException | None = err
+    while cause is not None:  # rosbags wraps the YAML parser's and the dict lookups' errors
+        if isinstance(cause, KeyError) and cause.args:
+            return f"the metadata has no key {cause.args[0]!r}"
+        if "yaml" in type(cause).__module__.lower() or "YAML" in str(cause)[:40]:
+            return "its metadata.yaml does not parse as YAML"
+        cause = cause.__cause__ or cause.__context__
+    text = _one_line(err)
+    if "KeyError(" in text:
+        return "the metadata has no key " + text.split("KeyError(", 1)[1].rstrip(")").strip()
+    if "magic" in text.lower():
+        return "the file does not start as an MCAP file does"
+    if "database" in text.lower() or "sqlite" in text.lower():
+        return "the file is not an SQLite database"
+    return text
 
 
 def _one_line(err: BaseException) -> str:
