@@ -181,7 +181,7 @@ def test_console_script_and_exit_codes(tmp_path: Path) -> None:
         (["simulate", "--out", "{tmp}"], "is a folder"),
         (["simulate", "--class", "nope", "--out", "{tmp}/q.json"], "--class"),
         (["replay", "{log}", "--decoder", "{tmp}/nothere.json", "--out", "{tmp}/t.json"], "no such decoder file"),
-        (["compare", "{log}", "{log}", "--decoder", "nosuch", "--json", "{tmp}/c.json"], "--decoder: unknown preset"),
+        (["compare", "{log}", "{log}", "--decoder", "nosuch", "--out", "{tmp}/c.json"], "--decoder: unknown preset"),
         (["replay", "{log}", "--estimator", "ukf", "--out", "{tmp}/t.json"], "--estimator: unknown estimator"),
     ],
 )
@@ -223,10 +223,25 @@ def test_each_isam2_setting_of_a_decoder_file_reaches_the_estimator(
         trace = tmp_path / f"{name}.json"
         cmp = tmp_path / f"{name}-compare.json"
         assert main(["replay", str(episode), "--estimator", "isam2", "--quiet", "--out", str(trace), *options]) == 0
-        assert main(["compare", str(episode), str(episode), "--json", str(cmp), *options]) == 0
+        assert main(["compare", str(episode), str(episode), "--out", str(cmp), *options]) == 0
         out[name] = (json.loads(trace.read_text())["steps"], json.loads(cmp.read_text())["logs"][0]["series"]["isam2"])
     assert out["default"][0] != out["changed"][0]
     assert out["default"][1]["true_prob"] != out["changed"][1]["true_prob"]
+
+
+def test_compare_quiet_prints_only_the_summary_and_json_still_writes(
+    episode: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``--quiet`` leaves out the row per log; ``--json``, the old name of ``--out``, still writes the file."""
+    own = ["--decoder", "default,particles.count=0"]
+    assert main(["compare", str(episode), str(episode), *own]) == 0
+    loud = capsys.readouterr().out
+    out = tmp_path / "c.json"
+    assert main(["compare", str(episode), str(episode), "--quiet", "--json", str(out), *own]) == 0
+    quiet = capsys.readouterr().out
+    assert loud.count(episode.name) == 2 and episode.name not in quiet
+    assert "summary over 2 logs" in quiet and quiet.strip().splitlines()[-1] == f"wrote {out}"
+    assert json.loads(out.read_text())["format"] == "fgmc-compare/1"
 
 
 def test_estimator_failure_is_one_line_and_exit_1(

@@ -171,7 +171,7 @@ def test_a_short_command_prints_nothing_on_stderr(log_path: Path, capsys: pytest
         (["replay", "{log}", "--out", "{bad}/t.json"], "--out", "fg_motioncomm.running.replay.replay"),
         (["simulate", "--out", "{bad}/s.json"], "--out", "fg_motioncomm.running.simulate.simulate_episode"),
         (["run", "--steps", "2", "--out", "{bad}/r.json"], "--out", "fg_motioncomm.running.closed_loop.run_episode"),
-        (["compare", "{log}", "--json", "{bad}/c.json"], "--json", "fg_motioncomm.running.compare.compare_log"),
+        (["compare", "{log}", "--out", "{bad}/c.json"], "--out", "fg_motioncomm.running.compare.compare_log"),
         (["compare", "{log}", "--plot", "{bad}/c.png"], "--plot", "fg_motioncomm.running.compare.compare_log"),
         (["render", "{log}", "--out", "{bad}/a.gif"], "--out", "fg_motioncomm.running.replay.replay"),
         (["demo", "--steps", "2", "--out", "{bad}/d"], "--out", "fg_motioncomm.running.closed_loop.run_episode"),

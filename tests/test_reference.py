@@ -246,7 +246,7 @@ def test_compare_with_reference(small_log, tmp_path, capsys: pytest.CaptureFixtu
     assert set(logs[0]["reference"]["kl"]) == {"ekf", "isam2"} and logs[0]["reference"]["particles"] == 300
     assert all(math.isfinite(v) and v >= -1e-12 for log in logs for v in log["reference"]["kl"].values())
     plain = tmp_path / "p.json"
-    assert main(["compare", str(small_log), "--json", str(plain)]) == 0
+    assert main(["compare", str(small_log), "--out", str(plain)]) == 0
     assert "reference" not in json.loads(plain.read_text())["logs"][0]  # unchanged without the option
 
 

@@ -60,7 +60,7 @@ def test_replay(world: str, estimator: str, logs: dict[str, Path], work: Path) -
 
 def test_compare(logs: dict[str, Path], work: Path, capsys: pytest.CaptureFixture[str]) -> None:
     js, png = work / "compare.json", work / "compare.png"
-    fgmc("compare", str(logs["model"]), str(logs["physics"]), "--json", str(js), "--plot", str(png))
+    fgmc("compare", str(logs["model"]), str(logs["physics"]), "--out", str(js), "--plot", str(png))
     d = json.loads(js.read_text())
     assert d["format"] == "fgmc-compare/1" and d["estimators"] == ["ekf", "isam2"] and len(d["logs"]) == 2
     assert is_png(png) and "ekf" in capsys.readouterr().out
@@ -210,7 +210,7 @@ def test_message_experiment_and_codebook_design(work: Path) -> None:
     records = read_results(run / "results.jsonl")
     assert all(len(r["symbols"]) == 2 for r in records)
     designed = work / "designed.json"
-    fgmc("codebook", "design", "--classes", "3", "--waypoints", "4", "--iterations", "10", "--out", str(designed))
+    fgmc("codebook", "design", "--classes", "3", "--waypoints", "4", "--moves", "10", "--out", str(designed))
     fgmc("codebook", "check", str(designed))
     fgmc("codebook", "analyze", str(designed), "--grid", "2", "--out", str(work / "amap.png"))
     assert is_png(work / "amap.png")

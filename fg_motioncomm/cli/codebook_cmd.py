@@ -37,9 +37,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--extent", type=float, default=1.6, help="side of the square the waypoints stay in, metres (default: 1.6)"
     )
     design.add_argument("--seed", type=int, default=0, help="seed of the optimisation (default: 0)")
-    design.add_argument(
-        "--iterations", type=int, default=400, help="waypoint moves the optimisation tries (default: 400)"
-    )
+    design.add_argument("--moves", type=int, default=400, help="waypoint moves the hill climb tries (default: 400)")
+    # the flag's old name, kept for scripts: "iterations" means search iterations elsewhere
+    design.add_argument("--iterations", type=int, dest="moves", help=argparse.SUPPRESS)
     design.add_argument("--out", required=True, help="the fgmc-codebook/1 file to write (required)")
     look_help = "draw a seeded look-alike codebook (affine, mirror, projective, depth or loop copies of a random loop)"
     look = sub.add_parser(
@@ -100,16 +100,17 @@ def run_analyze(args: argparse.Namespace) -> int:
 def run_design(args: argparse.Namespace) -> int:
     """``fgmc codebook design``: optimise, check, write."""
     from fg_motioncomm.cli.options import check_seed
+    from fg_motioncomm.errors import InputError
     from fg_motioncomm.formats.codebook import save_codebook
     from fg_motioncomm.formats.jsonio import check_output_path
 
     check_seed(args.seed)
+    if args.moves < 0:
+        raise InputError(f"--moves: must be at least 0, got {args.moves}")
     check_output_path(args.out, "out")
     from fg_motioncomm.codebooks.design import design_codebook
 
-    result = design_codebook(
-        args.classes, args.waypoints, extent=args.extent, seed=args.seed, iterations=args.iterations
-    )
+    result = design_codebook(args.classes, args.waypoints, extent=args.extent, seed=args.seed, iterations=args.moves)
     cb = result.codebook
     save_codebook(cb, args.out)
     print(f"codebook {cb.name}: {cb.M} classes, {cb.n + 1} waypoints each in the plane x = 0, within "
@@ -136,8 +137,10 @@ def run_lookalike(args: argparse.Namespace) -> int:
     )  # fmt: skip
     save_codebook(cb, args.out)
     flat = bool(np.all(np.asarray(cb.waypoints)[..., 0] == 0.0))
-    planar = "in the plane x = 0 (the physics world can fly it)" if flat else (
-        "leaving the plane x = 0 (the model world only)"
+    planar = (
+        "in the plane x = 0 (the physics world can fly it)"
+        if flat
+        else ("leaving the plane x = 0 (the model world only)")
     )
     print(f"codebook {cb.name}: {cb.M} classes, {cb.n + 1} waypoints each, {planar}; passes fgmc codebook check")
     print(f"wrote {args.out}")

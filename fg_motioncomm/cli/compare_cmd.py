@@ -13,7 +13,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--estimators", default="ekf,isam2", help="comma-separated, the first is the reference (default: ekf,isam2)"
     )
-    p.add_argument("--json", dest="json_out", default=None, help="also write the comparison as JSON here (default: no)")
+    p.add_argument(
+        "--out",
+        dest="json_out",
+        metavar="FILE",
+        default=None,
+        help="also write the comparison (fgmc-compare/1 JSON) here (default: no)",
+    )
+    p.add_argument("--json", dest="json_out", help=argparse.SUPPRESS)  # the old name of --out, kept for scripts
+    p.add_argument("--quiet", action="store_true", help="print only the summary, not a row per log (default: off)")
     p.add_argument("--plot", default=None, help="PNG of the per-step paired differences and times (default: no)")
     g = p.add_argument_group("particle reference (docs/estimators.md)")
     g.add_argument(
@@ -51,7 +59,7 @@ def run(args: argparse.Namespace) -> int:
             f"--estimators: expected two or more distinct names from {', '.join(ESTIMATORS)}, got {args.estimators!r}"
         )
     decoder = decoder_from(args) if args.decoder is not None else None  # None: each log's own
-    for option, path in (("json_out", args.json_out), ("plot", args.plot)):
+    for option, path in (("out", args.json_out), ("plot", args.plot)):
         if path is not None:
             check_output_path(path, option)
     from fg_motioncomm.formats.episode import load_episode
@@ -95,14 +103,14 @@ def run(args: argparse.Namespace) -> int:
                 rng = np.random.default_rng([args.reference_seed, i])
                 ref = reference_posterior(log, rng, particles=particles, prior=start_belief(log, spec.start))
             results.append(compare_log(log, names, name=path, decoder=decoder, on_step=on_step, reference=ref))
-            if ref is not None:
+            if ref is not None and not args.quiet:
                 print(
                     f"[{i + 1}/{len(logs)}] {path}: reference {ref.seconds:.1f} s, min ESS/N {ref.min_ess:.2f}",
                     flush=True,
                 )
     finally:
         progress.close()
-    print(comparison_table(results))
+    print(comparison_table(results, rows=not args.quiet))
     if args.reference:
         from fg_motioncomm.reporting.reference import reference_table
 

@@ -45,10 +45,11 @@ def _split_default(help_text: str) -> tuple[str, str]:
 
 
 def option_rows(parser: argparse.ArgumentParser) -> list[tuple[str, str, str]]:
-    """``(flags, default, what)`` per option and positional argument of one command (``-h`` left out)."""
+    """``(flags, default, what)`` per option and positional argument of one command (``-h`` and the
+    old names kept for scripts, whose help is hidden, left out)."""
     rows = []
     for a in parser._actions:
-        if isinstance(a, argparse._HelpAction | argparse._SubParsersAction):
+        if isinstance(a, argparse._HelpAction | argparse._SubParsersAction) or a.help == argparse.SUPPRESS:
             continue
         if a.option_strings:
             flags = " / ".join(f"`{s}`" for s in a.option_strings if s.startswith("--"))

@@ -311,8 +311,8 @@ def tables_markdown(summary: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def comparison_table(results: Sequence[LogComparison]) -> str:
-    """Terminal table: one row per log and a summary block."""
+def comparison_table(results: Sequence[LogComparison], rows: bool = True) -> str:
+    """Terminal table: one row per log (``rows``) and a summary block."""
     names = results[0].estimators
     ref = names[0]
     has_truth = results[0].final_attitude_error_deg[ref] is not None
@@ -323,8 +323,8 @@ def comparison_table(results: Sequence[LogComparison]) -> str:
         if has_truth:
             head += f"  {'att ' + e:>10}  {'pos ' + e:>9}  {'P(true) ' + e:>13}"
         head += f"  {'ms ' + e:>9}"
-    lines = [head, "-" * len(head)]
-    for r in results:
+    lines = [head, "-" * len(head)] if rows else []
+    for r in results if rows else ():
         label = r.log if len(r.log) <= 28 else "..." + r.log[-25:]
         row = f"{label:<28} {r.steps:>3}"
         for e in names[1:]:
@@ -336,7 +336,8 @@ def comparison_table(results: Sequence[LogComparison]) -> str:
             row += f"  {r.step_ms_median[e]:>9.3f}"
         lines.append(row)
     s = comparison_summary(results)
-    lines.append("")
+    if rows:
+        lines.append("")
     lines.append(f"summary over {s['logs']} logs (reference: {ref})")
     for e in names[1:]:
         lines.append(
