@@ -87,6 +87,34 @@ def test_labels_never_overlap() -> None:
             assert np.all(gaps >= LABEL_GAP - 1e-9) and min(rows) >= 14.0 and max(rows) <= 474.0
 
 
+def test_the_label_column_keeps_clear_of_the_dots_and_the_drone() -> None:
+    from fg_motioncomm.reporting.pictures import label_column
+
+    spans = [(300.0, 312.0), (280.0, 360.0)]  # a dot, and the drone around the detection
+    x = label_column(spans, 70.0, 640)
+    assert x >= 360.0 and x + 70.0 <= 640.0  # right of both
+    x = label_column([(500.0, 600.0)], 70.0, 640)
+    assert x + 70.0 <= 500.0 and x >= 4  # no room on the right: left of them
+    x = label_column([(40.0, 600.0)], 70.0, 640)  # no room either side: inside the image all the same
+    assert 4 <= x and x + 70.0 <= 636.0
+
+
+def test_a_detection_no_hypothesis_takes_is_marked_as_clutter() -> None:
+    """Near a hypothesis' prediction: taken; 200 px from every prediction with a 10 px spread: clutter;
+    at the prior (no spread to judge by): never marked."""
+    from fg_motioncomm.models import paper_camera
+    from fg_motioncomm.reporting.pictures import StepPrediction, taken_for_clutter
+
+    cam = paper_camera()
+    S = np.tile(np.diag([100.0, 100.0]), (2, 1, 1))
+    pred = StepPrediction(np.array([[300.0, 200.0], [340.0, 220.0]]), np.array([4.0, 4.0]), S)
+    assert not taken_for_clutter(np.array([305.0, 198.0]), pred, cam)
+    assert taken_for_clutter(np.array([100.0, 400.0]), pred, cam)
+    behind = StepPrediction(pred.z_hat, np.array([-1.0, -1.0]), S)
+    assert taken_for_clutter(np.array([305.0, 198.0]), behind, cam)  # no hypothesis sees its sender
+    assert not taken_for_clutter(np.array([100.0, 400.0]), StepPrediction(pred.z_hat, pred.depth, None), cam)
+
+
 def test_the_side_panel_scales_to_40_classes() -> None:
     from fg_motioncomm.formats.codebook import codebook_from_dict
     from fg_motioncomm.formats.episode import EpisodeLog

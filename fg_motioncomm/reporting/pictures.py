@@ -187,16 +187,22 @@ def annotate_frame(
         cv2.circle(img, c, 4, colour, -1 if inside else 2, cv2.LINE_AA)
         cv2.circle(img, c, 5, (0, 0, 0), 1, cv2.LINE_AA)
         drawn.append((int(m), c))
-    # labels of the most probable components (one per class), right of their dots, in rows that never overlap
+    # labels of the most probable components (one per class), in one column beside the dots and the
+    # detection (the drone is drawn around it), in rows that never overlap
     labelled, named = [], set()
     for mc in sorted(drawn, key=lambda mc: -weights[mc[0]]):
         if int(cls[mc[0]]) not in named and len(labelled) < IMAGE_LABELS:
             named.add(int(cls[mc[0]]))
             labelled.append(mc)
+    z_obs = None if k == 0 else log.observations[k - 1]
+    texts = [_fit(_ascii(names[cls[m]]), font, 0.45, 110) for m, _ in labelled]
+    widest = max((cv2.getTextSize(t, font, 0.45, 1)[0][0] for t in texts), default=0)
+    keep_clear = [(c[0] - 6.0, c[0] + 6.0) for _, c in drawn]
+    if z_obs is not None:
+        keep_clear.append((z_obs[0] - DRONE_CLEARANCE, z_obs[0] + DRONE_CLEARANCE))
+    x = label_column(keep_clear, widest + 14, w)
     rows = label_rows([c[1] + 4.0 for _, c in labelled], 14.0, h - 6.0, LABEL_GAP)
-    for (m, c), y in zip(labelled, rows, strict=True):
-        text = _fit(_ascii(names[cls[m]]), font, 0.45, 110)
-        x = min(c[0] + 30, w - 24 - cv2.getTextSize(text, font, 0.45, 1)[0][0])
+    for (m, c), y, text in zip(labelled, rows, texts, strict=True):
         anchor = (x, int(round(y)))
         cv2.line(img, c, (anchor[0] - 3, anchor[1] - 4), (0, 0, 0), 3, cv2.LINE_AA)
         cv2.line(img, c, (anchor[0] - 3, anchor[1] - 4), colours[cls[m]], 1, cv2.LINE_AA)
@@ -204,15 +210,55 @@ def annotate_frame(
         cv2.rectangle(img, (anchor[0] - 1, anchor[1] - 9), (anchor[0] + 7, anchor[1] - 1), colours[cls[m]], -1)
         cv2.putText(img, text, (anchor[0] + 12, anchor[1]), font, 0.45, (0, 0, 0), 3, cv2.LINE_AA)
         cv2.putText(img, text, (anchor[0] + 12, anchor[1]), font, 0.45, (255, 255, 255), 1, cv2.LINE_AA)
-    z_obs = None if k == 0 else log.observations[k - 1]
+    clutter = False
     if z_obs is not None:
         c = (int(round(z_obs[0] - 0.5)), int(round(z_obs[1] - 0.5)))
-        for col, th in (((0, 0, 0), 3), ((255, 255, 255), 1)):
+        clutter = taken_for_clutter(np.asarray(z_obs, dtype=float), pred, cam)
+        for col, th in (((0, 0, 0), 3), (CLUTTER_COLOUR if clutter else (255, 255, 255), 1)):
             cv2.line(img, (c[0] - 14, c[1]), (c[0] - 5, c[1]), col, th, cv2.LINE_AA)
             cv2.line(img, (c[0] + 5, c[1]), (c[0] + 14, c[1]), col, th, cv2.LINE_AA)
             cv2.line(img, (c[0], c[1] - 14), (c[0], c[1] - 5), col, th, cv2.LINE_AA)
             cv2.line(img, (c[0], c[1] + 5), (c[0], c[1] + 14), col, th, cv2.LINE_AA)
-    return np.concatenate([img, side_panel(h, k, log, belief, colours)], axis=1)
+    return np.concatenate([img, side_panel(h, k, log, belief, colours, clutter)], axis=1)
+
+
+def label_column(keep_clear: list[tuple[float, float]], width: float, image_width: int) -> int:
+    """The left edge (px) of a label column ``width`` px wide that misses every span in ``keep_clear``.
+
+    Right of everything to keep clear if it fits in the image, else left of it, else the side
+    with more room (the labels' leader lines reach their dots either way).
+    """
+    if not keep_clear:
+        return 8
+    lo = min(a for a, _ in keep_clear)
+    hi = max(b for _, b in keep_clear)
+    right, left = hi + 12.0, lo - 12.0 - width
+    if right + width <= image_width - 4:
+        return int(round(right))
+    if left >= 4:
+        return int(round(left))
+    return int(round(min(right, image_width - 4 - width))) if image_width - hi > lo else 4
+
+
+def taken_for_clutter(z: Array, pred: StepPrediction, cam) -> bool:
+    """Whether no hypothesis takes the detection ``z`` (2,) (px): the estimators' rule.
+
+    A hypothesis takes it when its sender is in front of the camera, it can explain a detection
+    in the image (``Camera.can_explain``) and ``log N(z; z_hat, S) >= `` the clutter density
+    (the outlier gate, eq. 15 against ``Camera.clutter_log_density``). ``False`` without the
+    prediction's ``S`` (the prior).
+    """
+    if pred.S is None:
+        return False
+    clutter = cam.clutter_log_density()
+    ok = cam.can_explain(pred.z_hat, pred.depth)
+    for m in np.flatnonzero(ok):
+        S = pred.S[m]
+        r = z - pred.z_hat[m]
+        ll = -0.5 * (r @ np.linalg.solve(S, r) + math.log(np.linalg.det(S))) - math.log(2.0 * math.pi)
+        if ll >= clutter:
+            return False
+    return True
 
 
 #: Hypotheses labelled in the camera image (the most probable ones in view); the panel lists the rest.
@@ -222,10 +268,15 @@ LABEL_GAP = 16
 #: Height of one class row of the side panel (px).
 PANEL_ROW = 22
 #: Height the panel keeps below the class rows (entropy, true class, legend, colour bar) (px).
-PANEL_FOOTER = 190
+PANEL_FOOTER = 210
+#: Horizontal half-width (px) kept free of labels around the detection, where the drone is drawn.
+DRONE_CLEARANCE = 40.0
+#: Colour (BGR) of the cross of a detection that no hypothesis takes (taken for clutter).
+CLUTTER_COLOUR = (60, 60, 230)
 #: The panel's legend of the drawing, in plain words.
 LEGEND = (
-    "dot: predicted position of", "the sender, one per hypothesis", "ring: its 2-sigma spread", "cross: the detection"
+    "dot: predicted position of", "the sender, one per hypothesis", "ring: its 2-sigma spread", "cross: the detection",
+    "red cross: taken for clutter",
 )  # fmt: skip
 
 
@@ -245,9 +296,17 @@ def panel_classes(weights: Array, true_index: int | None, rows: int) -> tuple[li
 
 
 def side_panel(
-    h: int, k: int, log: EpisodeLog, belief: GaussianMixtureBelief, colours: list[tuple[int, int, int]]
+    h: int,
+    k: int,
+    log: EpisodeLog,
+    belief: GaussianMixtureBelief,
+    colours: list[tuple[int, int, int]],
+    clutter: bool = False,
 ) -> np.ndarray:
-    """The side panel of a frame (``PANEL_WIDTH`` x ``h``): step, control, detection, class probabilities, legend."""
+    """The side panel of a frame (``PANEL_WIDTH`` x ``h``): step, control, detection, class probabilities, legend.
+
+    ``clutter``: the step's detection was taken for clutter by every hypothesis (said after it).
+    """
     names = log.codebook.class_names
     weights = belief.weights
     font = cv2.FONT_HERSHEY_SIMPLEX
@@ -268,7 +327,8 @@ def side_panel(
     else:
         u = log.controls[k - 1]
         text(f"u: lateral {u[4]:+.1f} m, yaw {math.degrees(u[2]):+.0f} deg", grey, 0.42)
-        text("z: " + ("no detection" if z_obs is None else f"({z_obs[0]:.1f}, {z_obs[1]:.1f}) px"), grey, 0.42)
+        seen = "no detection" if z_obs is None else f"({z_obs[0]:.1f}, {z_obs[1]:.1f}) px"
+        text("z: " + seen + (", clutter" if clutter else ""), grey, 0.42)
     y += 8
     text("P(class):" if k == 0 else "P(class) after the update:")
     true_index = log.codebook.index(log.truth_class) if log.truth_class else None
