@@ -18,6 +18,11 @@ arm it prints, over the episodes both it and the reference finished:
 
 A last block pools each arm's episodes over several reference/arm groups when ``--group`` is
 given several times (one codebook each).
+
+Message runs (``--message-length``) get a second block per group: the right and wrong symbols of
+each arm, their paired differences per episode, arm minus reference (mean ± standard error), the
+symbols' log loss (the mean of ``-ln P(sent class)`` at each symbol's end), and the median time of
+a *planned* action (a held step the receiver did not ask the planner about is left out).
 """
 
 from __future__ import annotations
@@ -54,6 +59,52 @@ def episode_figures(r: dict) -> dict[str, float]:
         "decided": float(d is not None),
         "wrong": float(d is not None and int(np.argmax(w[d])) != m),
         "plan_ms": [1e3 * t for t in r.get("plan_time_s", []) if t is not None],
+    }
+
+
+def symbol_figures(r: dict) -> dict:
+    """Right and wrong symbols, the symbols' mean log loss and the planned steps' times of one message row."""
+    right = wrong = 0
+    losses = []
+    for sym in r["symbols"]:
+        if sym["decided"] is not None:
+            right += sym["decided"] == sym["class"]
+            wrong += sym["decided"] != sym["class"]
+        p = sym["posterior"][r["classes"].index(sym["class"])]
+        losses.append(-np.log(max(p, 1e-12)))
+    planned = [1e3 * t for t in r.get("plan_time_s", []) if t]
+    return {
+        "right": right,
+        "wrong": wrong,
+        "symbols": len(r["symbols"]),
+        "loss": float(np.mean(losses)),
+        "planned": planned,
+    }
+
+
+def compare_symbols(ref: dict[int, dict], arm: dict[int, dict]) -> dict:
+    """Paired symbol figures of ``arm`` against ``ref`` over their common episodes."""
+    common = sorted(set(ref) & set(arm))
+    a = [symbol_figures(arm[e]) for e in common]
+    b = [symbol_figures(ref[e]) for e in common]
+    n = len(common)
+
+    def paired(key: str) -> tuple[float, float]:
+        d = np.array([x[key] - y[key] for x, y in zip(a, b, strict=True)], dtype=float)
+        return float(d.mean()), float(d.std(ddof=1) / np.sqrt(n)) if n > 1 else float("nan")
+
+    planned = [t for x in a for t in x["planned"]]
+    return {
+        "episodes": n,
+        "symbols": int(sum(x["symbols"] for x in a)),
+        "right": int(sum(x["right"] for x in a)),
+        "wrong": int(sum(x["wrong"] for x in a)),
+        "right_diff": paired("right"),
+        "wrong_diff": paired("wrong"),
+        "loss": float(np.mean([x["loss"] for x in a])),
+        "loss_diff": paired("loss"),
+        "planned_ms": float(np.median(planned)) if planned else float("nan"),
+        "planned_steps": len(planned),
     }
 
 
@@ -117,6 +168,19 @@ def main() -> None:
             out.append(
                 {"reference": group[0], "arm": spec, "label": label} | {k: v for k, v in f.items() if k != "diffs"}
             )
+        if any("symbols" in r for r in ref.values()):
+            print("  symbols (arm - ref per episode)")
+            head = f"  {'arm':28s} {'right':>9s} {'right diff':>16s} {'wrong':>7s} {'wrong diff':>16s}"
+            print(head + f" {'log loss':>9s} {'planned ms':>11s}")
+            for label, spec in zip(["(reference)", *labels], group, strict=True):
+                m = compare_symbols(ref, load_arm(spec))
+                print(
+                    f"  {label:28s} {m['right']:4d}/{m['symbols']:<4d}"
+                    f" {m['right_diff'][0]:+7.3f} ± {m['right_diff'][1]:.3f}"
+                    f" {m['wrong']:7d} {m['wrong_diff'][0]:+7.3f} ± {m['wrong_diff'][1]:.3f} {m['loss']:9.3f}"
+                    f" {m['planned_ms']:11.2f}"
+                )
+                out.append({"reference": group[0], "arm": spec, "label": label, "symbols": m})
     if len(args.group) > 1:
         print("pooled, arm minus reference")
         for label, d in pooled.items():
