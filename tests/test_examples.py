@@ -282,3 +282,26 @@ def test_planner_arms_pairs_episodes(tmp_path: Path) -> None:
     assert line.split()[1:5] == ["2", "0.250", "+0.100", "±"] and line.split()[5] == "0.100"
     assert "0/0" in line  # neither of its two common episodes crossed 0.95
     assert line.split()[-1] == "4.00"  # the median plan time (ms)
+
+
+def test_planner_arms_counts_symbols(tmp_path: Path) -> None:
+    """Message rows: the arm gets one more symbol right in episode 0 (+0.5 ± 0.5 per episode over two),
+    and only planned steps (non-zero plan times) enter the planned time."""
+    import json
+
+    def row(policy: str, episode: int, decided: list, plan: list[float]) -> dict:
+        symbols = [{"class": c, "decided": d, "posterior": [0.9, 0.1] if c == "a" else [0.1, 0.9]}
+                   for c, d in zip(["a", "b"], decided, strict=True)]  # fmt: skip
+        return {"policy": policy, "episode": episode, "class": "a", "classes": ["a", "b"], "symbols": symbols,
+                "weights": [[0.5, 0.5], [0.9, 0.1]], "entropy": [0.69, 0.3], "plan_time_s": plan}  # fmt: skip
+
+    rows = [row("mcts", 0, ["a", None], [0.0, 0.2]), row("mcts", 1, ["a", "a"], [0.0, 0.0]),
+            row("greedy", 0, ["a", "b"], [0.004, 0.0]), row("greedy", 1, ["a", "a"], [0.0, 0.006])]  # fmt: skip
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "results.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    run_dir = tmp_path / "run"
+    text = run("planner_arms.py", "--group", f"{run_dir}:mcts", f"{run_dir}:greedy", "--labels", "greedy", cwd=tmp_path)
+    line = [x for x in text.splitlines() if x.strip().startswith("greedy")][-1].split()
+    assert line[1:5] == ["3/4", "+0.500", "±", "0.500"]  # right: 3 of 4 against the reference's 2
+    assert line[5:9] == ["1", "+0.000", "±", "0.000"]  # one wrong symbol in each arm
+    assert line[-1] == "5.00"  # the median of the planned steps' 4 and 6 ms
