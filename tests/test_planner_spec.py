@@ -32,6 +32,18 @@ def test_the_presets_are_table_one_and_the_projects_budget() -> None:
     assert DEFAULT_PLANNER.hold_action is None  # the message default decides
 
 
+def test_the_default_root_and_keys_left_out() -> None:
+    """default: the ablation's root (k_ucb 1, common random numbers, most visits) on Table I's widening;
+    a file's keys left out come from the preset its name names, else from default."""
+    d = DEFAULT_PLANNER.dpw(False)
+    assert (d.k_ucb, d.crn, d.final) == (1.0, True, "visits")
+    assert (d.C, d.alpha, d.C_u, d.alpha_u, d.depth) == (3.0, 0.1, 10.0, 0.3, 3)
+    assert planner_from_dict({"name": "paper"}) == PLANNER_PRESETS["paper"]
+    assert planner_from_dict({"name": "paper", "iterations": 50}) == PLANNER_PRESETS["paper"].replace(iterations=50)
+    mine = planner_from_dict({"name": "mine", "depth": 2})
+    assert mine == DEFAULT_PLANNER.replace(name="mine", depth=2)
+
+
 @pytest.mark.parametrize("name", sorted(PLANNER_PRESETS))
 def test_a_planner_round_trips_through_its_file(name: str, tmp_path: Path) -> None:
     spec = PLANNER_PRESETS[name]

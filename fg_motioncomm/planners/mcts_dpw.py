@@ -64,12 +64,12 @@ FINAL_RULES = ("mean", "visits", "lcb")
 _GOLDEN = 0.6180339887498949
 
 #: Default iteration budget of a search whose action set has the hold (``planners.with_hold``).
-#: With ``k_ucb = 10`` the root's visits are nearly uniform, so each of the 36 actions' mean
-#: return rests on about 11 samples at the paper's 400, and the best of 35 noisy move estimates
-#: beats the hold more often than it should (a winner's curse: where 400 iterations moved, 4000
-#: held in 40 % of the planning steps measured). Moving messages gain nothing from the larger
-#: budget; holding-by-choice ones decode more symbols (``docs/planners.md``, "The hold's budget").
-HOLD_ITERATIONS = 4000
+#: Holding is worth choosing only where no move beats it, and the best of 35 noisy move means
+#: beats the hold's mean more often than the moves are worth (a winner's curse); the ``default``
+#: planner preset's root (common random numbers, the most visited action) needs fewer
+#: iterations for that comparison than the paper's best mean does (``docs/planners.md``, "The
+#: hold's budget"). Sized to plan a held step in the moving search's time budget.
+HOLD_ITERATIONS = 600
 
 
 @dataclass(frozen=True)

@@ -9,11 +9,14 @@ planner did (``planner``).
 
 Presets (:data:`PLANNER_PRESETS`):
 
-- ``default``: the paper's constants; the budget follows the action set
+- ``default``: the paper's widening constants and depth, with the root chosen by an ablation
+  (``docs/planners.md``, "Choosing at the root"): exploration ``k_ucb = 1``, common random
+  numbers at the root, the most visited action. The budget follows the action set
   (:meth:`~fg_motioncomm.planners.mcts_dpw.DPWParams.for_actions`: 400 iterations moving,
   :data:`~fg_motioncomm.planners.mcts_dpw.HOLD_ITERATIONS` where the search may hold), and a
   message's searches hold by choice (:data:`~fg_motioncomm.scenario.MESSAGE_HOLD_ACTION`).
-- ``paper``: Table I and Sec. VI-B as the paper ran them: 400 iterations, moves only.
+- ``paper``: Table I and Sec. VI-B as the paper ran them: ``k_ucb = 10``, the best mean, no
+  common random numbers, 400 iterations, moves only.
 """
 
 from __future__ import annotations
@@ -31,6 +34,8 @@ from fg_motioncomm.planners.mcts_dpw import DPWParams
 #: The ``format`` of a planner object.
 PLANNER_FORMAT = "fgmc-planner/1"
 _PAPER = DPWParams()
+#: The root of the ``default`` preset (``docs/planners.md``, "Choosing at the root").
+DEFAULT_K_UCB, DEFAULT_FINAL, DEFAULT_CRN = 1.0, "visits", True
 
 
 def _whole(value: object) -> bool:
@@ -69,14 +74,14 @@ class PlannerSpec:
     name: str = "default"
     iterations: int | None = None
     max_time_s: float | None = None
-    k_ucb: float = _PAPER.k_ucb
+    k_ucb: float = DEFAULT_K_UCB
     C: float = _PAPER.C
     alpha: float = _PAPER.alpha
     C_u: float = _PAPER.C_u
     alpha_u: float = _PAPER.alpha_u
     depth: int = _PAPER.depth
-    final: str = _PAPER.final
-    crn: bool = _PAPER.crn
+    final: str = DEFAULT_FINAL
+    crn: bool = DEFAULT_CRN
     hold_action: bool | None = None
     hold: bool = False
 
@@ -125,17 +130,21 @@ class PlannerSpec:
         return {"format": PLANNER_FORMAT, **dataclasses.asdict(self)}
 
 
-#: The named presets: ``default`` and ``paper`` (Table I, moves only).
+#: The named presets: ``default`` and ``paper`` (Table I, moves only), every key spelled out.
 PLANNER_PRESETS: dict[str, PlannerSpec] = {
     "default": PlannerSpec(),
-    "paper": PlannerSpec(name="paper", iterations=_PAPER.iterations, hold_action=False),
+    "paper": PlannerSpec(
+        name="paper", k_ucb=_PAPER.k_ucb, C=_PAPER.C, alpha=_PAPER.alpha, C_u=_PAPER.C_u, alpha_u=_PAPER.alpha_u,
+        depth=_PAPER.depth, final=_PAPER.final, crn=_PAPER.crn, iterations=_PAPER.iterations, hold_action=False,
+    ),  # fmt: skip
 }
 #: The default planner of every command.
 DEFAULT_PLANNER = PLANNER_PRESETS["default"]
 
 
 def planner_from_dict(d: object, where: str = "planner") -> PlannerSpec:
-    """A spec from its ``fgmc-planner/1`` object; keys left out take the ``default`` preset's values.
+    """A spec from its ``fgmc-planner/1`` object; keys left out take the values of the preset its
+    ``name`` names (``paper``), else the ``default`` preset's (as ``decoder_from_dict``).
 
     Raises
     ------
@@ -156,8 +165,9 @@ def planner_from_dict(d: object, where: str = "planner") -> PlannerSpec:
     for key in ("k_ucb", "C", "alpha", "C_u", "alpha_u", "max_time_s"):
         if _whole(values.get(key)):
             values[key] = float(values[key])
+    base = PLANNER_PRESETS.get(values.get("name"), DEFAULT_PLANNER) if isinstance(values.get("name"), str) else None
     try:
-        return PlannerSpec(**values)
+        return dataclasses.replace(base, **values) if base is not None else PlannerSpec(**values)
     except InputError as err:
         raise InputError(f"{where}: {err}") from None
 
