@@ -156,3 +156,10 @@ MAX_OPTIONS = 14
 def test_no_command_has_more_than_fourteen_options(command: str) -> None:
     n = sum(1 for a in command_parsers()[command]._actions if a.option_strings)
     assert n <= MAX_OPTIONS, f"fgmc {command}: {n} options (with -h), more than {MAX_OPTIONS}"
+
+
+def test_the_planner_help_states_the_hold_budget() -> None:
+    from fg_motioncomm.planners import HOLD_ITERATIONS
+
+    planner = next(a for a in options(command_parsers()["run"]) if "--planner" in a.option_strings)
+    assert f"400 MCTS iterations moving, {HOLD_ITERATIONS} where the receiver may hold" in planner.help

@@ -129,14 +129,18 @@ def add_decoder_options(p: argparse.ArgumentParser, recorded: bool = False, esti
 
 
 def add_planner_option(p: argparse.ArgumentParser) -> None:
-    """``--planner NAME|FILE[,key=value]``: the search's settings and how a message's receiver may hold."""
+    """``--planner NAME|FILE[,key=value]``: the search's settings and how a message's receiver may hold.
+
+    The help states ``planners.HOLD_ITERATIONS`` in words, since importing the planners here would
+    load their kernels for every command (a test holds the two together).
+    """
     p.add_argument(
         "--planner",
         default=None,
         metavar="SPEC",
         help="how to plan: a preset (default, paper) or a fgmc-planner/1 file, optionally followed by changed keys, "
         "e.g. default,iterations=100 or hold=true (docs/planners.md) (default: default: 400 MCTS iterations "
-        "moving, 4000 where the receiver may hold; a message's searches hold by choice)",
+        "moving, 600 where the receiver may hold; a message's searches hold by choice)",
     )
 
 
