@@ -132,6 +132,29 @@ def compare(ref: dict[int, dict], arm: dict[int, dict]) -> dict[str, float]:
     }
 
 
+def draw(pooled: dict[str, list[float]], title: str, path: Path) -> Path:
+    """Each arm's pooled paired difference in error@K with a ± 2 standard error bar."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    labels = list(pooled)
+    d = [np.asarray(pooled[k]) for k in labels]
+    mean = np.array([x.mean() for x in d])
+    se = np.array([x.std(ddof=1) / np.sqrt(x.size) for x in d])
+    fig, ax = plt.subplots(figsize=(6.4, 0.45 * len(labels) + 1.2), layout="constrained")
+    y = np.arange(len(labels))[::-1]
+    ax.errorbar(mean, y, xerr=2 * se, fmt="o", color="C0", capsize=3)
+    ax.axvline(0.0, color="0.5", lw=1)
+    ax.set_yticks(y, labels)
+    ax.set_xlabel("error at the last step, arm minus reference\n(mean ± 2 standard errors of the paired difference)")
+    ax.set_title(title, fontsize=9)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument(
@@ -140,6 +163,8 @@ def main() -> None:
     )  # fmt: skip
     ap.add_argument("--labels", help="comma-separated names of the arms, in the order of each group's ARMs")
     ap.add_argument("--json", type=Path, help="write the figures here")
+    ap.add_argument("--figure", type=Path, help="PNG of each arm's pooled paired difference, ± 2 standard errors")
+    ap.add_argument("--title", help="the figure's title (default: what was pooled against what)")
     args = ap.parse_args()
     pooled: dict[str, list[float]] = {}
     out = []
@@ -186,6 +211,10 @@ def main() -> None:
         for label, d in pooled.items():
             d = np.asarray(d)
             print(f"  {label:28s} {d.size:4d} {d.mean():+8.3f} ± {d.std(ddof=1) / np.sqrt(d.size):.3f}")
+    if args.figure:
+        n = len(args.group)
+        title = args.title or f"pooled over {n} group{'s' if n > 1 else ''}; reference: each group's first arm"
+        print(f"wrote {draw(pooled, title, args.figure)}")
     if args.json:
         args.json.write_text(json.dumps(out, indent=2) + "\n")
 
