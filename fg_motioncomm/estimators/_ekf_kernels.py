@@ -436,48 +436,8 @@ def step_kernel(
 
 
 @kernel
-def step_floor(
-    reps,
-    mean,
-    cov,
-    logw,
-    u,
-    table,
-    k,
-    classes,
-    z,
-    Q,
-    Kcam,
-    R_cb,
-    t_cb,
-    Rz,
-    limits,
-    gate,
-    dof,
-    mean_out,
-    cov_out,
-    logw_out,
-):
-    """:func:`step_kernel` ``reps`` times inside compiled code: the step's cost without Python (``fgmc bench``)."""
+def step_floor(reps, args):
+    """:func:`step_kernel` of the tuple ``args`` ``reps`` times inside compiled code: the step's cost
+    without Python (``fgmc bench``)."""
     for _ in range(reps):
-        step_kernel(
-            mean,
-            cov,
-            logw,
-            u,
-            table,
-            k,
-            classes,
-            z,
-            Q,
-            Kcam,
-            R_cb,
-            t_cb,
-            Rz,
-            limits,
-            gate,
-            dof,
-            mean_out,
-            cov_out,
-            logw_out,
-        )
+        step_kernel(*args)

@@ -288,9 +288,9 @@ class MultiHypothesisEKF:
             belief.mean, belief.cov, belief.log_weights, u, self._displacements, belief.k, belief.classes, z, self.Q,
             cam.K, cam.R_cb, cam.t_cb, self.R, self._limits, self.outlier_gate, self._dof, mean, cov, log_w,
         )  # fmt: skip
-        _k.step_floor(1, *args)
+        _k.step_floor(1, args)
         t0 = time.perf_counter()
-        _k.step_floor(int(reps), *args)
+        _k.step_floor(int(reps), args)
         return (time.perf_counter() - t0) / int(reps)
 
     def update(self, belief: GaussianMixtureBelief, pred: Prediction, z: ArrayLike | None) -> GaussianMixtureBelief:
