@@ -413,7 +413,7 @@ def test_a_message_folder_is_resumed_only_with_its_own_message_settings(
     old = {k: v for k, v in by_choice.items() if k != "hold_iterations"}  # made before the budget: 400
     (tmp_path / "old").mkdir()
     write_config(tmp_path / "old", old)
-    with pytest.raises(InputError, match="holds a run with hold_iterations null, not 4000"):
+    with pytest.raises(InputError, match=f"holds a run with hold_iterations null, not {HOLD_ITERATIONS}"):
         check_resumable(tmp_path / "old", by_choice)
     with pytest.raises(InputError, match="holds a run with executions_per_symbol 1, not 2"):
         check_resumable(tmp_path, {**moving, "executions_per_symbol": 2})
