@@ -419,7 +419,9 @@ def test_run_message_and_experiment_hold_by_choice_by_default_with_a_search(
 
     jobs = {j.policy: j for j in ExperimentConfig(policies=("mcts", "stay"), **message, **config).jobs()}
     assert jobs["mcts"].hold_action and not jobs["stay"].hold_action  # the baselines only move
-    assert search_iterations(jobs["mcts"]) == 4000 and search_iterations(jobs["stay"]) is None
+    from fg_motioncomm.planners import HOLD_ITERATIONS
+
+    assert search_iterations(jobs["mcts"]) == HOLD_ITERATIONS and search_iterations(jobs["stay"]) is None
     fixed = ExperimentConfig(policies=("mcts",), iterations=50, **message, **config)
     assert search_iterations(fixed.jobs()[0]) == 50 and "hold_iterations" not in fixed.to_dict()
     assert default_hold_action(False, ("mcts",)) and not default_hold_action(True, ("mcts",))
@@ -779,10 +781,16 @@ def test_a_message_planner_that_may_hold_searches_with_the_larger_budget() -> No
             if asked:
                 break
         assert asked and all(p.iterations == want for p in asked)
+    from dataclasses import replace
+
+    from fg_motioncomm.planners.spec import DEFAULT_PLANNER
+
     args = argparse.Namespace(planner="max_time_s=2")
-    assert params_from(args, hold=True) == DPWParams(iterations=HOLD_ITERATIONS, max_time_s=2.0)
-    assert params_from(args) == DPWParams(max_time_s=2.0)
-    assert params_from(argparse.Namespace(planner="iterations=50"), hold=True) == DPWParams(iterations=50)
+    held, moving = DEFAULT_PLANNER.dpw(True), DEFAULT_PLANNER.dpw(False)
+    assert held.iterations == HOLD_ITERATIONS and moving.iterations == 400
+    assert params_from(args, hold=True) == replace(held, max_time_s=2.0)
+    assert params_from(args) == replace(moving, max_time_s=2.0)
+    assert params_from(argparse.Namespace(planner="iterations=50"), hold=True) == replace(held, iterations=50)
     assert params_from(argparse.Namespace(planner="paper"), hold=True) == DPWParams()  # Table I: 400, whatever
 
 

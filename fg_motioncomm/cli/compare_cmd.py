@@ -59,7 +59,7 @@ def run(args: argparse.Namespace) -> int:
             f"--estimators: expected two or more distinct names from {', '.join(ESTIMATORS)}, got {args.estimators!r}"
         )
     decoder = decoder_from(args) if args.decoder is not None else None  # None: each log's own
-    for option, path in (("out", args.json_out), ("plot", args.plot)):
+    for option, path in (("json_out", args.json_out), ("plot", args.plot)):
         if path is not None:
             check_output_path(path, option)
     from fg_motioncomm.formats.episode import load_episode

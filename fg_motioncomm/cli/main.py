@@ -58,7 +58,11 @@ def with_flag(err: Exception, parser: argparse.ArgumentParser) -> str:
     def longest(options: list[str]) -> str:  # "--hold-action", not its "--no-hold-action"
         return max([o for o in options if not o.startswith("--no-")] or options, key=len)
 
-    flags = {a.dest: longest(a.option_strings) for a in _all_actions(parser) if a.option_strings}
+    flags = {  # an old flag name kept for scripts (its help hidden) does not name the destination
+        a.dest: longest(a.option_strings)
+        for a in _all_actions(parser)
+        if a.option_strings and a.help != argparse.SUPPRESS
+    }
 
     def flag_of(name: str) -> str | None:
         alias = PARAMETER_FLAGS.get(name)
