@@ -2,7 +2,7 @@
 
     python examples/physics_ablation.py [--variants base,no-clutter,...] [--episodes 30] [--steps 30] [--workers 2]
 
-Every variant runs the episodes of ``fgmc experiment --world physics --policies mcts --seed 0``
+Every variant runs the episodes of ``fgmc experiment --worlds physics --policies mcts --seed 0``
 (episode ``e``: true class ``e % M``, seed ``seed_sequence(0, e)``; ``base`` reproduces that arm
 exactly) with the default decoder, after changing one thing of the ``PhysicsWorld``:
 

@@ -154,7 +154,8 @@ MAX_OPTIONS = 14
 
 @pytest.mark.parametrize("command", sorted(command_parsers()))
 def test_no_command_has_more_than_fourteen_options(command: str) -> None:
-    n = sum(1 for a in command_parsers()[command]._actions if a.option_strings)
+    # an old flag name kept for scripts (its help hidden) is not an option the user sees
+    n = sum(1 for a in command_parsers()[command]._actions if a.option_strings and a.help != argparse.SUPPRESS)
     assert n <= MAX_OPTIONS, f"fgmc {command}: {n} options (with -h), more than {MAX_OPTIONS}"
 
 

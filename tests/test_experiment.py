@@ -470,7 +470,8 @@ def test_build_summary_leaves_out_arms_and_episodes_outside_the_settings(run_dir
         (["--policies", "mcts,mcts"], "--policies"),
         (["--policies", ""], "--policies"),
         (["--estimators", "ukf"], "--estimators"),
-        (["--world", "moon"], "--world"),
+        (["--worlds", "moon"], "--worlds"),
+        (["--world", "model,moon"], "--worlds"),  # the old singular, kept, takes the list too
         (["--workers", "localhost:8786"], "--workers"),
         (["--codebook", "/nonexistent/cb.json"], "cb.json"),
     ],

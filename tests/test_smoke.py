@@ -111,7 +111,7 @@ def experiment(work: Path) -> Path:
     """``fgmc experiment`` in both worlds on one run folder (4 arms x 2 episodes x 2 steps)."""
     out = work / "exp"
     fgmc("experiment", "--episodes", "2", "--steps", "2", "--policies", "mcts,stay", "--estimators", "ekf",
-         "--world", "model,physics", "--planner", "iterations=16", "--workers", "1", "--out", str(out))  # fmt: skip
+         "--worlds", "model,physics", "--planner", "iterations=16", "--workers", "1", "--out", str(out))  # fmt: skip
     return out
 
 

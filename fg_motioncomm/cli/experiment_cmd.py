@@ -44,8 +44,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         f"{DEFAULT_ESTIMATOR} for default)",
     )
     p.add_argument(
-        "--world", default="model", help=f"world, or comma-separated worlds, from {','.join(WORLDS)} (default: model)"
+        "--worlds", default="model", help=f"comma-separated from {','.join(WORLDS)}: one arm each (default: model)"
     )
+    # the singular of the other commands, kept: one world, or a list as --worlds takes
+    p.add_argument("--world", dest="worlds", help=argparse.SUPPRESS)
     p.add_argument("--steps", type=int, default=None, help="steps after initialisation (default: 30)")
     p.add_argument(
         "--message-length",
@@ -148,7 +150,7 @@ def run(args: argparse.Namespace) -> int:
     policies = _names(args.policies, "--policies", POLICIES)
     given = args.estimators
     estimators = (decoder.estimator,) if given is None else _names(given, "--estimators", ESTIMATORS)
-    worlds = _names(args.world, "--world", WORLDS)
+    worlds = _names(args.worlds, "--worlds", WORLDS)
     from fg_motioncomm.cli.send_cmd import check_hold_arguments, refuse_holds_without_a_message
 
     if args.message_length is None:
