@@ -250,10 +250,10 @@ class MultiHypothesisEKF:
             return self._step_numba(belief, u, z, receiver_noise)
         return self.update(belief, self.predict(belief, u, receiver_noise), z)
 
-    def _step_numba(
+    def _step_args(
         self, belief: GaussianMixtureBelief, u: ArrayLike, z: ArrayLike, receiver_noise: ArrayLike | None
-    ) -> GaussianMixtureBelief:
-        """:meth:`step` with an observation as one compiled call (``_ekf_kernels.step_kernel``)."""
+    ) -> tuple:
+        """The arguments of ``_ekf_kernels.step_kernel`` for one step, its outputs freshly allocated (last three)."""
         u = np.asarray(u, dtype=float)
         z = np.asarray(z, dtype=float)
         if u.shape != (6,) or z.shape != (2,):
@@ -262,13 +262,20 @@ class MultiHypothesisEKF:
             raise ValueError(f"belief: {belief.n_classes} classes, the codebook has {self._displacements.shape[1]}")
         Q = self.Q if receiver_noise is None else step_noise(self.Q, receiver_noise)
         M = belief.mean.shape[0]
-        mean, cov, log_w = np.empty((M, 9)), np.empty((M, 9, 9)), np.empty(M)
         cam = self.camera
-        _k.step_kernel(
+        return (
             belief.mean, belief.cov, belief.log_weights, u, self._displacements, belief.k, belief.classes, z, Q,
-            cam.K, cam.R_cb, cam.t_cb, self.R,
-            self._limits, self.outlier_gate, self._dof, mean, cov, log_w,
+            cam.K, cam.R_cb, cam.t_cb, self.R, self._limits, self.outlier_gate, self._dof,
+            np.empty((M, 9)), np.empty((M, 9, 9)), np.empty(M),
         )  # fmt: skip
+
+    def _step_numba(
+        self, belief: GaussianMixtureBelief, u: ArrayLike, z: ArrayLike, receiver_noise: ArrayLike | None
+    ) -> GaussianMixtureBelief:
+        """:meth:`step` with an observation as one compiled call (``_ekf_kernels.step_kernel``)."""
+        args = self._step_args(belief, u, z, receiver_noise)
+        _k.step_kernel(*args)
+        mean, cov, log_w = args[-3:]
         return GaussianMixtureBelief.trusted(mean, cov, log_w, belief.k + 1, like=belief)
 
     def compiled_step_seconds(self, belief: GaussianMixtureBelief, u: ArrayLike, z: ArrayLike, reps: int) -> float:
@@ -279,15 +286,7 @@ class MultiHypothesisEKF:
         """
         import time
 
-        u = np.asarray(u, dtype=float)
-        z = np.asarray(z, dtype=float)
-        M = belief.mean.shape[0]
-        mean, cov, log_w = np.empty((M, 9)), np.empty((M, 9, 9)), np.empty(M)
-        cam = self.camera
-        args = (
-            belief.mean, belief.cov, belief.log_weights, u, self._displacements, belief.k, belief.classes, z, self.Q,
-            cam.K, cam.R_cb, cam.t_cb, self.R, self._limits, self.outlier_gate, self._dof, mean, cov, log_w,
-        )  # fmt: skip
+        args = self._step_args(belief, u, z, None)
         _k.step_floor(1, args)
         t0 = time.perf_counter()
         _k.step_floor(int(reps), args)
