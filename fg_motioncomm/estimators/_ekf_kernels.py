@@ -160,6 +160,15 @@ def symmetrise(A: np.ndarray, n: int) -> None:
             A[j, i] = v
 
 
+@kernel(inline="always")
+def schedule_position(k: int, n: int) -> int:
+    """``j(k) = (k - 1) mod n + 1``, ``j(0) = 0``: the waypoint the sender reaches at step ``k`` (Sec. II-D).
+
+    The compiled twin of ``models.sender.waypoint_index`` (kernel modules import no package code).
+    """
+    return 0 if k == 0 else (k - 1) % n + 1
+
+
 @kernel
 def camera_maps(Kcam, R_cb, t_cb):
     """``P = K R_cb^T`` (3, 3) and ``Pt = P t_cb`` (3,): body point to homogeneous pixel (eq. 6)."""
@@ -409,8 +418,7 @@ def step_kernel(
     (m); ``classes`` (M,) the class of each component), for the belief after ``k`` steps.
     """
     M = mean.shape[0]
-    n = table.shape[0] - 1
-    j = 0 if k == 0 else (k - 1) % n + 1
+    j = schedule_position(k, table.shape[0] - 1)
     disp = np.empty((M, 3))
     for m in range(M):
         for i in range(3):

@@ -42,7 +42,7 @@ from typing import NamedTuple
 import numpy as np
 
 from fg_motioncomm._jit import kernel
-from fg_motioncomm.estimators._ekf_kernels import predict_kernel, update_kernel, wrap_kernel
+from fg_motioncomm.estimators._ekf_kernels import predict_kernel, schedule_position, update_kernel, wrap_kernel
 
 # Indices into the float parameter vector of dpw_search.
 P_KUCB, P_C, P_ALPHA, P_CU, P_ALPHAU, P_CRN = 0, 1, 2, 3, 4, 5
@@ -198,7 +198,7 @@ def belief_step(model, store, parent: int, a: int, child: int, u_hyp: float, n0:
         store.pred_mean, store.pred_cov, store.z_hat, store.depth, store.G, store.S, store.z
     )  # fmt: skip
     k = ks[parent]
-    j = 0 if k == 0 else (k - 1) % n + 1
+    j = schedule_position(k, n)
     predict_kernel(
         mean[parent], cov[parent], actions[a], disp[j], Q[a], K, R_cb, t_cb, R, pmean, pcov, z_hat, depth, G, Sz
     )
