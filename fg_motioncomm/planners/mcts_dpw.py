@@ -276,7 +276,7 @@ class DPWTree:
         tried = n_w > 0
         q[ids[tried]] = self.total_sa[0, :w][tried] / n_w[tried]
         two = n_w > 1
-        m = self.total_sa[0, :w][two] / n_w[two]
+        m = q[ids[two]]
         var = (self.square_sa[0, :w][two] - n_w[two] * m * m) / (n_w[two] - 1)
         sd[ids[two]] = np.sqrt(np.maximum(var, 0.0))
         return n, q, sd
