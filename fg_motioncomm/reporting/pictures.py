@@ -37,7 +37,7 @@ import numpy as np
 
 from fg_motioncomm.belief import GaussianMixtureBelief
 from fg_motioncomm.errors import InputError
-from fg_motioncomm.estimators.ekf import MultiHypothesisEKF
+from fg_motioncomm.estimators.ekf import MultiHypothesisEKF, gate_outliers
 from fg_motioncomm.formats.episode import EpisodeLog
 from fg_motioncomm.formats.jsonio import atomic_output
 from fg_motioncomm.geometry import Array, so3_exp
@@ -250,15 +250,11 @@ def taken_for_clutter(z: Array, pred: StepPrediction, cam) -> bool:
     """
     if pred.S is None:
         return False
-    clutter = cam.clutter_log_density()
     ok = cam.can_explain(pred.z_hat, pred.depth)
-    for m in np.flatnonzero(ok):
-        S = pred.S[m]
-        r = z - pred.z_hat[m]
-        ll = -0.5 * (r @ np.linalg.solve(S, r) + math.log(np.linalg.det(S))) - math.log(2.0 * math.pi)
-        if ll >= clutter:
-            return False
-    return True
+    S, r = pred.S[ok], z - pred.z_hat[ok]
+    maha = np.einsum("mi,mi->m", r, np.linalg.solve(S, r[..., None])[..., 0])
+    loglik = -0.5 * (maha + np.log(np.linalg.det(S))) - math.log(2.0 * math.pi)
+    return not bool(np.any(gate_outliers(loglik, cam.clutter_log_density())))
 
 
 #: Hypotheses labelled in the camera image (the most probable ones in view); the panel lists the rest.
