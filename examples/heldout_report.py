@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from fg_motioncomm.estimators.reference import kl_from_reference, map_agreement, reference_posterior
+from fg_motioncomm.formats.results import load_summary, read_results
 from fg_motioncomm.metrics import decision_step
 
 
@@ -59,8 +60,8 @@ def decoder_label(arm: dict) -> str:
 
 def report(folder: Path, reference_logs: int, particles: int, workers: int, arms: set[str] | None = None) -> list[dict]:
     """One row per arm of the run in ``folder`` (module docstring); ``arms``: only these policies."""
-    rows = [json.loads(line) for line in (folder / "results.jsonl").read_text().splitlines() if line.strip()]
-    summary = json.loads((folder / "summary.json").read_text())
+    rows = read_results(folder / "results.jsonl")
+    summary = load_summary(folder)
     out = []
     for arm in summary["arms"]:
         if arms is not None and arm["policy"] not in arms:

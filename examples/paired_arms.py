@@ -18,11 +18,12 @@ from pathlib import Path
 
 import numpy as np
 
+from fg_motioncomm.formats.results import read_results
 from fg_motioncomm.metrics import decision_step, log_loss
 
 
 def _rows(folder: Path, policy: str) -> dict[int, dict]:
-    rows = [json.loads(line) for line in (folder / "results.jsonl").read_text().splitlines() if line.strip()]
+    rows = read_results(folder / "results.jsonl")
     return {r["episode"]: r for r in rows if r["policy"] == policy and "error" not in r}
 
 

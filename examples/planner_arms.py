@@ -33,6 +33,8 @@ from pathlib import Path
 
 import numpy as np
 
+from fg_motioncomm.errors import InputError
+from fg_motioncomm.formats.results import read_results
 from fg_motioncomm.metrics import decision_step
 
 
@@ -44,7 +46,11 @@ def load_arm(spec: str) -> dict[int, dict]:
     path = Path(folder) / "results.jsonl"
     if not path.is_file():
         raise SystemExit(f"arm: {path} does not exist")
-    rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    # read_results: validated rows, and a line a running experiment is still writing left out
+    try:
+        rows = read_results(path)
+    except InputError as err:
+        raise SystemExit(f"arm: {err}") from None
     return {r["episode"]: r for r in rows if r["policy"] == policy and "error" not in r}
 
 

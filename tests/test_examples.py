@@ -261,15 +261,22 @@ def test_late_decisions_scores_every_decided_symbol_against_the_truth(tmp_path: 
     assert text.startswith("run: on time: 6 decisions, 0 wrong")
 
 
+def result_row(policy: str, episode: int, weights: list, entropy: list, plan: list[float], **extra) -> dict:
+    """A valid ``fgmc-result/1`` record of ``len(plan)`` steps (the script reads through ``read_results``)."""
+    K = len(plan)
+    return {"format": "fgmc-result/1", "policy": policy, "episode": episode, "estimator": "isam2", "world": "model",
+            "seed": 0, "steps": K, "class": "a", "classes": ["a", "b"], "weights": weights, "entropy": entropy,
+            "attitude_error_deg": [1.0] * (K + 1), "position_error": [0.1] * (K + 1), "plan_time_s": plan,
+            "estimator_time_s": [0.001] * K, "observed": [True] * K, **extra}  # fmt: skip
+
+
 def test_planner_arms_pairs_episodes(tmp_path: Path) -> None:
     """Hand-made rows: the arm ends 0.2 and 0.0 further from the truth than the reference (mean 0.1,
     standard error 0.1); an episode only the arm has (decided wrong) and a failed one are left out."""
     import json
 
     def row(policy: str, episode: int, p_true: float, plan: float) -> dict:
-        w = [[0.5, 0.5], [p_true, 1.0 - p_true]]
-        return {"policy": policy, "episode": episode, "class": "a", "classes": ["a", "b"], "weights": w,
-                "entropy": [0.69, 0.1], "plan_time_s": [plan]}  # fmt: skip
+        return result_row(policy, episode, [[0.5, 0.5], [p_true, 1.0 - p_true]], [0.69, 0.1], [plan])
 
     rows = [row("mcts", 0, 0.9, 0.01), row("mcts", 1, 0.8, 0.01),
             row("greedy", 0, 0.7, 0.003), row("greedy", 1, 0.8, 0.005), row("greedy", 2, 0.01, 0.004)]  # fmt: skip
@@ -292,8 +299,8 @@ def test_planner_arms_counts_symbols(tmp_path: Path) -> None:
     def row(policy: str, episode: int, decided: list, plan: list[float]) -> dict:
         symbols = [{"class": c, "decided": d, "posterior": [0.9, 0.1] if c == "a" else [0.1, 0.9]}
                    for c, d in zip(["a", "b"], decided, strict=True)]  # fmt: skip
-        return {"policy": policy, "episode": episode, "class": "a", "classes": ["a", "b"], "symbols": symbols,
-                "weights": [[0.5, 0.5], [0.9, 0.1]], "entropy": [0.69, 0.3], "plan_time_s": plan}  # fmt: skip
+        weights = [[0.5, 0.5], [0.9, 0.1], [0.9, 0.1]]
+        return result_row(policy, episode, weights, [0.69, 0.3, 0.3], plan, symbols=symbols)
 
     rows = [row("mcts", 0, ["a", None], [0.0, 0.2]), row("mcts", 1, ["a", "a"], [0.0, 0.0]),
             row("greedy", 0, ["a", "b"], [0.004, 0.0]), row("greedy", 1, ["a", "a"], [0.0, 0.006])]  # fmt: skip
